@@ -1,0 +1,29 @@
+# Two commands do everything on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+PROBLEM ?= problems/default.yaml
+
+.PHONY: setup setup-test demo test bench clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml scripts/setup.sh
+	PYTHON=$(PYTHON) bash scripts/setup.sh
+	touch $@
+
+setup-test: setup
+	bash scripts/setup.sh --browser
+
+demo: setup
+	$(BIN)/paintopt fk
+	$(BIN)/paintopt workspace $(PROBLEM)
+
+test: setup-test
+	$(BIN)/python -m pytest -q
+
+bench: setup
+	$(BIN)/paintopt bench
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

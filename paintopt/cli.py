@@ -1,0 +1,117 @@
+"""``paintopt`` command line. Thin: load a Problem, call the stages, report, write outputs.
+
+Every command maps :class:`~paintopt.exceptions.PaintoptError` to one line on stderr and exit
+code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from paintopt.exceptions import PaintoptError
+
+log = logging.getLogger("paintopt")
+
+EXIT_OK = 0
+EXIT_FAILED = 1  # ran, but the result does not meet its checks
+EXIT_BAD_INPUT = 2
+
+_COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str]] = {}
+
+
+def command(name: str, help_text: str) -> Callable[[Callable[[argparse.ArgumentParser], None]], None]:
+    """Register ``paintopt NAME``: decorate a function that adds its arguments.
+
+    The decorated function must also set ``parser.set_defaults(run=...)``.
+    """
+
+    def deco(add_args: Callable[[argparse.ArgumentParser], None]) -> None:
+        _COMMANDS[name] = (add_args, help_text)
+
+    return deco
+
+
+def _problem_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("problem", type=Path, help="problem YAML file")
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+@command("fk", "print the UR5 forward-kinematics validation table")
+def _fk_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--urdf", type=Path, default=None, help="URDF (default robots/ur5/ur5_spray.urdf)")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.robot.validation import print_fk_table
+
+        return print_fk_table(urdf=a.urdf)
+
+    p.set_defaults(run=run)
+
+
+@command("workspace", "plot the reachable TCP workspace with the part and table boxes")
+def _workspace_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--out", type=Path, default=None, help="PNG file (default OUT_DIR/workspace.png)")
+    p.add_argument("--samples", type=int, default=20000, help="joint-space samples")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.problem import load_problem
+        from paintopt.robot.workspace import run_workspace
+
+        return run_workspace(load_problem(a.problem), out=a.out, samples=a.samples)
+
+    p.set_defaults(run=run)
+
+
+# ----------------------------------------------------------------------------- entry
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="paintopt",
+        description="Scan a part, plan spray-painting coverage, solve UR5 IK, time, validate, export.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (add_args, help_text) in _COMMANDS.items():
+        add_args(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def _setup_logging(verbose: bool, quiet: bool) -> None:
+    level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+    try:
+        from rich.logging import RichHandler
+
+        handler: logging.Handler = RichHandler(show_path=False, show_time=False, markup=False)
+    except ImportError:  # pragma: no cover
+        handler = logging.StreamHandler()
+    logging.basicConfig(level=level, format="%(message)s", handlers=[handler], force=True)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "run", None):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    _setup_logging(args.verbose, args.quiet)
+    try:
+        return int(args.run(args) or 0)
+    except PaintoptError as exc:
+        print(f"paintopt {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("paintopt: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

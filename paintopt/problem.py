@@ -1,0 +1,545 @@
+"""Painting-problem files: the one place YAML is parsed and validated.
+
+``load_problem(path)`` returns a frozen, typed :class:`Problem` in which every path is
+resolved (relative to the problem file) and every value is checked. Any fault raises
+:class:`~paintopt.exceptions.ProblemError` naming the file and the dotted key path, e.g.
+``problems/x.yaml: coverage.overlap: must be in [0, 1), got 1.5``.
+
+Units: lengths [m], angles [deg] unless a key says ``_rad``, times [s], speeds [m/s].
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from paintopt.exceptions import ProblemError
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+
+class Pose(_Model):
+    """A rigid placement: translation ``xyz`` [m] then fixed-axis roll-pitch-yaw ``rpy`` [deg]."""
+
+    xyz: Vec3 = (0.0, 0.0, 0.0)
+    rpy: Vec3 = (0.0, 0.0, 0.0)
+
+    def matrix(self) -> np.ndarray:
+        """4x4 homogeneous transform (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
+        r, p, y = (math.radians(v) for v in self.rpy)
+        cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+        rot = np.array(
+            [
+                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                [-sp, cp * sr, cp * cr],
+            ]
+        )
+        out = np.eye(4)
+        out[:3, :3] = rot
+        out[:3, 3] = self.xyz
+        return out
+
+
+# ----------------------------------------------------------------------------- robot
+
+
+class RobotSpec(_Model):
+    urdf: Path = Field(default=Path("robots/ur5/ur5_spray.urdf"), description="URDF of the arm")
+    limits: Path = Field(default=Path("robots/ur5/limits.yaml"), description="velocity/acceleration limits")
+    base_pose: Pose = Pose()
+    base_frame: str = "base"
+    tcp_frame: str = "tcp"
+    q_home: tuple[float, ...] = Field(
+        default=(0.0, -90.0, 90.0, -90.0, -90.0, 0.0),
+        description="nominal (elbow-up, tool-down) configuration [deg], seed of every IK",
+    )
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+class Ground(_Model):
+    enabled: bool = True
+    z: float = 0.0
+    thickness: Pos = 0.1  # modelled as a box below z (FCL Plane/Halfspace distance is unusable)
+    size: Pos = 6.0
+
+
+class Table(_Model):
+    enabled: bool = True
+    center: Vec2 = (0.55, 0.0)
+    size: tuple[Pos, Pos] = (0.8, 0.8)
+    height: Pos = 0.3
+    yaw: float = 0.0
+
+
+class _PartBase(_Model):
+    pose: Pose = Pose()
+
+
+class FlatPanel(_PartBase):
+    kind: Literal["flat_panel"]
+    size: tuple[Pos, Pos] = (0.4, 0.3)
+    thickness: Pos = 0.02
+    holes: tuple[tuple[float, float, Pos], ...] = Field(
+        default=(), description="circular through-holes (x, y, radius) in the panel frame [m]"
+    )
+
+
+class SinePanel(_PartBase):
+    kind: Literal["sine_panel"]
+    size: tuple[Pos, Pos] = (0.4, 0.3)
+    amplitude: NonNeg = 0.03
+    frequency: Pos = Field(default=15.0, description="B in z = A sin(B x) [rad/m]")
+    thickness: Pos = Field(default=0.05, description="material below the lowest crest point [m]")
+
+
+class Cylinder(_PartBase):
+    kind: Literal["cylinder"]
+    radius: Pos = 0.12
+    length: Pos = 0.4
+    axis: Literal["x", "y", "z"] = "x"
+
+
+class BoxPart(_PartBase):
+    kind: Literal["box"]
+    size: tuple[Pos, Pos, Pos] = (0.3, 0.2, 0.15)
+
+
+class Hood(_PartBase):
+    kind: Literal["hood"]
+    size: tuple[Pos, Pos] = (0.5, 0.4)
+    crown: Pos = Field(default=0.08, description="height of the dome above its rim [m]")
+    thickness: Pos = 0.01
+
+
+class MeshPart(_PartBase):
+    kind: Literal["mesh"]
+    file: Path
+    scale: Pos = 1.0
+
+
+PartSpec = Annotated[
+    Union[FlatPanel, SinePanel, Cylinder, BoxPart, Hood, MeshPart], Field(discriminator="kind")
+]
+
+
+class Sensor(_Model):
+    """Fixed 3D lidar. Its frame: x forward (looking direction), y left, z up."""
+
+    position: Vec3 = (0.55, -0.6, 1.1)
+    look_at: Vec3 = (0.55, 0.0, 0.35)
+    fov_deg: tuple[Annotated[float, Field(gt=0, le=360)], Annotated[float, Field(gt=0, le=180)]] = (60.0, 45.0)
+    resolution_deg: tuple[Pos, Pos] = (0.12, 0.12)
+    range: tuple[NonNeg, Pos] = (0.1, 5.0)
+    noise_std: NonNeg = Field(default=0.002, description="Gaussian range noise sigma [m]")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Sensor":
+        if self.range[0] >= self.range[1]:
+            raise ValueError(f"range: min must be below max, got {list(self.range)}")
+        if np.linalg.norm(np.subtract(self.look_at, self.position)) < 1e-9:
+            raise ValueError("look_at: must differ from position")
+        return self
+
+
+class Scene(_Model):
+    ground: Ground = Ground()
+    table: Table = Table()
+    part: PartSpec
+    sensor: Sensor = Sensor()
+
+
+# ----------------------------------------------------------------------------- perception
+
+
+class CropBox(_Model):
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _check(self) -> "CropBox":
+        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
+            raise ValueError(f"min must be below max on every axis, got min {list(self.min)} max {list(self.max)}")
+        return self
+
+
+class OutlierRemoval(_Model):
+    enabled: bool = True
+    nb_neighbors: Annotated[int, Field(ge=2)] = 20
+    std_ratio: Pos = 2.0
+
+
+class PlaneRemoval(_Model):
+    enabled: bool = True
+    distance_threshold: Pos = 0.005
+    ransac_n: Annotated[int, Field(ge=3)] = 3
+    iterations: Annotated[int, Field(ge=1)] = 500
+    max_planes: Annotated[int, Field(ge=1, le=5)] = 2
+    min_inlier_ratio: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.1, description="a plane is removed only if it holds this share of the points"
+    )
+
+
+class Clustering(_Model):
+    enabled: bool = True
+    eps: Pos = 0.02
+    min_points: Annotated[int, Field(ge=1)] = 10
+
+
+class ScanSettings(_Model):
+    source: Literal["simulated", "file"] = "simulated"
+    file: Path | None = None
+    file_frame: Literal["sensor", "world"] = "sensor"
+    seed: int = 0
+    crop_box: CropBox | None = None
+    voxel_size: Pos | None = 0.004
+    outlier_removal: OutlierRemoval = OutlierRemoval()
+    plane_removal: PlaneRemoval = PlaneRemoval()
+    cluster: Clustering = Clustering()
+
+    @model_validator(mode="after")
+    def _check(self) -> "ScanSettings":
+        if self.source == "file" and self.file is None:
+            raise ValueError("file: required when source is 'file'")
+        return self
+
+
+class NormalSettings(_Model):
+    radius: Pos = 0.02
+    max_nn: Annotated[int, Field(ge=3)] = 30
+    orient: Literal["sensor"] = "sensor"
+    smoothing_iterations: Annotated[int, Field(ge=0)] = 1
+
+
+# ----------------------------------------------------------------------------- coverage
+
+
+class CoverageSettings(_Model):
+    overlap: Annotated[float, Field(ge=0, lt=1)] = 0.3
+    direction: Union[Literal["auto"], float] = Field(default="auto", description="raster angle [deg] or 'auto'")
+    point_spacing: Pos = 0.01
+    standoff: Pos = 0.15
+    lead_in: NonNeg = 0.03
+    approach_distance: NonNeg = 0.08
+    grid_resolution: Pos = 0.005
+    projection: Literal["nearest", "raycast"] = "nearest"
+    normal_smoothing_radius: Pos = 0.03
+    min_stroke_length: NonNeg = 0.01
+
+
+# ----------------------------------------------------------------------------- spray
+
+
+class SpraySettings(_Model):
+    width: Pos = Field(default=0.08, description="pattern width across the stroke at the standoff [m] (= 2a)")
+    length: Pos = Field(default=0.04, description="pattern length along the stroke at the standoff [m] (= 2b)")
+    model: Literal["beta", "gaussian"] = "beta"
+    beta1: Annotated[float, Field(ge=1)] = 2.0
+    beta2: Annotated[float, Field(ge=1)] = 1.5
+    film_rate: Pos = Field(default=400.0, description="Tmax, peak film rate at the standoff [um/s]")
+    gaussian_sigma: Pos | None = Field(default=None, description="[m]; default width/4")
+    paint_speed: Pos = Field(default=0.2, description="TCP speed while spraying [m/s]")
+    target_thickness_um: Pos = 50.0
+    digital_output: Annotated[int, Field(ge=0, le=7)] = 0
+
+
+# ----------------------------------------------------------------------------- ik
+
+
+class CollisionSettings(_Model):
+    enabled: bool = True
+    margin: NonNeg = Field(default=0.01, description="min clearance robot-environment [m]")
+    nozzle_margin: NonNeg = Field(default=0.05, description="nozzle may come to standoff minus this [m]")
+
+
+class IKWeights(_Model):
+    """Cost weights; each maps to exactly one cost term of the CasADi solver."""
+
+    position: Pos = 1.0e4
+    axis: Pos = 1.0e3
+    roll: NonNeg = Field(default=0.0, description="about the spray axis; only with spray_axis_rotation: fixed")
+    previous: NonNeg = Field(default=1.0e-3, description="stay close to the previous waypoint")
+    nominal: NonNeg = Field(default=1.0e-5, description="stay close to robot.q_home")
+    smoothness: NonNeg = Field(default=1.0e-2, description="joint steps between waypoints (stroke mode)")
+
+
+class IKSettings(_Model):
+    solver: Literal["casadi", "pinv"] = "casadi"
+    mode: Literal["waypoint", "stroke"] = "waypoint"
+    position_tolerance: Pos = 1.0e-5
+    axis_tolerance_deg: Pos = 0.5
+    max_iterations: Annotated[int, Field(ge=1)] = 100
+    spray_axis_rotation: Literal["free", "fixed"] = "free"
+    n_starts: Annotated[int, Field(ge=1)] = 16
+    seed: int = 0
+    allow_skip: bool = False
+    pinv_gain: Annotated[float, Field(gt=0, le=1)] = 0.5
+    pinv_orientation: bool = True
+    weights: IKWeights = IKWeights()
+    collision: CollisionSettings = CollisionSettings()
+
+
+# ----------------------------------------------------------------------------- limits, outputs
+
+
+class LimitSettings(_Model):
+    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    acceleration_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    speed_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.05
+
+
+class OutputSettings(_Model):
+    dir: Path = Path("out")
+    urscript: Literal["servoj", "movel"] = "servoj"
+    plots: bool = True
+    playback: bool = True
+
+
+class Problem(_Model):
+    """A whole painting problem. ``source`` is the file it came from (None if built in code)."""
+
+    name: str
+    description: str = ""
+    robot: RobotSpec = RobotSpec()
+    scene: Scene
+    scan: ScanSettings = ScanSettings()
+    normals: NormalSettings = NormalSettings()
+    coverage: CoverageSettings = CoverageSettings()
+    spray: SpraySettings = SpraySettings()
+    ik: IKSettings = IKSettings()
+    limits: LimitSettings = LimitSettings()
+    outputs: OutputSettings = OutputSettings()
+    source: Path | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("must not be empty")
+        return v
+
+
+# ----------------------------------------------------------------------------- loading
+
+# Keys holding file paths that must exist, and whether missing is allowed (None values).
+_REQUIRED_FILES = (
+    ("robot", "urdf"),
+    ("robot", "limits"),
+    ("scene", "part", "file"),
+    ("scan", "file"),
+)
+# Paths resolved against the problem file but created by us.
+_OUTPUT_PATHS = (("outputs", "dir"),)
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, float):
+        return repr(v)
+    if isinstance(v, (dict, list, tuple)):
+        text = repr(v)
+        return text if len(text) < 80 else text[:77] + "..."
+    return repr(v)
+
+
+def _bounds_text(ctx: dict[str, Any], field_bounds: dict[str, Any]) -> str | None:
+    b = {**field_bounds, **{k: ctx[k] for k in ("ge", "gt", "le", "lt") if k in ctx}}
+    lo = ("[", b["ge"]) if "ge" in b else ("(", b["gt"]) if "gt" in b else None
+    hi = ("]", b["le"]) if "le" in b else (")", b["lt"]) if "lt" in b else None
+    if lo and hi:
+        return f"must be in {lo[0]}{lo[1]:g}, {hi[1]:g}{hi[0]}"
+    if lo:
+        return f"must be {'>=' if lo[0] == '[' else '>'} {lo[1]:g}"
+    if hi:
+        return f"must be {'<=' if hi[0] == ']' else '<'} {hi[1]:g}"
+    return None
+
+
+def _field_bounds(loc: tuple[Any, ...]) -> dict[str, Any]:
+    """The numeric bounds declared on the field at ``loc`` (to word range errors fully)."""
+    model: Any = Problem
+    info = None
+    for part in loc:
+        if isinstance(part, int) or model is None:
+            continue
+        fields = getattr(model, "model_fields", None)
+        if fields is None:
+            # a discriminated union: the tag is in loc
+            model = _PART_MODELS.get(part)
+            continue
+        info = fields.get(part)
+        if info is None:
+            model = _PART_MODELS.get(part)
+            continue
+        ann = info.annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if model is None:
+            args = getattr(ann, "__args__", ())
+            sub = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            model = sub[0] if len(sub) == 1 else (None if not sub else "union")
+            if model == "union":
+                model = None
+    out: dict[str, Any] = {}
+    if info is not None:
+        for m in info.metadata:
+            for k in ("ge", "gt", "le", "lt"):
+                if getattr(m, k, None) is not None:
+                    out[k] = getattr(m, k)
+    return out
+
+
+_PART_MODELS = {
+    "flat_panel": FlatPanel,
+    "sine_panel": SinePanel,
+    "cylinder": Cylinder,
+    "box": BoxPart,
+    "hood": Hood,
+    "mesh": MeshPart,
+}
+
+
+def _error_message(err: dict[str, Any]) -> tuple[str, str]:
+    loc = tuple(err["loc"])
+    # pydantic puts union tags and tuple indices in loc; keep the user's key path
+    keys = [str(p) for p in loc if not (isinstance(p, str) and p in _PART_MODELS and loc.index(p) == 2)]
+    key = ".".join(k if not k.isdigit() else f"[{k}]" for k in keys).replace(".[", "[")
+    typ = err["type"]
+    value = err.get("input")
+    ctx = err.get("ctx") or {}
+    if typ == "extra_forbidden":
+        return key, "unknown key"
+    if typ == "missing":
+        return key, "required key is missing"
+    if typ in {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}:
+        text = _bounds_text(ctx, _field_bounds(loc)) or err["msg"]
+        return key, f"{text}, got {_fmt_value(value)}"
+    if typ == "union_tag_invalid":
+        return key + ".kind" if not key.endswith("kind") else key, (
+            f"must be one of {', '.join(_PART_MODELS)}, got {_fmt_value(ctx.get('tag'))}"
+        )
+    if typ == "union_tag_not_found":
+        return key + ".kind", "required key is missing"
+    if typ == "literal_error":
+        return key, f"must be one of {ctx.get('expected')}, got {_fmt_value(value)}"
+    if typ == "value_error":
+        msg = str(ctx.get("error", err["msg"]))
+        # model validators word their message as "field: reason"
+        if ": " in msg and " " not in msg.split(": ", 1)[0]:
+            sub, msg = msg.split(": ", 1)
+            key = f"{key}.{sub}" if key else sub
+        return key, msg
+    if typ.startswith("too_") or typ == "tuple_type" or typ.endswith("_type") or typ.endswith("_parsing"):
+        return key, f"{err['msg'][0].lower()}{err['msg'][1:]}, got {_fmt_value(value)}"
+    return key, f"{err['msg']}, got {_fmt_value(value)}"
+
+
+def _get(d: Any, keys: tuple[str, ...]) -> Any:
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def _resolve_paths(raw: dict[str, Any], base: Path, path: Path) -> None:
+    """Make every path absolute against ``base`` (the problem's folder), in place."""
+    for keys in _REQUIRED_FILES + _OUTPUT_PATHS:
+        val = _get(raw, keys)
+        if val is None:
+            continue
+        if not isinstance(val, str):
+            raise ProblemError(path, ".".join(keys), f"must be a path string, got {_fmt_value(val)}")
+        p = Path(val).expanduser()
+        p = p if p.is_absolute() else (base / p)
+        parent = _get(raw, keys[:-1])
+        parent[keys[-1]] = str(p.resolve())
+
+
+def _check_files(problem: Problem, path: Path) -> None:
+    checks = [
+        ("robot.urdf", problem.robot.urdf),
+        ("robot.limits", problem.robot.limits),
+        ("scene.part.file", getattr(problem.scene.part, "file", None)),
+        ("scan.file", problem.scan.file if problem.scan.source == "file" else None),
+    ]
+    for key, p in checks:
+        if p is not None and not Path(p).is_file():
+            raise ProblemError(path, key, f"file not found: {p}")
+    if len(problem.robot.q_home) != 6:
+        raise ProblemError(path, "robot.q_home", f"must have 6 values, got {len(problem.robot.q_home)}")
+
+
+def parse_problem(data: Any, *, path: Path | str = "<problem>", base_dir: Path | None = None) -> Problem:
+    """Validate an already-parsed mapping into a :class:`Problem`.
+
+    Args:
+        data: the mapping (as from ``yaml.safe_load``).
+        path: the file name used in error messages.
+        base_dir: folder that relative paths resolve against; default the file's folder.
+    """
+    path = Path(path)
+    if not isinstance(data, dict):
+        raise ProblemError(path, "", f"must hold a mapping of keys, got {type(data).__name__}")
+    raw = _deep_copy(data)
+    base = base_dir if base_dir is not None else path.resolve().parent
+    # default robot files live in the repository's robots/
+    robot = raw.setdefault("robot", {}) if isinstance(raw.get("robot", {}), dict) else raw["robot"]
+    if isinstance(robot, dict):
+        for key, default in (("urdf", "robots/ur5/ur5_spray.urdf"), ("limits", "robots/ur5/limits.yaml")):
+            robot.setdefault(key, str(PACKAGE_ROOT / default))
+    _resolve_paths(raw, base, path)
+    outputs = raw.setdefault("outputs", {}) if isinstance(raw.get("outputs", {}), dict) else None
+    if outputs is not None and "dir" not in outputs and isinstance(raw.get("name"), str):
+        outputs["dir"] = str((Path.cwd() / "out" / raw["name"]).resolve())
+    raw["source"] = str(path.resolve()) if path.exists() else None
+    try:
+        problem = Problem.model_validate(raw)
+    except ValidationError as exc:
+        key, reason = _error_message(exc.errors()[0])
+        raise ProblemError(path, key, reason) from None
+    _check_files(problem, path)
+    return problem
+
+
+def _deep_copy(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
+
+
+def load_problem(path: Path | str) -> Problem:
+    """Read, validate and resolve a problem file. Raises ProblemError on any fault."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProblemError(path, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProblemError(path, "", f"cannot read: {exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ProblemError(path, "", f"invalid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    for k in (data or {}) if isinstance(data, dict) else ():
+        if not isinstance(k, str):
+            raise ProblemError(path, str(k), "keys must be strings")
+    return parse_problem(data, path=path)

@@ -1,0 +1,154 @@
+"""Typed, frozen records passed between pipeline stages.
+
+    Problem --scan--> Cloud --plan--> ToolPath --ik--> JointPath --time--> Trajectory
+    Trajectory --validate--> Validation;  Trajectory + part surface --paint--> PaintResult
+
+Arrays are numpy, world frame, SI units ([m], [rad], [s]) unless a field says otherwise.
+A stage never mutates its input: it returns a new record (``dataclasses.replace``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StageStat:
+    """One preprocessing step: its name, points after it, time it took [s]."""
+
+    name: str
+    n_points: int
+    time_s: float
+
+
+@dataclass(frozen=True)
+class ScanReport:
+    """What perception did and how good it was.
+
+    Attributes:
+        stages: every step in order, with points after it and its time.
+        visible_coverage: share of the part's sensor-visible surface the final cloud covers
+            (None when the true part is unknown, i.e. a real scan).
+        unseen_fraction: share of the part's surface the sensor could not see (occluded or
+            facing away), reported instead of silently skipped.
+        normal_error_deg: ``{"median", "p95", "max"}`` against the true normals, or None.
+        extra: anything else worth keeping (e.g. removed plane models).
+    """
+
+    stages: tuple[StageStat, ...]
+    visible_coverage: float | None = None
+    unseen_fraction: float | None = None
+    normal_error_deg: dict[str, float] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "stages": [{"name": s.name, "points": s.n_points, "time_s": s.time_s} for s in self.stages],
+            "visible_coverage": self.visible_coverage,
+            "unseen_fraction": self.unseen_fraction,
+            "normal_error_deg": self.normal_error_deg,
+            **self.extra,
+        }
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """The part's surface as seen by the sensor, in the world frame.
+
+    Attributes:
+        points: (N, 3) [m].
+        normals: (N, 3) unit normals, oriented toward the sensor (out of the part).
+        curvature: (N,) surface variation lambda0 / (lambda0 + lambda1 + lambda2), in [0, 1/3].
+        sensor_origin: (3,) sensor position in world [m].
+        report: the scan report.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    curvature: np.ndarray
+    sensor_origin: np.ndarray
+    report: ScanReport
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+
+@dataclass(frozen=True)
+class ToolPath:
+    """Ordered TCP targets for the spray gun.
+
+    Attributes:
+        poses: (M, 4, 4) target poses of the ``tcp`` frame in world; +z is the spray axis
+            (pointing at the surface), +x the direction of travel.
+        stroke: (M,) stroke index, -1 for approach, transition and retreat waypoints.
+        spray: (M,) True where the gun sprays while moving into this waypoint.
+        arc_length: (M,) cumulative TCP path length [m] from the first waypoint.
+        surface_point: (M, 3) surface point each pose came from (NaN where none).
+        surface_normal: (M, 3) unit surface normal there (NaN where none).
+        standoff: nominal nozzle-surface distance [m].
+    """
+
+    poses: np.ndarray
+    stroke: np.ndarray
+    spray: np.ndarray
+    arc_length: np.ndarray
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    standoff: float
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.poses[:, :3, 3]
+
+    @property
+    def axes(self) -> np.ndarray:
+        """(M, 3) spray axes (tcp +z)."""
+        return self.poses[:, :3, 2]
+
+
+# JointPath.status values
+STATUS_OK = "ok"
+STATUS_UNREACHED = "unreached"
+STATUS_COLLISION = "collision"
+STATUS_LIMIT = "limit"
+STATUS_SKIPPED = "skipped"
+
+
+@dataclass(frozen=True)
+class JointPath:
+    """One joint configuration per ToolPath waypoint, and how each was found.
+
+    Attributes:
+        q: (M, n) configurations [rad].
+        status: (M,) one of ``ok``, ``unreached``, ``collision``, ``limit``, ``skipped``.
+        position_error: (M,) TCP position error [m].
+        axis_error_deg: (M,) angle between achieved and target spray axis [deg].
+        solve_time: (M,) wall time per waypoint [s].
+        iterations: (M,) solver iterations per waypoint.
+        min_clearance: (M,) smallest robot-environment signed distance [m] (NaN if unchecked).
+        solver: name of the solver that made it.
+        reasons: per-waypoint text for every status other than ``ok`` (empty string if ok).
+    """
+
+    q: np.ndarray
+    status: np.ndarray
+    position_error: np.ndarray
+    axis_error_deg: np.ndarray
+    solve_time: np.ndarray
+    iterations: np.ndarray
+    min_clearance: np.ndarray
+    solver: str
+    reasons: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return int(self.q.shape[0])
+
+    @property
+    def reached(self) -> np.ndarray:
+        return self.status == STATUS_OK
