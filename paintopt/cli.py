@@ -62,9 +62,58 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
 
     def run(a: argparse.Namespace) -> int:
         from paintopt.problem import load_problem
+
+        problem = load_problem(a.problem)
         from paintopt.robot.workspace import run_workspace
 
-        return run_workspace(load_problem(a.problem), out=a.out, samples=a.samples)
+        return run_workspace(problem, out=a.out, samples=a.samples)
+
+    p.set_defaults(run=run)
+
+
+@command("path", "scan the part and plan the coverage path: writes toolpath.json and toolpath.png")
+def _path_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.coverage.run import run_path
+        from paintopt.problem import load_problem
+
+        s = run_path(load_problem(a.problem), out=a.out)
+        print(
+            f"{s['strokes']} strokes, {s['waypoints']} waypoints, spray length {s['spray_length']:.3f} m "
+            f"(total {s['total_length']:.3f} m, direction {s['direction_deg']:.1f} deg) -> {s['out']}"
+        )
+        return 0
+
+    p.set_defaults(run=run)
+
+
+@command("play", "replay a solve in Meshcat (robot, part, cloud, tool path, spray) until Ctrl-C")
+def _play_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("out_dir", type=Path, help="output folder written by `paintopt solve`")
+    p.add_argument("--no-open", action="store_true", help="do not open a browser, only print the URL")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, 1 = real time")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.viz.playback import run_play
+
+        return run_play(a.out_dir, open_browser=not a.no_open, speed=a.speed)
+
+    p.set_defaults(run=run)
+
+
+@command("spray", "print the spray pattern's flat-panel film: mean, cov, speed for the target, best overlap")
+def _spray_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.paint.tuning import spray_report
+        from paintopt.problem import load_problem
+
+        print(spray_report(load_problem(a.problem)))
+        return 0
 
     p.set_defaults(run=run)
 

@@ -98,3 +98,7 @@ class ValidationFailed(PaintoptError):
     def __init__(self, message: str, *, validation: Any = None) -> None:
         self.validation = validation
         super().__init__(message)
+
+
+class PaintError(PaintoptError):
+    """The paint simulation got inconsistent input (array shapes, empty surface, bad settings)."""

@@ -61,11 +61,13 @@ class Pose(_Model):
 class RobotSpec(_Model):
     urdf: Path = Field(default=Path("robots/ur5/ur5_spray.urdf"), description="URDF of the arm")
     limits: Path = Field(default=Path("robots/ur5/limits.yaml"), description="velocity/acceleration limits")
-    base_pose: Pose = Pose()
+    # on the table top (Table.height), turned so that shoulder_pan = 0 reaches toward world +x
+    base_pose: Pose = Pose(xyz=(0.0, 0.0, 0.3), rpy=(0.0, 0.0, 180.0))
     base_frame: str = "base"
     tcp_frame: str = "tcp"
     q_home: tuple[float, ...] = Field(
-        default=(0.0, -90.0, 90.0, -90.0, -90.0, 0.0),
+        # tcp at about world (0.50, 0.00, 0.56), +z straight down, elbow up (see robots/ur5/README.md)
+        default=(-12.5, -90.0, 95.0, -95.0, -90.0, -12.5),
         description="nominal (elbow-up, tool-down) configuration [deg], seed of every IK",
     )
 
@@ -82,8 +84,9 @@ class Ground(_Model):
 
 class Table(_Model):
     enabled: bool = True
-    center: Vec2 = (0.55, 0.0)
-    size: tuple[Pos, Pos] = (0.8, 0.8)
+    # x from -0.15 to 0.95: the robot base (at the origin) and the part stand on it
+    center: Vec2 = (0.4, 0.0)
+    size: tuple[Pos, Pos] = (1.1, 0.8)
     height: Pos = 0.3
     yaw: float = 0.0
 
@@ -99,6 +102,17 @@ class FlatPanel(_PartBase):
     holes: tuple[tuple[float, float, Pos], ...] = Field(
         default=(), description="circular through-holes (x, y, radius) in the panel frame [m]"
     )
+
+    @model_validator(mode="after")
+    def _check_holes(self) -> "FlatPanel":
+        hx, hy = self.size[0] / 2, self.size[1] / 2
+        for i, (x, y, r) in enumerate(self.holes):
+            if abs(x) + r >= hx or abs(y) + r >= hy:
+                raise ValueError(f"holes: hole {i} (x={x}, y={y}, r={r}) must lie inside the panel")
+            for j, (x2, y2, r2) in enumerate(self.holes[:i]):
+                if math.hypot(x - x2, y - y2) <= r + r2:
+                    raise ValueError(f"holes: holes {j} and {i} overlap")
+        return self
 
 
 class SinePanel(_PartBase):
@@ -132,6 +146,7 @@ class MeshPart(_PartBase):
     kind: Literal["mesh"]
     file: Path
     scale: Pos = 1.0
+    recenter: bool = Field(default=True, description="shift the scaled mesh to rest on z = 0, centred in x, y")
 
 
 PartSpec = Annotated[
@@ -161,7 +176,7 @@ class Sensor(_Model):
 class Scene(_Model):
     ground: Ground = Ground()
     table: Table = Table()
-    part: PartSpec
+    part: PartSpec | None = Field(default=None, description="None only for a real scan of an unknown part")
     sensor: Sensor = Sensor()
 
 
@@ -198,7 +213,7 @@ class PlaneRemoval(_Model):
 
 class Clustering(_Model):
     enabled: bool = True
-    eps: Pos = 0.02
+    eps: Pos = 0.012
     min_points: Annotated[int, Field(ge=1)] = 10
 
 
@@ -224,7 +239,13 @@ class NormalSettings(_Model):
     radius: Pos = 0.02
     max_nn: Annotated[int, Field(ge=3)] = 30
     orient: Literal["sensor"] = "sensor"
+    robust_iterations: Annotated[int, Field(ge=0)] = Field(
+        default=2, description="Tukey-reweighted plane re-fits after PCA (edge-aware); 0 = plain PCA"
+    )
     smoothing_iterations: Annotated[int, Field(ge=0)] = 1
+    smoothing_max_angle_deg: Annotated[float, Field(gt=0, le=180)] = Field(
+        default=20.0, description="smoothing averages only neighbour normals within this angle [deg]"
+    )
 
 
 # ----------------------------------------------------------------------------- coverage
@@ -241,18 +262,38 @@ class CoverageSettings(_Model):
     projection: Literal["nearest", "raycast"] = "nearest"
     normal_smoothing_radius: Pos = 0.03
     min_stroke_length: NonNeg = 0.01
+    lead_out: NonNeg | None = Field(default=None, description="[m]; default lead_in")
+    raster_plane: Literal["mean_normal", "pca", "world_z"] = Field(
+        default="mean_normal", description="normal of the plane the raster is laid out in"
+    )
+    closing_radius: Pos | None = Field(
+        default=None, description="[m] morphological closing of the footprint; default 2.5x the cloud spacing"
+    )
+    min_hole_diameter: NonNeg | None = Field(
+        default=None, description="[m] smaller footprint holes are sprayed over; default spray.width / 2"
+    )
+    max_surface_tilt: Annotated[float, Field(gt=0, le=90)] = Field(
+        default=70.0, description="[deg] points whose normal is tilted more from the raster normal (walls) are left out of the footprint"
+    )
 
 
 # ----------------------------------------------------------------------------- spray
 
 
 class SpraySettings(_Model):
+    """Spray gun and film. Model and sources: ``paintopt/paint/models.py``, docs/problem-format.md#spray.
+
+    Defaults: the elliptical double-beta pattern with ``beta1 = 2`` lays the flattest film of
+    parallel strokes at ``coverage.overlap = 0.39`` (1-D film cov 2.7 %, vs 12.7 % at 0.3); with
+    that overlap, 0.2 m/s and ``film_rate = 330`` the mean film is ~50 um.
+    """
+
     width: Pos = Field(default=0.08, description="pattern width across the stroke at the standoff [m] (= 2a)")
     length: Pos = Field(default=0.04, description="pattern length along the stroke at the standoff [m] (= 2b)")
     model: Literal["beta", "gaussian"] = "beta"
-    beta1: Annotated[float, Field(ge=1)] = 2.0
-    beta2: Annotated[float, Field(ge=1)] = 1.5
-    film_rate: Pos = Field(default=400.0, description="Tmax, peak film rate at the standoff [um/s]")
+    beta1: Annotated[float, Field(ge=1)] = Field(default=2.0, description="double-beta exponent across the stroke")
+    beta2: Annotated[float, Field(ge=1)] = Field(default=1.5, description="double-beta exponent along the stroke")
+    film_rate: Pos = Field(default=330.0, description="Tmax, peak film rate at the standoff [um/s]")
     gaussian_sigma: Pos | None = Field(default=None, description="[m]; default width/4")
     paint_speed: Pos = Field(default=0.2, description="TCP speed while spraying [m/s]")
     target_thickness_um: Pos = 50.0
@@ -266,6 +307,8 @@ class CollisionSettings(_Model):
     enabled: bool = True
     margin: NonNeg = Field(default=0.01, description="min clearance robot-environment [m]")
     nozzle_margin: NonNeg = Field(default=0.05, description="nozzle may come to standoff minus this [m]")
+    self_collision: bool = Field(default=True, description="check robot links against non-adjacent links")
+    part_cell: Pos = Field(default=0.01, description="grid cell of the part solid rebuilt from the cloud [m]")
 
 
 class IKWeights(_Model):
@@ -273,7 +316,9 @@ class IKWeights(_Model):
 
     position: Pos = 1.0e4
     axis: Pos = 1.0e3
-    roll: NonNeg = Field(default=0.0, description="about the spray axis; only with spray_axis_rotation: fixed")
+    roll: NonNeg = Field(
+        default=1.0e3, description="about the spray axis; used only when the roll is fixed (spray_axis_rotation: fixed)"
+    )
     previous: NonNeg = Field(default=1.0e-3, description="stay close to the previous waypoint")
     nominal: NonNeg = Field(default=1.0e-5, description="stay close to robot.q_home")
     smoothness: NonNeg = Field(default=1.0e-2, description="joint steps between waypoints (stroke mode)")
@@ -293,6 +338,16 @@ class IKSettings(_Model):
     pinv_orientation: bool = True
     weights: IKWeights = IKWeights()
     collision: CollisionSettings = CollisionSettings()
+    gn_steps: Annotated[int, Field(ge=1, le=500)] = Field(
+        default=30, description="CasADi fast path: unrolled damped Gauss-Newton steps per call"
+    )
+    restarts: Annotated[int, Field(ge=0)] = Field(
+        default=0, description="CasADi fast path: random restarts per waypoint when it misses (0 = warm start only)"
+    )
+    jit: bool = Field(default=True, description="compile the CasADi fast path to C (cached under ~/.cache/paintopt)")
+    nlp_solver: Literal["ipopt", "sqpmethod"] = Field(
+        default="ipopt", description="CasADi NLP used when the fast path misses or collides"
+    )
 
 
 # ----------------------------------------------------------------------------- limits, outputs
@@ -302,6 +357,14 @@ class LimitSettings(_Model):
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     acceleration_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     speed_tolerance: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    min_speed_share: Annotated[float, Field(ge=0, le=1)] = Field(
+        default=0.95, description="validation: share of spray-on length within speed_tolerance"
+    )
+    max_position_error: Pos = Field(default=0.001, description="validation: TCP off the target path [m]")
+    max_axis_error_deg: Pos = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
+    ramp_length: NonNeg = Field(
+        default=0.0, description="[m] at each end of a spray-on run the TCP may be below the paint speed"
+    )
 
 
 class OutputSettings(_Model):
@@ -326,6 +389,12 @@ class Problem(_Model):
     limits: LimitSettings = LimitSettings()
     outputs: OutputSettings = OutputSettings()
     source: Path | None = None
+
+    @model_validator(mode="after")
+    def _part_needed(self) -> "Problem":
+        if self.scene.part is None and self.scan.source == "simulated":
+            raise ValueError("scene.part: required when scan.source is 'simulated'")
+        return self
 
     @field_validator("name")
     @classmethod

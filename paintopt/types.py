@@ -89,6 +89,9 @@ class ToolPath:
         surface_point: (M, 3) surface point each pose came from (NaN where none).
         surface_normal: (M, 3) unit surface normal there (NaN where none).
         standoff: nominal nozzle-surface distance [m].
+        lead: (M,) True for lead-in/out waypoints of a stroke (aimed past the part's edge, at
+            the extrapolated surface tangent); None when unknown (e.g. an old file).
+        meta: how the path was laid out (raster frame, direction, spacing, ...), JSON-ready.
     """
 
     poses: np.ndarray
@@ -98,6 +101,8 @@ class ToolPath:
     surface_point: np.ndarray
     surface_normal: np.ndarray
     standoff: float
+    lead: np.ndarray | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -152,3 +157,128 @@ class JointPath:
     @property
     def reached(self) -> np.ndarray:
         return self.status == STATUS_OK
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh in the world frame.
+
+    Attributes:
+        vertices: (V, 3) [m].
+        triangles: (F, 3) vertex indices, counter-clockwise seen from outside.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        v = self.vertices[self.triangles]
+        n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-15)
+
+    @property
+    def face_areas(self) -> np.ndarray:
+        v = self.vertices[self.triangles]
+        return 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A timed joint trajectory, sampled uniformly in time.
+
+    Attributes:
+        t: (K,) sample times [s], from 0, uniform step ``dt``.
+        q: (K, n) [rad];  qd: (K, n) [rad/s];  qdd: (K, n) [rad/s^2].
+        spray: (K,) spray gun on at each sample.
+        dt: sample period [s] (0.008 = a UR controller's 125 Hz servoj rate).
+        waypoint_time: (M,) time at which each ToolPath / JointPath waypoint is passed [s].
+        spline: callable ``spline(t) -> (q, qd, qdd)`` for arrays of times, to resample densely
+            (None when the trajectory was read back from a file).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    spray: np.ndarray
+    dt: float
+    waypoint_time: np.ndarray
+    spline: Any = None
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+
+@dataclass(frozen=True)
+class ValidationCheck:
+    """One check of the independent validator.
+
+    Attributes:
+        name: e.g. ``"joint_velocity"``.
+        passed: True if it holds (also True when ``skipped``).
+        value: the worst figure found (unit ``unit``), NaN if not measured.
+        limit: the bound it was held to (same unit), NaN if none.
+        unit: unit of ``value`` / ``limit``.
+        detail: where and why it failed, or why it was skipped.
+        skipped: the check could not run (e.g. no collision world given).
+    """
+
+    name: str
+    passed: bool
+    value: float
+    limit: float
+    unit: str
+    detail: str = ""
+    skipped: bool = False
+
+
+@dataclass(frozen=True)
+class Validation:
+    """What the independent validator found on a trajectory.
+
+    Attributes:
+        checks: every check, in order.
+        failures: one message per failed check.
+        duration_s: trajectory duration [s].
+        n_samples: dense samples examined.
+        joint_limit_violations: samples breaking a joint position / velocity / acceleration limit.
+        collisions: dense samples closer to an obstacle than the required clearance.
+        min_clearance: smallest robot-environment distance [m] (NaN if unchecked).
+        speed_share: share of the spray-on TCP path length within the speed tolerance.
+        max_position_error: TCP distance from the target path [m] (spray and waypoints).
+        max_axis_error_deg: spray-axis error during spray [deg].
+    """
+
+    checks: tuple[ValidationCheck, ...]
+    failures: tuple[str, ...]
+    duration_s: float
+    n_samples: int
+    joint_limit_violations: int
+    collisions: int
+    min_clearance: float
+    speed_share: float
+    max_position_error: float
+    max_axis_error_deg: float
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    def check(self, name: str) -> ValidationCheck:
+        for c in self.checks:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "failures": list(self.failures),
+            "checks": [
+                {"name": c.name, "passed": c.passed, "skipped": c.skipped, "value": c.value,
+                 "limit": c.limit, "unit": c.unit, "detail": c.detail}
+                for c in self.checks
+            ],
+        }

@@ -1,0 +1,406 @@
+"""FCL geometry: robot collision shapes from Pinocchio and the static obstacles of a scene.
+
+Obstacles are boxes and triangle meshes only. FCL ``Plane``/``Halfspace`` distance queries
+crash python-fcl 0.7, so the ground is a thin box under ``ground.z``.
+
+The scanned part is what the robot must not hit, and in general it is known only from the scan.
+:func:`heightmap_mesh` rebuilds a closed, conservative solid from the cloud: a 2.5-D height map
+over an xy grid (highest point per cell), extruded down to the supporting surface (table top or
+ground). Overhangs (e.g. under a lying cylinder) are filled, which only errs on the safe side.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import fcl
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull
+
+from paintopt.exceptions import RobotModelError
+from paintopt.types import Mesh
+
+log = logging.getLogger(__name__)
+
+ObstacleRole = Literal["ground", "table", "part", "other"]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static FCL object of the environment.
+
+    Attributes:
+        name: unique name, used in pair names (``"<link>:<obstacle>"``).
+        role: ``ground``, ``table``, ``part`` or ``other``; the pair exclusions and the nozzle's
+            required distance depend on it.
+        geometry: the FCL geometry, in its local frame.
+        pose: (4, 4) world <- local placement.
+        mesh: the same solid as a triangle mesh in world (for plots and tests), if built from one.
+        pieces: the solid as convex pieces (:class:`ConvexPieces`); when set, the world
+            queries the pieces near each robot element instead of ``geometry``.
+    """
+
+    name: str
+    role: ObstacleRole
+    geometry: fcl.CollisionGeometry
+    pose: np.ndarray
+    mesh: Mesh | None = None
+    pieces: "ConvexPieces | None" = None
+
+    def collision_object(self) -> fcl.CollisionObject:
+        return fcl.CollisionObject(self.geometry, fcl_transform(self.pose))
+
+
+def fcl_transform(pose: np.ndarray) -> fcl.Transform:
+    """``fcl.Transform`` from a (4, 4) homogeneous matrix."""
+    return fcl.Transform(np.ascontiguousarray(pose[:3, :3]), np.ascontiguousarray(pose[:3, 3]))
+
+
+def bvh_from_mesh(vertices: np.ndarray, triangles: np.ndarray) -> fcl.BVHModel:
+    """An FCL triangle-mesh model (unsigned distance: 0 once in contact)."""
+    if len(triangles) == 0:
+        raise ValueError("mesh has no triangles")
+    model = fcl.BVHModel()
+    model.beginModel(len(vertices), len(triangles))
+    model.addSubModel(np.asarray(vertices, dtype=float), np.asarray(triangles, dtype=np.int64))
+    model.endModel()
+    return model
+
+
+def fcl_from_coal(shape: object, *, name: str = "") -> fcl.CollisionGeometry:
+    """Convert a Pinocchio (coal) collision shape to the python-fcl equivalent.
+
+    Supported: Box, Sphere, Cylinder, Capsule (length = 2 halfLength, along local z, as in both
+    libraries) and triangle meshes (BVH models, e.g. from URDF ``<mesh>`` collision elements).
+    """
+    kind = type(shape).__name__
+    if kind == "Box":
+        return fcl.Box(*(2.0 * np.asarray(shape.halfSide, dtype=float)))
+    if kind == "Sphere":
+        return fcl.Sphere(float(shape.radius))
+    if kind == "Cylinder":
+        return fcl.Cylinder(float(shape.radius), 2.0 * float(shape.halfLength))
+    if kind == "Capsule":
+        return fcl.Capsule(float(shape.radius), 2.0 * float(shape.halfLength))
+    if kind.startswith("BVHModel") or kind.startswith("Convex"):
+        verts = np.array([shape.vertices(i) for i in range(shape.num_vertices)], dtype=float)
+        if kind.startswith("Convex"):
+            tris = np.array([list(shape.polygons(i)) for i in range(shape.num_polygons)], dtype=np.int64)
+        else:
+            tris = np.array([list(shape.tri_indices(i)) for i in range(shape.num_tris)], dtype=np.int64)
+        return bvh_from_mesh(verts, tris.reshape(-1, 3))
+    raise RobotModelError(f"collision geometry {name!r}: shape type {kind} is not supported by the FCL world")
+
+
+def box_mesh(size: np.ndarray, pose: np.ndarray) -> Mesh:
+    """Triangle mesh of a box of full extents ``size`` [m] placed at ``pose`` (centre)."""
+    h = 0.5 * np.asarray(size, dtype=float)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float) * h
+    verts = corners @ pose[:3, :3].T + pose[:3, 3]
+    # vertex index = 4*ix + 2*iy + iz (ix, iy, iz in {0, 1}); faces counter-clockwise from outside
+    tris = np.array(
+        [
+            [0, 1, 3], [0, 3, 2],  # -x
+            [4, 6, 7], [4, 7, 5],  # +x
+            [0, 4, 5], [0, 5, 1],  # -y
+            [2, 3, 7], [2, 7, 6],  # +y
+            [0, 2, 6], [0, 6, 4],  # -z
+            [1, 5, 7], [1, 7, 3],  # +z
+        ]
+    )
+    return Mesh(vertices=verts, triangles=tris)
+
+
+def box_obstacle(name: str, role: ObstacleRole, *, size: np.ndarray, pose: np.ndarray) -> Obstacle:
+    """A box obstacle: ``size`` full extents [m], ``pose`` (4, 4) world <- box centre."""
+    size = np.asarray(size, dtype=float)
+    return Obstacle(name=name, role=role, geometry=fcl.Box(*size), pose=np.array(pose, dtype=float),
+                    mesh=box_mesh(size, pose))
+
+
+def ground_obstacle(*, z: float, thickness: float, size: float, center_xy: tuple[float, float] = (0.0, 0.0)) -> Obstacle:
+    """The ground as a ``size`` x ``size`` x ``thickness`` box whose top face is at ``z`` [m]."""
+    pose = np.eye(4)
+    pose[:3, 3] = (center_xy[0], center_xy[1], z - 0.5 * thickness)
+    return box_obstacle("ground", "ground", size=np.array([size, size, thickness]), pose=pose)
+
+
+def table_obstacle(*, center_xy: tuple[float, float], size_xy: tuple[float, float], top_z: float,
+                   bottom_z: float, yaw: float = 0.0) -> Obstacle:
+    """The table as a solid box from ``bottom_z`` up to its top ``top_z`` [m]; ``yaw`` [rad].
+
+    Solid down to the floor: the robot must not reach under the table either.
+    """
+    if top_z <= bottom_z:
+        raise ValueError(f"table top {top_z} m must be above its bottom {bottom_z} m")
+    pose = np.eye(4)
+    c, s = math.cos(yaw), math.sin(yaw)
+    pose[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    pose[:3, 3] = (center_xy[0], center_xy[1], 0.5 * (top_z + bottom_z))
+    return box_obstacle("table", "table", size=np.array([size_xy[0], size_xy[1], top_z - bottom_z]), pose=pose)
+
+
+def mesh_obstacle(name: str, role: ObstacleRole, mesh: Mesh) -> Obstacle:
+    """A triangle-mesh obstacle (vertices already in world, so its pose is the identity)."""
+    return Obstacle(name=name, role=role, geometry=bvh_from_mesh(mesh.vertices, mesh.triangles),
+                    pose=np.eye(4), mesh=mesh)
+
+
+@dataclass(frozen=True)
+class HeightGrid:
+    """A 2.5-D height map of a part: occupied xy cells, each a column from ``base`` up to ``top``.
+
+    Attributes:
+        origin: (2,) xy of the grid's corner (0, 0) [m].
+        cell: cell size [m].
+        occupied: (nx, ny) cells that hold the part.
+        top: (nx + 1, ny + 1) corner heights of the top surface [m] (-inf where unused): the
+            maximum over the occupied cells around the corner, so it lies on or above every point.
+        base: (nx + 1, ny + 1) corner heights of the column bottoms [m] (+inf where unused).
+    """
+
+    origin: np.ndarray
+    cell: float
+    occupied: np.ndarray
+    top: np.ndarray
+    base: np.ndarray
+
+    def mesh(self, cells: tuple[slice, slice] | None = None, *, bottom: bool = True) -> Mesh:
+        """The solid of the occupied cells (optionally a window ``cells`` of them) as a mesh.
+
+        Walls stand on every cell edge whose neighbour is empty or outside the window, so each
+        window's mesh is closed by itself (``bottom=True``) or open only at the bottom. Faces are
+        counter-clockwise seen from outside.
+        """
+        sx, sy = cells if cells is not None else (slice(None), slice(None))
+        occ = np.zeros_like(self.occupied)
+        occ[sx, sy] = self.occupied[sx, sy]
+        return _columns_mesh(occ, self.top, self.base, self.origin, self.cell, bottom=bottom)
+
+
+def height_grid(
+    points: np.ndarray,
+    *,
+    cell: float,
+    support_z: Callable[[np.ndarray], np.ndarray],
+    close_gaps: int = 1,
+) -> HeightGrid:
+    """Conservative 2.5-D height map of a surface point cloud.
+
+    Each xy cell of size ``cell`` [m] that holds points becomes a column from the supporting
+    surface up to its highest point (so a lying cylinder's underside is filled: conservative).
+    Gaps of up to ``close_gaps`` cells (occlusion shadows, sparse sampling, small holes) are
+    closed morphologically and take the height of their highest neighbour.
+
+    Args:
+        points: (N, 3) surface points in world [m].
+        cell: grid cell size [m].
+        support_z: maps (K, 2) xy positions [m] to the height [m] of the surface the part rests
+            on there (table top or ground).
+        close_gaps: closing iterations (0 = none).
+    """
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise ValueError(f"points must be a non-empty (N, 3) array, got shape {pts.shape}")
+    if cell <= 0:
+        raise ValueError(f"cell must be > 0, got {cell}")
+    pad = close_gaps + 1
+    origin = pts[:, :2].min(axis=0) - pad * cell
+    idx = np.floor((pts[:, :2] - origin) / cell).astype(np.int64)
+    nx, ny = idx.max(axis=0) + pad + 1
+    height = np.full((nx, ny), -np.inf)
+    np.maximum.at(height, (idx[:, 0], idx[:, 1]), pts[:, 2])
+    occ = np.isfinite(height)
+    if close_gaps > 0:
+        closed = ndimage.binary_closing(occ, structure=np.ones((3, 3), bool), iterations=close_gaps)
+        filled = closed & ~occ
+        if filled.any():
+            around = ndimage.maximum_filter(np.where(occ, height, -np.inf), size=2 * close_gaps + 1,
+                                            mode="constant", cval=-np.inf)
+            height[filled] = around[filled]
+        occ = closed & np.isfinite(height)
+    centers = origin + (np.argwhere(occ) + 0.5) * cell
+    base = np.full((nx, ny), np.inf)
+    base[occ] = np.minimum(np.asarray(support_z(centers), dtype=float), height[occ] - 1e-3)
+    # corner (i, j) touches cells (i-1..i, j-1..j)
+    hpad = np.pad(np.where(occ, height, -np.inf), 1, constant_values=-np.inf)
+    bpad = np.pad(np.where(occ, base, np.inf), 1, constant_values=np.inf)
+    top = np.maximum.reduce([hpad[:-1, :-1], hpad[1:, :-1], hpad[:-1, 1:], hpad[1:, 1:]])
+    bot = np.minimum.reduce([bpad[:-1, :-1], bpad[1:, :-1], bpad[:-1, 1:], bpad[1:, 1:]])
+    return HeightGrid(origin=origin, cell=float(cell), occupied=occ, top=top, base=bot)
+
+
+def _columns_mesh(occ: np.ndarray, top: np.ndarray, base: np.ndarray, origin: np.ndarray, cell: float,
+                  *, bottom: bool) -> Mesh:
+    nx, ny = occ.shape
+    oi, oj = np.nonzero(occ)
+    used = np.zeros((nx + 1, ny + 1), dtype=bool)
+    for di in (0, 1):
+        for dj in (0, 1):
+            used[oi + di, oj + dj] = True
+    ci, cj = np.nonzero(used)
+    vid = -np.ones((nx + 1, ny + 1), dtype=np.int64)
+    vid[ci, cj] = np.arange(len(ci))
+    nv = len(ci)
+    xy = origin + np.stack([ci, cj], axis=1) * cell
+    verts = np.vstack([np.column_stack([xy, top[ci, cj]]), np.column_stack([xy, base[ci, cj]])])
+    t00, t10, t11, t01 = vid[oi, oj], vid[oi + 1, oj], vid[oi + 1, oj + 1], vid[oi, oj + 1]
+    tris = [np.stack([t00, t10, t11], 1), np.stack([t00, t11, t01], 1)]  # top, normal +z
+    if bottom:
+        tris += [np.stack([t00, t11, t10], 1) + nv, np.stack([t00, t01, t11], 1) + nv]
+    occ_pad = np.pad(occ, 1, constant_values=False)
+    # walls on cell edges whose neighbour is empty; (a, b) ordered so the quad faces outward
+    sides = (
+        (occ_pad[:-2, 1:-1], t01, t00),  # -x neighbour empty: edge x = i
+        (occ_pad[2:, 1:-1], t10, t11),  # +x: edge x = i + 1
+        (occ_pad[1:-1, :-2], t00, t10),  # -y: edge y = j
+        (occ_pad[1:-1, 2:], t11, t01),  # +y: edge y = j + 1
+    )
+    for nb_occ, a, b in sides:
+        m = ~nb_occ[oi, oj]
+        a, b = a[m], b[m]
+        tris.append(np.stack([a, a + nv, b + nv], 1))
+        tris.append(np.stack([a, b + nv, b], 1))
+    return Mesh(vertices=verts, triangles=np.vstack(tris).astype(np.int64))
+
+
+def heightmap_obstacle(name: str, role: ObstacleRole, grid: "HeightGrid", *, tolerance: float) -> Obstacle:
+    """A height-map solid as an obstacle made of convex pieces (see :func:`convex_pieces`)."""
+    pieces = convex_pieces(grid, tolerance=tolerance)
+    return Obstacle(name=name, role=role, geometry=bvh_from_mesh(pieces.mesh.vertices, pieces.mesh.triangles),
+                    pose=np.eye(4), mesh=pieces.mesh, pieces=pieces)
+
+
+def heightmap_mesh(
+    points: np.ndarray,
+    *,
+    cell: float,
+    support_z: Callable[[np.ndarray], np.ndarray],
+    close_gaps: int = 1,
+) -> Mesh:
+    """Closed, conservative solid from a surface point cloud (see :func:`height_grid`).
+
+    Returns:
+        A watertight mesh, faces counter-clockwise seen from outside.
+    """
+    return height_grid(points, cell=cell, support_z=support_z, close_gaps=close_gaps).mesh()
+
+
+@dataclass(frozen=True)
+class ConvexPieces:
+    """A solid approximated from outside by convex pieces, for fast signed-distance queries.
+
+    FCL's triangle-mesh distance visits every triangle about as near as the best one (from a
+    nozzle 15 cm above a panel: all of them, ~2 us each), and it is unsigned. A convex piece is
+    one GJK/EPA query (~6 us) with penetration depth.
+
+    Attributes:
+        geometries: one ``fcl.Convex`` per piece, in world coordinates (identity pose).
+        lower, upper: (K, 3) axis-aligned bounds of each piece [m].
+        mesh: the solid the pieces cover, as one mesh (for plots, export and tests).
+    """
+
+    geometries: tuple[fcl.Convex, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    mesh: Mesh
+
+
+def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull of (N, 3) points: (V, 3) hull vertices and (F, 3) outward triangles."""
+    hull = ConvexHull(np.asarray(points, dtype=float))
+    verts = hull.points[hull.vertices]
+    remap = -np.ones(len(hull.points), dtype=np.int64)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    tris = remap[hull.simplices]
+    normal = np.cross(verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]])
+    inward = np.einsum("ij,ij->i", normal, verts[tris[:, 0]] - verts.mean(axis=0)) < 0.0
+    tris[inward] = tris[inward][:, ::-1]
+    return verts, tris
+
+
+def fcl_convex(vertices: np.ndarray, triangles: np.ndarray) -> fcl.Convex:
+    faces = np.hstack([np.full((len(triangles), 1), 3), triangles]).ravel().astype(np.int64)
+    return fcl.Convex(np.ascontiguousarray(vertices, dtype=float), len(triangles), faces)
+
+
+def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice]) -> float:
+    """How far [m] the hull rises above the height-map solid over the window's cell centres
+    (empty cells count with their solid top at the window's lowest base)."""
+    i0, i1, j0, j1 = win[0].start, win[0].stop, win[1].start, win[1].stop
+    ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+    ii, jj = ii.ravel(), jj.ravel()
+    xy = grid.origin + (np.stack([ii, jj], axis=1) + 0.5) * grid.cell
+    occ = grid.occupied[ii, jj]
+    # top of the solid at a cell centre: the mean of one diagonal of its two top triangles
+    solid = np.where(occ, 0.5 * (grid.top[ii, jj] + grid.top[ii + 1, jj + 1]), np.nan)
+    floor = np.min(grid.base[i0:i1 + 1, j0:j1 + 1])
+    solid = np.where(occ, solid, floor)
+    eq = hull.equations  # n . p + d <= 0 inside, n outward unit
+    nz = eq[:, 2]
+    side = np.abs(nz) < 1e-9
+    inside = np.ones(len(xy), dtype=bool)
+    if side.any():
+        inside &= np.all(xy @ eq[side, :2].T + eq[side, 3] <= 1e-9, axis=1)
+    up, down = nz > 1e-9, nz < -1e-9
+    top = np.min(-(xy @ eq[up, :2].T + eq[up, 3]) / nz[up], axis=1)
+    bottom = np.max(-(xy @ eq[down, :2].T + eq[down, 3]) / nz[down], axis=1) if down.any() else -np.inf
+    inside &= top >= bottom
+    if not inside.any():
+        return 0.0
+    return float(np.max(top[inside] - solid[inside]))
+
+
+def _trim(occ: np.ndarray, win: tuple[slice, slice]) -> tuple[slice, slice] | None:
+    sub = occ[win]
+    if not sub.any():
+        return None
+    xs, ys = np.nonzero(sub.any(axis=1))[0], np.nonzero(sub.any(axis=0))[0]
+    return (slice(win[0].start + xs[0], win[0].start + xs[-1] + 1), slice(win[1].start + ys[0], win[1].start + ys[-1] + 1))
+
+
+def convex_pieces(grid: HeightGrid, *, tolerance: float, min_cells: int = 2, max_pieces: int = 512) -> ConvexPieces:
+    """Cover a height-map solid with convex hulls of xy windows, split until each is tight.
+
+    Starting from the whole grid, a window's convex hull is kept if it rises at most
+    ``tolerance`` [m] above the solid at every cell centre it covers (flat panels, boxes, lying
+    cylinders and domes are one piece); otherwise the window is halved along its longer side.
+    Windows of ``min_cells`` cells or fewer per side are kept as they are. The pieces contain the
+    solid: conservative by at most ``tolerance`` where split down far enough.
+    """
+    n0 = grid.occupied.shape
+    stack = [_trim(grid.occupied, (slice(0, n0[0]), slice(0, n0[1])))]
+    geoms, lo, hi = [], [], []
+    worst = 0.0
+    while stack:
+        win = stack.pop()
+        if win is None:
+            continue
+        m = grid.mesh(win)
+        hull = ConvexHull(m.vertices)
+        nx, ny = win[0].stop - win[0].start, win[1].stop - win[1].start
+        small = max(nx, ny) <= min_cells
+        over = 0.0 if small and len(geoms) + len(stack) >= max_pieces else _hull_overfill(hull, grid, win)
+        if over > tolerance and not small and len(geoms) + len(stack) < max_pieces:
+            if nx >= ny:
+                mid = win[0].start + nx // 2
+                halves = ((slice(win[0].start, mid), win[1]), (slice(mid, win[0].stop), win[1]))
+            else:
+                mid = win[1].start + ny // 2
+                halves = ((win[0], slice(win[1].start, mid)), (win[0], slice(mid, win[1].stop)))
+            stack.extend(_trim(grid.occupied, h) for h in halves)
+            continue
+        worst = max(worst, over)
+        v, t = convex_hull(m.vertices)
+        geoms.append(fcl_convex(v, t))
+        lo.append(v.min(axis=0))
+        hi.append(v.max(axis=0))
+    if worst > tolerance:
+        log.info("convex pieces: %d pieces, up to %.1f mm above the solid (tolerance %.1f mm)",
+                 len(geoms), 1e3 * worst, 1e3 * tolerance)
+    return ConvexPieces(tuple(geoms), np.array(lo), np.array(hi), grid.mesh())

@@ -1,0 +1,474 @@
+"""Signed distances between the robot and its environment, and their joint-space gradients.
+
+:class:`CollisionWorld` holds one FCL object per robot collision element (from the URDF's
+``<collision>`` primitives, via ``robot.collision_model``) and per static obstacle (ground box,
+table box, the part reconstructed from the scan). A query places the robot objects by Pinocchio
+FK (``pin.updateGeometryPlacements``) and runs ``fcl.distance`` for every pair; nothing is
+rebuilt per query.
+
+The part is a height-map solid rebuilt from the cloud (``geometry.height_grid``), covered by a
+few convex pieces (``geometry.convex_pieces``): signed distance with penetration depth, one
+GJK/EPA query per nearby piece (FCL's triangle-mesh distance is unsigned and, from a nozzle
+above a panel, visits nearly every triangle). A pair's distance to it is the minimum over the
+pieces, found by branch and bound on box lower bounds.
+
+Pairs:
+
+* every robot element against every obstacle, except elements fixed to the base (they stand on
+  the table) and the shoulder's elements against the table and the ground (the shoulder turns
+  about the vertical axis on top of the base, its distance to them cannot change);
+* self-collision between elements whose parent joints are at least ``SELF_MIN_JOINT_GAP``
+  joints apart in the chain. Closer pairs (adjacent links, and the compact UR wrist, where
+  link i and i+2 overlap as primitives) are excluded.
+
+Required distance per pair: ``standoff - nozzle_margin`` for the nozzle against the part,
+``margin`` for every other pair. ``constraint(q)`` returns ``g = distance - required`` (>= 0 is
+feasible) and ``dg/dq = n^T (J_a(p_a) - J_b(p_b))`` where ``n`` is the unit vector from the other
+witness point to the robot's witness point (flipped when penetrating, so it always points the way
+that increases the signed distance) and ``J(p)`` is the linear Jacobian (LOCAL_WORLD_ALIGNED) of
+the element's parent joint shifted to the witness point.
+
+python-fcl 0.7 witness-point conventions (checked in ``tests/collision/test_world.py``): for two
+primitives both points are in world, in argument order; with a triangle mesh (BVH) as one
+operand the mesh's point comes first whatever the argument order, and when the other operand is
+a sphere both points are in the objects' local frames (mesh obstacles are supported, but the
+scene builds none). Mesh distances are unsigned: once an element touches a mesh, distance is 0.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import fcl
+import numpy as np
+import pinocchio as pin
+
+from paintopt.collision.geometry import (
+    Obstacle,
+    fcl_from_coal,
+    ground_obstacle,
+    height_grid,
+    heightmap_obstacle,
+    table_obstacle,
+)
+from paintopt.exceptions import PaintoptError
+from paintopt.problem import CollisionSettings
+from paintopt.types import Cloud
+
+log = logging.getLogger(__name__)
+
+#: self-collision pairs need parent joints at least this far apart in the chain
+SELF_MIN_JOINT_GAP = 3
+#: the collision ground box extends at least this far below ``ground.z`` [m]
+GROUND_MIN_THICKNESS = 2.0
+#: witness points closer than this are treated as coincident (contact) [m]
+_COINCIDENT = 1e-9
+
+# how to read the witness points of a pair (python-fcl 0.7, see module docstring)
+_WORLD = 0  # [p_a, p_b] in world
+_SWAPPED = 1  # [p_b, p_a] in world (b is a mesh, a a primitive)
+_SWAPPED_LOCAL = 2  # [p_b, p_a] in local frames (b a mesh, a a sphere)
+
+
+@dataclass(frozen=True)
+class PairDistances:
+    """Distances of every checked pair at one configuration.
+
+    Attributes:
+        pairs: (P,) names ``"<robot element>:<obstacle or robot element>"``.
+        distance: (P,) signed distance [m] (negative = penetration; 0 in contact with a mesh).
+        required: (P,) smallest allowed distance per pair [m].
+        p_robot: (P, 3) witness point on the robot element, world [m].
+        p_obstacle: (P, 3) witness point on the other object, world [m].
+    """
+
+    pairs: tuple[str, ...]
+    distance: np.ndarray
+    required: np.ndarray
+    p_robot: np.ndarray
+    p_obstacle: np.ndarray
+
+    @property
+    def clearance(self) -> np.ndarray:
+        """(P,) ``distance - required`` [m]; >= 0 is feasible."""
+        return self.distance - self.required
+
+
+@dataclass(frozen=True)
+class _Pair:
+    name: str
+    a: int  # robot element index (into the geometry model)
+    b: int  # obstacle index, or robot element index if self
+    self_pair: bool
+    required: float
+    mode: int
+    tiled: bool = False
+
+
+def _shape_dims(geometry: Any) -> tuple[str, np.ndarray]:
+    """Kind and dimensions of a primitive: sphere (r,), box half sides, cylinder/capsule (r, half length)."""
+    if isinstance(geometry, fcl.Sphere):
+        return "sphere", np.array([geometry.radius])
+    if isinstance(geometry, fcl.Box):
+        return "box", 0.5 * np.asarray(geometry.side, dtype=float)
+    if isinstance(geometry, fcl.Capsule):
+        return "capsule", np.array([geometry.radius, 0.5 * geometry.lz])
+    if isinstance(geometry, fcl.Cylinder):
+        return "cylinder", np.array([geometry.radius, 0.5 * geometry.lz])
+    return "other", np.zeros(0)  # meshes: no bound, every piece is queried
+
+
+def _is_bvh(geometry: Any) -> bool:
+    return isinstance(geometry, fcl.BVHModel)
+
+
+def _element_kind(robot: Any, g: Any, nozzle_frames: set[str]) -> str:
+    if robot.model.frames[g.parentFrame].name in nozzle_frames:
+        return "nozzle"
+    return {0: "base", 1: "shoulder"}.get(int(g.parentJoint), "arm")
+
+
+class CollisionWorld:
+    """Robot-environment (and robot self-) distances for one robot in one static scene.
+
+    Args:
+        robot: a :class:`~paintopt.robot.model.Robot` (uses ``model`` and ``collision_model``).
+        obstacles: static obstacles (:class:`~paintopt.collision.geometry.Obstacle`).
+        settings: the problem's ``ik.collision`` section (margins, self-collision switch).
+        standoff: nominal nozzle-surface distance [m]; the nozzle may come to
+            ``standoff - settings.nozzle_margin`` from the part.
+        nozzle_frames: frames whose collision elements count as the nozzle.
+    """
+
+    def __init__(
+        self,
+        robot: Any,
+        obstacles: Sequence[Obstacle],
+        *,
+        settings: CollisionSettings,
+        standoff: float,
+        nozzle_frames: Sequence[str] = ("nozzle",),
+    ) -> None:
+        self.robot = robot
+        self.model = robot.model
+        self.geom_model = robot.collision_model
+        self.settings = settings
+        self.standoff = float(standoff)
+        self.obstacles = tuple(obstacles)
+        names = [o.name for o in self.obstacles]
+        if len(set(names)) != len(names):
+            raise PaintoptError(f"collision world: obstacle names must be unique, got {names}")
+        self._data = self.model.createData()
+        self._geom_data = pin.GeometryData(self.geom_model)
+        geoms = list(self.geom_model.geometryObjects)
+        self.element_names = tuple(g.name for g in geoms)
+        self._elem_geom = [fcl_from_coal(g.geometry, name=g.name) for g in geoms]
+        self._elem_obj = [fcl.CollisionObject(gm, fcl.Transform()) for gm in self._elem_geom]
+        self._elem_joint = np.array([int(g.parentJoint) for g in geoms], dtype=np.int64)
+        self._obs_obj = [o.collision_object() for o in self.obstacles]
+        self._elem_shape = [_shape_dims(gm) for gm in self._elem_geom]
+        # obstacles made of convex pieces: one FCL object per piece (the pieces are in world)
+        self._piece_obj = {
+            i: [fcl.CollisionObject(gm, fcl.Transform()) for gm in o.pieces.geometries]
+            for i, o in enumerate(self.obstacles) if o.pieces is not None
+        }
+        nozzle_frames = set(nozzle_frames)
+        kinds = [_element_kind(robot, g, nozzle_frames) for g in geoms]
+        if "nozzle" not in kinds:
+            log.warning("collision world: no collision element on frames %s; the nozzle rule is unused",
+                        sorted(nozzle_frames))
+        self._req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+
+        nozzle_required = max(self.standoff - settings.nozzle_margin, 0.0)
+        pairs: list[_Pair] = []
+        for ia, g in enumerate(geoms):
+            for ib, o in enumerate(self.obstacles):
+                if kinds[ia] == "base":
+                    continue
+                if kinds[ia] == "shoulder" and o.role in ("table", "ground"):
+                    continue
+                req = nozzle_required if (kinds[ia] == "nozzle" and o.role == "part") else settings.margin
+                mode = _WORLD
+                if _is_bvh(o.geometry) and not _is_bvh(self._elem_geom[ia]):
+                    mode = _SWAPPED_LOCAL if isinstance(self._elem_geom[ia], fcl.Sphere) else _SWAPPED
+                if o.pieces is not None:
+                    mode = _WORLD  # convex pieces: primitives' convention
+                pairs.append(_Pair(f"{g.name}:{o.name}", ia, ib, False, req, mode, o.pieces is not None))
+        if settings.self_collision:
+            for ia, ga in enumerate(geoms):
+                for ib, gb in enumerate(geoms):
+                    if self._elem_joint[ia] - self._elem_joint[ib] < SELF_MIN_JOINT_GAP:
+                        continue
+                    if _is_bvh(self._elem_geom[ia]) or _is_bvh(self._elem_geom[ib]):
+                        log.warning("collision world: self pair %s-%s skipped (mesh elements)", ga.name, gb.name)
+                        continue
+                    pairs.append(_Pair(f"{ga.name}:{gb.name}", ia, ib, True, settings.margin, _WORLD))
+        self._pairs = tuple(pairs)
+        self.pair_names = tuple(p.name for p in pairs)
+        self.required = np.array([p.required for p in pairs], dtype=float)
+        self._pa = np.array([p.a for p in pairs], dtype=np.int64)
+        self._pb = np.array([p.b for p in pairs], dtype=np.int64)
+        self._self = np.array([p.self_pair for p in pairs], dtype=bool)
+        # parent joint of each pair side (0 = fixed in world: zero Jacobian)
+        self._ja = self._elem_joint[self._pa]
+        self._jb = np.array([self._elem_joint[p.b] if p.self_pair else 0 for p in pairs], dtype=np.int64)
+        self._used_joints = sorted({int(j) for j in np.concatenate([self._ja, self._jb]) if j > 0})
+        self._all = np.arange(len(pairs), dtype=np.int64)
+        # joint Jacobians (6, nq) and origins per joint; joint 0 (world) stays zero
+        self._jac = np.zeros((self.model.njoints, 6, self.model.nv))
+        self._origin = np.zeros((self.model.njoints, 3))
+        log.debug("collision world: %d elements, %d obstacles, %d pairs", len(geoms), len(self.obstacles), len(pairs))
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_problem(cls, robot: Any, problem: Any, cloud: Cloud | None = None) -> "CollisionWorld":
+        """The world of a problem: ground and table boxes, and the part.
+
+        The part comes from ``cloud`` (a height-map solid, see
+        :func:`~paintopt.collision.geometry.height_grid`); without a cloud, from the true part
+        mesh if the problem defines the part; otherwise the world has no part.
+        """
+        return cls(robot, scene_obstacles(problem, cloud), settings=problem.ik.collision,
+                   standoff=problem.coverage.standoff)
+
+    @property
+    def n_pairs(self) -> int:
+        return len(self._pairs)
+
+    # ------------------------------------------------------------------ queries
+
+    def _place(self, q: np.ndarray, *, jacobians: bool) -> None:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nq,):
+            raise ValueError(f"q must have shape ({self.model.nq},), got {q.shape}")
+        if jacobians:
+            pin.computeJointJacobians(self.model, self._data, q)  # includes the forward kinematics
+        else:
+            pin.forwardKinematics(self.model, self._data, q)
+        pin.updateGeometryPlacements(self.model, self._data, self.geom_model, self._geom_data)
+        for obj, m in zip(self._elem_obj, self._geom_data.oMg.tolist()):
+            obj.setRotation(m.rotation)
+            obj.setTranslation(m.translation)
+
+    def _select(self, pairs: Sequence[int] | np.ndarray | None) -> np.ndarray:
+        if pairs is None:
+            return self._all
+        idx = np.asarray(pairs, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= len(self._pairs)):
+            raise IndexError(f"pair indices must be in [0, {len(self._pairs)}), got {idx.min()}..{idx.max()}")
+        return idx
+
+    def _query(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = len(idx)
+        dist = np.empty(n)
+        pa = np.empty((n, 3))
+        pb = np.empty((n, 3))
+        req = self._req
+        oMg = self._geom_data.oMg
+        for k, i in enumerate(idx.tolist()):
+            p = self._pairs[i]
+            oa = self._elem_obj[p.a]
+            if p.tiled:
+                dist[k], w0, w1 = self._nearest_piece(p, oa)
+            else:
+                ob = self._elem_obj[p.b] if p.self_pair else self._obs_obj[p.b]
+                res = fcl.DistanceResult()
+                dist[k] = fcl.distance(oa, ob, req, res)
+                w0, w1 = res.nearest_points
+            if p.mode == _WORLD:
+                pa[k], pb[k] = w0, w1
+            elif p.mode == _SWAPPED:
+                pa[k], pb[k] = w1, w0
+            else:
+                ma, mb = oMg[p.a], self.obstacles[p.b].pose
+                pa[k] = ma.rotation @ w1 + ma.translation
+                pb[k] = mb[:3, :3] @ w0 + mb[:3, 3]
+        return dist, pa, pb
+
+    def _nearest_piece(self, p: _Pair, oa: fcl.CollisionObject) -> tuple[float, np.ndarray, np.ndarray]:
+        """Branch and bound over the pieces: exact FCL distance only where a piece's box could be
+        nearer than the best so far (lower bound: the element's world AABB to the piece's box)."""
+        pieces = self.obstacles[p.b].pieces
+        m = self._geom_data.oMg[p.a]
+        c = m.translation
+        half = self._elem_extent(p.a, m.rotation)
+        gap = np.maximum(np.maximum(pieces.lower - (c + half), (c - half) - pieces.upper), 0.0)
+        lb = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+        objs = self._piece_obj[p.b]
+        best, w0, w1 = np.inf, None, None
+        for j in np.argsort(lb).tolist():
+            if lb[j] >= best:
+                break
+            res = fcl.DistanceResult()
+            d = fcl.distance(oa, objs[j], self._req, res)
+            if d < best:
+                best, (w0, w1) = d, res.nearest_points
+        return best, w0, w1
+
+    def _elem_extent(self, a: int, rot: np.ndarray) -> np.ndarray:
+        """Half extents (3,) of element ``a``'s world AABB for orientation ``rot`` [m]."""
+        kind, dims = self._elem_shape[a]
+        if kind == "sphere":
+            return np.full(3, dims[0])
+        if kind == "box":
+            return np.abs(rot) @ dims
+        if kind in ("cylinder", "capsule"):
+            r, hl = dims
+            axis = rot[:, 2]
+            if kind == "capsule":
+                return hl * np.abs(axis) + r
+            return hl * np.abs(axis) + r * np.sqrt(np.maximum(1.0 - axis * axis, 0.0))
+        return np.full(3, np.inf)
+
+    def distances(self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None) -> PairDistances:
+        """Signed distance and world witness points at ``q`` [rad].
+
+        Args:
+            q: (nq,) configuration [rad].
+            pairs: indices into :attr:`pair_names` to evaluate; default all.
+        """
+        idx = self._select(pairs)
+        self._place(q, jacobians=False)
+        dist, pa, pb = self._query(idx)
+        return PairDistances(tuple(self.pair_names[i] for i in idx.tolist()), dist, self.required[idx], pa, pb)
+
+    def constraint(self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``g = distance - required`` (P,) [m] and its gradient ``dg/dq`` (P, nq) [m/rad].
+
+        Args:
+            q: (nq,) configuration [rad].
+            pairs: indices into :attr:`pair_names` to evaluate (e.g. only the pairs near the warm
+                start, to save time); default all.
+        """
+        idx = self._select(pairs)
+        self._place(q, jacobians=True)
+        dist, pa, pb = self._query(idx)
+        g = dist - self.required[idx]
+        nq = self.model.nv
+        if not len(g):
+            return g, np.zeros((0, nq))
+        jac = self._jac
+        for j in self._used_joints:
+            jac[j] = pin.getJointJacobian(self.model, self._data, j, pin.LOCAL_WORLD_ALIGNED)
+            self._origin[j] = self._data.oMi[j].translation
+        n = self._normals(dist, pa, pb, idx)
+        # n . J_lin(p) with J_lin(p) = J_lin(o) - [p - o]x J_ang  ->  n.J_lin(o) - (n x (p - o)).J_ang
+        dg = self._directional(n, pa, self._ja[idx])
+        s = self._self[idx]
+        if s.any():
+            dg[s] -= self._directional(n[s], pb[s], self._jb[idx][s])
+        return g, dg
+
+    def _normals(self, dist: np.ndarray, pa: np.ndarray, pb: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        v = pa - pb
+        norm = np.sqrt(np.einsum("pi,pi->p", v, v))
+        bad = norm <= _COINCIDENT
+        if bad.any():
+            # touching a mesh (unsigned distance 0, witness points coincide): push away along
+            # element centre - witness point
+            centres = np.array([self._geom_data.oMg[int(a)].translation for a in self._pa[idx[bad]]])
+            v[bad] = centres - pb[bad]
+            norm[bad] = np.maximum(np.linalg.norm(v[bad], axis=1), _COINCIDENT)
+        return v * (np.copysign(1.0, dist) / norm)[:, None]
+
+    def _directional(self, n: np.ndarray, p: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        r = p - self._origin[joints]
+        # [n, -(n x r)] . [J_lin; J_ang] (np.cross is slow on small arrays)
+        w = np.empty((len(n), 6))
+        w[:, :3] = n
+        w[:, 3] = n[:, 2] * r[:, 1] - n[:, 1] * r[:, 2]
+        w[:, 4] = n[:, 0] * r[:, 2] - n[:, 2] * r[:, 0]
+        w[:, 5] = n[:, 1] * r[:, 0] - n[:, 0] * r[:, 1]
+        return np.einsum("pk,pkj->pj", w, self._jac[joints])
+
+    def min_clearance(self, q: np.ndarray) -> float:
+        """Smallest ``distance - required`` over all pairs at ``q`` [m] (inf without pairs)."""
+        if not self._pairs:
+            return float("inf")
+        return float(np.min(self.distances(q).clearance))
+
+    def colliding(self, q: np.ndarray, *, with_margin: bool = True) -> list[str]:
+        """Names of the pairs closer than required (``with_margin``) or in contact (distance <= 0)."""
+        d = self.distances(q)
+        bad = d.clearance < 0.0 if with_margin else d.distance <= 0.0
+        return [d.pairs[i] for i in np.flatnonzero(bad)]
+
+    def __repr__(self) -> str:
+        return (f"CollisionWorld({len(self.element_names)} robot elements, "
+                f"obstacles {[o.name for o in self.obstacles]}, {self.n_pairs} pairs)")
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+def _support_fn(problem: Any, floor_z: float) -> Any:
+    """``support_z(xy)``: table top where ``xy`` is over the table, else the ground, else ``floor_z``."""
+    sc = problem.scene
+    ground_z = sc.ground.z if sc.ground.enabled else float(floor_z)
+    cx, cy = sc.table.center
+    yaw = np.radians(sc.table.yaw)
+    c, s = np.cos(yaw), np.sin(yaw)
+    hx, hy = 0.5 * np.asarray(sc.table.size, dtype=float)
+
+    def support(xy: np.ndarray) -> np.ndarray:
+        d = np.asarray(xy, dtype=float) - (cx, cy)
+        u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        on = sc.table.enabled & (np.abs(u) <= hx) & (np.abs(v) <= hy)
+        return np.where(on, sc.table.height, ground_z)
+
+    return support
+
+
+def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
+    """The part as a tiled height-map solid (:func:`~paintopt.collision.geometry.height_grid`)
+    built from surface points [m] (the scanned cloud, or samples of a known part)."""
+    if len(points) == 0:
+        raise PaintoptError("collision world: no part points (empty cloud), no part to build")
+    settings = problem.ik.collision
+    support = _support_fn(problem, floor_z=float(np.min(points[:, 2])))
+    grid = height_grid(points, cell=settings.part_cell, support_z=support)
+    # convex pieces as tight as the height map itself resolves the surface
+    obstacle = heightmap_obstacle("part", "part", grid, tolerance=0.5 * settings.part_cell)
+    log.info("collision part from %d points: %d cells in %d pieces, %d triangles (cell %.1f mm)",
+             len(points), int(grid.occupied.sum()), len(obstacle.pieces.geometries),
+             len(obstacle.mesh.triangles), 1e3 * settings.part_cell)
+    return obstacle
+
+
+def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
+    """Ground and table boxes (as in ``paintopt.scan.scene_meshes``) and the part, if known.
+
+    The ground box is at least ``GROUND_MIN_THICKNESS`` thick (the scene's ``ground.thickness``
+    is for display): a thin slab would let a link that is deep enough below it count as clear.
+
+    The part is rebuilt from ``cloud`` when given; without a cloud the true part mesh is used
+    (procedural or mesh-file parts), and without either the world has no part.
+    """
+    sc = problem.scene
+    out: list[Obstacle] = []
+    center = tuple(float(v) for v in sc.table.center)
+    if sc.ground.enabled:
+        # thick enough that no link can pass through to its far side
+        out.append(ground_obstacle(z=sc.ground.z, thickness=max(sc.ground.thickness, GROUND_MIN_THICKNESS),
+                                   size=sc.ground.size, center_xy=center))
+    if sc.table.enabled:
+        bottom = sc.ground.z if sc.ground.enabled else 0.0
+        out.append(table_obstacle(center_xy=center, size_xy=tuple(sc.table.size), top_z=sc.table.height,
+                                  bottom_z=bottom, yaw=np.radians(sc.table.yaw)))
+    if cloud is not None:
+        out.append(part_obstacle(problem, cloud.points))
+    elif sc.part is not None:
+        from paintopt.scan import make_part
+
+        # dense samples of the true surface (and its mesh corners): the same solid as from a scan
+        part = make_part(sc.part)
+        cell = problem.ik.collision.part_cell
+        pts, _ = part.sample_surface(0.25 * cell, rng=np.random.default_rng(0))
+        out.append(part_obstacle(problem, np.vstack([pts, part.mesh(cell).vertices])))
+    else:
+        log.warning("collision world: no cloud and no known part: the part is not an obstacle")
+    return out

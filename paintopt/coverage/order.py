@@ -1,0 +1,157 @@
+"""Stroke order, tool frames, lead-in/out, transitions, approach and retreat -> ToolPath.
+
+Waypoint sequence::
+
+    approach, stroke 0 (lead-in, on-part, lead-out), [lift, (mid), descend], stroke 1, ..., retreat
+
+Strokes run in snake (boustrophedon) order: raster lines alternate direction, the pieces of one
+line (split at holes) follow each other along it. Between pieces of the same line the gun moves
+straight on over the hole with the spray off; between lines it lifts ``approach_distance`` back
+along the tool axis, crosses (through a mid waypoint raised a further half approach distance
+when the crossing is long) and descends onto the next line's lead-in.
+
+Spray flag: ``spray[i]`` is True iff the gun sprays on the motion from waypoint ``i - 1`` to
+``i``, i.e. iff waypoints ``i - 1`` and ``i`` belong to the same stroke. So a stroke's first
+waypoint (the start of its lead-in) has ``spray False`` (the motion into it is the descent), and
+every later waypoint of the stroke, through the end of its lead-out, has ``spray True``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from paintopt.coverage.raster import Segment
+from paintopt.types import ToolPath
+
+
+@dataclass(frozen=True)
+class Stroke3D:
+    """One stroke on the surface, in the order it is sprayed.
+
+    Attributes:
+        surface_point: (n, 3) surface points (lead points on the extrapolated tangent) [m].
+        surface_normal: (n, 3) unit smoothed outward normals.
+        rotation: (n, 3, 3) tcp orientations (columns x, y, z).
+        lead: (n,) True for lead-in/out points.
+        line: raster line index.
+    """
+
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    rotation: np.ndarray
+    lead: np.ndarray
+    line: int
+
+
+def snake_order(segments: tuple[Segment, ...]) -> list[tuple[Segment, bool]]:
+    """Segments in boustrophedon order, each with ``forward`` (True: from s0 to s1)."""
+    lines = sorted({s.line for s in segments})
+    out: list[tuple[Segment, bool]] = []
+    for i, line in enumerate(lines):
+        forward = i % 2 == 0
+        pieces = sorted((s for s in segments if s.line == line), key=lambda s: s.s0, reverse=not forward)
+        out.extend((p, forward) for p in pieces)
+    return out
+
+
+def tool_frames(normals: np.ndarray, travel: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations: z = -normal (at the surface), x = travel made normal to z, y = z x x."""
+    z = -normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    x = travel - (travel * z).sum(axis=1, keepdims=True) * z
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2)
+
+
+def _pose(p: np.ndarray, r: np.ndarray) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = r
+    t[:3, 3] = p
+    return t
+
+
+@dataclass
+class _Builder:
+    """Accumulates waypoints (a plain mutable helper, local to one ``assemble`` call)."""
+
+    poses: list = field(default_factory=list)
+    stroke: list = field(default_factory=list)
+    sp: list = field(default_factory=list)
+    sn: list = field(default_factory=list)
+    lead: list = field(default_factory=list)
+
+    def free(self, p: np.ndarray, r: np.ndarray) -> None:
+        self.poses.append(_pose(p, r)[None])
+        self.stroke.append(np.array([-1]))
+        self.sp.append(np.full((1, 3), np.nan))
+        self.sn.append(np.full((1, 3), np.nan))
+        self.lead.append(np.array([False]))
+
+    def add_stroke(self, k: int, st: Stroke3D, standoff: float) -> None:
+        pos = st.surface_point + standoff * st.surface_normal
+        t = np.repeat(np.eye(4)[None], len(pos), axis=0)
+        t[:, :3, :3] = st.rotation
+        t[:, :3, 3] = pos
+        self.poses.append(t)
+        self.stroke.append(np.full(len(pos), k))
+        self.sp.append(st.surface_point)
+        self.sn.append(st.surface_normal)
+        self.lead.append(st.lead)
+
+
+def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: float, meta: dict) -> ToolPath:
+    """The full ToolPath from strokes already in spraying order (see the module docstring).
+
+    Args:
+        standoff: nozzle-surface distance along the normal [m].
+        approach_distance: approach / retreat / lift distance along the tool axis [m].
+        meta: layout facts to keep in ``ToolPath.meta``.
+    """
+    b = _Builder()
+    d = approach_distance
+
+    def tcp(st: Stroke3D, i: int) -> tuple[np.ndarray, np.ndarray]:
+        return st.surface_point[i] + standoff * st.surface_normal[i], st.rotation[i]
+
+    first_p, first_r = tcp(strokes[0], 0)
+    if d > 0:
+        b.free(first_p - d * first_r[:, 2], first_r)
+    for k, st in enumerate(strokes):
+        if k > 0:
+            prev = strokes[k - 1]
+            if prev.line != st.line and d > 0:
+                pa, ra = tcp(prev, -1)
+                pb, rb = tcp(st, 0)
+                lift, down = pa - d * ra[:, 2], pb - d * rb[:, 2]
+                b.free(lift, ra)
+                if np.linalg.norm(down - lift) > d:
+                    up = -(ra[:, 2] + rb[:, 2])
+                    up /= max(np.linalg.norm(up), 1e-12)
+                    mid_r = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([ra, rb])))([0.5]).as_matrix()[0]
+                    b.free(0.5 * (lift + down) + 0.5 * d * up, mid_r)
+                b.free(down, rb)
+        b.add_stroke(k, st, standoff)
+    last_p, last_r = tcp(strokes[-1], -1)
+    if d > 0:
+        b.free(last_p - d * last_r[:, 2], last_r)
+
+    poses = np.concatenate(b.poses)
+    stroke = np.concatenate(b.stroke).astype(np.int64)
+    spray = np.zeros(len(stroke), bool)
+    spray[1:] = (stroke[1:] >= 0) & (stroke[1:] == stroke[:-1])
+    pos = poses[:, :3, 3]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    return ToolPath(
+        poses=poses,
+        stroke=stroke,
+        spray=spray,
+        arc_length=arc,
+        surface_point=np.concatenate(b.sp),
+        surface_normal=np.concatenate(b.sn),
+        standoff=float(standoff),
+        lead=np.concatenate(b.lead).astype(bool),
+        meta=meta,
+    )

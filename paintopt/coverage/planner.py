@@ -1,0 +1,256 @@
+"""``plan(cloud, coverage, spray) -> ToolPath``: raster coverage of a scanned surface.
+
+Steps: raster plane and footprint grid (:mod:`.footprint`) -> parallel segments over the
+footprint at the surface spacing ``spray.width * (1 - coverage.overlap)`` (:mod:`.raster`) ->
+each segment lifted onto the surface, resampled uniformly by 3D arc length, normals smoothed
+along it, lead-in/out on the extrapolated tangent (here) -> snake order, transitions, approach
+and retreat (:mod:`.order`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from paintopt.coverage.footprint import build_footprint, raster_frame
+from paintopt.coverage.order import Stroke3D, assemble, snake_order, tool_frames
+from paintopt.coverage.raster import Layout, Segment, axes, extents, layout, principal_angle, wrap_half_turn
+from paintopt.coverage.surface import SurfaceModel
+from paintopt.exceptions import CoverageError
+from paintopt.problem import CoverageSettings, SpraySettings
+from paintopt.types import Cloud, ToolPath
+
+log = logging.getLogger(__name__)
+
+MIN_POINTS = 50
+
+
+def stroke_spacing(width: float, overlap: float) -> float:
+    """Distance between neighbouring strokes on the surface [m]: ``width * (1 - overlap)``."""
+    if not 0.0 <= overlap < 1.0:
+        raise CoverageError(f"coverage.overlap: must be in [0, 1), got {overlap!r}")
+    return width * (1.0 - overlap)
+
+
+def _check_cloud(cloud: Cloud) -> tuple[np.ndarray, np.ndarray]:
+    pts = np.asarray(cloud.points, float)
+    nrm = np.asarray(cloud.normals, float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or nrm.shape != pts.shape:
+        raise CoverageError(f"cloud: points {pts.shape} and normals {nrm.shape} must both be (N, 3)")
+    if len(pts) < MIN_POINTS:
+        raise CoverageError(f"cloud too small: {len(pts)} points, need at least {MIN_POINTS} to lay a path")
+    ok = np.isfinite(pts).all(axis=1) & np.isfinite(nrm).all(axis=1)
+    length = np.linalg.norm(nrm, axis=1)
+    ok &= length > 1e-9
+    if ok.sum() < MIN_POINTS:
+        raise CoverageError(f"cloud too small: {ok.sum()} points with finite points and normals")
+    if not ok.all():
+        log.warning("coverage: ignoring %d points with non-finite coordinates or normals", (~ok).sum())
+    return pts[ok], nrm[ok] / length[ok, None]
+
+
+def _median_spacing(points: np.ndarray, tree: cKDTree, rng: np.random.Generator) -> float:
+    sub = points if len(points) <= 4000 else points[rng.choice(len(points), 4000, replace=False)]
+    d, _ = tree.query(sub, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tuple[Layout, dict]:
+    if coverage.direction != "auto":
+        ang = wrap_half_turn(math.radians(float(coverage.direction)))
+        lay = layout(fp, ang, uv, nrm, frame, **kw)
+        return lay, {"mode": "fixed"}
+    major = principal_angle(fp)
+    cands = [layout(fp, a, uv, nrm, frame, **kw) for a in (major, wrap_half_turn(major + math.pi / 2))]
+    # fewest strokes; ties (e.g. a square) go to the principal axis
+    best = min(range(2), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
+    info = {
+        "mode": "auto",
+        "candidates_deg": [math.degrees(c.angle) for c in cands],
+        "candidate_strokes": [len(c.segments) for c in cands],
+    }
+    return cands[best], info
+
+
+def _smooth_along(v: np.ndarray, half: int) -> np.ndarray:
+    """Local linear fit (order-1 Savitzky-Golay) of the rows of ``v`` over +-half samples.
+
+    Linear trends pass unchanged (no bias where the normal turns along a curved stroke); at the
+    ends the window is cut, not shrunk, so the end samples are smoothed too.
+    """
+    n = len(v)
+    if half <= 0 or n < 3:
+        return v
+    j = np.arange(n, dtype=float)
+    lo = np.maximum(j - half, 0).astype(int)
+    hi = np.minimum(j + half, n - 1).astype(int) + 1
+
+    def csum(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.zeros((1, *a.shape[1:])), np.cumsum(a, axis=0)])
+
+    s0 = (hi - lo).astype(float)
+    c1, c2 = csum(j), csum(j * j)
+    s1, s2 = c1[hi] - c1[lo], c2[hi] - c2[lo]
+    cv, cjv = csum(v), csum(j[:, None] * v)
+    sv, sjv = cv[hi] - cv[lo], cjv[hi] - cjv[lo]
+    det = s0 * s2 - s1 * s1
+    slope = (s0[:, None] * sjv - s1[:, None] * sv) / det[:, None]
+    mean_j = s1 / s0
+    return sv / s0[:, None] + slope * (j - mean_j)[:, None]
+
+
+def _lift_segments(
+    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, coverage: CoverageSettings
+) -> list[Stroke3D]:
+    """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads."""
+    a, b = axes(lay.angle)
+    ps = coverage.point_spacing
+    step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
+    # pass 1: dense samples of every segment, lifted roughly in one batch, to measure 3D arc length
+    dense_s, counts = [], []
+    for seg, fwd in ordered:
+        n = max(2, int(math.ceil(seg.length / step)) + 1)
+        s = np.linspace(seg.s0, seg.s1, n)
+        dense_s.append(s if fwd else s[::-1])
+        counts.append(n)
+    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
+    ss = np.concatenate(dense_s)
+    p_dense = surf.rough(ss[:, None] * a + ts[:, None] * b)
+    # pass 2: resample each at uniform arc length, project again
+    new_s, new_counts = [], []
+    start = 0
+    for (seg, _), s, n in zip(ordered, dense_s, counts):
+        p = p_dense[start : start + n]
+        start += n
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        m = max(2, int(math.ceil(arc[-1] / ps - 1e-9)) + 1)
+        new_s.append(np.interp(np.linspace(0.0, arc[-1], m), arc, s))
+        new_counts.append(m)
+    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(new_counts, ordered)])
+    ss = np.concatenate(new_s)
+    points, normals = surf.project(ss[:, None] * a + ts[:, None] * b)
+
+    half = max(1, int(round(0.5 * coverage.normal_smoothing_radius / ps)))
+    lead_in = coverage.lead_in
+    lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
+    out: list[Stroke3D] = []
+    start = 0
+    for (seg, _), m in zip(ordered, new_counts):
+        p = points[start : start + m]
+        n = normals[start : start + m]
+        start += m
+        n = _smooth_along(n, half)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        travel = np.gradient(p, axis=0)
+        rot = tool_frames(n, travel)
+        x0, x1 = rot[0, :, 0], rot[-1, :, 0]  # tangent (travel made normal to the axis) at the ends
+        k_in = int(math.ceil(lead_in / ps - 1e-9)) if lead_in > 0 else 0
+        k_out = int(math.ceil(lead_out / ps - 1e-9)) if lead_out > 0 else 0
+        off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
+        off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
+        p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
+        n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
+        r_all = np.concatenate([np.repeat(rot[:1], k_in, 0), rot, np.repeat(rot[-1:], k_out, 0)])
+        lead = np.zeros(len(p_all), bool)
+        lead[:k_in] = True
+        lead[len(p_all) - k_out :] = True
+        out.append(Stroke3D(surface_point=p_all, surface_normal=n_all, rotation=r_all, lead=lead, line=seg.line))
+    return out
+
+
+def plan(
+    cloud: Cloud, coverage: CoverageSettings, spray: SpraySettings, *, rng: np.random.Generator | None = None
+) -> ToolPath:
+    """Raster coverage path over the scanned surface.
+
+    Args:
+        cloud: the part's surface (world frame, outward unit normals).
+        coverage: stroke layout settings (``problem.coverage``).
+        spray: spray pattern settings; ``spray.width`` [m] sets the stroke spacing.
+        rng: only for subsampling when estimating the cloud's point spacing (default seed 0).
+
+    Returns:
+        ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
+        raster frame, chosen direction, spacing and footprint facts.
+
+    Raises:
+        CoverageError: cloud too small or malformed, empty footprint, a part smaller than the
+            spray pattern, no stroke left after filtering.
+    """
+    t_start = time.perf_counter()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    pts, nrm = _check_cloud(cloud)
+    spacing = stroke_spacing(spray.width, coverage.overlap)
+    frame = raster_frame(pts, nrm, coverage.raster_plane)
+    facing = nrm @ frame.normal >= math.cos(math.radians(coverage.max_surface_tilt))
+    if facing.sum() < MIN_POINTS:
+        raise CoverageError(
+            f"cloud too small: {facing.sum()} points face the raster plane within coverage.max_surface_tilt "
+            f"({coverage.max_surface_tilt:g} deg)"
+        )
+    if not facing.all():
+        log.debug("coverage: %d wall points (tilt > %g deg) left out of the footprint", (~facing).sum(),
+                  coverage.max_surface_tilt)
+    # the footprint from the points facing the raster plane; the surface fits use every point
+    # (so fits at the footprint's edge still see both sides; their crease test drops real walls)
+    uv = frame.to_plane(pts[facing])
+    res = coverage.grid_resolution
+    tree3 = cKDTree(pts, balanced_tree=False, compact_nodes=False)
+    d_nn = _median_spacing(pts, tree3, rng)
+    closing = coverage.closing_radius if coverage.closing_radius is not None else max(2.5 * d_nn, res)
+    min_hole = coverage.min_hole_diameter if coverage.min_hole_diameter is not None else 0.5 * spray.width
+    fp = build_footprint(uv, res=res, closing_radius=closing, min_hole_diameter=min_hole)
+    if not fp.grid.any():
+        raise CoverageError("footprint empty: no cloud point falls in the raster plane grid")
+    major = principal_angle(fp)
+    (s_lo, s_hi), (t_lo, t_hi) = extents(fp, major)
+    if max(s_hi - s_lo, t_hi - t_lo) < spray.width:
+        raise CoverageError(
+            f"spray width larger than the part: spray.width {spray.width:g} m, part footprint "
+            f"{s_hi - s_lo:.3f} x {t_hi - t_lo:.3f} m; one shot covers it, no raster to lay"
+        )
+    lead_in = coverage.lead_in
+    lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
+    lay, dir_info = _choose_layout(
+        fp, uv, nrm[facing], frame, coverage, spacing=spacing, merge_gap=lead_in + lead_out,
+        min_length=coverage.min_stroke_length,
+    )
+    if not lay.segments:
+        raise CoverageError(
+            f"no stroke longer than coverage.min_stroke_length ({coverage.min_stroke_length:g} m) fits the footprint"
+        )
+    surf = SurfaceModel.build(
+        pts, nrm, frame, radius=coverage.normal_smoothing_radius, projection=coverage.projection, tree3=tree3,
+        guess_mask=facing,
+    )
+    ordered = snake_order(lay.segments)
+    strokes = _lift_segments(ordered, lay, surf, coverage)
+    a2, _ = axes(lay.angle)
+    meta = {
+        "raster_origin": frame.origin.tolist(),
+        "raster_normal": frame.normal.tolist(),
+        "raster_e_u": frame.e_u.tolist(),
+        "direction_deg": math.degrees(lay.angle),
+        "direction": (a2[0] * frame.e_u + a2[1] * frame.e_v).tolist(),
+        "direction_choice": dir_info,
+        "spacing": spacing,
+        "line_offsets": lay.offsets.tolist(),
+        "n_lines": int(len({s.line for s in lay.segments})),
+        "n_strokes": len(strokes),
+        "footprint_area": fp.area,
+        "footprint_holes": fp.n_holes,
+        "footprint_filled_holes": fp.n_filled_holes,
+        "closing_radius": closing,
+        "cloud_spacing": d_nn,
+        "projection": coverage.projection,
+    }
+    tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, meta=meta)
+    log.info(
+        "coverage: %d strokes on %d lines at %.1f deg, %d waypoints, spacing %.3f m (%.1f ms)",
+        len(strokes), meta["n_lines"], meta["direction_deg"], len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
+    )
+    return tp

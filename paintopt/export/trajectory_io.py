@@ -1,0 +1,114 @@
+"""trajectory.csv and trajectory.json: writers and readers.
+
+``trajectory.csv``: header ``t,q1..qn,qd1..qdn,spray``; [s], [rad], [rad/s], spray 0/1.
+``trajectory.json``: ``{"format": "paintopt.trajectory", "version": 1, "dt", "joint_names", "t",
+"q", "qd", "qdd", "spray", "waypoint_time", "units"}``; NaN waypoint times (waypoints left out)
+are written as null.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from paintopt.exceptions import PaintoptError
+from paintopt.types import Trajectory
+
+FORMAT = "paintopt.trajectory"
+VERSION = 1
+
+
+def _names(n: int, joint_names) -> list[str]:
+    names = list(joint_names) if joint_names is not None else [f"q{i + 1}" for i in range(n)]
+    if len(names) != n:
+        raise PaintoptError(f"{len(names)} joint names for {n} joints")
+    return names
+
+
+def write_trajectory_csv(path: Path | str, trajectory: Trajectory) -> Path:
+    """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample)."""
+    path = Path(path)
+    tr = trajectory
+    n = tr.q.shape[1]
+    header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["spray"]
+    data = np.column_stack([tr.t, tr.q, tr.qd, np.asarray(tr.spray, dtype=int)])
+    fmt = ["%.6f"] + ["%.9f"] * (2 * n) + ["%d"]
+    with path.open("w", encoding="utf-8", newline="") as fh:
+        fh.write(",".join(header) + "\n")
+        np.savetxt(fh, data, fmt=fmt, delimiter=",")
+    return path
+
+
+def read_trajectory_csv(path: Path | str) -> Trajectory:
+    """Read a trajectory.csv back. ``qdd`` is not stored: it is the central difference of qd."""
+    path = Path(path)
+    try:
+        with path.open(encoding="utf-8") as fh:
+            header = next(csv.reader(fh))
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, StopIteration, ValueError) as exc:
+        raise PaintoptError(f"{path}: cannot read trajectory CSV: {exc}") from None
+    n = (len(header) - 2) // 2
+    if header[0] != "t" or header[-1] != "spray" or len(header) != 2 * n + 2 or data.shape[1] != len(header):
+        raise PaintoptError(f"{path}: header must be t,q1..qn,qd1..qdn,spray, got {','.join(header)}")
+    t, q, qd = data[:, 0], data[:, 1 : 1 + n], data[:, 1 + n : 1 + 2 * n]
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    qdd = np.gradient(qd, t, axis=0) if len(t) > 2 else np.zeros_like(qd)
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=data[:, -1] > 0.5, dt=dt, waypoint_time=np.zeros(0))
+
+
+def trajectory_to_dict(trajectory: Trajectory, joint_names=None) -> dict[str, Any]:
+    tr = trajectory
+    wt = [None if not math.isfinite(x) else float(x) for x in np.asarray(tr.waypoint_time, dtype=float)]
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "dt": float(tr.dt),
+        "joint_names": _names(tr.q.shape[1], joint_names),
+        "units": {"t": "s", "q": "rad", "qd": "rad/s", "qdd": "rad/s^2", "waypoint_time": "s"},
+        "t": np.round(tr.t, 9).tolist(),
+        "q": tr.q.tolist(),
+        "qd": tr.qd.tolist(),
+        "qdd": tr.qdd.tolist(),
+        "spray": [bool(s) for s in tr.spray],
+        "waypoint_time": wt,
+    }
+
+
+def write_trajectory_json(path: Path | str, trajectory: Trajectory, joint_names=None) -> Path:
+    """Write trajectory.json (full precision, JSON floats round-trip exactly)."""
+    path = Path(path)
+    path.write_text(json.dumps(trajectory_to_dict(trajectory, joint_names)) + "\n", encoding="utf-8")
+    return path
+
+
+def read_trajectory_json(path: Path | str) -> tuple[Trajectory, list[str]]:
+    """Read trajectory.json: ``(trajectory, joint_names)`` (``trajectory.spline`` is None)."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PaintoptError(f"{path}: cannot read trajectory JSON: {exc}") from None
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise PaintoptError(f"{path}: not a {FORMAT} file")
+    if d.get("version") != VERSION:
+        raise PaintoptError(f"{path}: version {d.get('version')!r} not supported (expected {VERSION})")
+    try:
+        t = np.asarray(d["t"], dtype=float)
+        q = np.asarray(d["q"], dtype=float).reshape(len(t), -1)
+        qd = np.asarray(d["qd"], dtype=float).reshape(q.shape)
+        qdd = np.asarray(d["qdd"], dtype=float).reshape(q.shape)
+        spray = np.asarray(d["spray"], dtype=bool).reshape(len(t))
+        wt = np.array([np.nan if x is None else x for x in d["waypoint_time"]], dtype=float)
+        dt = float(d["dt"])
+        names = [str(n) for n in d["joint_names"]]
+    except (KeyError, ValueError, TypeError) as exc:
+        raise PaintoptError(f"{path}: malformed trajectory JSON: {exc!r}") from None
+    if len(names) != q.shape[1]:
+        raise PaintoptError(f"{path}: {len(names)} joint names for {q.shape[1]} joints")
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=spray, dt=dt, waypoint_time=wt), names

@@ -1,0 +1,391 @@
+"""The IK interface every solver implements, and the path loop they all share.
+
+A solver (``CasadiIK``, ``PinvIK``, ...) implements one thing: :meth:`IKSolver.solve_pose`, one
+target pose from one seed. :meth:`IKSolver.solve` turns a whole :class:`~paintopt.types.ToolPath`
+into a :class:`~paintopt.types.JointPath` the same way for every solver:
+
+1. The first waypoint is solved from ``settings.n_starts`` seeds (``q_start`` or ``q_home``, then
+   ``q_home`` plus random perturbations from ``default_rng(settings.seed)``); among the results the
+   one picked is, in this order of preference: reached and within limits, collision-free,
+   elbow-up (see :func:`elbow_up`), limit-centred (smallest normalised distance from the middle
+   of the joint ranges).
+2. Every later waypoint is warm-started from the last accepted configuration (which is also
+   the "previous waypoint" the solver's continuity cost pulls toward), one segment at a time;
+   a segment is a run of waypoints with the same stroke index, so a solver may solve a whole
+   stroke at once by overriding :meth:`IKSolver.solve_segment`.
+3. Each waypoint is checked independently of the solver (numeric Pinocchio FK, the robot's
+   limits, the collision world) and classified ``ok`` / ``unreached`` / ``limit`` /
+   ``collision`` with a reason. ``JointPath.min_clearance`` is the smallest
+   ``distance - required`` over the world's pairs (as ``CollisionWorld.min_clearance``: >= 0
+   means every pair keeps its required margin).
+
+If any waypoint is not ``ok`` and ``settings.allow_skip`` is false, :meth:`solve` raises
+:class:`~paintopt.exceptions.NoSolutionFound` carrying the JointPath as ``result``; with
+``allow_skip`` it returns the JointPath and leaves the statuses to the caller.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import pinocchio as pin
+
+from paintopt.exceptions import IKError, NoSolutionFound
+from paintopt.problem import IKSettings
+from paintopt.types import (
+    STATUS_COLLISION,
+    STATUS_LIMIT,
+    STATUS_OK,
+    STATUS_UNREACHED,
+    JointPath,
+    ToolPath,
+)
+
+log = logging.getLogger(__name__)
+
+#: a configuration counts as within limits up to this much outside them [rad]
+LIMIT_TOLERANCE = 1e-9
+#: a signed distance counts as meeting its required clearance up to this much below it [m]
+CLEARANCE_TOLERANCE = 1e-5
+#: std of the random perturbations of q_home used as multi-start seeds [rad]
+START_PERTURBATION = 0.6
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """One pose solve.
+
+    Attributes:
+        q: (nq,) the configuration found [rad] (the best iterate even on failure).
+        success: the solver's own verdict: reached within tolerance, within limits and (if it
+            handles collisions) clear.
+        position_error: TCP position error [m].
+        axis_error_deg: angle between the achieved and target spray (tcp z) axis [deg].
+        iterations: solver iterations (summed over restarts and stages).
+        time_s: wall time of the solve [s].
+        message: what happened, e.g. ``"fast path"`` or the NLP's return status.
+        rotation_error_deg: full rotation error angle [deg] (what a 6-D solve drives to 0; with
+            the roll about the spray axis free it is not a failure criterion).
+        method: which stage produced ``q`` (e.g. ``"gn"`` for the damped Gauss-Newton fast
+            path, ``"nlp"`` for the constrained program), so reports can say which path solved.
+    """
+
+    q: np.ndarray
+    success: bool
+    position_error: float
+    axis_error_deg: float
+    iterations: int
+    time_s: float
+    message: str = ""
+    rotation_error_deg: float = float("nan")
+    method: str = ""
+
+
+def pose_errors(achieved: np.ndarray, target: np.ndarray) -> tuple[float, float, float]:
+    """Errors of an achieved 4x4 pose against a target.
+
+    Returns:
+        ``(position_error [m], axis_error_deg, rotation_error_deg)``: the distance of the
+        origins, the angle between the z axes, and the angle of ``R_target^T R_achieved``.
+    """
+    pos = float(np.linalg.norm(achieved[:3, 3] - target[:3, 3]))
+    cz = float(np.clip(achieved[:3, 2] @ target[:3, 2], -1.0, 1.0))
+    rel = target[:3, :3].T @ achieved[:3, :3]
+    ct = float(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0))
+    return pos, math.degrees(math.acos(cz)), math.degrees(math.acos(ct))
+
+
+def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
+    """True if the arm's elbow is above the shoulder-wrist line at ``q``.
+
+    Geometric, so it holds for any arm with a shoulder-elbow-wrist chain, independent of joint
+    sign conventions: with S, E, W the world origins of joints 2, 3 and 4 (UR5:
+    ``shoulder_lift``, ``elbow``, ``wrist_1``) and ``up`` the world axis of joint 1 (the
+    shoulder pan axis, +z for a table-mounted UR5), the elbow is up if the component of E - S
+    perpendicular to the line S-W points along ``up``, all measured in the arm plane (normal to
+    the joint-2 axis, so lateral link offsets along that axis do not bias it). The robot may
+    override the joints by an ``elbow_joints`` attribute of three joint names.
+    """
+    model = robot.model
+    data = data if data is not None else model.createData()
+    names = getattr(robot, "elbow_joints", None)
+    ids = [model.getJointId(n) for n in names] if names else [2, 3, 4]
+    if max(ids) >= model.njoints:
+        return True  # too few joints for an elbow
+    # joint Jacobians also run the forward kinematics; angular columns are world joint axes
+    pin.computeJointJacobians(model, data, np.asarray(q, dtype=float))
+    s, e, w = (data.oMi[i].translation for i in ids)
+    up = pin.getJointJacobian(model, data, 1, pin.LOCAL_WORLD_ALIGNED)[3:, model.joints[1].idx_v]
+    plane = pin.getJointJacobian(model, data, ids[0], pin.LOCAL_WORLD_ALIGNED)[3:, model.joints[ids[0]].idx_v]
+
+    def flat(v: np.ndarray) -> np.ndarray:  # into the arm plane: drop offsets along the shoulder axis
+        return v - (v @ plane) * plane
+
+    u, a = flat(w - s), flat(e - s)
+    n = float(np.linalg.norm(u))
+    if n < 1e-12:
+        return True
+    u /= n
+    d = a - (a @ u) * u
+    return bool(d @ up > 0.0)
+
+
+def limit_centredness(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
+    """Sum of squared distances from the middle of each joint range, in half-ranges (0 = centred)."""
+    mid = 0.5 * (lower + upper)
+    half = np.maximum(0.5 * (upper - lower), 1e-9)
+    return float(np.sum(((q - mid) / half) ** 2))
+
+
+@dataclass(frozen=True)
+class WaypointCheck:
+    """The independent check of one waypoint's configuration."""
+
+    status: str
+    reason: str
+    position_error: float
+    axis_error_deg: float
+    rotation_error_deg: float
+    min_clearance: float
+
+
+class IKSolver(ABC):
+    """Base of every IK solver.
+
+    Args:
+        robot: a :class:`~paintopt.robot.model.Robot` (fixed model; each solver owns its data).
+        settings: the problem's ``ik`` section.
+        world: a :class:`~paintopt.collision.world.CollisionWorld`, or None to ignore collisions.
+    """
+
+    #: registry name, e.g. ``"casadi"``
+    name: ClassVar[str] = ""
+
+    def __init__(self, robot: Any, *, settings: IKSettings, world: Any = None) -> None:
+        self.robot = robot
+        self.settings = settings
+        self.world = world if settings.collision.enabled else None
+        self._data = robot.create_data()
+        self.lower = np.asarray(robot.lower, dtype=float)
+        self.upper = np.asarray(robot.upper, dtype=float)
+        self.q_home = np.asarray(robot.q_home, dtype=float)
+        self._dist_key: bytes | None = None
+        self._dist: Any = None
+
+    def distances(self, q: np.ndarray) -> Any:
+        """``world.distances(q)``, memoised for the last ``q`` (solvers and :meth:`check` share it)."""
+        key = np.asarray(q, dtype=float).tobytes()
+        if key != self._dist_key:
+            self._dist = self.world.distances(np.asarray(q, dtype=float))
+            self._dist_key = key
+        return self._dist
+
+    @property
+    def axis_only_default(self) -> bool:
+        """True if the roll about the spray axis is free (``ik.spray_axis_rotation: free``)."""
+        return self.settings.spray_axis_rotation == "free"
+
+    # ------------------------------------------------------------------ to implement
+
+    @abstractmethod
+    def solve_pose(self, target: np.ndarray, q_seed: np.ndarray, *, axis_only: bool | None = None) -> IKResult:
+        """Solve one TCP pose.
+
+        Args:
+            target: (4, 4) world pose of the tcp frame.
+            q_seed: (nq,) start [rad]; also the "previous waypoint" the continuity cost pulls to.
+            axis_only: True = 5-D task, the rotation about the tcp z axis is free; False = full
+                6-D pose; None = from ``settings.spray_axis_rotation``.
+        """
+
+    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+        """Solve consecutive waypoints (one stroke), each warm-started from the one before.
+
+        Args:
+            targets: (k, 4, 4) tcp poses in order.
+            q_prev: (nq,) configuration of the waypoint before the segment [rad].
+
+        Solvers with a whole-stroke mode override this.
+        """
+        out: list[IKResult] = []
+        q = np.asarray(q_prev, dtype=float)
+        for t in targets:
+            r = self.solve_pose(t, q, axis_only=axis_only)
+            out.append(r)
+            if r.success:
+                q = r.q
+        return out
+
+    # ------------------------------------------------------------------ shared
+
+    def start_seeds(self, q_start: np.ndarray | None = None) -> np.ndarray:
+        """(n_starts, nq) seeds for the first waypoint: q_start or q_home, then perturbed q_home."""
+        rng = np.random.default_rng(self.settings.seed)
+        first = self.q_home if q_start is None else np.asarray(q_start, dtype=float)
+        n = self.settings.n_starts
+        pert = self.q_home + rng.normal(0.0, START_PERTURBATION, size=(n - 1, self.q_home.size))
+        return np.vstack([first[None, :], np.clip(pert, self.lower, self.upper)])
+
+    def check(self, q: np.ndarray, target: np.ndarray, *, axis_only: bool | None = None) -> WaypointCheck:
+        """Classify ``q`` for ``target`` independently of the solver (Pinocchio FK, limits, FCL)."""
+        axis_only = self.axis_only_default if axis_only is None else axis_only
+        achieved = self.robot.fk(q, data=self._data)
+        pos, axis, rot = pose_errors(achieved, target)
+        tol = self.settings
+        clearance = float("nan")
+        violated: list[str] = []
+        if self.world is not None:
+            d = self.distances(q)
+            if len(d.distance):
+                gap = np.asarray(d.distance) - np.asarray(d.required)
+                clearance = float(np.min(gap))
+                bad = np.flatnonzero(gap < -CLEARANCE_TOLERANCE)
+                violated = [f"{d.pairs[i]} {1e3 * d.distance[i]:.1f} mm < {1e3 * d.required[i]:.1f} mm" for i in bad]
+        if pos > tol.position_tolerance or axis > tol.axis_tolerance_deg or (
+            not axis_only and rot > tol.axis_tolerance_deg
+        ):
+            what = f"position error {1e3 * pos:.3f} mm, axis error {axis:.3f} deg"
+            if not axis_only:
+                what += f", rotation error {rot:.3f} deg"
+            return WaypointCheck(STATUS_UNREACHED, f"not reached: {what}", pos, axis, rot, clearance)
+        out_lo = np.flatnonzero(q < self.lower - LIMIT_TOLERANCE)
+        out_hi = np.flatnonzero(q > self.upper + LIMIT_TOLERANCE)
+        if out_lo.size or out_hi.size:
+            js = ", ".join(f"joint {i + 1}" for i in sorted({*out_lo, *out_hi}))
+            return WaypointCheck(STATUS_LIMIT, f"outside joint limits: {js}", pos, axis, rot, clearance)
+        if violated:
+            return WaypointCheck(STATUS_COLLISION, "clearance violated: " + "; ".join(violated), pos, axis, rot, clearance)
+        return WaypointCheck(STATUS_OK, "", pos, axis, rot, clearance)
+
+    def solve_first(self, target: np.ndarray, q_start: np.ndarray | None = None, *, axis_only: bool | None = None) -> tuple[IKResult, WaypointCheck]:
+        """Solve the first waypoint from every start seed and pick the preferred solution.
+
+        Preference (lexicographic): status ok, then within limits and reached even if colliding,
+        then elbow-up, then limit-centred. The returned result's time and iterations are summed
+        over all starts.
+        """
+        results = []
+        total_t, total_it = 0.0, 0
+        for seed in self.start_seeds(q_start):
+            r = self.solve_pose(target, seed, axis_only=axis_only)
+            total_t += r.time_s
+            total_it += r.iterations
+            c = self.check(r.q, target, axis_only=axis_only)
+            rank = {STATUS_OK: 0, STATUS_COLLISION: 1, STATUS_LIMIT: 2, STATUS_UNREACHED: 3}[c.status]
+            key = (rank, 0 if elbow_up(self.robot, r.q, data=self._data) else 1,
+                   limit_centredness(r.q, self.lower, self.upper))
+            results.append((key, r, c))
+        key, best, chk = min(results, key=lambda t: t[0])
+        log.debug("first waypoint: %d starts, picked key %s", len(results), key)
+        best = IKResult(
+            q=best.q, success=best.success, position_error=best.position_error,
+            axis_error_deg=best.axis_error_deg, iterations=total_it, time_s=total_t,
+            message=f"best of {len(results)} starts: {best.message}",
+            rotation_error_deg=best.rotation_error_deg, method=best.method,
+        )
+        return best, chk
+
+    def solve(self, tool_path: ToolPath, q_start: np.ndarray | None = None) -> JointPath:
+        """Solve every waypoint of ``tool_path`` (see the module docstring).
+
+        Args:
+            tool_path: the tcp targets.
+            q_start: (nq,) optional configuration to prefer for the first waypoint [rad].
+
+        Raises:
+            NoSolutionFound: some waypoint is not ``ok`` and ``settings.allow_skip`` is false.
+        """
+        m = len(tool_path)
+        nq = self.q_home.size
+        q = np.zeros((m, nq))
+        status = np.full(m, STATUS_OK, dtype=object)
+        pos_err = np.full(m, np.nan)
+        axis_err = np.full(m, np.nan)
+        times = np.zeros(m)
+        iters = np.zeros(m, dtype=int)
+        clear = np.full(m, np.nan)
+        reasons = [""] * m
+        methods: dict[str, int] = {}
+        if m == 0:
+            return JointPath(q, status.astype(str), pos_err, axis_err, times, iters, clear, self.name, ())
+        t0 = time.perf_counter()
+
+        def record(i: int, r: IKResult, c: WaypointCheck) -> None:
+            q[i] = r.q
+            status[i], reasons[i] = c.status, c.reason
+            if c.status != STATUS_OK and r.message and not r.success:
+                reasons[i] = f"{c.reason} (solver: {r.message})"
+            pos_err[i], axis_err[i], clear[i] = c.position_error, c.axis_error_deg, c.min_clearance
+            times[i], iters[i] = r.time_s, r.iterations
+            methods[r.method or "?"] = methods.get(r.method or "?", 0) + 1
+
+        r0, c0 = self.solve_first(tool_path.poses[0], q_start)
+        record(0, r0, c0)
+        q_last = r0.q
+        # segments: runs of equal stroke index after the first waypoint
+        i = 1
+        stroke = np.asarray(tool_path.stroke)
+        while i < m:
+            j = i + 1
+            while j < m and stroke[j] == stroke[i]:
+                j += 1
+            results = self.solve_segment(tool_path.poses[i:j], q_last)
+            for k, r in enumerate(results):
+                c = self.check(r.q, tool_path.poses[i + k])
+                record(i + k, r, c)
+                if c.status == STATUS_OK:
+                    q_last = r.q
+            i = j
+        jp = JointPath(
+            q=q, status=status.astype(str), position_error=pos_err, axis_error_deg=axis_err,
+            solve_time=times, iterations=iters, min_clearance=clear, solver=self.name,
+            reasons=tuple(reasons),
+        )
+        bad = np.flatnonzero(jp.status != STATUS_OK)
+        log.info(
+            "%s IK: %d/%d waypoints ok in %.3f s (median %.3f ms/waypoint; stages %s)",
+            self.name, m - bad.size, m, time.perf_counter() - t0, 1e3 * float(np.median(times)), methods,
+        )
+        if bad.size and not self.settings.allow_skip:
+            first = int(bad[0])
+            raise NoSolutionFound(
+                f"{self.name} IK: {bad.size} of {m} waypoints failed; first: waypoint {first}: {reasons[first]}",
+                waypoints=[int(b) for b in bad], reasons=[reasons[b] for b in bad], result=jp,
+            )
+        return jp
+
+
+# ----------------------------------------------------------------------------- registry
+
+_REGISTRY: dict[str, str] = {
+    "casadi": "paintopt.ik.casadi_solver:CasadiIK",
+    "pinv": "paintopt.ik.pinv:PinvIK",
+}
+
+
+def register_solver(name: str, target: str) -> None:
+    """Register ``name`` -> ``"module.path:ClassName"`` (imported lazily by :func:`make_solver`)."""
+    _REGISTRY[name] = target
+
+
+def solver_names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def make_solver(name: str, robot: Any, settings: IKSettings, world: Any = None) -> IKSolver:
+    """Build the solver registered as ``name`` (``"casadi"``, ``"pinv"``, ...)."""
+    if name not in _REGISTRY:
+        raise IKError(f"unknown IK solver {name!r}; known: {', '.join(solver_names())}")
+    module, cls = _REGISTRY[name].split(":")
+    try:
+        klass = getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError) as exc:
+        raise IKError(f"IK solver {name!r} ({_REGISTRY[name]}) is not available: {exc}") from exc
+    return klass(robot, settings=settings, world=world)

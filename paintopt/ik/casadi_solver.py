@@ -1,0 +1,488 @@
+"""CasADi IK: a compiled damped Gauss-Newton fast path, and a constrained NLP when it is needed.
+
+Per waypoint the problem is
+
+    min_q   sum_i w_i |r_i(q)|^2        (named terms, see :mod:`paintopt.ik.tasks`)
+    s.t.    lower <= q <= upper
+            d_j(q) - required_j >= 0    (every FCL pair of the collision world)
+
+and it is solved in two stages:
+
+1. **gn** (fast path): ``ik.gn_steps`` unrolled Levenberg-Marquardt steps on the same cost,
+   projected onto the joint limits after every step, as ONE CasADi function compiled to C (see
+   :mod:`paintopt.ik.codegen`) and called through ctypes. The collision constraints are not in
+   it; its result is checked against the collision world afterwards.
+2. **nlp**: only if the fast path misses the pose, or its result violates a clearance, the full
+   NLP above is solved (Ipopt or SQP, ``ik.nlp_solver``), warm-started from the fast path, with
+   the distances and their gradients from ``CollisionWorld.constraint`` (FCL witness points and
+   link Jacobians) through a ``casadi.Callback``. Where the fast path's solution is clear, the
+   collision constraints are inactive and both stages have the same optimum, so the shortcut is
+   exact; :attr:`IKResult.method` says which stage produced each result.
+
+The damping follows Sugihara (2011), ``lambda = mu * |r|^2 + lambda0``, which is robust far from the
+solution and vanishes near it (quadratic convergence). With ``ik.mode: stroke`` every stroke is
+afterwards refined as one NLP over all its waypoints with the ``smoothness`` term (one NLP per
+stroke length, built once and cached).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from paintopt.ik.base import CLEARANCE_TOLERANCE, IKResult, IKSolver, pose_errors
+from paintopt.ik.codegen import FastFunction
+from paintopt.ik.tasks import (
+    CostSum,
+    PoseParams,
+    regularisation_residuals,
+    tracking_residuals,
+    weight_of,
+)
+from paintopt.problem import IKSettings
+
+log = logging.getLogger(__name__)
+
+#: Levenberg-Marquardt damping lambda = GN_MU * |r|^2 + GN_LAMBDA0 (r: weighted residual)
+GN_MU = 0.1
+GN_LAMBDA0 = 1e-3
+#: largest joint step of one Gauss-Newton iteration [rad]
+GN_MAX_STEP = 0.5
+#: steps per compiled call; the loop over calls stops as soon as the pose is reached
+GN_CHUNK = 5
+#: a random restart is abandoned if after this many steps the position error is still above
+#: GN_ABORT_ERROR (it is heading for a local minimum; a fresh seed is cheaper)
+GN_ABORT_STEPS = 15
+GN_ABORT_ERROR = 0.02
+
+
+def _pack(target: np.ndarray, q_prev: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
+    """Parameter vector of :class:`PoseParams` (p, vec(R) column-major, q_prev, q_nominal)."""
+    return np.concatenate([target[:3, 3], target[:3, :3].reshape(-1, order="F"), q_prev, q_nominal])
+
+
+class _CollisionCallback(ca.Callback):
+    """``g(q) = distance - required`` (P,) from the collision world, with its Jacobian.
+
+    The second derivative is taken as zero (each distance linear near the solution): the NLP's
+    Hessian is then exact on the cost and Gauss-Newton-like on the constraints.
+    """
+
+    def __init__(self, name: str, world: Any, nq: int) -> None:
+        ca.Callback.__init__(self)
+        self.world = world
+        self.nq = nq
+        self.n_pairs = int(world.n_pairs)
+        self._key: bytes | None = None
+        self._g = np.zeros(self.n_pairs)
+        self._dg = np.zeros((self.n_pairs, nq))
+        self.n_calls = 0
+        self._refs: list[Any] = []  # keep the derivative callbacks alive
+        self.construct(name, {"enable_fd": False})
+
+    def values(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.asarray(q, dtype=float).tobytes()
+        if key != self._key:
+            self._g, self._dg = self.world.constraint(np.asarray(q, dtype=float))
+            self._key = key
+            self.n_calls += 1
+        return self._g, self._dg
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.nq, 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.n_pairs, 1)
+
+    def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
+        return [ca.DM(self.values(np.array(arg[0]).ravel())[0])]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name: str, inames: list[str], onames: list[str], opts: dict) -> ca.Function:
+        cb = _CollisionJacobian(name, self, inames, onames)
+        self._refs.append(cb)
+        return cb
+
+
+class _CollisionJacobian(ca.Callback):
+    def __init__(self, name: str, parent: _CollisionCallback, inames: list[str], onames: list[str]) -> None:
+        ca.Callback.__init__(self)
+        self.parent = parent
+        self._names = (inames, onames)
+        self._refs: list[Any] = []
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return self._names[0][i]
+
+    def get_name_out(self, i: int) -> str:
+        return self._names[1][i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.parent.nq if i == 0 else self.parent.n_pairs, 1)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.parent.n_pairs, self.parent.nq)
+
+    def eval(self, arg: list[ca.DM]) -> list[ca.DM]:
+        return [ca.DM(self.parent.values(np.array(arg[0]).ravel())[1])]
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name: str, inames: list[str], onames: list[str], opts: dict) -> ca.Function:
+        nq, n_p = self.parent.nq, self.parent.n_pairs
+        ins = [ca.MX.sym("x", nq), ca.MX.sym("g", n_p), ca.MX.sym("dg", n_p, nq)]
+        zeros = [ca.MX(n_p * nq, nq), ca.MX(n_p * nq, n_p)]
+        return ca.Function(name, ins, zeros, inames, onames)
+
+
+class CasadiIK(IKSolver):
+    """Optimisation-based IK (see the module docstring).
+
+    Args:
+        robot: the Robot.
+        settings: the ``ik`` section; besides tolerances and weights it uses ``gn_steps``,
+            ``jit``, ``nlp_solver``, ``restarts`` and ``mode``.
+        world: the CollisionWorld, or None (no collision constraints).
+        jit: override ``settings.jit`` (compile the fast path to C, cached on disk).
+        compile_if_missing: with jit, compile when no cached library exists (False: use the
+            cache only, otherwise the CasADi VM; what the tests do).
+        restarts: override ``settings.restarts``: random restarts of the fast path per pose
+            when it misses (seeds uniform within the limits, ``default_rng(settings.seed)``).
+    """
+
+    name = "casadi"
+
+    def __init__(
+        self,
+        robot: Any,
+        *,
+        settings: IKSettings,
+        world: Any = None,
+        jit: bool | None = None,
+        compile_if_missing: bool = True,
+        restarts: int | None = None,
+    ) -> None:
+        super().__init__(robot, settings=settings, world=world)
+        self.kin = robot.casadi
+        self.frame = robot.tcp_frame
+        self.nq = int(robot.nq)
+        self.jit = settings.jit if jit is None else bool(jit)
+        self.compile_if_missing = compile_if_missing
+        self.restarts = settings.restarts if restarts is None else int(restarts)
+        self._rng = np.random.default_rng(settings.seed)
+        self._gn: dict[bool, FastFunction] = {}
+        self._nlp: dict[tuple[bool, int], Any] = {}
+        self._cb: _CollisionCallback | None = None
+        self.stats = {"gn": 0, "nlp": 0, "restarts": 0}
+
+    # ------------------------------------------------------------------ building
+
+    def _costs(self, q: ca.SX, params: PoseParams, roll_fixed: bool) -> CostSum:
+        p, rot = self.kin.frame_pose(q, self.frame)
+        w = self.settings.weights
+        costs = CostSum()
+        for name, res in {**tracking_residuals(p, rot, params, roll_fixed=roll_fixed),
+                          **regularisation_residuals(q, params)}.items():
+            costs.add(name, res, weight_of(w, name))
+        return costs
+
+    def gn_function(self, roll_fixed: bool, steps: int = GN_CHUNK) -> ca.Function:
+        """``steps`` projected LM steps: ``gn(q0, params) -> (q, position_error [m],
+        cos(axis error), cos(rotation error))`` at the last iterate."""
+        nq = self.nq
+        q = ca.SX.sym("q", nq)
+        params = PoseParams.symbols(nq)
+        pv = params.vector()
+        r = self._costs(q, params, roll_fixed).weighted_residual()
+        jac = ca.jacobian(r, q)
+        lam = GN_MU * ca.sumsqr(r) + GN_LAMBDA0
+        dq = -ca.solve(jac.T @ jac + lam * ca.SX.eye(nq), jac.T @ r)
+        dq = dq * ca.fmin(1.0, GN_MAX_STEP / (ca.norm_2(dq) + 1e-12))
+        q_next = ca.fmin(ca.fmax(q + dq, ca.DM(self.lower)), ca.DM(self.upper))
+        z = ca.vertcat(q, pv)
+        # parameters ride along in the state so fold() repeats one compiled step in a C loop
+        step = ca.Function("gn_step", [z], [ca.vertcat(q_next, pv)])
+        loop = step.fold(steps)
+        q0 = ca.MX.sym("q0", nq)
+        pm = ca.MX.sym("params", pv.shape[0])
+        q_end = loop(ca.vertcat(q0, pm))[:nq]
+        qs = ca.SX.sym("q", nq)
+        pe, re = self.kin.frame_pose(qs, self.frame)
+        err = ca.Function("gn_err", [qs, pv], [ca.norm_2(pe - params.p_target),
+                                               ca.dot(re[:, 2], params.r_target[:, 2]),
+                                               (ca.trace(params.r_target.T @ re) - 1) / 2])
+        e_p, e_a, e_r = err(q_end, pm)
+        tag = "6d" if roll_fixed else "5d"
+        return ca.Function(f"paintopt_gn_{tag}_{steps}", [q0, pm], [q_end, e_p, e_a, e_r],
+                           ["q0", "params"], ["q", "pos_err", "cos_axis", "cos_rot"])
+
+    def _gn_fast(self, roll_fixed: bool) -> FastFunction:
+        if roll_fixed not in self._gn:
+            t0 = time.perf_counter()
+            self._gn[roll_fixed] = FastFunction(
+                self.gn_function(roll_fixed), jit=self.jit, compile_if_missing=self.compile_if_missing
+            )
+            log.debug("gn %s ready in %.2f s (compiled: %s)", "6d" if roll_fixed else "5d",
+                      time.perf_counter() - t0, self._gn[roll_fixed].compiled)
+        return self._gn[roll_fixed]
+
+    @property
+    def compiled(self) -> bool:
+        """True if the fast path runs compiled C code (built on first use)."""
+        return self._gn_fast(not self.axis_only_default).compiled
+
+    def _callback(self) -> _CollisionCallback | None:
+        if self.world is None or int(self.world.n_pairs) == 0:
+            return None
+        if self._cb is None:
+            self._cb = _CollisionCallback("collision_g", self.world, self.nq)
+        return self._cb
+
+    def _nlp_solver(self, roll_fixed: bool, k: int) -> Any:
+        """The NLP over ``k`` consecutive waypoints (k = 1: one pose), built once and cached.
+
+        Variables Q (nq, k); parameters: the k waypoint parameter vectors (q_prev of column 0
+        is the waypoint before the segment; the other q_prev entries are unused).
+        """
+        key = (roll_fixed, k)
+        if key in self._nlp:
+            return self._nlp[key]
+        t0 = time.perf_counter()
+        nq = self.nq
+        w = self.settings.weights
+        qs = ca.SX.sym("q", nq)
+        params = PoseParams.symbols(nq)
+        pv = params.vector()
+        p, rot = self.kin.frame_pose(qs, self.frame)
+        track = tracking_residuals(p, rot, params, roll_fixed=roll_fixed)
+        reg = regularisation_residuals(qs, params)
+        res_fn = ca.Function("residuals", [qs, pv], [*track.values(), reg["nominal"]])
+        Q = ca.SX.sym("Q", nq, k)
+        Pm = ca.SX.sym("P", pv.shape[0], k)
+        costs = CostSum()
+        cols = [res_fn(Q[:, i], Pm[:, i]) for i in range(k)]
+        for j, name in enumerate([*track, "nominal"]):
+            costs.add(name, ca.vertcat(*(c[j] for c in cols)), weight_of(w, name))
+        q_prev = Pm[3 + 9:3 + 9 + nq, 0]
+        costs.add("previous", Q[:, 0] - q_prev, w.previous)
+        if k > 1:
+            costs.add("smoothness", ca.vec(Q[:, 1:] - Q[:, :-1]), w.smoothness)
+        f_sx = ca.Function("cost", [Q, Pm], [costs.value()])
+        x = ca.MX.sym("x", nq * k)
+        pmx = ca.MX.sym("p", pv.shape[0] * k)
+        Qx, Px = ca.reshape(x, nq, k), ca.reshape(pmx, pv.shape[0], k)
+        nlp: dict[str, Any] = {"x": x, "p": pmx, "f": f_sx(Qx, Px)}
+        # the task itself as hard constraints (the costs alone would trade a pose error for
+        # clearance): position on target; spray axis (and roll, if fixed) within the tolerance
+        # angle, cos(angle) >= cos(tolerance), which lets the axis tilt a little for clearance
+        cos_tol = math.cos(math.radians(self.settings.axis_tolerance_deg))
+        angles = [rot[:, 2].T @ params.r_target[:, 2]]
+        if roll_fixed:
+            angles.append(rot[:, 0].T @ params.r_target[:, 0])
+        task_fn = ca.Function("task", [qs, pv], [p - params.p_target, ca.vertcat(*angles)])
+        task_g = [task_fn(Qx[:, i], Px[:, i]) for i in range(k)]
+        g_parts = [ca.vertcat(*(t[0] for t in task_g)), ca.vertcat(*(t[1] for t in task_g))]
+        lbg = [np.zeros(3 * k), np.full(len(angles) * k, cos_tol)]
+        ubg = [np.zeros(3 * k), np.full(len(angles) * k, 1.0)]
+        cb = self._callback()
+        if cb is not None:
+            gm = cb.map(k) if k > 1 else cb
+            g_parts.append(ca.vec(gm(Qx)))
+            lbg.append(np.full(cb.n_pairs * k, CLEARANCE_TOLERANCE / 10))
+            ubg.append(np.full(cb.n_pairs * k, np.inf))
+        nlp["g"] = ca.vertcat(*g_parts)
+        n_g = (np.concatenate(lbg), np.concatenate(ubg))
+        solver_name = self.settings.nlp_solver
+        if solver_name == "ipopt":
+            opts = {
+                "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.max_iter": self.settings.max_iterations, "ipopt.tol": 1e-10,
+                "ipopt.acceptable_tol": 1e-8, "ipopt.mu_strategy": "adaptive",
+            }
+        else:
+            opts = {
+                "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+                "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
+                "max_iter": self.settings.max_iterations, "tol_pr": 1e-10, "tol_du": 1e-10,
+                "error_on_fail": False,
+            }
+        solver = ca.nlpsol(f"ik_nlp_{'6d' if roll_fixed else '5d'}_{k}", solver_name, nlp, opts)
+        self._nlp[key] = (solver, n_g)
+        log.debug("NLP %s k=%d (%d constraints) built in %.2f s", solver_name, k, len(n_g[0]), time.perf_counter() - t0)
+        return self._nlp[key]
+
+    # ------------------------------------------------------------------ solving
+
+    def _min_gap(self, q: np.ndarray) -> float:
+        """Smallest distance - required at ``q`` [m] (inf without a world)."""
+        if self.world is None or int(self.world.n_pairs) == 0:
+            return math.inf
+        return float(np.min(self.distances(q).clearance))
+
+    def _reached(self, pe: float, ca_: float, cr: float, roll_fixed: bool) -> bool:
+        tol = self.settings
+        ok_axis = math.degrees(math.acos(min(1.0, max(-1.0, ca_)))) <= tol.axis_tolerance_deg
+        ok_rot = (not roll_fixed) or math.degrees(math.acos(min(1.0, max(-1.0, cr)))) <= tol.axis_tolerance_deg
+        return pe <= tol.position_tolerance and ok_axis and ok_rot
+
+    def _descend(self, gn: FastFunction, seed: np.ndarray, params: np.ndarray, roll_fixed: bool, *,
+                 abort: bool) -> tuple[np.ndarray, bool, int]:
+        """LM from ``seed`` in chunks of GN_CHUNK steps until reached or ``gn_steps`` spent."""
+        q = seed
+        steps = 0
+        while steps < self.settings.gn_steps:
+            q, pe, c_a, c_r = gn(q, params)
+            steps += GN_CHUNK
+            pe_f = float(pe[0, 0])
+            if self._reached(pe_f, float(c_a[0, 0]), float(c_r[0, 0]), roll_fixed):
+                return q.ravel(), True, steps
+            if abort and steps >= GN_ABORT_STEPS and pe_f > GN_ABORT_ERROR:
+                break
+        return q.ravel(), False, steps
+
+    def run_gn(self, target: np.ndarray, q_seed: np.ndarray, *, roll_fixed: bool) -> tuple[np.ndarray, bool, int]:
+        """The fast path alone (with restarts): ``(q, reached, LM steps)``; no collision check."""
+        gn = self._gn_fast(roll_fixed)
+        params = _pack(target, q_seed, self.q_home)
+        q, reached, steps = self._descend(gn, np.asarray(q_seed, dtype=float), params, roll_fixed, abort=False)
+        tries = 0
+        while not reached and tries < self.restarts:
+            tries += 1
+            q2, ok2, n = self._descend(gn, self._rng.uniform(self.lower, self.upper), params, roll_fixed, abort=True)
+            steps += n
+            if ok2:
+                q, reached = q2, True
+        self.stats["restarts"] += tries
+        return q, reached, steps
+
+    def run_nlp(self, targets: np.ndarray, q_init: np.ndarray, q_prev: np.ndarray, *, roll_fixed: bool) -> tuple[np.ndarray, str, int]:
+        """The constrained NLP over ``len(targets)`` waypoints: ``(Q (k, nq), status, iterations)``."""
+        k = len(targets)
+        solver, n_g = self._nlp_solver(roll_fixed, k)
+        p = np.concatenate([_pack(t, q_prev, self.q_home) for t in targets])
+        x0 = np.clip(np.asarray(q_init, dtype=float).reshape(k, self.nq), self.lower, self.upper)
+        args: dict[str, Any] = {
+            "x0": x0.ravel(), "p": p,
+            "lbx": np.tile(self.lower, k), "ubx": np.tile(self.upper, k),
+        }
+        args["lbg"], args["ubg"] = n_g
+        sol = solver(**args)
+        st = solver.stats()
+        q = np.array(sol["x"]).reshape(k, self.nq)
+        return np.clip(q, self.lower, self.upper), str(st.get("return_status", "")), int(st.get("iter_count", 0))
+
+    def _finish(self, q: np.ndarray, target: np.ndarray, axis_only: bool) -> tuple[bool, float, float, float, float]:
+        """Independent verdict on ``q``: (ok, position, axis, rotation error, min gap)."""
+        pos, axis, rot = pose_errors(self.robot.fk(q, data=self._data), target)
+        tol = self.settings
+        ok = pos <= tol.position_tolerance and axis <= tol.axis_tolerance_deg and (
+            axis_only or rot <= tol.axis_tolerance_deg)
+        gap = self._min_gap(q) if ok else -math.inf
+        return ok and gap >= -CLEARANCE_TOLERANCE, pos, axis, rot, gap
+
+    def solve_pose(self, target: np.ndarray, q_seed: np.ndarray, *, axis_only: bool | None = None) -> IKResult:
+        """Solve one pose: fast path; if it misses or collides, the NLP from it; if that fails
+        too (e.g. the only clear solutions lie on another IK branch, which a local method cannot
+        reach), ``n_starts`` random seeds through the fast path (and the NLP from the reached but
+        colliding ones), keeping the clear solution nearest ``q_seed``.
+        """
+        axis_only = self.axis_only_default if axis_only is None else axis_only
+        roll_fixed = not axis_only
+        target = np.asarray(target, dtype=float)
+        q_seed = np.asarray(q_seed, dtype=float)
+        t0 = time.perf_counter()
+        q, reached, iterations = self.run_gn(target, q_seed, roll_fixed=roll_fixed)
+        gap = self._min_gap(q) if reached else -math.inf
+        method, message = "gn", "fast path"
+        if reached and gap >= -CLEARANCE_TOLERANCE:
+            self.stats["gn"] += 1
+            ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
+        else:
+            why = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm"
+            q_nlp, status, its = self.run_nlp(target[None], q if reached else q_seed, q_seed, roll_fixed=roll_fixed)
+            iterations += its
+            ok, pos, axis, rot, _ = self._finish(q_nlp[0], target, axis_only)
+            q, method, message = q_nlp[0], "nlp", f"{why}; NLP: {status}"
+            self.stats["nlp"] += 1
+            if not ok:
+                found = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only)
+                iterations += found[2]
+                if found[0] is not None:
+                    q, method = found[0], found[1]
+                    ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
+                    message = f"{message}; solved from another start ({method})"
+                    self.stats["escalated"] = self.stats.get("escalated", 0) + 1
+                else:
+                    message = f"{message}; no clear solution from {self.settings.n_starts} other starts either"
+        return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
+                        time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
+
+    def _escalate(self, target: np.ndarray, q_ref: np.ndarray, *, roll_fixed: bool, axis_only: bool) -> tuple[np.ndarray | None, str, int]:
+        """Fast path from random seeds; NLP from the reached but colliding ones; the clear
+        solution nearest ``q_ref`` wins. Returns (q or None, method, iterations)."""
+        gn = self._gn_fast(roll_fixed)
+        params = _pack(target, q_ref, self.q_home)
+        clear: list[np.ndarray] = []
+        colliding: list[tuple[float, np.ndarray]] = []
+        its = 0
+        for _ in range(self.settings.n_starts):
+            q, reached, n = self._descend(gn, self._rng.uniform(self.lower, self.upper), params, roll_fixed,
+                                          abort=True)
+            its += n
+            if not reached:
+                continue
+            gap = self._min_gap(q)
+            (clear.append(q) if gap >= -CLEARANCE_TOLERANCE else colliding.append((gap, q)))
+        if clear:
+            return min(clear, key=lambda q: float(np.sum((q - q_ref) ** 2))), "gn-restart", its
+        # least-violating first; a few NLPs at most (each costs many FCL queries)
+        for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:
+            q_nlp, _, n = self.run_nlp(target[None], q0, q_ref, roll_fixed=roll_fixed)
+            its += n
+            if self._finish(q_nlp[0], target, axis_only)[0]:
+                return q_nlp[0], "nlp-restart", its
+        return None, "", its
+
+    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+        results = super().solve_segment(targets, q_prev, axis_only=axis_only)
+        if self.settings.mode != "stroke" or len(targets) < 2:
+            return results
+        # stroke mode: refine the warm-started chain as one NLP with the smoothness term
+        axis_only = self.axis_only_default if axis_only is None else axis_only
+        t0 = time.perf_counter()
+        q_init = np.stack([r.q for r in results])
+        q_all, status, its = self.run_nlp(np.asarray(targets), q_init, np.asarray(q_prev, dtype=float),
+                                          roll_fixed=not axis_only)
+        share = (time.perf_counter() - t0) / len(targets)
+        out = []
+        tol = self.settings
+        for r, q, t in zip(results, q_all, targets):
+            pos, axis, rot = pose_errors(self.robot.fk(q, data=self._data), t)
+            ok = pos <= tol.position_tolerance and axis <= tol.axis_tolerance_deg and (
+                axis_only or rot <= tol.axis_tolerance_deg) and self._min_gap(q) >= -CLEARANCE_TOLERANCE
+            out.append(IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis,
+                                iterations=r.iterations + its, time_s=r.time_s + share,
+                                message=f"stroke NLP ({len(targets)} waypoints): {status}",
+                                rotation_error_deg=rot, method="stroke"))
+        return out

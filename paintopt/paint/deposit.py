@@ -1,0 +1,382 @@
+"""Film accumulation over a timed TCP trajectory with the spray switched on and off.
+
+``thickness(p) = sum over time sub-samples k of T_s(p; pose_k) * dt_k``: the spray flag is
+sample-and-hold (``spray[k]`` holds on ``[t_k, t_k+1)``), each spraying interval is cut into
+sub-steps so the pattern moves less than ``max_step_fraction`` x its half-length ``b`` per step
+(position and the rotation's sweep at the standoff both count), and the rate is taken at each
+sub-step's midpoint pose (position linear, orientation slerp). Only surface points near the
+pattern are visited: a KD-tree over the surface points is queried around each sub-step's aim
+point ``gun + h z`` with the radius that holds the pattern cone between depths ``h -+ depth_tolerance``.
+Shadowing (optional, with the part mesh): a pair counts only if the segment gun->point meets the
+mesh nowhere before the point (Open3D ``RaycastingScene``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from paintopt.exceptions import PaintError
+from paintopt.paint.metrics import PaintResult, compute_metrics
+from paintopt.paint.models import SprayModel, make_model
+from paintopt.problem import SpraySettings
+from paintopt.types import Mesh, ToolPath, Trajectory
+
+log = logging.getLogger(__name__)
+
+# pairs per vectorised block: small enough that the temporaries stay in cache (3x faster than 400k)
+_PAIR_BLOCK = 16_384
+# candidate pairs per tree-tree query (bounds the pair list's memory, ~16 B a pair)
+_QUERY_PAIRS = 1_000_000
+
+
+def _check_inputs(tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, points: np.ndarray, normals: np.ndarray) -> None:
+    if tcp_poses.ndim != 3 or tcp_poses.shape[1:] != (4, 4):
+        raise PaintError(f"tcp_poses: expected shape (K, 4, 4), got {tcp_poses.shape}")
+    k = tcp_poses.shape[0]
+    if t.shape != (k,) or spray.shape != (k,):
+        raise PaintError(f"t and spray must have shape ({k},) like tcp_poses, got {t.shape} and {spray.shape}")
+    if k >= 2 and np.any(np.diff(t) < 0):
+        raise PaintError("t: sample times must not decrease")
+    if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
+        raise PaintError(f"surface_points and surface_normals must both be (N, 3), got {points.shape} and {normals.shape}")
+    if len(points) == 0:
+        raise PaintError("surface_points: empty surface")
+    if not (np.all(np.isfinite(tcp_poses)) and np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
+        raise PaintError("tcp_poses, surface_points and surface_normals must be finite")
+
+
+def substeps(
+    tcp_poses: np.ndarray,
+    t: np.ndarray,
+    spray: np.ndarray,
+    *,
+    standoff: float,
+    max_step: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Midpoint sub-samples of the spraying intervals: ``(gun (S,3), rotation (S,3,3), dt (S,))``.
+
+    Args:
+        tcp_poses: (K, 4, 4) world poses of the tcp; t: (K,) [s]; spray: (K,) sample-and-hold flags.
+        standoff: [m], to turn rotation into pattern motion.
+        max_step: largest pattern motion per sub-step [m].
+    """
+    on = np.flatnonzero(spray[:-1].astype(bool) & (np.diff(t) > 0)) if len(t) >= 2 else np.zeros(0, int)
+    if on.size == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0)
+    p0, p1 = tcp_poses[on, :3, 3], tcp_poses[on + 1, :3, 3]
+    r0 = Rotation.from_matrix(tcp_poses[on, :3, :3])
+    r1 = Rotation.from_matrix(tcp_poses[on + 1, :3, :3])
+    rel = (r0.inv() * r1).as_rotvec()
+    sweep = np.maximum(np.linalg.norm(p1 - p0, axis=1), standoff * np.linalg.norm(rel, axis=1))
+    m = np.maximum(1, np.ceil(sweep / max_step).astype(int))
+    seg = np.repeat(np.arange(on.size), m)
+    # midpoint fraction of each sub-step within its interval
+    first = np.repeat(np.cumsum(m) - m, m)
+    frac = (np.arange(seg.size) - first + 0.5) / m[seg]
+    gun = p0[seg] + frac[:, None] * (p1 - p0)[seg]
+    rot = (r0[seg] * Rotation.from_rotvec(frac[:, None] * rel[seg])).as_matrix()
+    dt = (t[on + 1] - t[on])[seg] / m[seg]
+    return gun, rot, dt
+
+
+class _Shadows:
+    """Segment-vs-mesh occlusion test with Open3D's RaycastingScene."""
+
+    def __init__(self, mesh: Mesh, tolerance: float) -> None:
+        import open3d as o3d
+
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(
+            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
+            o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, dtype=np.uint32)),
+        )
+        self.tolerance = tolerance
+        self._o3d = o3d
+
+    def visible(self, origins: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        d = targets - origins
+        dist = np.linalg.norm(d, axis=1)
+        rays = np.hstack([origins, d / np.maximum(dist, 1e-12)[:, None]]).astype(np.float32)
+        hit = self.scene.cast_rays(self._o3d.core.Tensor(rays))["t_hit"].numpy()
+        return ~(hit < dist - self.tolerance)
+
+
+def estimate_point_area(points: np.ndarray, *, total_area: float | None = None, k: int = 8) -> np.ndarray:
+    """Surface area each point stands for [m^2], from the local density of its ``k`` neighbours.
+
+    ``pi r_k^2 / k`` with ``r_k`` the distance to the k-th neighbour; rescaled to sum to
+    ``total_area`` when that is given (e.g. the part mesh's area), which removes the estimator's
+    bias for evenly spread samples.
+    """
+    n = len(points)
+    if n == 1:
+        return np.full(1, total_area if total_area is not None else 0.0)
+    kk = min(k, n - 1)
+    d, _ = cKDTree(points).query(points, k=kk + 1)
+    area = math.pi * d[:, -1] ** 2 / kk
+    if total_area is not None and area.sum() > 0:
+        area *= total_area / area.sum()
+    return area
+
+
+def simulate(
+    tcp_poses: np.ndarray,
+    t: np.ndarray,
+    spray: np.ndarray,
+    surface_points: np.ndarray,
+    surface_normals: np.ndarray,
+    settings: SpraySettings,
+    *,
+    standoff: float,
+    mesh: Mesh | None = None,
+    point_area: np.ndarray | float | None = None,
+    paintable: np.ndarray | None = None,
+    model: SprayModel | None = None,
+    shadows: bool | None = None,
+    shadow_tolerance: float = 1.0e-3,
+    max_step_fraction: float = 0.1,
+    depth_tolerance: float | None = None,
+    footprint_scale: float = 1.0,
+    max_normal_angle_deg: float = 85.0,
+    coverage_threshold: float = 0.5,
+) -> PaintResult:
+    """Film thickness on the surface points after the gun follows ``tcp_poses`` over ``t``.
+
+    Args:
+        tcp_poses: (K, 4, 4) world poses of the tcp (z = spray axis, x = travel).
+        t: (K,) sample times [s], non-decreasing.
+        spray: (K,) spray on at each sample (holds until the next sample).
+        surface_points: (N, 3) [m];  surface_normals: (N, 3) unit outward normals.
+        settings: the spray settings (model, pattern, film rate, target).
+        standoff: ``h``, distance of the plane the pattern is defined on [m].
+        mesh: the part mesh, for shadowing and the total area when ``point_area`` is None.
+        point_area: (N,) or one value [m^2] each point stands for; default estimated
+            (:func:`estimate_point_area`, scaled to the mesh area when a mesh is given).
+        paintable: (N,) mask the metrics are taken over; default: see :mod:`paintopt.paint.metrics`.
+        model: a spray model; default ``make_model(settings)``.
+        shadows: test occlusion by the mesh; default True when a mesh is given.
+        shadow_tolerance: a mesh hit this close before the point [m] does not shadow it (tessellation).
+        max_step_fraction: largest pattern motion per time sub-step, as a share of the half-length b.
+        depth_tolerance: how far from the standoff plane (along the axis) surface points may lie
+            and still be visited [m]; default the pattern's largest half-extent. Points farther
+            from it (a gun much too far from / close to the surface, surfaces tilted > ~45 deg at
+            the pattern's rim) get no paint from that sample: raise it for such paths.
+        footprint_scale: share of the pattern's across-stroke half-width that counts as the
+            planned footprint (``1 - coverage.overlap`` for the strokes' own swaths).
+        max_normal_angle_deg: a point faces the spray side if its normal is within this of the
+            mean reversed spray axis [deg].
+        coverage_threshold: covered = thickness >= this x target.
+    """
+    tcp_poses = np.asarray(tcp_poses, dtype=float)
+    t = np.asarray(t, dtype=float)
+    spray = np.asarray(spray, dtype=bool)
+    pts = np.asarray(surface_points, dtype=float)
+    nrm = np.asarray(surface_normals, dtype=float)
+    _check_inputs(tcp_poses, t, spray, pts, nrm)
+    if standoff <= 0:
+        raise PaintError(f"standoff: must be > 0, got {standoff}")
+    if not 0.0 < footprint_scale <= 1.0:
+        raise PaintError(f"footprint_scale: must be in (0, 1], got {footprint_scale}")
+    model = model if model is not None else make_model(settings)
+    n = len(pts)
+    ea, eb = model.extent
+    r_max = max(ea, eb)
+    depth = r_max if depth_tolerance is None else float(depth_tolerance)
+    radius = math.hypot(depth, r_max * (standoff + depth) / standoff)
+
+    gun, rot, dt = substeps(tcp_poses, t, spray, standoff=standoff, max_step=max_step_fraction * eb)
+    thickness = np.zeros(n)
+    footprint = np.zeros(n, dtype=bool)
+    use_shadows = (mesh is not None) if shadows is None else bool(shadows)
+    if use_shadows and mesh is None:
+        raise PaintError("shadows=True needs the part mesh")
+    shadow = _Shadows(mesh, shadow_tolerance) if use_shadows else None
+
+    if len(dt):
+        tree = cKDTree(pts)
+        aim = gun + standoff * rot[:, :, 2]
+        # sub-steps in chunks so the pair list stays bounded; pairs from one C-level tree-tree query
+        est = n * min(1.0, math.pi * radius**2 / _bbox_area(pts))
+        chunk = int(np.clip(_QUERY_PAIRS / max(est, 1.0), 1, len(dt)))
+        for s0 in range(0, len(dt), chunk):
+            s1 = min(len(dt), s0 + chunk)
+            pairs = cKDTree(aim[s0:s1]).sparse_distance_matrix(tree, radius, output_type="ndarray")
+            for b0 in range(0, len(pairs), _PAIR_BLOCK):
+                blk = pairs[b0 : b0 + _PAIR_BLOCK]
+                ii = blk["i"].astype(np.int64) + s0
+                jj = blk["j"].astype(np.int64)
+                ii, jj, rate, in_fp = _pair_rates(model, pts, nrm, gun, rot, ii, jj, standoff, ea, eb, footprint_scale)
+                if shadow is not None:
+                    test = (rate > 0) | in_fp
+                    if test.any():
+                        vis = np.ones(len(jj), dtype=bool)
+                        vis[test] = shadow.visible(gun[ii[test]], pts[jj[test]])
+                        rate = np.where(vis, rate, 0.0)
+                        in_fp &= vis
+                thickness += np.bincount(jj, weights=rate * dt[ii], minlength=n)
+                footprint[jj[in_fp]] = True
+
+    spray_time = float(dt.sum())
+    emitted = model.total_flux() * spray_time
+    if point_area is None:
+        total = float(mesh.face_areas.sum()) if mesh is not None else None
+        area = estimate_point_area(pts, total_area=total)
+    else:
+        area = np.broadcast_to(np.asarray(point_area, dtype=float), (n,)).copy()
+    if paintable is None:
+        if len(dt):
+            mean_axis = (rot[:, :, 2] * dt[:, None]).sum(axis=0)
+            mean_axis /= max(np.linalg.norm(mean_axis), 1e-12)
+            faces = nrm @ (-mean_axis) > math.cos(math.radians(max_normal_angle_deg))
+        else:
+            faces = np.zeros(n, dtype=bool)
+        paintable_mask = faces & footprint
+    else:
+        paintable_mask = np.asarray(paintable, dtype=bool)
+        if paintable_mask.shape != (n,):
+            raise PaintError(f"paintable: expected shape ({n},), got {paintable_mask.shape}")
+    log.debug("paint: %d sub-steps, %d points, reach radius %.3f m", len(dt), n, radius)
+    return compute_metrics(
+        points=pts,
+        normals=nrm,
+        thickness_um=thickness,
+        area=area,
+        paintable=paintable_mask,
+        target_thickness_um=settings.target_thickness_um,
+        emitted_volume=emitted,
+        spray_time_s=spray_time,
+        n_samples=len(dt),
+        model=type(model).__name__,
+        coverage_threshold=coverage_threshold,
+        extra={"footprint_scale": footprint_scale, "shadows": use_shadows},
+    )
+
+
+
+def _pair_rates(
+    model: SprayModel,
+    pts: np.ndarray,
+    nrm: np.ndarray,
+    gun: np.ndarray,
+    rot: np.ndarray,
+    ii: np.ndarray,
+    jj: np.ndarray,
+    h: float,
+    ea: float,
+    eb: float,
+    footprint_scale: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Film rate of candidate (sub-step ii, point jj) pairs, keeping only those inside the pattern's box.
+
+    Same projection as :meth:`SprayModel.project`, written out so the cheap tests (in front of
+    the gun, inside the pattern's bounding box) prune pairs before the normals and the rate.
+    Returns ``(ii, jj, rate, in_footprint)`` for the kept pairs.
+    """
+    gp = pts[jj] - gun[ii]
+    rg = rot[ii]
+    lx = gp[:, 0] * rg[:, 0, 0] + gp[:, 1] * rg[:, 1, 0] + gp[:, 2] * rg[:, 2, 0]
+    ly = gp[:, 0] * rg[:, 0, 1] + gp[:, 1] * rg[:, 1, 1] + gp[:, 2] * rg[:, 2, 1]
+    lz = gp[:, 0] * rg[:, 0, 2] + gp[:, 1] * rg[:, 1, 2] + gp[:, 2] * rg[:, 2, 2]
+    reach = lz / h
+    keep = np.flatnonzero((lz > 1e-9) & (np.abs(ly) <= ea * reach) & (np.abs(lx) <= eb * reach))
+    ii, jj, gp, lx, ly, lz = ii[keep], jj[keep], gp[keep], lx[keep], ly[keep], lz[keep]
+    gn = np.einsum("ij,ij->i", gp, nrm[jj])
+    facing = gn < 0.0
+    u, w = ly * (h / lz), lx * (h / lz)
+    # h^2 cos(alpha) / (|gp|^2 cos^3 theta) with cos(alpha) = -gn/|gp|, cos(theta) = lz/|gp|
+    # simplifies to h^2 (-gn) / lz^3
+    rate = model.plane_rate(u, w) * (h * h * np.maximum(-gn, 0.0) / lz**3)
+    rate = np.where(facing, rate, 0.0)
+    in_fp = facing & ((u / (footprint_scale * ea)) ** 2 + (w / eb) ** 2 <= 1.0)
+    return ii, jj, rate, in_fp
+
+def _bbox_area(points: np.ndarray) -> float:
+    ext = np.ptp(points, axis=0)
+    ext = np.sort(np.maximum(ext, 1e-6))
+    # the two largest extents: the surface's rough footprint
+    return float(ext[1] * ext[2])
+
+
+def toolpath_timing(tool_path: ToolPath, *, speed: float, dt: float = 0.008) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time a ToolPath at constant TCP ``speed`` [m/s] (no robot): ``(poses (K,4,4), t (K,), spray (K,))``.
+
+    For simulating a plan before IK/timing exist, and for tuning the speed on a fixed path. The
+    ToolPath's ``spray[k]`` (spraying while moving into waypoint k) becomes the sample-and-hold
+    flag of sample k-1; pure rotations in place are given the time their sweep at the standoff takes.
+    ``dt`` is unused for the waypoints themselves (sub-sampling happens in :func:`simulate`) and
+    kept for the signature's symmetry with trajectories.
+    """
+    del dt
+    poses = np.asarray(tool_path.poses, dtype=float)
+    if len(poses) == 0:
+        raise PaintError("tool_path: no waypoints")
+    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    if len(poses) > 1:
+        rel = (Rotation.from_matrix(poses[:-1, :3, :3]).inv() * Rotation.from_matrix(poses[1:, :3, :3])).magnitude()
+        step = np.maximum(step, tool_path.standoff * rel)
+    t = np.concatenate([[0.0], np.cumsum(step / speed)])
+    spray = np.zeros(len(poses), dtype=bool)
+    spray[:-1] = np.asarray(tool_path.spray, dtype=bool)[1:]
+    return poses, t, spray
+
+
+def simulate_toolpath(
+    tool_path: ToolPath,
+    surface_points: np.ndarray,
+    surface_normals: np.ndarray,
+    settings: SpraySettings,
+    *,
+    speed: float | None = None,
+    **kwargs: Any,
+) -> PaintResult:
+    """:func:`simulate` on a ToolPath driven at constant ``speed`` (default ``settings.paint_speed``)."""
+    poses, t, spray = toolpath_timing(tool_path, speed=speed if speed is not None else settings.paint_speed)
+    kwargs.setdefault("standoff", tool_path.standoff)
+    return simulate(poses, t, spray, surface_points, surface_normals, settings, **kwargs)
+
+
+def trajectory_tcp_poses(trajectory: Trajectory, robot: Any, *, times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """TCP world poses by forward kinematics along a trajectory: ``(poses (K,4,4), t (K,), spray (K,))``.
+
+    Args:
+        trajectory: the timed joint trajectory.
+        robot: a ``paintopt.robot.model.Robot`` (uses ``robot.fk(q, data=...)``).
+        times: resample at these times [s] with ``trajectory.spline`` (spray flag: the sample at
+            or before each time); default the trajectory's own samples.
+    """
+    if times is None:
+        q, t, spray = trajectory.q, np.asarray(trajectory.t, dtype=float), np.asarray(trajectory.spray, dtype=bool)
+    else:
+        if trajectory.spline is None:
+            raise PaintError("times: resampling needs trajectory.spline (None for a trajectory read from file)")
+        t = np.asarray(times, dtype=float)
+        q = trajectory.spline(t)[0]
+        k = np.clip(np.searchsorted(trajectory.t, t, side="right") - 1, 0, len(trajectory.t) - 1)
+        spray = np.asarray(trajectory.spray, dtype=bool)[k]
+    data = robot.create_data()
+    if hasattr(robot, "fk_batch"):
+        poses = robot.fk_batch(np.asarray(q), data=data)
+    else:
+        poses = np.stack([robot.fk(qi, data=data) for qi in np.asarray(q)])
+    return poses, t, spray
+
+
+def simulate_trajectory(
+    trajectory: Trajectory,
+    robot: Any,
+    surface_points: np.ndarray,
+    surface_normals: np.ndarray,
+    settings: SpraySettings,
+    *,
+    standoff: float,
+    **kwargs: Any,
+) -> PaintResult:
+    """:func:`simulate` with the TCP poses from FK of ``trajectory`` on ``robot`` (keyword args pass through)."""
+    poses, t, spray = trajectory_tcp_poses(trajectory, robot)
+    return simulate(poses, t, spray, surface_points, surface_normals, settings, standoff=standoff, **kwargs)

@@ -1,0 +1,104 @@
+"""The paint stage of the pipeline: surface samples for a problem, simulate, write the outputs."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from paintopt.exceptions import PaintError
+from paintopt.paint.deposit import estimate_point_area, simulate_trajectory
+from paintopt.paint.metrics import PaintResult, write_thickness_ply
+from paintopt.problem import Problem
+from paintopt.types import Cloud, Mesh, Trajectory
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PaintSurface:
+    """Where the film is evaluated.
+
+    Attributes:
+        points: (N, 3) [m];  normals: (N, 3) outward unit normals.
+        area: (N,) area each point stands for [m^2].
+        mesh: the part mesh (shadowing), None for a real scan of an unknown part.
+        source: ``"part"`` (true geometry) or ``"cloud"`` (the scanned cloud).
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    area: np.ndarray
+    mesh: Mesh | None
+    source: str
+
+
+def paint_surface(problem: Problem, cloud: Cloud | None = None, *, spacing: float = 0.004,
+                  rng: np.random.Generator | None = None) -> PaintSurface:
+    """Surface samples to paint: the true part (uniform by area, ``spacing`` [m]) when known, else the cloud.
+
+    The face resting on the table is left out (never sprayed). With the true part each point
+    stands for ``part.area() / N``; with a cloud the area comes from the local point density.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    if problem.scene.part is not None:
+        from paintopt.scan.parts import make_part
+
+        part = make_part(problem.scene.part)
+        pts, nrm = part.sample_surface(spacing, rng=rng)
+        if len(pts) == 0:
+            raise PaintError(f"scene.part: no surface samples at spacing {spacing} m")
+        return PaintSurface(pts, nrm, np.full(len(pts), part.area() / len(pts)), part.mesh(), "part")
+    if cloud is None or len(cloud) == 0:
+        raise PaintError("paint: the part is unknown (real scan) and no cloud was given")
+    return PaintSurface(cloud.points, cloud.normals, estimate_point_area(cloud.points), None, "cloud")
+
+
+def paint_problem(
+    problem: Problem,
+    trajectory: Trajectory,
+    robot: Any,
+    *,
+    cloud: Cloud | None = None,
+    surface: PaintSurface | None = None,
+    shadows: bool = True,
+    rng: np.random.Generator | None = None,
+    **kwargs: Any,
+) -> PaintResult:
+    """Film on the part after ``trajectory``: TCP poses by FK, the problem's spray settings and standoff.
+
+    Keyword arguments pass to :func:`paintopt.paint.simulate` (e.g. ``footprint_scale``).
+    """
+    surface = surface if surface is not None else paint_surface(problem, cloud, rng=rng)
+    use_shadows = shadows and surface.mesh is not None
+    res = simulate_trajectory(
+        trajectory,
+        robot,
+        surface.points,
+        surface.normals,
+        problem.spray,
+        standoff=problem.coverage.standoff,
+        mesh=surface.mesh if use_shadows else None,
+        shadows=use_shadows,
+        point_area=surface.area,
+        **kwargs,
+    )
+    log.info(
+        "paint: coverage %.2f %%, mean %.1f um, cov %.1f %%, overspray %.0f %%",
+        100 * res.coverage, res.mean_thickness_um, 100 * res.cov, 100 * res.overspray,
+    )
+    return res
+
+
+def write_paint_outputs(result: PaintResult, out_dir: Path | str, *, plots: bool = True) -> list[Path]:
+    """``thickness.ply`` (+ ``thickness.npy``) and, with ``plots``, ``plots/thickness.png`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    written = [write_thickness_ply(out_dir / "thickness.ply", result)]
+    if plots:
+        from paintopt.viz.plot_paint import plot_thickness
+
+        written.append(plot_thickness(result, out_dir / "plots" / "thickness.png"))
+    return written

@@ -1,0 +1,223 @@
+"""The scan stage: raw lidar frame (simulated or from a file) -> normal-annotated part cloud.
+
+Steps, each timed and counted in the ScanReport, each optional from the problem:
+``raycast``|``load`` -> ``valid`` (drop NaN) -> ``to_world`` -> ``crop`` -> ``voxel`` ->
+``planes`` -> ``outliers`` -> ``cluster`` -> ``normals``. Planes go before outliers: RANSAC is
+robust to outliers itself, and the neighbour search of outlier removal then runs on the few
+points left instead of the whole table.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from paintopt.exceptions import ScanError
+from paintopt.problem import Problem
+from paintopt.scan import io as scan_io
+from paintopt.scan import preprocess as pp
+from paintopt.scan.lidar import LidarScan, RaycastScene, sensor_pose, simulate
+from paintopt.scan.normals import estimate_normals
+from paintopt.scan.parts import Part, make_part, scene_meshes
+from paintopt.scan.report import format_report, truth_metrics
+from paintopt.types import Cloud, ScanReport, StageStat
+
+log = logging.getLogger(__name__)
+
+
+class _Stages:
+    """Collects (name, points, seconds) while the pipeline runs."""
+
+    def __init__(self) -> None:
+        self.items: list[StageStat] = []
+        self._t = time.perf_counter()
+
+    def mark(self, name: str, n: int) -> None:
+        now = time.perf_counter()
+        self.items.append(StageStat(name=name, n_points=int(n), time_s=now - self._t))
+        self._t = now
+
+
+def _empty(stage: str, why: str, n_before: int) -> ScanError:
+    return ScanError(f"{stage}: {why} (had {n_before} points before this step)", stage=stage, n_points=0)
+
+
+@dataclass(frozen=True)
+class RawScan:
+    """A raw frame: points (H, W, 3) or (N, 3), the frame they are in, and the sensor pose."""
+
+    points: np.ndarray
+    frame: str  # "sensor" | "world"
+    pose: np.ndarray  # world <- sensor
+    lidar: LidarScan | None = None
+
+
+def acquire(problem: Problem, *, rng: np.random.Generator, scene: RaycastScene | None = None) -> RawScan:
+    """Simulate the lidar (``scan.source: simulated``) or read ``scan.file``."""
+    s = problem.scan
+    if s.source == "file":
+        pts = scan_io.load_cloud(s.file)
+        return RawScan(points=pts, frame=s.file_frame, pose=sensor_pose(problem.scene.sensor))
+    if scene is None:
+        scene = RaycastScene(scene_meshes(problem))
+    frame = simulate(problem.scene.sensor, {}, rng=rng, scene=scene)
+    if "part" in frame.names and not (frame.labels == frame.names.index("part")).any():
+        sn = problem.scene.sensor
+        raise ScanError(
+            f"the sensor at {list(sn.position)} looking at {list(sn.look_at)} sees no point of the part "
+            "(outside its field of view or range, or occluded)",
+            stage="raycast",
+            n_points=0,
+        )
+    return RawScan(points=frame.points, frame="sensor", pose=frame.pose, lidar=frame)
+
+
+def preprocess(points: np.ndarray, problem: Problem, *, frame: str, pose: np.ndarray, stages: _Stages) -> tuple[np.ndarray, dict]:
+    """All steps from raw points to the part's cloud (no normals). Returns points and extras."""
+    s = problem.scan
+    extra: dict = {}
+    n_raw = int(np.prod(points.shape[:-1]))
+    p = pp.finite(points)
+    stages.mark("valid", len(p))
+    if len(p) == 0:
+        raise ScanError(
+            f"valid: all {n_raw} input points are NaN or infinite (no returns)" if n_raw else "valid: empty cloud (0 points)",
+            stage="valid",
+            n_points=0,
+        )
+    if frame == "sensor":
+        p = pp.transform(p, pose)
+        stages.mark("to_world", len(p))
+    if s.crop_box is not None:
+        n0 = len(p)
+        p = p[pp.crop(p, s.crop_box)]
+        stages.mark("crop", len(p))
+        if len(p) == 0:
+            raise _empty("crop", f"no points inside the crop box min {list(s.crop_box.min)} max {list(s.crop_box.max)}", n0)
+    if s.voxel_size is not None:
+        p = pp.voxel_downsample(p, s.voxel_size)
+        stages.mark("voxel", len(p))
+    if s.plane_removal.enabled:
+        n0 = len(p)
+        sc = problem.scene
+        table_z = sc.table.height if sc.table.enabled else sc.ground.z
+        res = pp.remove_planes(p, s.plane_removal, table_height=table_z, seed=s.seed)
+        p = p[res.keep]
+        stages.mark("planes", len(p))
+        extra["planes_removed"] = [[round(float(x), 6) for x in m] for m in res.removed]
+        extra["planes_kept"] = [{"model": [round(float(x), 6) for x in m], "why": why} for m, why in res.rejected]
+        if len(p) == 0:
+            raise _empty("planes", "plane removal left no points: the cloud holds only table/ground", n0)
+    if s.outlier_removal.enabled:
+        n0 = len(p)
+        p = p[pp.remove_statistical_outliers(p, s.outlier_removal)]
+        stages.mark("outliers", len(p))
+        if len(p) == 0:
+            raise _empty("outliers", "statistical outlier removal left no points", n0)
+    if s.cluster.enabled:
+        mask, n_clusters = pp.largest_cluster(p, s.cluster)
+        p = p[mask]
+        stages.mark("cluster", len(p))
+        extra["n_clusters"] = n_clusters
+    if len(p) < 3:
+        raise ScanError(f"only {len(p)} points left after preprocessing: too few to estimate normals", stage="normals", n_points=len(p))
+    return p, extra
+
+
+def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part | None = None) -> Cloud:
+    """Run perception for a problem: the part's cloud in world with normals, curvature, report.
+
+    Args:
+        problem: the problem (``scene``, ``scan``, ``normals`` sections are used).
+        rng: noise generator; default ``np.random.default_rng(problem.scan.seed)``.
+        part: the true part, if already built (default from ``scene.part``; None if unknown).
+
+    Raises:
+        ScanError: empty or all-NaN cloud, nothing in the crop box, part not visible, ...
+    """
+    rng = rng if rng is not None else np.random.default_rng(problem.scan.seed)
+    if part is None and problem.scene.part is not None:
+        part = make_part(problem.scene.part)
+    stages = _Stages()
+    meshes = scene_meshes(problem) if problem.scene.part is not None or problem.scan.source == "simulated" else {}
+    rc_scene = RaycastScene(meshes) if meshes else None
+    stages._t = time.perf_counter()
+    raw = acquire(problem, rng=rng, scene=rc_scene)
+    n_raw = int(np.prod(raw.points.shape[:-1]))
+    stages.mark("raycast" if raw.lidar is not None else "load", n_raw)
+    t0 = time.perf_counter()
+    pts, extra = preprocess(raw.points, problem, frame=raw.frame, pose=raw.pose, stages=stages)
+    origin = raw.pose[:3, 3].copy()
+    normals, curvature = estimate_normals(pts, problem.normals, sensor_origin=origin)
+    stages.mark("normals", len(pts))
+    extra["preprocess_time_s"] = time.perf_counter() - t0
+    extra["raw_points"] = n_raw
+    if raw.lidar is not None:
+        extra["raw_shape"] = list(raw.lidar.points.shape[:2])
+        extra["returns"] = int(np.isfinite(raw.lidar.ranges).sum())
+    report = ScanReport(stages=tuple(stages.items), extra=extra)
+    if part is not None and rc_scene is not None:
+        m = truth_metrics(
+            part, pts, normals, sensor=problem.scene.sensor, scene=rc_scene, voxel_size=problem.scan.voxel_size
+        )
+        report = ScanReport(
+            stages=report.stages,
+            visible_coverage=m["visible_coverage"],
+            unseen_fraction=m["unseen_fraction"],
+            normal_error_deg=m["normal_error_deg"],
+            extra={**extra, "surface_error_m": m["surface_error_m"], "visibility_samples": m["visibility_samples"]},
+        )
+    log.info("scan: %d points, %.0f ms after raw", len(pts), 1e3 * extra["preprocess_time_s"])
+    return Cloud(points=pts, normals=normals, curvature=curvature, sensor_origin=origin, report=report)
+
+
+def write_outputs(cloud: Cloud, out_dir: Path) -> list[Path]:
+    """Write ``cloud.ply`` (points + normals) and ``scan_report.json`` into ``out_dir`` atomically.
+
+    Files are written into a temporary folder beside ``out_dir`` and then moved in (the whole
+    folder renamed if it does not exist yet), so an error never leaves a half-written output.
+    """
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    try:
+        scan_io.save_cloud(tmp / "cloud.ply", cloud.points, cloud.normals)
+        rep = cloud.report.to_dict()
+        rep["n_points"] = len(cloud)
+        rep["sensor_origin"] = [float(v) for v in cloud.sensor_origin]
+        rep["curvature"] = {"median": float(np.median(cloud.curvature)), "max": float(np.max(cloud.curvature))}
+        (tmp / "scan_report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n", encoding="utf-8")
+        names = ["cloud.ply", "scan_report.json"]
+        if not out_dir.exists():
+            os.replace(tmp, out_dir)
+        else:
+            for n in names:
+                os.replace(tmp / n, out_dir / n)
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return [out_dir / n for n in names]
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def run_scan(problem: Problem, *, out: Path | None = None) -> tuple[Cloud, list[Path], str]:
+    """The ``paintopt scan`` command: scan, write outputs, return (cloud, files, summary text)."""
+    cloud = scan(problem)
+    files = write_outputs(cloud, out if out is not None else problem.outputs.dir)
+    return cloud, files, format_report(cloud.report)

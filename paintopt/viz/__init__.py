@@ -1,0 +1,33 @@
+"""Visualisation: Meshcat scene and playback (``meshcat_scene``, ``playback``), matplotlib plots
+(``plot_<stage>.py``, one per stage).
+
+This is the only package that imports meshcat; the core stages never import ``paintopt.viz``.
+Kept free of heavy imports: ``from paintopt.viz import write_playback_html`` loads the Meshcat
+modules only when the name is first used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+_LAZY = {
+    "build_scene": "paintopt.viz.meshcat_scene",
+    "animate_trajectory": "paintopt.viz.meshcat_scene",
+    "FilmThickness": "paintopt.viz.meshcat_scene",
+    "SceneStyle": "paintopt.viz.meshcat_scene",
+    "RecordingWindow": "paintopt.viz.meshcat_scene",
+    "write_playback_html": "paintopt.viz.playback",
+    "playback_html": "paintopt.viz.playback",
+    "load_run": "paintopt.viz.playback",
+    "run_play": "paintopt.viz.playback",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'paintopt.viz' has no attribute {name!r}")

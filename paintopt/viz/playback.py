@@ -1,0 +1,379 @@
+"""Playback of a solve: the self-contained ``playback.html`` and ``paintopt play OUT_DIR``.
+
+``write_playback_html`` builds the scene on an in-memory recording window (no server, no ports)
+and writes one page holding the viewer, the scene and the animation. The page understands a URL
+fragment ``#t=SECONDS``: it pauses the animation at that time (used by the browser test and for
+sharing a moment); without it the animation plays once from the start.
+
+``run_play`` reads an output folder, starts Meshcat's server on 127.0.0.1 only, sends the same
+scene and animation, and keeps the server until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html as _html
+import io
+import json
+import logging
+import time
+import webbrowser
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from paintopt.exceptions import PaintoptError
+from paintopt.types import Cloud, Mesh, ScanReport, ToolPath, Trajectory
+from paintopt.viz.meshcat_scene import (
+    AnimationInfo,
+    ColorBar,
+    FilmThickness,
+    SceneInfo,
+    SceneStyle,
+    animate_trajectory,
+    build_scene,
+    recording_visualizer,
+)
+
+log = logging.getLogger(__name__)
+
+
+class PlaybackError(PaintoptError):
+    """An output folder cannot be played back: a file is missing or unreadable."""
+
+
+# ----------------------------------------------------------------------------- the page
+
+
+def _legend_html(bar: ColorBar) -> str:
+    ticks = [(bar.vmin, 0.0), (bar.vmax, 100.0)]
+    if bar.target is not None and bar.vmin < bar.target < bar.vmax:
+        ticks.append((bar.target, 100.0 * (bar.target - bar.vmin) / (bar.vmax - bar.vmin)))
+    labels = "".join(
+        f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>' for val, pos in ticks
+    )
+    return f"""<div id="paintopt-legend" style="position:absolute;left:12px;bottom:12px;z-index:10;
+ background:rgba(255,255,255,0.85);padding:6px 10px 18px 10px;border-radius:4px;font:12px sans-serif;width:220px">
+ <div>film thickness [&micro;m]{' (target ' + f'{bar.target:.0f}' + ')' if bar.target is not None else ''}</div>
+ <div style="height:12px;margin-top:4px;background:{bar.css_gradient()}"></div>
+ <div style="position:relative;height:12px">{labels}</div>
+</div>"""
+
+
+def _info_html(title: str, anim: AnimationInfo) -> str:
+    return f"""<div id="paintopt-info" style="position:absolute;left:12px;top:10px;z-index:10;
+ max-width:calc(100% - 280px);color:#fff;font:12px sans-serif;text-shadow:0 0 3px #000">{_html.escape(title)} &mdash;
+ {anim.duration:.1f} s, {anim.n_frames} frames at {anim.fps:.0f} fps
+ (Open Controls &rarr; Animations for play/pause/time; URL <code>#t=SECONDS</code> pauses there)</div>"""
+
+
+def _seek_script(anim: AnimationInfo) -> str:
+    return f"""
+window.paintopt = {{
+  duration: {anim.duration / anim.speed!r},
+  seek: function (t) {{
+    var a = viewer.animator;
+    a.pause();
+    a.seek(t);
+    a.display_progress(t);
+  }}
+}};
+(function () {{
+  var m = /(?:^|&)t=([0-9.eE+-]+)/.exec(location.hash.replace(/^#/, ""));
+  if (m) window.paintopt.seek(parseFloat(m[1]));
+}})();
+"""
+
+
+def playback_html(
+    robot: Any,
+    scene_meshes: dict[str, Mesh],
+    cloud: Cloud | None,
+    tool_path: ToolPath | None,
+    trajectory: Trajectory,
+    *,
+    spray_width: float = 0.08,
+    thickness: FilmThickness | Any | None = None,
+    title: str = "paintopt",
+    style: SceneStyle | None = None,
+) -> tuple[str, SceneInfo, AnimationInfo]:
+    """The playback page as a string, with what was drawn. Arguments as :func:`write_playback_html`."""
+    style = style or SceneStyle()
+    vis, window = recording_visualizer()
+    info = build_scene(
+        vis, robot, scene_meshes, cloud, tool_path, spray_width=spray_width, thickness=thickness,
+        q=np.asarray(trajectory.q[0]) if len(trajectory.q) else None, style=style,
+    )
+    anim = animate_trajectory(vis, robot, trajectory, speed=1.0, play=True, style=style)
+    body = _info_html(title, anim) + (_legend_html(info.color_bar) if info.color_bar is not None else "")
+    page = window.static_html(title=title, body=body, script=_seek_script(anim))
+    return page, info, anim
+
+
+def write_playback_html(
+    path: Path | str,
+    robot: Any,
+    scene_meshes: dict[str, Mesh],
+    cloud: Cloud | None,
+    tool_path: ToolPath | None,
+    trajectory: Trajectory,
+    *,
+    spray_width: float = 0.08,
+    thickness: FilmThickness | Any | None = None,
+    title: str = "paintopt",
+    style: SceneStyle | None = None,
+) -> Path:
+    """Write the self-contained playback page (opens offline; no server needed).
+
+    Args:
+        path: the HTML file to write.
+        robot: the Robot (``paintopt.robot.model.Robot``).
+        scene_meshes: world meshes by name, as ``paintopt.scan.scene_meshes(problem)``.
+        cloud: the scanned cloud (at most ``style.max_cloud_points`` drawn), or None.
+        tool_path: the tool path, or None.
+        trajectory: the timed trajectory; the page animates it at real speed.
+        spray_width: [m] spray pattern width at the standoff (``problem.spray.width``).
+        thickness: film thickness (``FilmThickness`` or a record with ``points``, ``thickness``
+            [um] and optionally ``target``): colours the cloud, adds a colour-bar legend.
+        title: page title (e.g. the problem name).
+        style: colours and sampling.
+    """
+    path = Path(path)
+    page, info, anim = playback_html(
+        robot, scene_meshes, cloud, tool_path, trajectory,
+        spray_width=spray_width, thickness=thickness, title=title, style=style,
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(page, encoding="utf-8")
+    tmp.replace(path)
+    log.info(
+        "playback: %s (%.1f MB; %d cloud points, %d frames at %.0f fps)",
+        path, path.stat().st_size / 1e6, info.n_cloud_points, anim.n_frames, anim.fps,
+    )
+    return path
+
+
+# ----------------------------------------------------------------------------- reading a run
+
+
+@dataclass(frozen=True)
+class PlaybackData:
+    """What ``paintopt play`` shows, read back from an output folder."""
+
+    title: str
+    robot: Any
+    scene_meshes: dict[str, Mesh]
+    cloud: Cloud | None
+    tool_path: ToolPath | None
+    trajectory: Trajectory
+    thickness: FilmThickness | None
+    spray_width: float
+
+
+def _need(path: Path) -> Path:
+    if not path.is_file():
+        raise PlaybackError(f"{path}: not found (is {path.parent} an output folder of `paintopt solve`?)")
+    return path
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(_need(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PlaybackError(f"{path}: cannot read JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise PlaybackError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _arr(data: dict[str, Any], key: str, path: Path, dtype: Any = float) -> np.ndarray:
+    if key not in data:
+        raise PlaybackError(f"{path}: key '{key}' is missing")
+    try:
+        return np.asarray(data[key], dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise PlaybackError(f"{path}: key '{key}': {exc}") from None
+
+
+def read_toolpath(path: Path) -> ToolPath:
+    """``toolpath.json`` via the coverage lane's ``load_toolpath``; without it, its keys
+    (``standoff`` and ``waypoints: {poses, stroke, spray, arc_length, ...}``) read here."""
+    _need(path)
+    try:
+        from paintopt.coverage import load_toolpath
+    except ImportError:
+        load_toolpath = None
+    if load_toolpath is not None:
+        return load_toolpath(path)  # raises CoverageError naming the file
+    d = _read_json(path)
+    w = d.get("waypoints", d)
+    if not isinstance(w, dict):
+        raise PlaybackError(f"{path}: waypoints: expected a mapping")
+    poses = _arr(w, "poses", path)
+    m = len(poses)
+    nan3 = np.full((m, 3), np.nan)
+
+    def opt(key: str, default: np.ndarray, dtype: Any = float) -> np.ndarray:
+        v = w.get(key)
+        return default if v is None else np.asarray(v, dtype=float if dtype is float else dtype)
+
+    return ToolPath(
+        poses=poses.reshape(m, 4, 4),
+        stroke=opt("stroke", np.full(m, -1), int),
+        spray=_arr(w, "spray", path, bool),
+        arc_length=opt("arc_length", np.zeros(m)),
+        surface_point=nan3 if "surface_point" not in w else np.array(w["surface_point"], dtype=float),
+        surface_normal=nan3 if "surface_normal" not in w else np.array(w["surface_normal"], dtype=float),
+        standoff=float(d.get("standoff", 0.15)),
+    )
+
+
+def read_trajectory(path: Path) -> Trajectory:
+    """``trajectory.json`` via the export lane's reader; without it, its keys t, q, qd, qdd,
+    spray, dt (waypoint_time optional) read here."""
+    _need(path)
+    try:
+        from paintopt.export import read_trajectory_json
+    except ImportError:
+        read_trajectory_json = None
+    if read_trajectory_json is not None:
+        return read_trajectory_json(path)[0]  # raises PaintoptError naming the file
+    d = _read_json(path)
+    t = _arr(d, "t", path)
+    q = _arr(d, "q", path)
+    if q.ndim != 2 or len(q) != len(t) or len(t) == 0:
+        raise PlaybackError(f"{path}: q must be (K, n) with K = len(t) > 0, got {q.shape} and K={len(t)}")
+    zeros = np.zeros_like(q)
+    return Trajectory(
+        t=t,
+        q=q,
+        qd=np.asarray(d.get("qd", zeros), float),
+        qdd=np.asarray(d.get("qdd", zeros), float),
+        spray=_arr(d, "spray", path, bool),
+        dt=float(d.get("dt", t[1] - t[0] if len(t) > 1 else 0.008)),
+        waypoint_time=np.asarray(d.get("waypoint_time", []), float),
+    )
+
+
+def read_cloud(path: Path, sensor_origin: np.ndarray) -> Cloud:
+    import open3d as o3d
+
+    pc = o3d.io.read_point_cloud(str(_need(path)))
+    pts = np.asarray(pc.points)
+    if len(pts) == 0:
+        raise PlaybackError(f"{path}: no points")
+    nrm = np.asarray(pc.normals) if pc.has_normals() else np.zeros_like(pts)
+    return Cloud(pts, nrm, np.zeros(len(pts)), np.asarray(sensor_origin, float), ScanReport(stages=()))
+
+
+def read_mesh(path: Path) -> Mesh:
+    import open3d as o3d
+
+    m = o3d.io.read_triangle_mesh(str(_need(path)))
+    if len(m.triangles) == 0:
+        raise PlaybackError(f"{path}: no triangles")
+    return Mesh(np.asarray(m.vertices), np.asarray(m.triangles))
+
+
+THICKNESS_KEYS = ("thickness", "thickness_um")
+
+
+def read_thickness(path: Path, target: float | None) -> FilmThickness:
+    """``thickness.ply``: points with a per-vertex float property ``thickness`` [um]."""
+    import open3d as o3d
+
+    pc = o3d.t.io.read_point_cloud(str(_need(path)))
+    keys = [k for k in THICKNESS_KEYS if k in pc.point]
+    if "positions" not in pc.point or not keys:
+        raise PlaybackError(f"{path}: need vertex properties x, y, z and one of {', '.join(THICKNESS_KEYS)}")
+    return FilmThickness(pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target)
+
+
+def load_run(out_dir: Path | str) -> PlaybackData:
+    """Read an output folder of ``paintopt solve`` (see the module docstring for the files)."""
+    from paintopt.problem import load_problem
+    from paintopt.robot.model import load_robot
+    from paintopt.scan import scene_meshes
+
+    out = Path(out_dir)
+    if not out.is_dir():
+        raise PlaybackError(f"{out}: not a folder")
+    problem = load_problem(_need(out / "problem.yaml"))
+    robot = load_robot(problem.robot)
+    meshes = dict(scene_meshes(problem))
+    if "part" not in meshes and (out / "part.ply").is_file():
+        meshes["part"] = read_mesh(out / "part.ply")
+    cloud = read_cloud(out / "cloud.ply", np.asarray(problem.scene.sensor.position))
+    tool_path = read_toolpath(out / "toolpath.json")
+    trajectory = read_trajectory(out / "trajectory.json")
+    if len(trajectory.t) == 0:
+        raise PlaybackError(f"{out / 'trajectory.json'}: no samples")
+    if trajectory.q.shape[1] != robot.nq:
+        raise PlaybackError(f"{out / 'trajectory.json'}: q has {trajectory.q.shape[1]} joints, the robot {robot.nq}")
+    thickness = None
+    if (out / "thickness.ply").is_file():
+        thickness = read_thickness(out / "thickness.ply", float(problem.spray.target_thickness_um))
+    return PlaybackData(problem.name, robot, meshes, cloud, tool_path, trajectory, thickness, float(problem.spray.width))
+
+
+# ----------------------------------------------------------------------------- live server
+
+
+def run_play(
+    out_dir: Path | str,
+    *,
+    open_browser: bool = True,
+    speed: float = 1.0,
+    host: str = "127.0.0.1",
+    style: SceneStyle | None = None,
+    echo: Any = print,
+    serve_seconds: float | None = None,
+) -> int:
+    """Serve an output folder in Meshcat until Ctrl-C (or ``serve_seconds``). Returns 0.
+
+    Args:
+        speed: playback speed, 1 = real time.
+        host: the only interface the server listens on.
+        echo: where user-facing lines go (the CLI passes ``print``).
+        serve_seconds: stop after this long (None: until interrupted); for tests.
+    """
+    import meshcat
+
+    from paintopt.viz._server import start_server
+
+    if speed <= 0:
+        raise PlaybackError(f"--speed: must be > 0, got {speed}")
+    run = load_run(out_dir)
+    proc, zmq_url, web_url = start_server(host)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself; we echo it below
+            vis = meshcat.Visualizer(zmq_url=zmq_url)
+        info = build_scene(
+            vis, run.robot, run.scene_meshes, run.cloud, run.tool_path,
+            spray_width=run.spray_width, thickness=run.thickness, q=run.trajectory.q[0], style=style,
+        )
+        anim = animate_trajectory(vis, run.robot, run.trajectory, speed=speed, play=True, style=style)
+        echo(f"paintopt play: {run.title}: {anim.duration:.1f} s trajectory, {anim.n_frames} frames at {anim.fps:.0f} fps, speed x{speed:g}")
+        if info.color_bar is not None:
+            echo(f"  cloud coloured by {info.color_bar.describe()}")
+        echo(f"  Meshcat at {web_url}  (listening on {host} only; Open Controls -> Animations to replay)")
+        echo("  Ctrl-C to stop")
+        if open_browser:
+            webbrowser.open(web_url, new=2)
+        t_end = None if serve_seconds is None else time.monotonic() + serve_seconds
+        try:
+            while t_end is None or time.monotonic() < t_end:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            echo("paintopt play: stopped")
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except Exception:  # pragma: no cover - a stuck server is killed
+            proc.kill()
+            proc.wait()
+    return 0

@@ -1,0 +1,109 @@
+"""Plots of a timed trajectory (matplotlib Agg): target vs achieved TCP path, joints, TCP speed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from paintopt.types import ToolPath, Trajectory
+
+
+def _figure(nrows: int, ncols: int, size: tuple[float, float]):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt, *plt.subplots(nrows, ncols, figsize=size, squeeze=False)
+
+
+def plot_trajectory(
+    trajectory: Trajectory,
+    robot,
+    tool_path: ToolPath,
+    out_dir: Path | str,
+    *,
+    paint_speed: float,
+    speed_tolerance: float = 0.05,
+    velocity_limit: np.ndarray | None = None,
+    prefix: str = "trajectory",
+) -> list[Path]:
+    """Write three PNGs into ``out_dir`` and return their paths.
+
+    ``<prefix>_tcp_path.png``: target waypoints vs the achieved TCP path (top view and side view),
+    spray on in red. ``<prefix>_joints.png``: joint angles [deg] and velocities [deg/s] against
+    the (scaled) velocity limit. ``<prefix>_tcp_speed.png``: TCP speed [m/s] by FK finite
+    differences with the paint-speed band.
+
+    Args:
+        paint_speed: [m/s];  speed_tolerance: relative band half-width.
+        velocity_limit: (n,) [rad/s] to draw (default the robot's).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tr = trajectory
+    tcp = robot.fk_batch(tr.q)[:, :3, 3]
+    target = tool_path.positions
+    spray = np.asarray(tr.spray, dtype=bool)
+    paths = []
+
+    plt, fig, ax = _figure(1, 2, (12, 5))
+    for a, (i, j, name) in zip(ax[0], ((0, 1, "top view (x-y)"), (0, 2, "side view (x-z)"))):
+        a.plot(target[:, i], target[:, j], "o", ms=3, mfc="none", color="0.4", label="target waypoints")
+        a.plot(tcp[:, i], tcp[:, j], "-", lw=0.8, color="tab:blue", label="achieved (spray off)")
+        on = np.where(spray, tcp[:, j], np.nan)
+        a.plot(tcp[:, i], on, "-", lw=1.6, color="tab:red", label="achieved (spray on)")
+        a.set_xlabel("xyz"[i] + " [m]")
+        a.set_ylabel("xyz"[j] + " [m]")
+        a.set_title(name)
+        a.set_aspect("equal", adjustable="datalim")
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"TCP path: {tr.duration:.2f} s")
+    fig.tight_layout()
+    p = out_dir / f"{prefix}_tcp_path.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+
+    vlim = np.asarray(robot.velocity_limit if velocity_limit is None else velocity_limit, dtype=float)
+    plt, fig, ax = _figure(2, 1, (11, 7))
+    names = getattr(robot, "joint_names", None) or [f"q{i + 1}" for i in range(tr.q.shape[1])]
+    for j in range(tr.q.shape[1]):
+        ax[0, 0].plot(tr.t, np.degrees(tr.q[:, j]), lw=1, label=names[j])
+        ax[1, 0].plot(tr.t, np.degrees(tr.qd[:, j]), lw=1)
+    ax[1, 0].axhline(np.degrees(vlim.min()), color="k", ls="--", lw=0.8, label="velocity limit")
+    ax[1, 0].axhline(-np.degrees(vlim.min()), color="k", ls="--", lw=0.8)
+    ax[0, 0].set_ylabel("joint angle [deg]")
+    ax[1, 0].set_ylabel("joint velocity [deg/s]")
+    ax[1, 0].set_xlabel("t [s]")
+    ax[0, 0].legend(fontsize=7, ncol=3)
+    ax[1, 0].legend(fontsize=7)
+    for a in ax[:, 0]:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    p = out_dir / f"{prefix}_joints.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+
+    plt, fig, ax = _figure(1, 1, (11, 4))
+    a = ax[0, 0]
+    if len(tr.t) > 1:
+        v = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / tr.dt
+        tm = 0.5 * (tr.t[1:] + tr.t[:-1])
+        a.plot(tm, v, lw=1, color="tab:blue", label="TCP speed (FK finite differences)")
+        a.fill_between(tm, 0, v.max() * 1.05, where=spray[1:] & spray[:-1], color="tab:red", alpha=0.12, label="spray on")
+    a.axhspan(paint_speed * (1 - speed_tolerance), paint_speed * (1 + speed_tolerance), color="tab:green", alpha=0.25,
+              label=f"paint speed +-{100 * speed_tolerance:g} %")
+    a.set_xlabel("t [s]")
+    a.set_ylabel("TCP speed [m/s]")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    p = out_dir / f"{prefix}_tcp_speed.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    return paths

@@ -1,0 +1,24 @@
+# The reference system's mock part: a sine-curved panel (top z = A sin(B x) over its base),
+# in front of the UR5 on the table, scanned by a fixed lidar above and to the side.
+name: default
+description: Sine-curved panel (A = 3 cm, B = 15 rad/m), 0.4 x 0.3 m, scanned by a simulated lidar.
+scene:
+  part:
+    kind: sine_panel
+    size: [0.4, 0.3]
+    amplitude: 0.03
+    frequency: 15.0
+    thickness: 0.03          # lowest point of the top 3 cm above the table; crests at 9 cm
+    pose: {xyz: [0.5, 0.0, 0.3]}
+  sensor:
+    position: [0.5, -0.55, 1.05]
+    look_at: [0.5, 0.0, 0.33]
+    fov_deg: [60.0, 45.0]
+    resolution_deg: [0.12, 0.12]
+    range: [0.1, 5.0]
+    noise_std: 0.002
+scan:
+  source: simulated
+  seed: 0
+  crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
+  voxel_size: 0.004

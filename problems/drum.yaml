@@ -1,0 +1,15 @@
+# A drum (cylinder) lying along world x: only its upper, sensor-facing side is seen.
+name: drum
+description: Cylinder r = 7 cm, 0.4 m long, lying along x on the table.
+scene:
+  part:
+    kind: cylinder
+    radius: 0.07
+    length: 0.4
+    axis: x
+    pose: {xyz: [0.5, 0.0, 0.3]}
+  sensor:
+    position: [0.5, -0.55, 1.05]
+    look_at: [0.5, 0.0, 0.35]
+scan:
+  crop_box: {min: [0.25, -0.15, 0.28], max: [0.75, 0.15, 0.5]}

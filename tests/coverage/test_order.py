@@ -1,0 +1,112 @@
+"""Stroke order, tool frames, spray flags, approach/retreat and transitions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from paintopt.coverage import plan
+from paintopt.coverage.order import snake_order, tool_frames
+from paintopt.coverage.raster import Segment
+from paintopt.problem import CoverageSettings, SpraySettings
+
+
+def test_snake_order_alternates_and_keeps_pieces_in_travel_order():
+    segs = (
+        Segment(line=0, t=0.0, s0=0.0, s1=1.0),
+        Segment(line=1, t=0.1, s0=0.0, s1=0.4),
+        Segment(line=1, t=0.1, s0=0.6, s1=1.0),
+        Segment(line=2, t=0.2, s0=0.0, s1=1.0),
+    )
+    order = snake_order(segs)
+    assert [(s.line, s.s0, fwd) for s, fwd in order] == [(0, 0.0, True), (1, 0.6, False), (1, 0.0, False), (2, 0.0, True)]
+
+
+def test_tool_frames_orthonormal_right_handed_x_along_travel(rng):
+    n = rng.standard_normal((200, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    travel = rng.standard_normal((200, 3))
+    r = tool_frames(n, travel)
+    assert np.allclose(np.einsum("nij,nik->njk", r, r), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(r), 1.0)
+    assert np.allclose(r[:, :, 2], -n)
+    # x is the travel direction with its component along z removed
+    t_perp = travel - (travel * n).sum(1, keepdims=True) * n
+    t_perp /= np.linalg.norm(t_perp, axis=1, keepdims=True)
+    assert np.allclose(r[:, :, 0], t_perp)
+
+
+def test_path_structure(cloud_of):
+    cloud, _ = cloud_of("sine")
+    cov = CoverageSettings()
+    tp = plan(cloud, cov, SpraySettings())
+    rot = tp.poses[:, :3, :3]
+    # every frame orthonormal, right-handed, and a proper homogeneous transform
+    assert np.allclose(np.einsum("nij,nik->njk", rot, rot), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(rot), 1.0)
+    assert np.allclose(tp.poses[:, 3], [0, 0, 0, 1])
+    strokes = np.unique(tp.stroke[tp.stroke >= 0])
+    assert list(strokes) == list(range(len(strokes)))
+    travel_dirs = []
+    for k in strokes:
+        idx = np.flatnonzero(tp.stroke == k)
+        assert np.all(np.diff(idx) == 1)  # a stroke is contiguous
+        # spray[i]: sprays on the motion i-1 -> i; off into a stroke's first waypoint, on after
+        assert not tp.spray[idx[0]] and tp.spray[idx[1:]].all()
+        assert tp.lead[idx[0]] and tp.lead[idx[-1]]
+        inner = idx[~tp.lead[idx]]
+        p = tp.surface_point[inner]
+        d = p[2:] - p[:-2]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        # x along the direction of travel over the surface (which is normal to the axis)
+        assert ((tp.poses[inner[1:-1], :3, 0] * d).sum(1) > 0.995).all()
+        travel_dirs.append(p[-1] - p[0])
+        # orientation varies smoothly: neighbouring axes within a few degrees
+        z = tp.axes[idx]
+        assert np.degrees(np.arccos(np.clip((z[1:] * z[:-1]).sum(1), -1, 1))).max() < 6.0
+    # snake: consecutive strokes run in opposite directions
+    for a, b in zip(travel_dirs[:-1], travel_dirs[1:]):
+        assert a @ b < 0
+    # free waypoints: no spray, no surface point
+    free = tp.stroke < 0
+    assert not tp.spray[free].any()
+    assert np.isnan(tp.surface_point[free]).all() and np.isnan(tp.surface_normal[free]).all()
+    # approach: approach_distance back along the first stroke pose's tool axis; retreat likewise
+    first = np.flatnonzero(tp.stroke == 0)[0]
+    assert first == 1 and tp.stroke[0] == -1
+    assert np.allclose(tp.positions[0], tp.positions[1] - cov.approach_distance * tp.axes[1])
+    assert tp.stroke[-1] == -1
+    assert np.allclose(tp.positions[-1], tp.positions[-2] - cov.approach_distance * tp.axes[-2])
+    # transitions lift off: the waypoint after a stroke's end is approach_distance back along its axis
+    for k in strokes[:-1]:
+        last = np.flatnonzero(tp.stroke == k)[-1]
+        assert tp.stroke[last + 1] == -1
+        assert np.allclose(tp.positions[last + 1], tp.positions[last] - cov.approach_distance * tp.axes[last])
+    # arc length: cumulative TCP path length
+    seg = np.linalg.norm(np.diff(tp.positions, axis=0), axis=1)
+    assert np.allclose(tp.arc_length, np.concatenate([[0], np.cumsum(seg)]))
+
+
+def test_lead_points_extend_tangent_past_edge(cloud_of):
+    cloud, _ = cloud_of("flat")
+    cov = CoverageSettings(lead_in=0.04, lead_out=0.02)
+    tp = plan(cloud, cov, SpraySettings())
+    for k in np.unique(tp.stroke[tp.stroke >= 0]):
+        idx = np.flatnonzero(tp.stroke == k)
+        lead = tp.lead[idx]
+        on = idx[~lead]
+        first_on, last_on = on[0], on[-1]
+        d_in = np.linalg.norm(tp.surface_point[idx[0]] - tp.surface_point[first_on])
+        d_out = np.linalg.norm(tp.surface_point[idx[-1]] - tp.surface_point[last_on])
+        assert np.isclose(d_in, 0.04) and np.isclose(d_out, 0.02)
+        # same orientation as the edge point, on the tangent (flat: same height)
+        assert np.allclose(tp.poses[idx[0], :3, :3], tp.poses[first_on, :3, :3])
+        assert abs(tp.surface_point[idx[0], 2] - tp.surface_point[first_on, 2]) < 1e-3
+
+
+def test_same_line_pieces_connect_without_lift(cloud_of):
+    cloud, _ = cloud_of("hole")
+    tp = plan(cloud, CoverageSettings(), SpraySettings())
+    # over the hole: the last waypoint of one piece is followed directly by the next piece
+    direct = np.flatnonzero((tp.stroke[1:] >= 0) & (tp.stroke[:-1] >= 0) & (tp.stroke[1:] != tp.stroke[:-1]))
+    assert len(direct) >= 1
+    assert not tp.spray[direct + 1].any()

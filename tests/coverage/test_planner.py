@@ -1,0 +1,172 @@
+"""plan() against the true surfaces: coverage of the footprint, standoff and spray axis."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from paintopt.coverage import plan, stroke_spacing
+from paintopt.exceptions import CoverageError
+from paintopt.problem import CoverageSettings, SpraySettings
+
+
+def _seg_dist(points, a, b):
+    """Distance from each point (P, 3) to the nearest of the segments a[i]-b[i] (S, 3)."""
+    ab = b - a
+    t = np.einsum("psk,sk->ps", points[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-18)
+    t = np.clip(t, 0.0, 1.0)
+    c = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - c, axis=2).min(axis=1)
+
+
+def _outside_rect(p, center, half):
+    """Distance [m] of points (N, 2) outside an axis-aligned rectangle (0 inside)."""
+    d = np.maximum(np.abs(p - center) - half, 0.0)
+    return np.linalg.norm(d, axis=1)
+
+
+def test_flat_panel_spray_covers_footprint(cloud_of, rng, on_poses):
+    cloud, part = cloud_of("flat")
+    cov, spray = CoverageSettings(), SpraySettings()
+    tp = plan(cloud, cov, spray)
+    i = np.flatnonzero(tp.spray)
+    a, b = tp.surface_point[i - 1], tp.surface_point[i]
+    # every TRUE top-surface point within half the spray width of a spray-on surface trace
+    p, n = part.sample_surface(0.005, rng=rng)
+    top = p[n[:, 2] > 0.99]
+    assert len(top) > 3000
+    d = _seg_dist(top, a, b)
+    assert d.max() <= spray.width / 2, d.max()
+    # no spray-on waypoint farther than the lead-in past the true edge (+ one grid cell)
+    on = on_poses(tp, include_lead=True)
+    out = _outside_rect(tp.surface_point[on][:, :2], np.array([0.55, 0.0]), np.array([0.2, 0.15]))
+    assert out.max() <= cov.lead_in + cov.grid_resolution + 1e-3, out.max()
+    # the spray starts and ends off the part: first/last waypoint of each stroke beyond the edge
+    for k in np.unique(tp.stroke[tp.stroke >= 0]):
+        idx = np.flatnonzero(tp.stroke == k)
+        ends = tp.surface_point[[idx[0], idx[-1]]][:, :2]
+        assert (_outside_rect(ends, np.array([0.55, 0.0]), np.array([0.2, 0.15])) > 0.5 * cov.lead_in).all()
+
+
+@pytest.mark.parametrize("name", ["flat", "sine", "drum"])
+@pytest.mark.parametrize("projection", ["nearest", "raycast"])
+def test_standoff_and_axis_against_true_surface(cloud_of, truth, name, projection, on_poses):
+    cloud, _ = cloud_of(name, noise=0.001, normal_noise=0.02)
+    cov = CoverageSettings(projection=projection)
+    tp = plan(cloud, cov, SpraySettings())
+    m = on_poses(tp)  # lead-in/out (beyond the edge) excluded
+    assert m.sum() > 100
+    pos, axis = tp.positions[m], tp.axes[m]
+    # the true surface point the nozzle aims at: closest to the nominal aim point
+    q, nq = truth[name](pos + cov.standoff * axis)
+    dist = np.linalg.norm(pos - q, axis=1)
+    assert np.abs(dist - cov.standoff).max() <= 1e-3, np.abs(dist - cov.standoff).max()
+    ang = np.degrees(np.arccos(np.clip((-axis * nq).sum(axis=1), -1, 1)))
+    assert ang.max() <= 3.0, ang.max()
+    # the recorded surface point is on the true surface and the recorded normal the true one
+    sq, sn = truth[name](tp.surface_point[m])
+    assert np.linalg.norm(tp.surface_point[m] - sq, axis=1).max() <= 1e-3
+    assert np.allclose(-tp.surface_normal[m], axis)
+
+
+def test_drum_strokes_along_axis_spaced_on_surface(cloud_of, on_poses):
+    cloud, _ = cloud_of("drum")
+    cov, spray = CoverageSettings(), SpraySettings()
+    tp = plan(cloud, cov, spray)
+    d = np.asarray(tp.meta["direction"])
+    assert abs(d[0]) > 0.99, d  # strokes run along the cylinder axis (world x)
+    m = on_poses(tp)
+    sp, st = tp.surface_point[m], tp.stroke[m]
+    # angular position of each stroke around the axis (y0 = 0, z0 = 0.42)
+    phi = np.array([np.arctan2(sp[st == k, 1], sp[st == k, 2] - 0.42).mean() for k in np.unique(st)])
+    phi = np.sort(phi)
+    assert np.ptp(np.degrees(phi)) > 60  # normals vary across strokes
+    arc = np.diff(phi) * 0.12
+    spacing = stroke_spacing(spray.width, cov.overlap)
+    # measured ON the surface: equal arc steps (within 10 %), not equal steps in the plane
+    assert np.allclose(arc, spacing, rtol=0.1), (arc, spacing)
+
+
+def test_hole_switches_spray_off(cloud_of, on_poses):
+    cloud, _ = cloud_of("hole")
+    cov = CoverageSettings()
+    tp = plan(cloud, cov, SpraySettings())
+    c, r = np.array([0.55, 0.0]), 0.05
+    sp = tp.surface_point
+    # no on-part spray-on waypoint inside the hole
+    m = on_poses(tp)
+    assert (np.linalg.norm(sp[m][:, :2] - c, axis=1) >= r - cov.grid_resolution).all()
+    # a spray-off motion between two stroke waypoints crosses the hole's middle
+    i = np.flatnonzero(~tp.spray[1:] & (tp.stroke[1:] >= 0) & (tp.stroke[:-1] >= 0)) + 1
+    assert len(i) > 0
+    mid = 0.5 * (sp[i - 1, :2] + sp[i, :2])
+    assert (np.linalg.norm(mid - c, axis=1) < r).any()
+    assert tp.meta["n_strokes"] > tp.meta["n_lines"]
+    assert tp.meta["footprint_holes"] == 1
+
+
+def test_small_hole_is_sprayed_over(cloud_of):
+    cloud, _ = cloud_of("hole")
+    # a 10 cm hole counts as small when the minimum hole diameter is 12 cm
+    tp = plan(cloud, CoverageSettings(min_hole_diameter=0.12), SpraySettings())
+    assert tp.meta["n_strokes"] == tp.meta["n_lines"]
+    assert tp.meta["footprint_filled_holes"] == 1
+
+
+def test_auto_direction_fewest_strokes_rotated_rectangle(cloud_of):
+    cloud, _ = cloud_of("long30")
+    cov, spray = CoverageSettings(), SpraySettings()
+    tp = plan(cloud, cov, spray)
+    d = np.asarray(tp.meta["direction"])
+    long_axis = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
+    assert abs(d @ long_axis) > math.cos(math.radians(2.0)), d
+    s = stroke_spacing(spray.width, cov.overlap)
+    assert tp.meta["n_lines"] == math.ceil(0.15 / s)  # across the 15 cm side, not the 50 cm one
+    assert sorted(tp.meta["direction_choice"]["candidate_strokes"]) == [math.ceil(0.15 / s), math.ceil(0.5 / s)]
+
+
+def test_fixed_direction(cloud_of):
+    cloud, _ = cloud_of("flat")
+    tp = plan(cloud, CoverageSettings(direction=90.0), SpraySettings())
+    d = np.asarray(tp.meta["direction"])
+    assert abs(d[1]) > 0.999
+    assert tp.meta["n_lines"] == math.ceil(0.4 / stroke_spacing(0.08, 0.3))
+
+
+def test_uniform_arc_length_sampling(cloud_of):
+    cloud, _ = cloud_of("sine")
+    cov = CoverageSettings()
+    tp = plan(cloud, cov, SpraySettings())
+    for k in np.unique(tp.stroke[tp.stroke >= 0]):
+        idx = np.flatnonzero((tp.stroke == k) & ~tp.lead)
+        step = np.linalg.norm(np.diff(tp.surface_point[idx], axis=0), axis=1)
+        assert np.all(step <= cov.point_spacing * 1.1) and np.all(step >= cov.point_spacing * 0.8), step
+
+
+@pytest.mark.parametrize(
+    "make, msg",
+    [
+        (lambda c: c[:20], "cloud too small"),
+    ],
+)
+def test_errors_small_cloud(cloud_of, make, msg):
+    cloud, _ = cloud_of("flat")
+    from dataclasses import replace
+
+    small = replace(cloud, points=make(cloud.points), normals=make(cloud.normals), curvature=make(cloud.curvature))
+    with pytest.raises(CoverageError, match=msg):
+        plan(small, CoverageSettings(), SpraySettings())
+
+
+def test_error_spray_wider_than_part(cloud_of):
+    cloud, _ = cloud_of("flat")
+    with pytest.raises(CoverageError, match="spray width larger than the part"):
+        plan(cloud, CoverageSettings(), SpraySettings(width=0.5))
+
+
+def test_error_no_stroke_long_enough(cloud_of):
+    cloud, _ = cloud_of("flat")
+    with pytest.raises(CoverageError, match="min_stroke_length"):
+        plan(cloud, CoverageSettings(min_stroke_length=1.0), SpraySettings())

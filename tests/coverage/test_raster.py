@@ -1,0 +1,86 @@
+"""Footprint grid and the raster layout on hand-built footprints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from paintopt.coverage import stroke_spacing
+from paintopt.coverage.footprint import build_footprint, raster_frame
+from paintopt.coverage.raster import layout, principal_angle
+from paintopt.exceptions import CoverageError
+
+
+def _grid_points(hx, hy, step, rng, jitter=0.0):
+    u, v = np.meshgrid(np.arange(-hx, hx + 1e-9, step), np.arange(-hy, hy + 1e-9, step), indexing="ij")
+    p = np.stack([u.ravel(), v.ravel()], axis=1)
+    return p + jitter * rng.standard_normal(p.shape)
+
+
+def test_spacing_formula():
+    assert stroke_spacing(0.08, 0.3) == pytest.approx(0.056)
+    assert stroke_spacing(0.1, 0.0) == pytest.approx(0.1)
+    with pytest.raises(CoverageError):
+        stroke_spacing(0.1, 1.0)
+
+
+def test_raster_frame_right_handed_and_trimmed(rng):
+    p = np.c_[rng.uniform(-0.2, 0.2, (1000, 2)), np.zeros(1000)]
+    n = np.tile([0.0, 0.0, 1.0], (1000, 1))
+    # a wall seen obliquely: normals along -y must not tilt the plane
+    wall = np.c_[rng.uniform(-0.2, 0.2, 300), np.full(300, -0.2), rng.uniform(-0.05, 0, 300)]
+    fr = raster_frame(np.r_[p, wall], np.r_[n, np.tile([0.0, -1.0, 0.0], (300, 1))])
+    assert np.allclose(fr.normal, [0, 0, 1], atol=1e-9)
+    assert np.isclose(np.cross(fr.e_u, fr.e_v) @ fr.normal, 1.0)
+    assert np.allclose(fr.e_u, [1, 0, 0])
+
+
+def test_closing_fills_scan_gaps_keeps_big_holes(rng):
+    uv = _grid_points(0.2, 0.15, 0.004, rng, jitter=0.0005)
+    # a 1.2 cm scan gap stripe (closed) and a 10 cm hole (kept) and a 3.2 cm hole (filled: below 4 cm)
+    gap = np.abs(uv[:, 0] - 0.1) < 0.006
+    big = np.linalg.norm(uv - [-0.05, 0.0], axis=1) < 0.05
+    small = np.linalg.norm(uv - [0.12, 0.08], axis=1) < 0.016
+    uv = uv[~gap & ~big & ~small]
+    fp = build_footprint(uv, res=0.005, closing_radius=0.008, min_hole_diameter=0.04)
+    assert fp.n_holes == 1 and fp.n_filled_holes == 1
+    assert fp.contains(np.array([[0.1, 0.0], [0.12, 0.08]])).all()
+    assert not fp.contains(np.array([[-0.05, 0.0]]))[0]
+    # area: the rectangle minus the big hole, to within a cell along the perimeter
+    true_area = 0.4 * 0.3 - math.pi * 0.05**2
+    assert abs(fp.area - true_area) < 1.4 * 0.005 * 0.005 * (2 * (0.4 + 0.3) + 2 * math.pi * 0.05) / 0.005
+
+
+def test_lines_cover_width_and_split_at_hole(rng):
+    uv = _grid_points(0.2, 0.15, 0.003, rng)
+    uv = uv[np.linalg.norm(uv, axis=1) >= 0.06]
+    n = np.tile([0.0, 0.0, 1.0], (len(uv), 1))
+    fr = raster_frame(np.c_[uv, np.zeros(len(uv))], n)
+    fp = build_footprint(uv, res=0.005, closing_radius=0.005, min_hole_diameter=0.04)
+    s = 0.056
+    lay = layout(fp, 0.0, uv, n, fr, spacing=s, merge_gap=0.06, min_length=0.01)
+    t = lay.offsets
+    # lines ``s`` apart, centred, first/last within s/2 (+ half a cell) of the 0.3 m wide part
+    assert np.allclose(np.diff(t), s)
+    assert len(t) == math.ceil(0.3 / s)
+    assert abs(t[0] + t[-1]) < 0.005 and 0.15 - t[-1] <= s / 2 + 0.0025
+    # the line(s) through the hole are split in two, the pieces end at the hole's edge
+    for k, tk in enumerate(t):
+        pieces = [sg for sg in lay.segments if sg.line == k]
+        chord = 2 * math.sqrt(max(0.06**2 - tk**2, 0.0))
+        if chord > 0.06:
+            assert len(pieces) == 2
+            assert abs(pieces[0].s1 + chord / 2) < 0.005 and abs(pieces[1].s0 - chord / 2) < 0.005
+        else:
+            assert len(pieces) == 1
+        assert abs(pieces[0].s0 + 0.2) < 0.005 and abs(pieces[-1].s1 - 0.2) < 0.005
+
+
+def test_principal_angle_of_rotated_rectangle(rng):
+    uv = _grid_points(0.25, 0.075, 0.003, rng)
+    a = math.radians(30)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    fp = build_footprint(uv @ rot.T, res=0.005, closing_radius=0.005, min_hole_diameter=0.04)
+    assert abs(math.degrees(principal_angle(fp)) - 30.0) < 1.0

@@ -1,0 +1,181 @@
+"""trajectory.csv / .json round trips, URScript structure, report.json, atomic output folder."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from paintopt.exceptions import PaintoptError
+from paintopt.export import (
+    atomic_output_dir,
+    read_trajectory_csv,
+    read_trajectory_json,
+    report_json,
+    urscript_movel,
+    urscript_servoj,
+    write_report,
+    write_trajectory_csv,
+    write_trajectory_json,
+    write_urscript,
+)
+from paintopt.problem import SpraySettings
+from paintopt.types import ToolPath, Trajectory
+
+ROOT = Path(__file__).resolve().parents[2]
+Q0 = np.radians([0.0, -100.0, 100.0, -90.0, -90.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    from paintopt.robot.model import Robot
+
+    return Robot.from_urdf(ROOT / "robots/ur5/ur5_spray.urdf", limits_yaml=ROOT / "robots/ur5/limits.yaml")
+
+
+@pytest.fixture(scope="module")
+def traj():
+    rng = np.random.default_rng(3)
+    n = 200
+    t = np.arange(n) * 0.008
+    q = Q0 + 0.3 * np.sin(np.outer(t, rng.uniform(0.5, 2.0, 6)))
+    qd = np.gradient(q, t, axis=0)
+    qdd = np.gradient(qd, t, axis=0)
+    spray = np.zeros(n, bool)
+    spray[30:80] = True
+    spray[120:170] = True
+    wt = np.linspace(0, t[-1], 11)
+    wt[4] = np.nan  # a waypoint left out
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=spray, dt=0.008, waypoint_time=wt)
+
+
+def test_csv_round_trip(tmp_path, traj):
+    p = write_trajectory_csv(tmp_path / "trajectory.csv", traj)
+    header = p.read_text().splitlines()[0]
+    assert header == "t," + ",".join(f"q{i}" for i in range(1, 7)) + "," + ",".join(f"qd{i}" for i in range(1, 7)) + ",spray"
+    back = read_trajectory_csv(p)
+    assert np.allclose(back.t, traj.t, atol=1e-6)
+    assert np.allclose(back.q, traj.q, atol=1e-9) and np.allclose(back.qd, traj.qd, atol=1e-9)
+    assert np.array_equal(back.spray, traj.spray) and back.dt == pytest.approx(0.008)
+
+
+def test_json_round_trip_is_exact(tmp_path, traj):
+    names = [f"j{i}" for i in range(6)]
+    p = write_trajectory_json(tmp_path / "trajectory.json", traj, names)
+    back, names_back = read_trajectory_json(p)
+    assert names_back == names
+    for k in ("q", "qd", "qdd"):
+        assert np.array_equal(getattr(back, k), getattr(traj, k))
+    assert np.allclose(back.t, traj.t, atol=1e-9) and back.dt == traj.dt
+    assert np.array_equal(back.spray, traj.spray)
+    assert np.isnan(back.waypoint_time[4]) and np.allclose(np.delete(back.waypoint_time, 4), np.delete(traj.waypoint_time, 4))
+    d = json.loads(p.read_text())
+    assert d["waypoint_time"][4] is None and d["format"] == "paintopt.trajectory"
+
+
+def test_json_reader_rejects_bad_files(tmp_path):
+    bad = tmp_path / "x.json"
+    bad.write_text("{not json")
+    with pytest.raises(PaintoptError, match="cannot read"):
+        read_trajectory_json(bad)
+    bad.write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(PaintoptError, match="not a paintopt.trajectory"):
+        read_trajectory_json(bad)
+    bad.write_text(json.dumps({"format": "paintopt.trajectory", "version": 1, "t": [0.0]}))
+    with pytest.raises(PaintoptError, match="malformed"):
+        read_trajectory_json(bad)
+
+
+def test_urscript_servoj(traj, ur5):
+    spray = SpraySettings(digital_output=3)
+    text = urscript_servoj(traj, spray, robot=ur5)
+    lines = text.splitlines()
+    assert lines[0] == "def paintopt_program():" and lines[-1] == "end"
+    servo = [i for i, ln in enumerate(lines) if ln.strip().startswith("servoj(")]
+    assert len(servo) == len(traj.t)
+    movej = [i for i, ln in enumerate(lines) if ln.strip().startswith("movej(")]
+    assert len(movej) == 1 and movej[0] < servo[0]
+    assert all(re.fullmatch(r"  servoj\(\[[-0-9., ]+\], 0, 0, 0\.008, 0\.1, 300\)", lines[i]) for i in servo)
+    # first servoj is the first sample
+    first = np.array([float(x) for x in re.search(r"\[(.*)\]", lines[servo[0]]).group(1).split(",")])
+    assert np.allclose(first, traj.q[0], atol=1e-6)
+    toggles = [ln.strip() for ln in lines if "set_standard_digital_out" in ln]
+    assert all(tg.startswith("set_standard_digital_out(3, ") for tg in toggles)
+    n_changes = int(np.sum(traj.spray[1:] != traj.spray[:-1]))
+    assert len(toggles) == 1 + n_changes  # the initial "off", then one per change
+    # each "True" comes right before the servoj of the first sprayed sample
+    on_idx = [i for i, ln in enumerate(lines) if ln.strip() == "set_standard_digital_out(3, True)"]
+    sample_of = {li: k for k, li in enumerate(servo)}
+    assert [sample_of[i + 1] for i in on_idx] == [30, 120]
+    assert "set_tcp(p[0.000000, 0.000000, 0.140000, 0.000000, 0.000000, 0.000000])" in text
+
+
+def test_urscript_movel(ur5, tmp_path):
+    wt = np.linspace(0, 1.0, 6)
+    t = np.arange(126) * 0.008
+    q = Q0 + np.outer(t, [0.2, 0, 0, 0, 0, 0])
+    spray_wp = np.array([False, False, True, True, False, False])
+    poses = ur5.fk_batch(Q0 + np.outer(wt, [0.2, 0, 0, 0, 0, 0]))
+    tp = ToolPath(poses=poses, stroke=np.zeros(6, int), spray=spray_wp, arc_length=np.zeros(6),
+                  surface_point=np.full((6, 3), np.nan), surface_normal=np.full((6, 3), np.nan), standoff=0.15)
+    tr = Trajectory(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), spray=np.zeros(126, bool), dt=0.008,
+                    waypoint_time=wt)
+    text = urscript_movel(tr, tp, ur5, SpraySettings(paint_speed=0.2))
+    assert text.count("movel(") == 5 and text.count("movej(") == 1
+    assert text.count("set_standard_digital_out(0, True)") == 1
+    assert "v=0.2000" in text
+    # the poses are the robot's base-frame TCP poses
+    m = re.findall(r"movel\(p\[([^\]]*)\]", text)
+    xyz = np.array([[float(v) for v in s.split(",")[:3]] for s in m])
+    base = np.array([ur5.fk_base(qq)[:3, 3] for qq in Q0 + np.outer(wt[1:], [0.2, 0, 0, 0, 0, 0])])
+    assert np.allclose(xyz, base, atol=2e-6)
+    p = write_urscript(tmp_path / "program.script", tr, SpraySettings(), robot=ur5, tool_path=tp, mode="movel")
+    assert p.read_text() == urscript_movel(tr, tp, ur5, SpraySettings())
+    with pytest.raises(PaintoptError, match="servoj or movel"):
+        write_urscript(tmp_path / "x.script", tr, SpraySettings(), mode="speedj")
+
+
+def test_report_json_is_plain_json(tmp_path):
+    rep = {"a": np.float64(1.5), "b": np.int64(3), "nan": float("nan"), "arr": np.arange(3), "p": Path("/x"),
+           "nested": {"flag": np.bool_(True), "t": (1, 2)}}
+    text = report_json(rep)
+    d = json.loads(text)
+    assert d == {"a": 1.5, "b": 3, "nan": None, "arr": [0, 1, 2], "p": "/x", "nested": {"flag": True, "t": [1, 2]}}
+    assert json.loads(write_report(tmp_path / "report.json", rep).read_text()) == d
+    with pytest.raises(TypeError):
+        report_json({"x": object()})
+
+
+def test_atomic_dir_leaves_nothing_on_failure(tmp_path):
+    final = tmp_path / "out" / "run"
+    with pytest.raises(RuntimeError):
+        with atomic_output_dir(final) as d:
+            (d / "trajectory.csv").write_text("half")
+            raise RuntimeError("stage failed")
+    assert not final.exists()
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_atomic_dir_replaces_only_on_success(tmp_path):
+    final = tmp_path / "run"
+    final.mkdir()
+    (final / "old.txt").write_text("old")
+    with pytest.raises(ValueError):
+        with atomic_output_dir(final) as d:
+            (d / "new.txt").write_text("new")
+            raise ValueError
+    assert sorted(p.name for p in final.iterdir()) == ["old.txt"]
+    with atomic_output_dir(final) as d:
+        assert d.parent == final.parent and d != final
+        (d / "new.txt").write_text("new")
+        assert not (final / "new.txt").exists()  # nothing visible before success
+    assert sorted(p.name for p in final.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temp or backup left
+    f = tmp_path / "afile"
+    f.write_text("x")
+    with pytest.raises(PaintoptError, match="not a folder"):
+        with atomic_output_dir(f):
+            pass

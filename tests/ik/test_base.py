@@ -1,0 +1,165 @@
+"""The shared IK path loop, checks and selection rules, driven by a small numeric-Pinocchio solver."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from paintopt.exceptions import IKError, NoSolutionFound
+from paintopt.ik.base import IKResult, IKSolver, elbow_up, limit_centredness, make_solver, pose_errors, register_solver
+from paintopt.problem import IKSettings
+from paintopt.robot.model import Robot
+from paintopt.types import STATUS_LIMIT, STATUS_OK, STATUS_UNREACHED, ToolPath
+
+ROOT = Path(__file__).resolve().parents[2]
+Q_HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def robot() -> Robot:
+    return Robot.from_urdf(ROOT / "robots/ur5/ur5_spray.urdf", limits_yaml=ROOT / "robots/ur5/limits.yaml", q_home=Q_HOME)
+
+
+class DLSSolver(IKSolver):
+    """Damped least squares on numeric Pinocchio (pose error in the world frame)."""
+
+    name = "test-dls"
+
+    def solve_pose(self, target, q_seed, *, axis_only=None):
+        t0 = time.perf_counter()
+        m, d = self.robot.model, self._data
+        fid = self.robot.frame_id(self.robot.tcp_frame)
+        goal = pin.SE3(target)
+        q = np.array(q_seed, dtype=float)
+        for it in range(200):
+            pin.forwardKinematics(m, d, q)
+            cur = pin.updateFramePlacement(m, d, fid)
+            err = pin.log6(cur.actInv(goal)).vector  # local frame
+            if np.linalg.norm(err) < 1e-12:
+                break
+            jac = pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL)
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), err)
+        pos, axis, rot = pose_errors(self.robot.fk(q, data=d), target)
+        ok = pos < 1e-9
+        return IKResult(q, ok, pos, axis, it, time.perf_counter() - t0, "converged" if ok else "no convergence", rot, "dls")
+
+
+def _path(robot, qs, stroke=None) -> ToolPath:
+    poses = robot.fk_batch(qs)
+    m = len(poses)
+    return ToolPath(
+        poses=poses, stroke=np.zeros(m, dtype=int) if stroke is None else np.asarray(stroke),
+        spray=np.ones(m, bool), arc_length=np.zeros(m), surface_point=np.full((m, 3), np.nan),
+        surface_normal=np.full((m, 3), np.nan), standoff=0.15,
+    )
+
+
+def test_pose_errors_against_known_rotations():
+    a = np.eye(4)
+    b = np.eye(4)
+    b[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.0, np.radians(30))  # about z: axis unchanged
+    b[:3, 3] = [0.003, 0.004, 0.0]
+    pos, axis, rot = pose_errors(b, a)
+    assert pos == pytest.approx(0.005)
+    assert axis == pytest.approx(0.0, abs=1e-6)
+    assert rot == pytest.approx(30.0)
+    b[:3, :3] = pin.rpy.rpyToMatrix(np.radians(20), 0.0, 0.0)  # tilts z by 20 deg
+    assert pose_errors(b, a)[1] == pytest.approx(20.0)
+
+
+def test_elbow_up_matches_the_higher_elbow_of_the_two_branches(robot):
+    """The two planar 2-link branches reaching the same wrist: the higher elbow is 'up'."""
+    l1, l2 = 0.425, 0.39225
+    rng = np.random.default_rng(0)
+    data = robot.create_data()
+    assert elbow_up(robot, Q_HOME)
+    checked = 0
+    for _ in range(50):
+        q = Q_HOME.copy()
+        q[0] = rng.uniform(-np.pi, np.pi)
+        q[1] = rng.uniform(-np.pi, 0.0)
+        q[2] = rng.uniform(0.2, 2.8) * rng.choice([-1, 1])
+        # the other branch: same wrist point, mirrored elbow (joints 2 and 3 have parallel axes)
+        other = q.copy()
+        other[2] = -q[2]
+        other[1] = q[1] + 2 * np.arctan2(l2 * np.sin(q[2]), l1 + l2 * np.cos(q[2]))
+        other[3] = q[3] + q[1] + q[2] - other[1] - other[2]
+        pin.forwardKinematics(robot.model, data, q)
+        w_a, e_a = data.oMi[4].translation.copy(), data.oMi[3].translation.copy()
+        pin.forwardKinematics(robot.model, data, other)
+        w_b, e_b = data.oMi[4].translation.copy(), data.oMi[3].translation.copy()
+        np.testing.assert_allclose(w_a, w_b, atol=1e-9)
+        if abs(e_a[2] - e_b[2]) < 1e-3:
+            continue
+        assert elbow_up(robot, q) == (e_a[2] > e_b[2])
+        assert elbow_up(robot, other) == (e_b[2] > e_a[2])
+        checked += 1
+    assert checked > 30
+
+
+def test_limit_centredness():
+    lo, hi = np.array([-1.0, 0.0]), np.array([1.0, 4.0])
+    assert limit_centredness(np.array([0.0, 2.0]), lo, hi) == 0.0
+    assert limit_centredness(np.array([1.0, 0.0]), lo, hi) == pytest.approx(2.0)
+
+
+def test_solve_path_warm_starts_and_reports(robot):
+    settings = IKSettings(n_starts=4, spray_axis_rotation="fixed", collision={"enabled": False})
+    solver = DLSSolver(robot, settings=settings)
+    s = np.linspace(0, 1, 15)[:, None]
+    qs = Q_HOME + s * np.array([0.4, 0.2, -0.3, 0.1, 0.2, 0.3])
+    jp = solver.solve(_path(robot, qs))
+    assert jp.solver == "test-dls"
+    assert np.all(jp.status == STATUS_OK)
+    assert np.all(jp.position_error < 1e-9)
+    np.testing.assert_allclose(jp.q, qs, atol=1e-6)  # elbow-up, warm start keeps the branch
+    assert np.all(np.isnan(jp.min_clearance))
+    assert jp.reasons == ("",) * 15
+    assert jp.iterations[0] >= 4  # the first waypoint is solved from every start
+
+
+def test_first_waypoint_prefers_elbow_up_and_centred(robot):
+    settings = IKSettings(n_starts=16, spray_axis_rotation="fixed", collision={"enabled": False})
+    solver = DLSSolver(robot, settings=settings)
+    target = robot.fk(Q_HOME + np.array([0.3, 0.2, -0.4, 0.1, 0.1, 0.1]))
+    r, c = solver.solve_first(target, None)
+    assert c.status == STATUS_OK
+    assert elbow_up(robot, r.q)
+    # every wrist-3 solution q +- 2 pi is equivalent: the centred one is chosen
+    assert np.all(np.abs(r.q) <= np.pi + 1e-6)
+
+
+def test_unreached_and_limit_classified_and_raised(robot):
+    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False})
+    solver = DLSSolver(robot, settings=settings)
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    chk = solver.check(Q_HOME, far)
+    assert chk.status == STATUS_UNREACHED and "not reached" in chk.reason
+    q_out = Q_HOME.copy()
+    q_out[2] = robot.upper[2] + 0.1
+    chk = solver.check(q_out, robot.fk(q_out))
+    assert chk.status == STATUS_LIMIT and "joint 3" in chk.reason
+    path = _path(robot, np.vstack([Q_HOME, Q_HOME]))
+    path = ToolPath(np.stack([path.poses[0], far]), path.stroke, path.spray, path.arc_length,
+                    path.surface_point, path.surface_normal, path.standoff)
+    with pytest.raises(NoSolutionFound) as exc:
+        solver.solve(path)
+    assert exc.value.waypoints == [1]
+    assert exc.value.result.status[1] == STATUS_UNREACHED
+    skip = DLSSolver(robot, settings=settings.model_copy(update={"allow_skip": True}))
+    jp = skip.solve(path)
+    assert list(jp.status) == [STATUS_OK, STATUS_UNREACHED] and jp.reasons[1]
+
+
+def test_registry(robot):
+    register_solver("test-dls", f"{__name__}:DLSSolver")
+    with pytest.raises(IKError, match="unknown IK solver"):
+        make_solver("nope", robot, IKSettings())
+    with pytest.raises(IKError, match="not available"):
+        register_solver("broken", "paintopt.no_such_module:X")
+        make_solver("broken", robot, IKSettings())

@@ -1,0 +1,67 @@
+"""Integration: FK of a trajectory on the UR5, the problem-level stage and its outputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from paintopt.paint import paint_problem, paint_surface, simulate, simulate_trajectory, write_paint_outputs
+from paintopt.problem import RobotSpec, SpraySettings, parse_problem
+from paintopt.types import Trajectory
+
+
+@pytest.fixture(scope="module")
+def robot():
+    from paintopt.robot.model import load_robot
+
+    return load_robot(RobotSpec())
+
+
+def _sweep(robot, n: int = 120) -> Trajectory:
+    """Base joint turning slowly from the home configuration, spray on."""
+    q0 = np.asarray(robot.q_home, dtype=float)
+    t = np.arange(n) * 0.008
+    q = np.tile(q0, (n, 1))
+    q[:, 0] += np.linspace(-0.2, 0.2, n)
+    return Trajectory(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), spray=np.ones(n, bool), dt=0.008,
+                      waypoint_time=t[[0, -1]])
+
+
+def test_simulate_trajectory_uses_pinocchio_fk(robot):
+    import pinocchio as pin
+
+    traj = _sweep(robot)
+    fid = robot.model.getFrameId(robot.tcp_frame)
+    data = robot.model.createData()
+    poses = []
+    for q in traj.q:  # independent FK straight from pinocchio
+        pin.framesForwardKinematics(robot.model, data, q)
+        poses.append(data.oMf[fid].homogeneous.copy())
+    poses = np.array(poses)
+    # a plane 0.15 m down the spray axis from the middle pose, facing the gun
+    mid = poses[len(poses) // 2]
+    c = mid[:3, 3] + 0.15 * mid[:3, 2]
+    n = -mid[:3, 2]
+    e1 = np.cross(n, [1.0, 0, 0]); e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    s = np.linspace(-0.15, 0.15, 61)
+    S1, S2 = np.meshgrid(s, s)
+    pts = c + S1.reshape(-1, 1) * e1 + S2.reshape(-1, 1) * e2
+    nrm = np.tile(n, (len(pts), 1))
+    got = simulate_trajectory(traj, robot, pts, nrm, SpraySettings(), standoff=0.15, point_area=2.5e-5)
+    want = simulate(poses, traj.t, traj.spray, pts, nrm, SpraySettings(), standoff=0.15, point_area=2.5e-5)
+    assert got.thickness_um.max() > 1.0
+    np.testing.assert_allclose(got.thickness_um, want.thickness_um, rtol=1e-9, atol=1e-9)
+
+
+def test_paint_problem_and_outputs(robot, tmp_path):
+    prob = parse_problem({"name": "t", "scene": {"part": {"kind": "flat_panel", "size": [0.2, 0.15], "pose": {"xyz": [0.5, 0.0, 0.3]}}}})
+    surf = paint_surface(prob, spacing=0.006, rng=np.random.default_rng(0))
+    assert surf.source == "part" and surf.mesh is not None
+    assert surf.area.sum() == pytest.approx(0.2 * 0.15 + 2 * (0.2 + 0.15) * prob.scene.part.thickness, rel=0.02)
+    res = paint_problem(prob, _sweep(robot, 30), robot, surface=surf)
+    assert res.extra["shadows"] is True
+    files = write_paint_outputs(res, tmp_path)
+    assert all(f.exists() for f in files) and (tmp_path / "plots" / "thickness.png").exists()
+    d = res.to_report_dict()
+    assert set(["coverage", "mean_thickness_um", "cov", "overspray", "uncovered_regions"]) <= set(d)

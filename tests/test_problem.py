@@ -1,0 +1,144 @@
+"""Problem files: parsing, path resolution and the wording of every bad-input error."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from paintopt.exceptions import ProblemError
+from paintopt.problem import Pose, load_problem, parse_problem
+
+MINIMAL = {"name": "t", "scene": {"part": {"kind": "sine_panel"}}}
+
+
+def _write(tmp_path: Path, data) -> Path:
+    p = tmp_path / "p.yaml"
+    p.write_text(data if isinstance(data, str) else yaml.safe_dump(data), encoding="utf-8")
+    return p
+
+
+def _merge(base: dict, patch: dict) -> dict:
+    out = dict(base)
+    for k, v in patch.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _error(tmp_path: Path, patch: dict) -> str:
+    path = _write(tmp_path, _merge(MINIMAL, patch))
+    with pytest.raises(ProblemError) as exc:
+        load_problem(path)
+    return str(exc.value)
+
+
+def test_minimal_problem_gets_defaults(tmp_path):
+    p = load_problem(_write(tmp_path, MINIMAL))
+    assert p.name == "t"
+    assert p.scene.part.kind == "sine_panel"
+    assert p.robot.urdf.is_absolute() and p.robot.urdf.name == "ur5_spray.urdf"
+    assert 0 <= p.coverage.overlap < 1
+    assert p.source == (tmp_path / "p.yaml").resolve()
+
+
+def test_problem_is_frozen(tmp_path):
+    p = load_problem(_write(tmp_path, MINIMAL))
+    with pytest.raises(Exception):
+        p.coverage.overlap = 0.5  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("patch", "expected"),
+    [
+        ({"coverage": {"overlap": 1.5}}, "coverage.overlap: must be in [0, 1), got 1.5"),
+        ({"coverage": {"overlap": -0.1}}, "coverage.overlap: must be in [0, 1), got -0.1"),
+        ({"coverage": {"standof": 0.1}}, "coverage.standof: unknown key"),
+        ({"spray": {"width": "wide"}}, "spray.width: input should be a valid number"),
+        ({"spray": {"paint_speed": 0}}, "spray.paint_speed: must be > 0, got 0"),
+        ({"ik": {"solver": "kdl"}}, "ik.solver: must be one of 'casadi' or 'pinv', got 'kdl'"),
+        ({"scene": {"part": {"kind": "teapot"}}}, "scene.part.kind: must be one of"),
+        ({"scene": {"part": {"kind": "sine_panel", "amplitude": -1}}}, "scene.part.amplitude: must be >= 0"),
+        ({"scene": {"sensor": {"range": [5, 1]}}}, "scene.sensor.range: min must be below max"),
+        ({"limits": {"velocity_scale": 2}}, "limits.velocity_scale: must be in (0, 1], got 2"),
+        ({"scan": {"source": "file"}}, "scan.file: required when source is 'file'"),
+    ],
+)
+def test_bad_values_name_file_and_key(tmp_path, patch, expected):
+    msg = _error(tmp_path, patch)
+    assert msg.startswith(str(tmp_path / "p.yaml") + ": ")
+    assert expected in msg
+
+
+def test_missing_name(tmp_path):
+    path = _write(tmp_path, {"scene": MINIMAL["scene"]})
+    with pytest.raises(ProblemError, match=r"p\.yaml: name: required key is missing"):
+        load_problem(path)
+
+
+def test_missing_part_for_simulated_scan(tmp_path):
+    path = _write(tmp_path, {"name": "t", "scene": {}})
+    with pytest.raises(ProblemError, match=r"scene\.part: required when scan\.source is 'simulated'"):
+        load_problem(path)
+
+
+def test_missing_file_is_named_and_resolved_relative_to_problem(tmp_path):
+    msg = _error(tmp_path, {"scene": {"part": {"kind": "mesh", "file": "parts/nope.stl"}}})
+    assert "scene.part.file: file not found" in msg
+    assert str(tmp_path / "parts" / "nope.stl") in msg
+
+
+def test_relative_paths_resolve_against_problem_folder(tmp_path):
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "a.stl").write_text("solid a\nendsolid a\n")
+    p = load_problem(_write(tmp_path, _merge(MINIMAL, {"scene": {"part": {"kind": "mesh", "file": "parts/a.stl"}}})))
+    assert p.scene.part.file == (tmp_path / "parts" / "a.stl").resolve()
+
+
+def test_unreadable_and_invalid_yaml(tmp_path):
+    with pytest.raises(ProblemError, match="file not found"):
+        load_problem(tmp_path / "absent.yaml")
+    with pytest.raises(ProblemError, match=r"invalid YAML at line \d+, column \d+"):
+        load_problem(_write(tmp_path, "name: t\nscene: [unclosed\n"))
+    with pytest.raises(ProblemError, match="must hold a mapping"):
+        load_problem(_write(tmp_path, "- 1\n- 2\n"))
+
+
+def test_tuple_length_error(tmp_path):
+    msg = _error(tmp_path, {"scene": {"table": {"size": [1.0]}}})
+    assert "scene.table.size" in msg
+
+
+def test_pose_matrix_matches_rotation_composition():
+    r, p, y = 10.0, -20.0, 30.0
+    m = Pose(xyz=(1, 2, 3), rpy=(r, p, y)).matrix()
+
+    def rot(axis, deg):
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        i, j = [(1, 2), (2, 0), (0, 1)][axis]
+        out = np.eye(3)
+        out[i, i] = out[j, j] = c
+        out[i, j], out[j, i] = -s, s
+        return out
+
+    np.testing.assert_allclose(m[:3, :3], rot(2, y) @ rot(1, p) @ rot(0, r), atol=1e-12)
+    np.testing.assert_allclose(m[:3, 3], [1, 2, 3])
+
+
+def test_parse_problem_from_mapping_needs_mapping():
+    with pytest.raises(ProblemError, match="must hold a mapping"):
+        parse_problem([1, 2])
+
+
+def test_cli_bad_problem_exits_2_without_traceback(tmp_path):
+    path = _write(tmp_path, _merge(MINIMAL, {"coverage": {"overlap": 1.5}}))
+    res = subprocess.run(
+        [sys.executable, "-m", "paintopt.cli", "workspace", str(path)], capture_output=True, text=True
+    )
+    assert res.returncode == 2
+    assert "coverage.overlap: must be in [0, 1), got 1.5" in res.stderr
+    assert "Traceback" not in res.stderr + res.stdout

@@ -1,0 +1,160 @@
+"""time_parameterize checked by finite differences of its samples and FK, not by toppra."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from paintopt.exceptions import TimingError
+from paintopt.problem import LimitSettings, SpraySettings
+from paintopt.timing import time_parameterize
+from paintopt.types import STATUS_SKIPPED
+
+
+def _limits(robot, limits):
+    return robot.velocity_limit * limits.velocity_scale, robot.acceleration_limit * limits.acceleration_scale
+
+
+def _held_mask(tr, tp):
+    """Sample intervals [k, k+1] inside an on-part spray motion (from waypoint times)."""
+    wt = tr.waypoint_time
+    lead = np.zeros(len(tp), bool) if tp.lead is None else tp.lead
+    out = np.zeros(len(tr.t) - 1, dtype=bool)
+    for k in range(1, len(tp)):
+        if tp.spray[k] and not lead[k] and not lead[k - 1]:
+            out |= (tr.t[:-1] >= wt[k - 1] - 1e-12) & (tr.t[1:] <= wt[k] + 1e-12)
+    return out
+
+
+@pytest.mark.parametrize("limits", [LimitSettings(), LimitSettings(velocity_scale=0.3, acceleration_scale=0.25)])
+def test_limits_hold_by_finite_differences(ur5, raster_paths, limits):
+    tp, jp = raster_paths
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.15))
+    vlim, alim = _limits(ur5, limits)
+    v_fd = np.abs(np.diff(tr.q, axis=0)) / tr.dt
+    a_fd = np.abs(np.diff(tr.q, 2, axis=0)) / tr.dt**2
+    assert np.all(v_fd <= vlim * (1 + 1e-6))
+    assert np.all(a_fd <= alim * (1 + 1e-6))
+    # the acceleration limit is actually reached somewhere (time-optimal, not just slow)
+    assert a_fd.max() / alim.max() > 0.8
+    assert np.all(tr.q >= ur5.lower) and np.all(tr.q <= ur5.upper)
+    # uniform 125 Hz grid, at rest at both ends
+    assert tr.dt == 0.008 and np.allclose(np.diff(tr.t), 0.008)
+    assert np.allclose(tr.qd[0], 0) and np.allclose(tr.qd[-1], 0)
+    assert np.allclose(tr.q[0], jp.q[0], atol=1e-9) and np.allclose(tr.q[-1], jp.q[-1], atol=1e-9)
+
+
+def test_stated_rates_match_finite_differences(ur5, raster_paths):
+    tp, jp = raster_paths
+    tr = time_parameterize(jp, tp, ur5, LimitSettings(), SpraySettings())
+    # central differences vs the stated qd (smooth trajectory: O(dt^2) agreement)
+    qd_fd = (tr.q[2:] - tr.q[:-2]) / (2 * tr.dt)
+    assert np.max(np.abs(qd_fd - tr.qd[1:-1])) < 0.02 * np.abs(tr.qd).max()
+    # dense spline: derivative of q by finite differences equals qd
+    t = np.linspace(0.1, tr.duration - 0.1, 400)
+    h = 1e-6
+    q_p, _, _ = tr.spline(t + h)
+    q_m, _, _ = tr.spline(t - h)
+    _, qd, _ = tr.spline(t)
+    assert np.max(np.abs((q_p - q_m) / (2 * h) - qd)) < 1e-5
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.2, 0.3])
+def test_stroke_tcp_speed_is_paint_speed(ur5, raster_paths, speed):
+    tp, jp = raster_paths
+    tr = time_parameterize(jp, tp, ur5, LimitSettings(), SpraySettings(paint_speed=speed))
+    p = ur5.fk_batch(tr.q)[:, :3, 3]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
+    held = _held_mask(tr, tp)
+    assert held.sum() > 50
+    assert np.all(np.abs(v[held] - speed) <= 0.05 * speed), (v[held].min(), v[held].max())
+    assert np.all(np.abs(v[held] - speed) <= 0.015 * speed)
+
+
+def test_waypoint_times_pass_the_targets(ur5, raster_paths):
+    tp, jp = raster_paths
+    tr = time_parameterize(jp, tp, ur5, LimitSettings(), SpraySettings())
+    assert np.all(np.diff(tr.waypoint_time) > 0) and tr.waypoint_time[0] == 0.0
+    assert tr.waypoint_time[-1] <= tr.duration + 1e-12
+    q_wp, _, _ = tr.spline(tr.waypoint_time)
+    err = np.linalg.norm(ur5.fk_batch(q_wp)[:, :3, 3] - tp.positions, axis=1)
+    assert err.max() < 1e-6
+    # the spray flag of a sample is the tool path's flag of the motion it is on
+    for k in range(1, len(tp)):
+        inside = (tr.t > tr.waypoint_time[k - 1] + 1e-9) & (tr.t < tr.waypoint_time[k] - 1e-9)
+        assert np.all(tr.spray[inside] == tp.spray[k])
+
+
+def test_impossible_paint_speed_raises_with_max_feasible_speed(ur5, raster_paths):
+    tp, jp = raster_paths
+    limits = LimitSettings(velocity_scale=0.2, acceleration_scale=0.2)
+    with pytest.raises(TimingError) as exc:
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=2.0))
+    msg = str(exc.value)
+    assert "spray.paint_speed 2 m/s is impossible" in msg and "velocity_scale=0.2" in msg
+    v_max = exc.value.result
+    assert 0.01 < v_max < 2.0
+    # the reported speed works, and a little more does not
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.98 * v_max))
+    assert tr.duration > 0
+    with pytest.raises(TimingError):
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=1.1 * v_max))
+
+
+def test_lead_in_motions_may_be_slower(ur5, make_raster):
+    """With ToolPath.lead the arm may accelerate in the sprayed lead-ins; on-part speed is held."""
+    tp, jp = make_raster(ur5, spray_lead=True)
+    y = tp.positions[:, 1]
+    lead = (tp.stroke >= 0) & (np.abs(y) > 0.15 + 1e-9)
+    tp = dataclasses.replace(tp, lead=lead)
+    limits = LimitSettings()
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.25))
+    p = ur5.fk_batch(tr.q)[:, :3, 3]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
+    held = _held_mask(tr, tp)
+    assert np.all(np.abs(v[held] - 0.25) <= 0.015 * 0.25)
+    # without leads the whole sprayed run (lead-ins too) must be at speed: slower overall or impossible
+    tp_nolead = dataclasses.replace(tp, lead=None)
+    try:
+        tr2 = time_parameterize(jp, tp_nolead, ur5, limits, SpraySettings(paint_speed=0.25))
+        held2 = _held_mask(tr2, tp_nolead)
+        v2 = np.linalg.norm(np.diff(ur5.fk_batch(tr2.q)[:, :3, 3], axis=0), axis=1) / tr2.dt
+        assert held2.sum() > held.sum()
+        assert np.all(np.abs(v2[held2] - 0.25) <= 0.015 * 0.25)
+    except TimingError as exc:
+        assert exc.result is not None and exc.result < 0.25
+
+
+def test_ramp_length_frees_run_ends(ur5, make_raster):
+    tp, jp = make_raster(ur5, spray_lead=True)
+    limits = LimitSettings(ramp_length=0.03)
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.2))
+    p = ur5.fk_batch(tr.q)[:, :3, 3]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
+    assert v[tr.spray[:-1] & tr.spray[1:]].max() <= 0.2 * 1.001
+
+
+def test_skipped_and_duplicate_waypoints(ur5, raster_paths):
+    tp, jp = raster_paths
+    status = jp.status.astype(object)
+    status[20] = STATUS_SKIPPED
+    q = jp.q.copy()
+    q[30] = np.nan
+    q[41] = q[40]  # a duplicate (the tool path differs, but the arm does not move)
+    jp2 = dataclasses.replace(jp, status=status, q=q)
+    tr = time_parameterize(jp2, tp, ur5, LimitSettings(), SpraySettings())
+    assert np.isnan(tr.waypoint_time[20]) and np.isnan(tr.waypoint_time[30])
+    assert tr.waypoint_time[41] == tr.waypoint_time[40]
+    ok = np.isfinite(tr.waypoint_time)
+    assert np.all(np.diff(tr.waypoint_time[ok]) >= 0)
+
+
+def test_bad_input_is_a_timing_error(ur5, raster_paths):
+    tp, jp = raster_paths
+    with pytest.raises(TimingError, match="waypoints but the tool path"):
+        time_parameterize(dataclasses.replace(jp, q=jp.q[:-1]), tp, ur5, LimitSettings(), SpraySettings())
+    still = dataclasses.replace(jp, q=np.repeat(jp.q[:1], len(jp), axis=0))
+    with pytest.raises(TimingError, match="does not move"):
+        time_parameterize(still, tp, ur5, LimitSettings(), SpraySettings())

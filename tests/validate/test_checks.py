@@ -1,0 +1,184 @@
+"""The validator against analytic trajectories and deliberately broken ones."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from paintopt.problem import CollisionSettings, LimitSettings, SpraySettings
+from paintopt.validate import speed_share, trajectory_report, validate
+
+Q0 = np.radians([0.0, -100.0, 100.0, -90.0, -90.0, 0.0])
+A = np.radians([40.0, 10.0, -15.0, 5.0, 0.0, 20.0])
+
+
+T = 2.0
+
+
+def _tcp_speed_of_base_rotation(robot, omega):
+    """TCP speed when only the base joint turns at omega: omega * distance from the base axis."""
+    p = robot.fk(Q0)[:3, 3]
+    base = robot.fk(Q0, "base")[:3, 3]
+    return abs(omega) * math.hypot(p[0] - base[0], p[1] - base[1])
+
+
+def test_clean_trajectory_passes(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    for spline in (True, False):
+        tr, tp = H.make_trajectory(ur5, f, spline=spline)
+        v = validate(tr, ur5, tp, LimitSettings(min_speed_share=0.0), SpraySettings())
+        assert v.ok, v.failures
+        assert v.joint_limit_violations == 0
+        assert v.max_position_error < 5e-4 and v.max_axis_error_deg < 0.5  # chords of a curved path
+        assert v.check("collision").skipped
+        # the stated maxima are the analytic ones
+        assert v.check("joint_velocity").value == pytest.approx((f.max_qd / ur5.velocity_limit).max(), rel=1e-3)
+
+
+@pytest.mark.parametrize("kind", ["velocity", "acceleration"])
+def test_joint_rate_limits_to_one_percent(H, ur5, kind):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    if kind == "velocity":
+        scale = float((f.max_qd / ur5.velocity_limit).max())
+        mk = lambda s: LimitSettings(velocity_scale=s, min_speed_share=0.0)  # noqa: E731
+    else:
+        scale = float((f.max_qdd / ur5.acceleration_limit).max())
+        mk = lambda s: LimitSettings(acceleration_scale=s, min_speed_share=0.0)  # noqa: E731
+    assert validate(tr, ur5, tp, mk(1.01 * scale), SpraySettings()).ok
+    bad = validate(tr, ur5, tp, mk(0.99 * scale), SpraySettings())
+    assert not bad.ok and not bad.check(f"joint_{kind}").passed
+    assert bad.joint_limit_violations > 0
+    assert any(m.startswith(f"joint_{kind}") for m in bad.failures)
+
+
+def test_position_limit(H, ur5):
+    q0 = Q0.copy()
+    q0[2] = math.pi - 0.05  # the elbow runs past +pi
+    f = H.Analytic(q0, np.array([0, 0, 0.2, 0, 0, 0]), np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    v = validate(tr, ur5, tp, LimitSettings(min_speed_share=0.0), SpraySettings())
+    assert not v.check("joint_position").passed
+    assert v.check("joint_position").value == pytest.approx(0.15, abs=1e-3)
+
+
+def test_time_gap_and_jump(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f, spline=False)
+    keep = np.ones(len(tr.t), bool)
+    keep[100:104] = False  # 4 samples missing: a 40 ms gap
+    gap = dataclasses.replace(tr, t=tr.t[keep], q=tr.q[keep], qd=tr.qd[keep], qdd=tr.qdd[keep], spray=tr.spray[keep])
+    v = validate(gap, ur5, tp, LimitSettings(min_speed_share=0.0), SpraySettings())
+    assert not v.check("time_grid").passed and "instead of 0.008" in v.check("time_grid").detail
+    # the same samples relabelled on a uniform grid: the motion jumps, the rate check catches it
+    jump = dataclasses.replace(gap, t=np.arange(len(gap.t)) * tr.dt)
+    v = validate(jump, ur5, tp, LimitSettings(min_speed_share=0.0, acceleration_scale=1.0), SpraySettings())
+    assert not v.ok and not v.check("joint_acceleration").passed
+
+
+def test_nan_is_caught(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f, spline=False)
+    q = tr.q.copy()
+    q[50, 3] = np.nan
+    v = validate(dataclasses.replace(tr, q=q), ur5, tp, LimitSettings(), SpraySettings())
+    assert not v.ok and v.failures[0].startswith("finite")
+
+
+def test_position_and_axis_error(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    poses = tp.poses.copy()
+    poses[:, 2, 3] += 0.005  # targets 5 mm higher
+    v = validate(tr, ur5, dataclasses.replace(tp, poses=poses), LimitSettings(min_speed_share=0.0), SpraySettings())
+    assert not v.check("position_error").passed
+    assert v.max_position_error == pytest.approx(0.005, abs=2e-4)
+    rot = Rotation.from_rotvec(np.radians(3.0) * np.array([1.0, 0, 0])).as_matrix()
+    poses = tp.poses.copy()
+    poses[:, :3, :3] = poses[:, :3, :3] @ rot  # tilt every target axis by 3 deg
+    v = validate(tr, ur5, dataclasses.replace(tp, poses=poses), LimitSettings(min_speed_share=0.0), SpraySettings())
+    assert not v.check("axis_error").passed and v.check("position_error").passed
+    assert v.max_axis_error_deg == pytest.approx(3.0, abs=0.01)
+
+
+def test_spray_flag_mismatch(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    spray = tr.spray.copy()
+    spray[100:120] = False
+    v = validate(dataclasses.replace(tr, spray=spray), ur5, tp, LimitSettings(min_speed_share=0.0), SpraySettings())
+    assert not v.check("spray_flags").passed and v.check("spray_flags").value == 20
+
+
+def test_speed_share_of_base_rotation(ur5):
+    """Base turns at omega for the first half, 2 omega for the second: 1/3 of the length at omega."""
+    omega = 0.4
+    n = 251
+    dt = 0.008
+    t = np.arange(n) * dt
+    rate = np.where(t < t[-1] / 2, omega, 2 * omega)
+    base = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * dt)])
+
+    class Piecewise:
+        def __call__(self, tt):
+            tt = np.atleast_1d(tt)
+            r = np.where(tt < t[-1] / 2, omega, 2 * omega)
+            b = np.where(tt < t[-1] / 2, omega * tt, omega * t[-1] / 2 + 2 * omega * (tt - t[-1] / 2))
+            q = np.tile(Q0, (len(tt), 1))
+            q[:, 0] += b
+            qd = np.zeros_like(q)
+            qd[:, 0] = r
+            return q, qd, np.zeros_like(q)
+
+    f = Piecewise()
+    q, qd, qdd = f(t)
+    del base
+    wt = np.linspace(0, t[-1], 11)
+    poses = ur5.fk_batch(f(wt)[0])
+    spray = np.ones(11, bool)
+    spray[0] = False
+    from paintopt.types import ToolPath, Trajectory
+
+    tp = ToolPath(poses=poses, stroke=np.zeros(11, int), spray=spray, arc_length=np.zeros(11),
+                  surface_point=np.full((11, 3), np.nan), surface_normal=np.full((11, 3), np.nan), standoff=0.15)
+    tr = Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=np.ones(n, bool), dt=dt, waypoint_time=wt, spline=f)
+    v0 = _tcp_speed_of_base_rotation(ur5, omega)
+    assert speed_share(tr, ur5, tp, paint_speed=v0, tolerance=0.05) == pytest.approx(1 / 3, abs=0.01)
+    assert speed_share(tr, ur5, tp, paint_speed=2 * v0, tolerance=0.05) == pytest.approx(2 / 3, abs=0.01)
+    assert speed_share(tr, ur5, tp, paint_speed=1.5 * v0, tolerance=0.05) == 0.0
+    # leads are left out of the share
+    lead = np.zeros(11, bool)
+    lead[6:] = True  # the fast half is lead-out
+    tp_lead = dataclasses.replace(tp, lead=lead)
+    assert speed_share(tr, ur5, tp_lead, paint_speed=v0, tolerance=0.05) == pytest.approx(1.0, abs=0.01)
+
+
+def _world(robot, center, size):
+    from paintopt.collision.geometry import box_obstacle
+    from paintopt.collision.world import CollisionWorld
+
+    pose = np.eye(4)
+    pose[:3, 3] = center
+    obs = [box_obstacle("block", "other", size=np.asarray(size), pose=pose)]
+    return CollisionWorld(robot, obs, settings=CollisionSettings(margin=0.01, self_collision=False), standoff=0.15)
+
+
+def test_collision_is_caught(H, ur5):
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    mid = ur5.fk(f(T / 2)[0][0])[:3, 3]
+    settings = LimitSettings(min_speed_share=0.0)
+    hit = validate(tr, ur5, tp, settings, SpraySettings(), world=_world(ur5, mid, (0.05, 0.05, 0.05)))
+    assert not hit.ok and not hit.check("collision").passed and hit.collisions > 0
+    assert "block" in hit.check("collision").detail and hit.min_clearance < 0.0
+    far = validate(tr, ur5, tp, settings, SpraySettings(), world=_world(ur5, (3.0, 3.0, 0.0), (0.1, 0.1, 0.1)))
+    assert far.ok and far.collisions == 0 and far.min_clearance > 1.0
+    rep = trajectory_report(tr, far)
+    for key in ("joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_5pct",
+                "max_position_error_mm", "max_axis_error_deg"):
+        assert key in rep
+    assert rep["duration_s"] == pytest.approx(T) and rep["min_clearance_mm"] > 1000

@@ -1,0 +1,64 @@
+"""Render ``playback.html`` in headless Chromium and look at the pixels.
+
+The page is written with test colours (magenta robot, green part, opaque yellow spray cone) so
+each can be counted. Two shots paused at different animation times must both show robot and
+part, and differ in the arm's pixels; the cone shows only in the shot where the gun sprays; a
+third shot without the fragment checks that the embedded animation plays on its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from paintopt.viz.browser import find_chromium, screenshot
+from paintopt.viz.meshcat_scene import SceneStyle
+from paintopt.viz.playback import write_playback_html
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (scripts/setup.sh --browser installs it)"),
+]
+
+STYLE = SceneStyle(
+    robot_color=(1.0, 0.0, 1.0),
+    mesh_colors={"ground": (0.5, 0.5, 0.5), "table": (0.5, 0.5, 0.5), "part": (0.0, 1.0, 0.0)},
+    cloud_point_size=0.001,
+    n_normals=0,
+    cone_color=(1.0, 1.0, 0.0),
+    cone_opacity=1.0,
+    spray_path_color=(0.5, 0.5, 0.5),
+)
+
+
+def masks(png):
+    from PIL import Image
+
+    a = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    r, g, b = a[..., 0], a[..., 1], a[..., 2]
+    arm = (r > g + 60) & (b > g + 60) & (abs(r - b) < 60)
+    part = (g > r + 60) & (g > b + 60)
+    cone = (r > b + 60) & (g > b + 60) & (abs(r - g) < 60)
+    return arm, part, cone
+
+
+def test_page_draws_robot_and_part_and_arm_moves(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
+    page = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, style=STYLE)
+    t_idle, t_spray = 0.2, 1.5  # spraying between 1 s and 2 s (see conftest)
+    shots = [screenshot(page, tmp_path / f"t{t}.png", t=t) for t in (t_idle, t_spray)]
+    (r0, p0, c0), (r1, p1, c1) = (masks(s) for s in shots)
+    n = r0.size
+    for rob, part in ((r0, p0), (r1, p1)):
+        assert rob.sum() > 0.003 * n, f"robot not drawn ({rob.sum()} px)"
+        assert part.sum() > 0.003 * n, f"part not drawn ({part.sum()} px)"
+    # the arm moved: many robot pixels are robot in one shot only
+    assert (r0 ^ r1).sum() > 0.3 * min(r0.sum(), r1.sum())
+    # the part did not move
+    assert (p0 ^ p1).sum() < 0.3 * p0.sum()
+    # spray cone only while spraying
+    assert c0.sum() < 20 and c1.sum() > 100, (c0.sum(), c1.sum())
+    # without a fragment the animation plays by itself: after 2.5 s of (virtual) time the arm
+    # is far from its start pose
+    ra, pa, _ = masks(screenshot(page, tmp_path / "autoplay.png", budget_ms=2500))
+    assert pa.sum() > 0.003 * n
+    assert (r0 ^ ra).sum() > 0.3 * min(r0.sum(), ra.sum())

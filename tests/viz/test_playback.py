@@ -1,0 +1,137 @@
+"""The playback page, reading an output folder, the local server and ``paintopt play``."""
+
+from __future__ import annotations
+
+import base64
+import re
+import socket
+
+import numpy as np
+import pytest
+import umsgpack
+
+from paintopt.cli import main
+from paintopt.viz._server import start_server
+from paintopt.viz.meshcat_scene import FilmThickness
+from paintopt.viz.playback import PlaybackError, load_run, playback_html, write_playback_html
+
+
+def page_commands(page: str) -> list[dict]:
+    block = page.split("var cmds = [", 1)[1].split("];", 1)[0]
+    return [umsgpack.unpackb(base64.b64decode(s)) for s in re.findall(r'"([A-Za-z0-9+/=]+)"', block)]
+
+
+def test_page_embeds_scene_and_animation(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
+    path = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, title="t1")
+    page = path.read_text(encoding="utf-8")
+    cmds = page_commands(page)
+    kinds = [c["type"] for c in cmds]
+    assert kinds[-1] == "set_animation" and kinds.count("set_animation") == 1
+    paths = {c["path"] for c in cmds if c["type"] == "set_object"}
+    assert {"/meshcat/scene/part", "/meshcat/scene/table", "/meshcat/cloud/points", "/meshcat/tool/spray_cone/shape"} <= paths
+    assert "MeshCat.Viewer" in page and "window.paintopt" in page
+    assert "paintopt-legend" not in page  # no thickness, no legend
+    assert "http://" not in page.split("<script>", 1)[0]  # nothing fetched from the network
+    assert path.stat().st_size < 5e6
+
+
+def test_page_with_thickness_has_legend(viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
+    vals = np.linspace(0, 120, len(viz_cloud))
+    page, info, _ = playback_html(
+        viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, thickness=FilmThickness(viz_cloud.points, vals, target=50.0)
+    )
+    assert info.color_bar is not None and info.color_bar.vmax == 100.0
+    assert "paintopt-legend" in page and "linear-gradient" in page and "target 50" in page
+
+
+def test_load_run_round_trip(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+    vals = np.full(len(viz_cloud), 42.0)
+    out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory, thickness=(viz_cloud.points, vals))
+    run = load_run(out)
+    assert run.title == "viz-test"
+    np.testing.assert_allclose(run.cloud.points, viz_cloud.points, atol=1e-6)
+    np.testing.assert_allclose(run.tool_path.poses, viz_tool_path.poses, atol=1e-9)
+    np.testing.assert_array_equal(run.tool_path.spray, viz_tool_path.spray)
+    np.testing.assert_allclose(run.trajectory.q, viz_trajectory.q, atol=1e-12)
+    np.testing.assert_array_equal(run.trajectory.spray, viz_trajectory.spray)
+    np.testing.assert_allclose(run.thickness.values, 42.0)
+    assert run.thickness.target == 50.0  # the viz_problem's spray.target_thickness_um
+    assert {"ground", "table", "part"} <= set(run.scene_meshes)
+
+
+def test_load_run_names_missing_file(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+    out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory)
+    (out / "trajectory.json").unlink()
+    with pytest.raises(PlaybackError, match="trajectory.json: not found"):
+        load_run(out)
+
+
+def test_play_cli_bad_folder_is_one_line_exit_2(tmp_path, capsys):
+    assert main(["play", str(tmp_path / "nope"), "--no-open"]) == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "Traceback" not in err
+
+
+def _listening_addresses(port: int) -> list[str]:
+    """Local addresses of LISTEN sockets on ``port`` from /proc/net/tcp{,6}."""
+    out = []
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(name).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.split(":")
+            if state == "0A" and int(p, 16) == port:
+                out.append(addr)
+    return out
+
+
+def test_server_listens_on_loopback_only():
+    proc, zmq_url, web_url = start_server("127.0.0.1")
+    try:
+        for url in (zmq_url, web_url):
+            port = int(re.search(r":(\d+)", url.split("//", 1)[1]).group(1))
+            addrs = _listening_addresses(port)
+            # 0100007F is 127.0.0.1 in /proc's little-endian hex; 00000000 would be 0.0.0.0
+            assert addrs == ["0100007F"], (url, addrs)
+        with socket.create_connection(("127.0.0.1", int(web_url.rsplit(":", 1)[1].split("/")[0])), timeout=2):
+            pass
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+def test_run_play_serves_and_stops(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+    from paintopt.viz.playback import run_play
+
+    out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory, thickness=(viz_cloud.points, np.full(len(viz_cloud), 30.0)))
+    lines: list[str] = []
+    assert run_play(out, open_browser=False, speed=2.0, echo=lines.append, serve_seconds=0.3) == 0
+    text = "\n".join(lines)
+    assert "http://127.0.0.1:" in text and "speed x2" in text and "film thickness" in text
+
+
+def test_reads_the_paint_lanes_thickness_ply(tmp_path):
+    from types import SimpleNamespace
+
+    paint = pytest.importorskip("paintopt.paint")
+    from paintopt.viz.playback import read_thickness
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 1, (50, 3))
+    vals = rng.uniform(0, 90, 50)
+    res = SimpleNamespace(
+        points=pts, normals=np.tile([0.0, 0, 1], (50, 1)), thickness_um=vals,
+        paintable=np.ones(50, bool), target_thickness_um=50.0,
+    )
+    path = paint.write_thickness_ply(tmp_path / "thickness.ply", res)
+    film = read_thickness(path, 50.0)
+    np.testing.assert_allclose(film.points, pts, atol=1e-6)  # float32 in the file
+    np.testing.assert_allclose(film.values, vals, rtol=1e-6)
+
+
+def test_play_cli_rejects_bad_speed(tmp_path, capsys):
+    assert main(["play", str(tmp_path), "--no-open", "--speed", "0"]) == 2
+    assert "--speed: must be > 0" in capsys.readouterr().err
