@@ -66,14 +66,15 @@ def bench_random(robot, n: int, seed: int, jit: bool) -> None:
     ik = CasadiIK(robot, settings=settings, jit=jit, restarts=200)
     ik.solve_pose(targets.poses[0], robot.q_home, axis_only=False)  # build / load outside the timing
     times = np.empty(n)
+    cpu = np.empty(n)
     ok = np.zeros(n, bool)
     pos_err = np.empty(n)
     rot_err = np.empty(n)
     calls_before = ik.stats["restarts"]
     for i, t in enumerate(targets.poses):
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         r = ik.solve_pose(t, robot.q_home, axis_only=False)
-        times[i] = time.perf_counter() - t1
+        times[i], cpu[i] = time.perf_counter() - t1, time.process_time() - c1
         pos_err[i], _, rot_err[i] = pose_errors(robot.fk(r.q), t)  # numeric Pinocchio check
         ok[i] = r.success and pos_err[i] <= 1e-5 and np.radians(rot_err[i]) <= 1e-5
     restarts = ik.stats["restarts"] - calls_before
@@ -82,12 +83,15 @@ def bench_random(robot, n: int, seed: int, jit: bool) -> None:
           f"6-D, seed q_home:")
     print(f"  success {100 * ok.mean():.2f} %  ({(~ok).sum()} failures)   restarts used: {restarts} "
           f"({restarts / n:.2f} per pose);  stages {ik.stats}")
-    print(f"  time [ms] (failures included): mean {ms.mean():.3f}  median {np.median(ms):.3f}  "
+    print(f"  wall time [ms] (failures included): mean {ms.mean():.3f}  median {np.median(ms):.3f}  "
           f"p95 {np.percentile(ms, 95):.3f}  max {ms.max():.3f}")
+    print(f"  CPU time [ms] (this process; robust to other load): mean {1e3 * cpu.mean():.3f}  "
+          f"median {1e3 * np.median(cpu):.3f}  p95 {1e3 * np.percentile(cpu, 95):.3f}")
     print(f"  position error (successes): max {1e3 * pos_err[ok].max():.2e} mm;  "
           f"rotation error max {np.radians(rot_err[ok]).max():.2e} rad")
     print(f"  reference (UR5, TRAC-IK paper): TRAC-IK 99.64 % / 0.36 ms, KDL 32 % / 3.5 ms;  "
-          f"targets >= 99.7 %, mean <= 0.36 ms: {'MET' if ok.mean() >= 0.997 and ms.mean() <= 0.36 else 'NOT met'}")
+          f"targets >= 99.7 %, mean <= 0.36 ms (wall): {'MET' if ok.mean() >= 0.997 and ms.mean() <= 0.36 else 'NOT met'}"
+          f" (CPU: {'MET' if ok.mean() >= 0.997 and 1e3 * cpu.mean() <= 0.36 else 'NOT met'})")
 
 
 def raster_path(z: float, *, n_strokes: int = 6, per_stroke: int = 50, x=(0.35, 0.65), y=(-0.1, 0.1)) -> ToolPath:
@@ -118,9 +122,9 @@ def bench_path(robot, jit: bool, mode: str) -> None:
     ik = CasadiIK(robot, settings=settings, world=world, jit=jit)
     ik.solve_pose(path.poses[0], robot.q_home)  # build / load outside the timing
     ik.stats = {k: 0 for k in ik.stats}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     jp = ik.solve(path)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     ms = 1e3 * jp.solve_time[1:]  # waypoint 0 is the multi-start pick
     flips = 0
     for s in np.unique(path.stroke):
@@ -133,10 +137,12 @@ def bench_path(robot, jit: bool, mode: str) -> None:
           f"z = {sc.table.height + 0.15:.2f} m, collision world: {world.n_pairs} pairs")
     print(f"  time per waypoint [ms] (IK + collision check, waypoint 0 excluded): median {np.median(ms):.3f}  "
           f"mean {ms.mean():.3f}  p95 {np.percentile(ms, 95):.3f};  first waypoint ({settings.n_starts} starts) "
-          f"{1e3 * jp.solve_time[0]:.1f} ms;  wall {wall:.2f} s")
-    print(f"  stages: {ik.stats}")
+          f"{1e3 * jp.solve_time[0]:.1f} ms;  total wall {wall:.2f} s, CPU {cpu:.2f} s")
+    print(f"  stages: {ik.stats};  FCL: {ik.screen.n_queries} queries, {ik.screen.n_pair_queries} pair distances "
+          f"(of {len(path) * world.n_pairs} without screening)")
     print(f"  status: { {s: int(np.sum(jp.status == s)) for s in np.unique(jp.status)} };  collisions {n_coll};  "
-          f"min clearance (distance - required) {1e3 * np.nanmin(jp.min_clearance):.1f} mm;  flips {flips}")
+          f"min clearance (distance - required; a lower bound above 5 mm) {1e3 * np.nanmin(jp.min_clearance):.1f} mm;  "
+          f"flips {flips}")
     print(f"  position error max {1e3 * np.max(jp.position_error):.4f} mm;  axis error max "
           f"{np.max(jp.axis_error_deg):.4f} deg")
     targets_met = (np.median(ms) <= 0.3 and n_coll == 0 and flips == 0 and np.max(jp.position_error) <= 1e-4

@@ -118,6 +118,97 @@ def _spray_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command("scan", "run perception alone: write cloud.ply and scan_report.json, print a summary")
+def _scan_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.problem import load_problem
+        from paintopt.scan.pipeline import run_scan
+
+        cloud, files, summary = run_scan(load_problem(a.problem), out=a.out)
+        print(summary)
+        print(f"{len(cloud)} points -> {', '.join(str(f) for f in files)}")
+        return 0
+
+    p.set_defaults(run=run)
+
+
+@command("compare-ik", "compare the IK solvers on every problem and on a random reachable-pose set")
+def _compare_ik_args(p: argparse.ArgumentParser) -> None:
+    from paintopt.problem import PACKAGE_ROOT
+
+    p.add_argument("--problems", type=Path, default=PACKAGE_ROOT / "problems", help="folder of problem YAMLs")
+    p.add_argument("--n", type=int, default=1000, help="random-pose targets (10000 = full protocol, 0 = none)")
+    p.add_argument("--out", type=Path, default=Path("out") / "compare_ik", help="output folder")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random-pose set")
+    p.add_argument("--solvers", default="", help="comma list of casadi, pinv-ref, pinv-pose (default all)")
+    p.add_argument("--no-problems", action="store_true", help="the random-pose set only")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.ik.compare import compare_ik, load_problems, select_configs, to_markdown, write_compare
+
+        if a.n < 0:
+            raise PaintoptError(f"--n must be >= 0, got {a.n}")
+        configs = select_configs([s.strip() for s in a.solvers.split(",") if s.strip()])
+        problems, notes = load_problems(a.problems)
+        if not problems:
+            raise PaintoptError(f"no loadable problem in {a.problems} (the random set needs one)")
+        ref = next((q for q in problems if q.name == "default"), problems[0])
+        report = compare_ik([] if a.no_problems else problems, n_random=a.n, seed=a.seed, configs=configs,
+                            random_problem=ref)
+        for note in (*notes, *report.notes):
+            print(f"note: {note}")
+        print(to_markdown(report))
+        files = write_compare(report, a.out)
+        print(f"{report.wall_time_s:.1f} s -> {', '.join(str(f) for f in files)}")
+        return 0
+
+    p.set_defaults(run=run)
+
+
+@command("bench", "time every problem x IK solver through the pipeline; scaling sweeps, IK comparison, README figures")
+def _bench_args(p: argparse.ArgumentParser) -> None:
+    from paintopt.problem import PACKAGE_ROOT
+
+    p.add_argument("--problems", type=Path, default=PACKAGE_ROOT / "problems", help="folder of problem YAMLs (or one file)")
+    p.add_argument("--solvers", default="casadi,pinv", help="comma list of IK solvers")
+    p.add_argument("--repeats", type=int, default=3, help="timed runs per case")
+    p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
+    p.add_argument("--out", type=Path, default=Path("out") / "bench", help="folder for bench.json, scaling.json, ...")
+    p.add_argument("--quick", action="store_true", help="1 run, no warm-up, small sweeps, 1000 random poses")
+    p.add_argument("--scaling", action="store_true", help="the scaling sweeps (cloud 10k-1M rays, 250-16k waypoints)")
+    p.add_argument("--scaling-problem", type=Path, default=None, help="problem of the sweeps (default default.yaml)")
+    p.add_argument("--cloud-sizes", default=None, help="comma list of ray counts for the cloud sweep ('' = skip)")
+    p.add_argument("--waypoint-sizes", default=None, help="comma list of waypoint counts ('' = skip)")
+    p.add_argument("--compare", action="store_true", help="compare-IK: random-pose set and every problem's path")
+    p.add_argument("--n", type=int, default=10000, help="random poses for --compare")
+    p.add_argument("--all", action="store_true", help="suite, scaling and compare, then --readme")
+    p.add_argument("--readme", action="store_true", help="print the README performance section (from --out's JSON)")
+    p.add_argument("--write-readme", type=Path, default=None, metavar="README.md",
+                   help="write the section between <!-- bench:start --> and <!-- bench:end --> in this file")
+    p.add_argument("--timeout", type=float, default=900.0, help="per case [s]; a slower case is reported failed")
+
+    def run(a: argparse.Namespace) -> int:
+        from rich.console import Console
+
+        from paintopt.bench.run import BenchRequest, parse_solvers, run_bench, sizes_arg
+
+        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all)
+        req = BenchRequest(
+            problems=a.problems, out=a.out, solvers=parse_solvers(a.solvers), repeats=a.repeats, warmup=a.warmup,
+            quick=a.quick, suite=a.all or not (a.scaling or a.compare or only_readme), scaling=a.scaling or a.all,
+            compare=a.compare or a.all, n_random=a.n, scaling_problem=a.scaling_problem,
+            cloud_sizes=None if a.cloud_sizes is None else sizes_arg(a.cloud_sizes),
+            waypoint_sizes=None if a.waypoint_sizes is None else sizes_arg(a.waypoint_sizes),
+            readme=a.readme or a.all, write_readme=a.write_readme, timeout_s=a.timeout,
+        )
+        return run_bench(req, Console(width=None if sys.stdout.isatty() else 200))
+
+    p.set_defaults(run=run)
+
+
 # ----------------------------------------------------------------------------- entry
 
 

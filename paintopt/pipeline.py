@@ -62,3 +62,186 @@ class _Clock:
         out = fn()
         self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
         return out
+
+
+def run(
+    problem: Problem,
+    *,
+    solver: str | None = None,
+    paint: bool = True,
+    progress: ProgressFn | None = None,
+    rng: np.random.Generator | None = None,
+) -> SolveResult:
+    """Scan -> normals -> path -> IK -> feasibility -> timing -> validation -> paint.
+
+    Args:
+        problem: a loaded problem.
+        solver: IK solver name (``casadi`` | ``pinv``); default ``problem.ik.solver``.
+        paint: run the paint simulation.
+        progress: ``progress(stage, done, total)`` callback for a progress display.
+        rng: random generator for the simulated scan; default ``default_rng(problem.scan.seed)``.
+
+    Raises:
+        ScanError, CoverageError, NoSolutionFound, TimingError: a stage could not finish.
+        ValidationFailed: the trajectory failed an independent check (``exc.validation``).
+    """
+    from paintopt.collision import CollisionWorld
+    from paintopt.coverage import plan
+    from paintopt.ik import make_solver
+    from paintopt.ik.feasibility import check_feasibility
+    from paintopt.robot import load_robot
+    from paintopt.scan import scan, scene_meshes
+    from paintopt.timing import time_parameterize
+    from paintopt.validate import trajectory_report, validate
+
+    report = progress or _no_progress
+    solver_name = solver or problem.ik.solver
+    clock = _Clock()
+    t_total = time.perf_counter()
+
+    robot = load_robot(problem.robot)
+    report("scan", 0, 0)
+    cloud = clock.time("scan", lambda: scan(problem, rng=rng))
+    normals_s = sum(s.time_s for s in cloud.report.stages if s.name.startswith("normal"))
+    clock.timings["scan"] -= normals_s
+    clock.timings["normals"] = normals_s
+
+    report("path", 0, 0)
+    tool_path = clock.time("path", lambda: plan(cloud, problem.coverage, problem.spray))
+
+    report("ik", 0, len(tool_path))
+    world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
+    ik = make_solver(solver_name, robot, problem.ik, world=world)
+    joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
+    report("ik", len(tool_path), len(tool_path))
+    feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
+
+    report("timing", 0, 0)
+    trajectory = clock.time(
+        "timing", lambda: time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
+    )
+    report("validate", 0, 0)
+    validation = clock.time(
+        "validate",
+        lambda: validate(
+            trajectory, robot, tool_path, problem.limits, problem.spray, world=world, reached=joint_path.reached
+        ),
+    )
+    paint_result = None
+    if paint:
+        from paintopt.paint import paint_problem
+
+        report("paint", 0, 0)
+        paint_result = clock.time("paint", lambda: paint_problem(problem, trajectory, robot, cloud=cloud))
+    clock.timings["total"] = time.perf_counter() - t_total
+    meshes = scene_meshes(problem)
+
+    result = SolveResult(
+        problem=problem,
+        solver=solver_name,
+        robot=robot,
+        cloud=cloud,
+        tool_path=tool_path,
+        joint_path=joint_path,
+        feasibility=feasibility,
+        trajectory=trajectory,
+        validation=validation,
+        paint=paint_result,
+        scene_meshes=meshes,
+        timings_s=dict(clock.timings),
+    )
+    full = build_report(result, trajectory_report(trajectory, validation))
+    result = SolveResult(**{**result.__dict__, "report": full})
+    if not validation.ok:
+        raise ValidationFailed(
+            "trajectory failed validation: " + "; ".join(validation.failures), validation=validation
+        )
+    return result
+
+
+def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, Any]:
+    """The ``report.json`` mapping."""
+    jp, tp = result.joint_path, result.tool_path
+    reached = jp.reached
+    spray_on = tp.spray.astype(bool)
+    rep: dict[str, Any] = {
+        "problem": result.problem.name,
+        "problem_file": str(result.problem.source) if result.problem.source else None,
+        "solver": result.solver,
+        "waypoints": int(len(tp)),
+        "spray_waypoints": int(spray_on.sum()),
+        "strokes": int(tp.stroke.max() + 1) if len(tp) and tp.stroke.max() >= 0 else 0,
+        "reached": int(reached.sum()),
+        "ik_max_position_error_mm": float(np.nanmax(jp.position_error[reached]) * 1e3) if reached.any() else None,
+        "ik_max_axis_error_deg": float(np.nanmax(jp.axis_error_deg[reached])) if reached.any() else None,
+        "ik_median_time_ms": float(np.median(jp.solve_time) * 1e3) if len(jp) else None,
+        **timing_part,
+        "scan": result.cloud.report.to_dict(),
+        "feasibility": result.feasibility.to_dict() if hasattr(result.feasibility, "to_dict") else None,
+        "validation": result.validation.to_dict() if hasattr(result.validation, "to_dict") else None,
+        "timings_s": {k: round(v, 6) for k, v in result.timings_s.items()},
+    }
+    if result.paint is not None:
+        rep["paint"] = result.paint.to_report_dict()
+    return rep
+
+
+def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, playback: bool | None = None) -> Path:
+    """Write the output folder atomically; returns its path.
+
+    Files: problem.yaml, cloud.ply, part.ply (known part), toolpath.json, trajectory.csv,
+    trajectory.json, program.script, report.json, plots/*.png, thickness.ply, playback.html.
+    """
+    import shutil
+
+    from paintopt.coverage import save_toolpath
+    from paintopt.export import atomic_output_dir, write_report, write_trajectory_csv, write_trajectory_json
+    from paintopt.export import write_urscript
+    from paintopt.scan.pipeline import write_outputs as write_cloud
+
+    problem = result.problem
+    out = Path(out_dir) if out_dir is not None else problem.outputs.dir
+    playback = problem.outputs.playback if playback is None else playback
+    with atomic_output_dir(out) as tmp:
+        if problem.source is not None:
+            shutil.copyfile(problem.source, tmp / "problem.yaml")
+        write_cloud(result.cloud, tmp)
+        if "part" in result.scene_meshes:
+            _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"])
+        save_toolpath(result.tool_path, tmp / "toolpath.json")
+        names = list(result.robot.joint_names)
+        write_trajectory_csv(tmp / "trajectory.csv", result.trajectory)
+        write_trajectory_json(tmp / "trajectory.json", result.trajectory, joint_names=names)
+        write_urscript(tmp / "program.script", result.trajectory, problem.spray, robot=result.robot,
+                       mode=problem.outputs.urscript, tool_path=result.tool_path)
+        if result.paint is not None:
+            from paintopt.paint import write_paint_outputs
+
+            write_paint_outputs(result.paint, tmp, plots=problem.outputs.plots)
+        if problem.outputs.plots:
+            _plots(result, tmp / "plots")
+        if playback:
+            from paintopt.viz import write_playback_html
+
+            write_playback_html(
+                tmp / "playback.html", result.robot, result.scene_meshes, result.cloud, result.tool_path,
+                result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
+            )
+        write_report(tmp / "report.json", result.report)
+    return Path(out).resolve()
+
+
+def _plots(result: SolveResult, folder: Path) -> None:
+    from paintopt.viz.plot_toolpath import plot_toolpath
+    from paintopt.viz.plot_trajectory import plot_trajectory
+
+    folder.mkdir(parents=True, exist_ok=True)
+    plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
+    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder)
+
+
+def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
+    import open3d as o3d
+
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles))
+    o3d.io.write_triangle_mesh(str(path), m)

@@ -223,7 +223,7 @@ class ScanSettings(_Model):
     file_frame: Literal["sensor", "world"] = "sensor"
     seed: int = 0
     crop_box: CropBox | None = None
-    voxel_size: Pos | None = 0.004
+    voxel_size: Pos | None = 0.005
     outlier_removal: OutlierRemoval = OutlierRemoval()
     plane_removal: PlaneRemoval = PlaneRemoval()
     cluster: Clustering = Clustering()
@@ -237,14 +237,14 @@ class ScanSettings(_Model):
 
 class NormalSettings(_Model):
     radius: Pos = 0.02
-    max_nn: Annotated[int, Field(ge=3)] = 30
+    max_nn: Annotated[int, Field(ge=3)] = 24
     orient: Literal["sensor"] = "sensor"
     robust_iterations: Annotated[int, Field(ge=0)] = Field(
-        default=2, description="Tukey-reweighted plane re-fits after PCA (edge-aware); 0 = plain PCA"
+        default=1, description="Tukey-reweighted plane re-fits after PCA (edge-aware); 0 = plain PCA"
     )
-    smoothing_iterations: Annotated[int, Field(ge=0)] = 1
+    smoothing_iterations: Annotated[int, Field(ge=0)] = 3
     smoothing_max_angle_deg: Annotated[float, Field(gt=0, le=180)] = Field(
-        default=20.0, description="smoothing averages only neighbour normals within this angle [deg]"
+        default=15.0, description="smoothing averages only neighbour normals within this angle [deg]"
     )
 
 
@@ -252,14 +252,14 @@ class NormalSettings(_Model):
 
 
 class CoverageSettings(_Model):
-    overlap: Annotated[float, Field(ge=0, lt=1)] = 0.3
+    overlap: Annotated[float, Field(ge=0, lt=1)] = 0.39  # flattest film of the default double-beta pattern (see spray)
     direction: Union[Literal["auto"], float] = Field(default="auto", description="raster angle [deg] or 'auto'")
     point_spacing: Pos = 0.01
     standoff: Pos = 0.15
     lead_in: NonNeg = 0.03
     approach_distance: NonNeg = 0.08
     grid_resolution: Pos = 0.005
-    projection: Literal["nearest", "raycast"] = "nearest"
+    projection: Literal["nearest", "raycast"] = "raycast"
     normal_smoothing_radius: Pos = 0.03
     min_stroke_length: NonNeg = 0.01
     lead_out: NonNeg | None = Field(default=None, description="[m]; default lead_in")
@@ -348,6 +348,9 @@ class IKSettings(_Model):
     nlp_solver: Literal["ipopt", "sqpmethod"] = Field(
         default="ipopt", description="CasADi NLP used when the fast path misses or collides"
     )
+    pair_screening: bool = Field(
+        default=True, description="skip FCL queries of pairs certified far from their limit (gaps exact below 5 mm)"
+    )
 
 
 # ----------------------------------------------------------------------------- limits, outputs
@@ -364,6 +367,14 @@ class LimitSettings(_Model):
     max_axis_error_deg: Pos = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
     ramp_length: NonNeg = Field(
         default=0.0, description="[m] at each end of a spray-on run the TCP may be below the paint speed"
+    )
+    speed_mode: Literal["hold", "cap"] = Field(
+        default="hold",
+        description="hold: paint speed exactly on strokes (error if impossible); cap: at most it, as close as the limits allow",
+    )
+    speed_reference: Literal["surface", "tcp"] = Field(
+        default="surface",
+        description="where paint_speed is measured: the spray spot (standoff ahead along the spray axis) or the TCP",
     )
 
 

@@ -21,4 +21,4 @@ scan:
   source: simulated
   seed: 0
   crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
-  voxel_size: 0.004
+  voxel_size: 0.005

@@ -1,5 +1,5 @@
 # A "real" scan read from a file. The file is NOT a measurement: problems/scans/make_scan.py made it
-# with our own simulator (the default sine panel, seed 7, a narrower 0.2-deg lidar), saved as an
+# with our own simulator (the default sine panel, seed 7, a coarser 0.3-deg lidar), saved as an
 # organized (H, W, 3) float32 NPY in the sensor frame with NaN for no-return. The part is treated as
 # unknown (no scene.part), so no truth metrics are computed.
 name: real_scan
@@ -8,9 +8,9 @@ scene:
   sensor:                     # the pose the frame was taken from (file_frame: sensor)
     position: [0.5, -0.55, 1.05]
     look_at: [0.5, 0.0, 0.33]
-    fov_deg: [34.0, 26.0]
-    resolution_deg: [0.2, 0.2]
-    range: [0.1, 1.3]
+    fov_deg: [50.0, 40.0]
+    resolution_deg: [0.3, 0.3]
+    range: [0.1, 1.2]          # the floor behind the table is farther: no return (NaN)
     noise_std: 0.002
 scan:
   source: file
@@ -18,4 +18,4 @@ scan:
   file_frame: sensor
   seed: 0
   crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
-  voxel_size: 0.004
+  voxel_size: 0.005

@@ -1,12 +1,17 @@
 """FCL geometry: robot collision shapes from Pinocchio and the static obstacles of a scene.
 
-Obstacles are boxes and triangle meshes only. FCL ``Plane``/``Halfspace`` distance queries
-crash python-fcl 0.7, so the ground is a thin box under ``ground.z``.
+Obstacles are boxes, convex pieces and (supported, unused by the scene) triangle meshes. FCL
+``Plane``/``Halfspace`` distance queries crash python-fcl 0.7, so the ground is a box under
+``ground.z``.
 
 The scanned part is what the robot must not hit, and in general it is known only from the scan.
-:func:`heightmap_mesh` rebuilds a closed, conservative solid from the cloud: a 2.5-D height map
-over an xy grid (highest point per cell), extruded down to the supporting surface (table top or
-ground). Overhangs (e.g. under a lying cylinder) are filled, which only errs on the safe side.
+:func:`height_grid` rebuilds a conservative solid from the cloud: a 2.5-D height map over an xy
+grid (highest point per cell), extruded down to the supporting surface (table top or ground).
+Overhangs (e.g. under a lying cylinder) are filled, which only errs on the safe side.
+:func:`convex_pieces` then covers it with a few convex hulls (one for a flat panel, a box or a
+dome), each rising at most a tolerance above it: FCL gives signed distances (penetration depth)
+for convex shapes in one GJK/EPA query, where its triangle-mesh distance is unsigned and visits
+nearly every triangle when the query object hovers over a flat-ish surface.
 """
 
 from __future__ import annotations
@@ -329,9 +334,12 @@ def fcl_convex(vertices: np.ndarray, triangles: np.ndarray) -> fcl.Convex:
     return fcl.Convex(np.ascontiguousarray(vertices, dtype=float), len(triangles), faces)
 
 
-def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice]) -> float:
-    """How far [m] the hull rises above the height-map solid over the window's cell centres
-    (empty cells count with their solid top at the window's lowest base)."""
+def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice], near: np.ndarray) -> float:
+    """How far [m] the hull rises above the height-map solid over the window's cell centres.
+
+    Empty cells count with their solid top at the window's lowest base, except those next to an
+    occupied cell (``near``): the outline is only known to a cell anyway.
+    """
     i0, i1, j0, j1 = win[0].start, win[0].stop, win[1].start, win[1].stop
     ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()
@@ -340,17 +348,18 @@ def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice])
     # top of the solid at a cell centre: the mean of one diagonal of its two top triangles
     solid = np.where(occ, 0.5 * (grid.top[ii, jj] + grid.top[ii + 1, jj + 1]), np.nan)
     floor = np.min(grid.base[i0:i1 + 1, j0:j1 + 1])
-    solid = np.where(occ, solid, floor)
+    solid = np.where(occ, solid, np.where(near[ii, jj], np.inf, floor))
     eq = hull.equations  # n . p + d <= 0 inside, n outward unit
     nz = eq[:, 2]
     side = np.abs(nz) < 1e-9
     inside = np.ones(len(xy), dtype=bool)
     if side.any():
-        inside &= np.all(xy @ eq[side, :2].T + eq[side, 3] <= 1e-9, axis=1)
+        # strictly inside: a cell centre on a diagonal hull edge is a corner artefact, not a fill
+        inside &= np.all(xy @ eq[side, :2].T + eq[side, 3] < -1e-6, axis=1)
     up, down = nz > 1e-9, nz < -1e-9
     top = np.min(-(xy @ eq[up, :2].T + eq[up, 3]) / nz[up], axis=1)
     bottom = np.max(-(xy @ eq[down, :2].T + eq[down, 3]) / nz[down], axis=1) if down.any() else -np.inf
-    inside &= top >= bottom
+    inside &= top > bottom + 1e-6
     if not inside.any():
         return 0.0
     return float(np.max(top[inside] - solid[inside]))
@@ -368,12 +377,14 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, min_cells: int = 2, max
     """Cover a height-map solid with convex hulls of xy windows, split until each is tight.
 
     Starting from the whole grid, a window's convex hull is kept if it rises at most
-    ``tolerance`` [m] above the solid at every cell centre it covers (flat panels, boxes, lying
+    ``tolerance`` [m] above the solid at every cell centre it covers (one cell beyond the outline
+    is free, the outline being known to a cell only; flat panels, boxes, lying
     cylinders and domes are one piece); otherwise the window is halved along its longer side.
     Windows of ``min_cells`` cells or fewer per side are kept as they are. The pieces contain the
     solid: conservative by at most ``tolerance`` where split down far enough.
     """
     n0 = grid.occupied.shape
+    near = ndimage.binary_dilation(grid.occupied, structure=np.ones((3, 3), bool))
     stack = [_trim(grid.occupied, (slice(0, n0[0]), slice(0, n0[1])))]
     geoms, lo, hi = [], [], []
     worst = 0.0
@@ -385,7 +396,7 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, min_cells: int = 2, max
         hull = ConvexHull(m.vertices)
         nx, ny = win[0].stop - win[0].start, win[1].stop - win[1].start
         small = max(nx, ny) <= min_cells
-        over = 0.0 if small and len(geoms) + len(stack) >= max_pieces else _hull_overfill(hull, grid, win)
+        over = 0.0 if small and len(geoms) + len(stack) >= max_pieces else _hull_overfill(hull, grid, win, near)
         if over > tolerance and not small and len(geoms) + len(stack) < max_pieces:
             if nx >= ny:
                 mid = win[0].start + nx // 2

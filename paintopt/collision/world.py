@@ -105,7 +105,7 @@ class _Pair:
     self_pair: bool
     required: float
     mode: int
-    tiled: bool = False
+    pieced: bool = False
 
 
 def _shape_dims(geometry: Any) -> tuple[str, np.ndarray]:
@@ -169,7 +169,27 @@ class CollisionWorld:
         self._elem_obj = [fcl.CollisionObject(gm, fcl.Transform()) for gm in self._elem_geom]
         self._elem_joint = np.array([int(g.parentJoint) for g in geoms], dtype=np.int64)
         self._obs_obj = [o.collision_object() for o in self.obstacles]
-        self._elem_shape = [_shape_dims(gm) for gm in self._elem_geom]
+        # per element, for its world AABB: half extents = |R| box_half + hl |axis| + r_cyl sqrt(1 - axis^2) + r_ball
+        ne = len(geoms)
+        self._box_half = np.zeros((ne, 3))
+        self._axis_half = np.zeros(ne)
+        self._disc_r = np.zeros(ne)
+        self._ball_r = np.zeros(ne)
+        self._unbounded = np.zeros(ne, dtype=bool)
+        for e, gm in enumerate(self._elem_geom):
+            kind, dims = _shape_dims(gm)
+            if kind == "box":
+                self._box_half[e] = dims
+            elif kind == "sphere":
+                self._ball_r[e] = dims[0]
+            elif kind == "cylinder":
+                self._disc_r[e], self._axis_half[e] = dims
+            elif kind == "capsule":
+                self._ball_r[e], self._axis_half[e] = dims
+            else:
+                self._unbounded[e] = True
+        self._rot = np.zeros((ne, 3, 3))
+        self._pos = np.zeros((ne, 3))
         # obstacles made of convex pieces: one FCL object per piece (the pieces are in world)
         self._piece_obj = {
             i: [fcl.CollisionObject(gm, fcl.Transform()) for gm in o.pieces.geometries]
@@ -217,6 +237,7 @@ class CollisionWorld:
         self._jb = np.array([self._elem_joint[p.b] if p.self_pair else 0 for p in pairs], dtype=np.int64)
         self._used_joints = sorted({int(j) for j in np.concatenate([self._ja, self._jb]) if j > 0})
         self._all = np.arange(len(pairs), dtype=np.int64)
+        self._pieced = np.array([p.pieced for p in pairs], dtype=bool)
         # joint Jacobians (6, nq) and origins per joint; joint 0 (world) stays zero
         self._jac = np.zeros((self.model.njoints, 6, self.model.nv))
         self._origin = np.zeros((self.model.njoints, 3))
@@ -250,9 +271,22 @@ class CollisionWorld:
         else:
             pin.forwardKinematics(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self.geom_model, self._geom_data)
-        for obj, m in zip(self._elem_obj, self._geom_data.oMg.tolist()):
-            obj.setRotation(m.rotation)
-            obj.setTranslation(m.translation)
+        for e, (obj, m) in enumerate(zip(self._elem_obj, self._geom_data.oMg.tolist())):
+            rot, pos = m.rotation, m.translation
+            obj.setRotation(rot)
+            obj.setTranslation(pos)
+            self._rot[e], self._pos[e] = rot, pos
+
+    def _extents(self, elems: np.ndarray) -> np.ndarray:
+        """(k, 3) half extents of the world AABBs of elements ``elems`` at the placed ``q`` [m]."""
+        rot = self._rot[elems]
+        axis = rot[:, :, 2]
+        half = (np.einsum("kij,kj->ki", np.abs(rot), self._box_half[elems])
+                + self._axis_half[elems, None] * np.abs(axis)
+                + self._disc_r[elems, None] * np.sqrt(np.maximum(1.0 - axis * axis, 0.0))
+                + self._ball_r[elems, None])
+        half[self._unbounded[elems]] = np.inf
+        return half
 
     def _select(self, pairs: Sequence[int] | np.ndarray | None) -> np.ndarray:
         if pairs is None:
@@ -269,11 +303,13 @@ class CollisionWorld:
         pb = np.empty((n, 3))
         req = self._req
         oMg = self._geom_data.oMg
+        pieced = self._pieced[idx]
+        bounds = self._piece_bounds(idx[pieced]) if pieced.any() else {}
         for k, i in enumerate(idx.tolist()):
             p = self._pairs[i]
             oa = self._elem_obj[p.a]
-            if p.tiled:
-                dist[k], w0, w1 = self._nearest_piece(p, oa)
+            if p.pieced:
+                dist[k], w0, w1 = self._nearest_piece(p, oa, bounds[i])
             else:
                 ob = self._elem_obj[p.b] if p.self_pair else self._obs_obj[p.b]
                 res = fcl.DistanceResult()
@@ -289,40 +325,37 @@ class CollisionWorld:
                 pb[k] = mb[:3, :3] @ w0 + mb[:3, 3]
         return dist, pa, pb
 
-    def _nearest_piece(self, p: _Pair, oa: fcl.CollisionObject) -> tuple[float, np.ndarray, np.ndarray]:
-        """Branch and bound over the pieces: exact FCL distance only where a piece's box could be
-        nearer than the best so far (lower bound: the element's world AABB to the piece's box)."""
-        pieces = self.obstacles[p.b].pieces
-        m = self._geom_data.oMg[p.a]
-        c = m.translation
-        half = self._elem_extent(p.a, m.rotation)
-        gap = np.maximum(np.maximum(pieces.lower - (c + half), (c - half) - pieces.upper), 0.0)
-        lb = np.sqrt(np.einsum("ki,ki->k", gap, gap))
+    def _piece_bounds(self, pair_idx: np.ndarray) -> dict[int, np.ndarray]:
+        """Lower bounds (element world AABB to piece box distances) for the pieced pairs."""
+        out: dict[int, np.ndarray] = {}
+        elems = self._pa[pair_idx]
+        half = self._extents(elems)
+        lo, hi = self._pos[elems] - half, self._pos[elems] + half
+        obs = self._pb[pair_idx]
+        for b in np.unique(obs).tolist():
+            sel = obs == b
+            pieces = self.obstacles[b].pieces
+            gap = np.maximum(np.maximum(pieces.lower[None] - hi[sel, None], lo[sel, None] - pieces.upper[None]), 0.0)
+            lb = np.sqrt(np.einsum("kpi,kpi->kp", gap, gap))
+            for i, row in zip(pair_idx[sel].tolist(), lb):
+                out[i] = row
+        return out
+
+    def _nearest_piece(self, p: _Pair, oa: fcl.CollisionObject, lb: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Branch and bound over the pieces: an exact FCL distance only where a piece's box could
+        be nearer than the best so far (``lb``: lower bound per piece). Penetrating several
+        pieces, the deepest one counts (a lower bound on the union's penetration depth)."""
         objs = self._piece_obj[p.b]
         best, w0, w1 = np.inf, None, None
         for j in np.argsort(lb).tolist():
-            if lb[j] >= best:
+            # overlapping boxes (lb 0) may hide a deeper penetration than the best so far
+            if lb[j] > 0.0 and lb[j] >= best:
                 break
             res = fcl.DistanceResult()
             d = fcl.distance(oa, objs[j], self._req, res)
             if d < best:
                 best, (w0, w1) = d, res.nearest_points
         return best, w0, w1
-
-    def _elem_extent(self, a: int, rot: np.ndarray) -> np.ndarray:
-        """Half extents (3,) of element ``a``'s world AABB for orientation ``rot`` [m]."""
-        kind, dims = self._elem_shape[a]
-        if kind == "sphere":
-            return np.full(3, dims[0])
-        if kind == "box":
-            return np.abs(rot) @ dims
-        if kind in ("cylinder", "capsule"):
-            r, hl = dims
-            axis = rot[:, 2]
-            if kind == "capsule":
-                return hl * np.abs(axis) + r
-            return hl * np.abs(axis) + r * np.sqrt(np.maximum(1.0 - axis * axis, 0.0))
-        return np.full(3, np.inf)
 
     def distances(self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None) -> PairDistances:
         """Signed distance and world witness points at ``q`` [rad].
@@ -424,7 +457,7 @@ def _support_fn(problem: Any, floor_z: float) -> Any:
 
 
 def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
-    """The part as a tiled height-map solid (:func:`~paintopt.collision.geometry.height_grid`)
+    """The part as a pieced height-map solid (:func:`~paintopt.collision.geometry.height_grid`)
     built from surface points [m] (the scanned cloud, or samples of a known part)."""
     if len(points) == 0:
         raise PaintoptError("collision world: no part points (empty cloud), no part to build")

@@ -16,9 +16,18 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from paintopt.coverage.footprint import build_footprint, raster_frame
+from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame
 from paintopt.coverage.order import Stroke3D, assemble, snake_order, tool_frames
-from paintopt.coverage.raster import Layout, Segment, axes, extents, layout, principal_angle, wrap_half_turn
+from paintopt.coverage.raster import (
+    Layout,
+    Segment,
+    axes,
+    extents,
+    layout,
+    min_width_angle,
+    principal_angle,
+    wrap_half_turn,
+)
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, SpraySettings
@@ -54,7 +63,7 @@ def _check_cloud(cloud: Cloud) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _median_spacing(points: np.ndarray, tree: cKDTree, rng: np.random.Generator) -> float:
-    sub = points if len(points) <= 4000 else points[rng.choice(len(points), 4000, replace=False)]
+    sub = points if len(points) <= 1000 else points[rng.choice(len(points), 1000, replace=False)]
     d, _ = tree.query(sub, k=2)
     return float(np.median(d[:, 1]))
 
@@ -65,9 +74,14 @@ def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tupl
         lay = layout(fp, ang, uv, nrm, frame, **kw)
         return lay, {"mode": "fixed"}
     major = principal_angle(fp)
-    cands = [layout(fp, a, uv, nrm, frame, **kw) for a in (major, wrap_half_turn(major + math.pi / 2))]
-    # fewest strokes; ties (e.g. a square) go to the principal axis
-    best = min(range(2), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
+    narrow = min_width_angle(fp)
+    angles = [major, wrap_half_turn(major + math.pi / 2)]
+    if min(abs(wrap_half_turn(narrow - a)) for a in angles) > math.radians(0.5):
+        angles += [narrow, wrap_half_turn(narrow + math.pi / 2)]
+    cands = [layout(fp, a, uv, nrm, frame, **kw) for a in angles]
+    # fewest strokes, then fewest lines; ties go to the earlier candidate (the principal axis:
+    # the hull's narrow side only wins when it saves a stroke, e.g. on a skewed or L shape)
+    best = min(range(len(cands)), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
     info = {
         "mode": "auto",
         "candidates_deg": [math.degrees(c.angle) for c in cands],
@@ -103,8 +117,24 @@ def _smooth_along(v: np.ndarray, half: int) -> np.ndarray:
     return sv / s0[:, None] + slope * (j - mean_j)[:, None]
 
 
+def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Replace rows of ``values`` at samples off the footprint between two on-footprint samples
+    (a hole sprayed over) by linear interpolation in ``s``: the path crosses the hole on the
+    surface's span, not down onto whatever the scan saw through it."""
+    inn = np.flatnonzero(inside)
+    if len(inn) < 2 or inside[inn[0] : inn[-1] + 1].all():
+        return values
+    gap = np.zeros(len(s), bool)
+    gap[inn[0] : inn[-1] + 1] = ~inside[inn[0] : inn[-1] + 1]
+    out = values.copy()
+    order = np.argsort(s[inn])
+    for c in range(values.shape[1]):
+        out[gap, c] = np.interp(s[gap], s[inn][order], values[inn, c][order])
+    return out
+
+
 def _lift_segments(
-    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, coverage: CoverageSettings
+    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
 ) -> list[Stroke3D]:
     """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads."""
     a, b = axes(lay.angle)
@@ -119,12 +149,14 @@ def _lift_segments(
         counts.append(n)
     ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
     ss = np.concatenate(dense_s)
-    p_dense = surf.rough(ss[:, None] * a + ts[:, None] * b)
+    uv_dense = ss[:, None] * a + ts[:, None] * b
+    p_dense = surf.rough(uv_dense)
+    in_dense = fp.contains(uv_dense)
     # pass 2: resample each at uniform arc length, project again
     new_s, new_counts = [], []
     start = 0
     for (seg, _), s, n in zip(ordered, dense_s, counts):
-        p = p_dense[start : start + n]
+        p = _bridge(p_dense[start : start + n], s, in_dense[start : start + n])
         start += n
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
         m = max(2, int(math.ceil(arc[-1] / ps - 1e-9)) + 1)
@@ -132,20 +164,27 @@ def _lift_segments(
         new_counts.append(m)
     ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(new_counts, ordered)])
     ss = np.concatenate(new_s)
-    points, normals = surf.project(ss[:, None] * a + ts[:, None] * b)
+    uv_final = ss[:, None] * a + ts[:, None] * b
+    points, normals = surf.project(uv_final)
+    in_final = fp.contains(uv_final)
 
     half = max(1, int(round(0.5 * coverage.normal_smoothing_radius / ps)))
     lead_in = coverage.lead_in
     lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
     out: list[Stroke3D] = []
     start = 0
-    for (seg, _), m in zip(ordered, new_counts):
-        p = points[start : start + m]
-        n = normals[start : start + m]
+    dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
+    for (seg, fwd), m in zip(ordered, new_counts):
+        sl = slice(start, start + m)
         start += m
+        p = _bridge(points[sl], ss[sl], in_final[sl])
+        n = _bridge(normals[sl], ss[sl], in_final[sl])
         n = _smooth_along(n, half)
         n /= np.linalg.norm(n, axis=1, keepdims=True)
         travel = np.gradient(p, axis=0)
+        # a degenerate step (repeated point) travels along the raster direction instead
+        still = np.linalg.norm(travel, axis=1) < 1e-9
+        travel[still] = dir3 if fwd else -dir3
         rot = tool_frames(n, travel)
         x0, x1 = rot[0, :, 0], rot[-1, :, 0]  # tangent (travel made normal to the axis) at the ends
         k_in = int(math.ceil(lead_in / ps - 1e-9)) if lead_in > 0 else 0
@@ -228,7 +267,7 @@ def plan(
         guess_mask=facing,
     )
     ordered = snake_order(lay.segments)
-    strokes = _lift_segments(ordered, lay, surf, coverage)
+    strokes = _lift_segments(ordered, lay, surf, fp, coverage)
     a2, _ = axes(lay.angle)
     meta = {
         "raster_origin": frame.origin.tolist(),

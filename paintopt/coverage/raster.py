@@ -4,7 +4,7 @@ A raster direction ``angle`` gives stroke coordinates ``s`` (along the strokes, 
 ``a = cos(angle) e_u + sin(angle) e_v``) and ``t`` (across, ``b = normal x a``). Stroke lines are
 placed at constant ``t``; their spacing is measured ON THE SURFACE: the across-stroke arc length
 ``A(t) = integral of sqrt(1 + (dh/dt)^2) dt`` is estimated from the cloud normals (binned by ``t``,
-slope capped at 4:1, median per bin), and lines sit at equal steps of ``A`` centred on the part, so a drum seen
+slope capped at 4:1), and lines sit at equal steps of ``A`` centred on the part, so a drum seen
 from above gets strokes closer together (in the plane) on its sloping sides. This assumes the
 across-stroke slope does not change much along a stroke (true for a drum with strokes along its
 axis, a sine panel with strokes along its crests' normal plane, any developable part).
@@ -19,7 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from paintopt.coverage.footprint import Footprint, RasterFrame
 
@@ -66,6 +65,24 @@ def principal_angle(fp: Footprint) -> float:
     return wrap_half_turn(ang)
 
 
+def min_width_angle(fp: Footprint) -> float:
+    """Angle [rad] of the convex-hull edge across which the footprint is narrowest (rotating
+    calipers): strokes along it need the fewest lines. Exact for a rectangle, holes or not."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    c = fp.cell_centers()
+    try:
+        hull = c[ConvexHull(c).vertices]
+    except (QhullError, ValueError):
+        return principal_angle(fp)
+    edges = np.roll(hull, -1, axis=0) - hull
+    ang = np.arctan2(edges[:, 1], edges[:, 0])
+    normals = np.stack([-np.sin(ang), np.cos(ang)], axis=1)
+    proj = hull @ normals.T  # (V, E)
+    width = proj.max(axis=0) - proj.min(axis=0)
+    return wrap_half_turn(float(ang[int(np.argmin(width))]))
+
+
 def wrap_half_turn(angle: float) -> float:
     """Stroke lines have no sign: map an angle [rad] to (-pi/2, pi/2]."""
     a = (angle + math.pi / 2) % math.pi - math.pi / 2
@@ -108,10 +125,8 @@ def line_offsets(
     edges = np.linspace(t_lo, t_hi, n_bins + 1)
     which = np.clip(np.searchsorted(edges, t_pts, side="right") - 1, 0, n_bins - 1)
     count = np.bincount(which, minlength=n_bins)
-    # median, not mean: a few points of a side wall (or bent normals at a crease) in a bin must not
-    # stretch the arc there
-    med = np.asarray(ndimage.median(factor, labels=which + 1, index=np.arange(1, n_bins + 1)), float)
-    per_bin = np.where(count > 0, med, np.nan)
+    total = np.bincount(which, weights=factor, minlength=n_bins)
+    per_bin = np.where(count > 0, total / np.maximum(count, 1), np.nan)
     if np.isnan(per_bin).all():
         per_bin[:] = 1.0
     else:

@@ -1,20 +1,27 @@
 """Lift raster-plane points onto the scanned surface: point and smoothed normal.
 
-For each query a local quadric height field ``h = c0 + c1 x + c2 y + c3 x^2 + c4 xy + c5 y^2`` is
-fitted (Gaussian-weighted least squares, sigma = radius / 2) to the cloud points within
-``normal_smoothing_radius`` of a first guess, in a local frame whose z is the mean cloud normal
-there. A quadric, not a plane, so that the fitted point has no sag bias on curved parts and the
-fitted normal stays unbiased where the neighbourhood is one-sided (at the part's edges). The
-returned normal is the quadric's normal at the surface point: a surface normal smoothed over the
-radius (the fit averages the noise of every neighbour).
+Each query fits a local model to the cloud points near a first guess (up to 64 nearest within
+``normal_smoothing_radius``, Gaussian weights with sigma = radius / 2), in a local frame whose z
+is the mean normal of the neighbours that face the raster plane; neighbours whose normal is more
+than 30 deg off it (walls, hole sides: the other side of a crease) are dropped.
+
+1. The normal field, linear in the tangent plane, ``n_xy(x, y) = n0 + J (x, y)``: a weighted fit
+   of the neighbours' normals, re-fitted once without the outliers. First order, so unbiased
+   where the neighbourhood is one-sided (edges) on a curved part, and averaged over the radius
+   (this is the smoothing of the normal).
+2. The height quadric with that normal field (``grad h = -n_xy``, curvature from ``J``), only its
+   offset fitted to the heights: no sag bias on curved parts, little noise.
+3. The slope again from the heights alone (height outliers dropped). The scan's own normals are
+   bent within their estimation radius of an edge or rim; where the two slopes disagree by more
+   than about 4.6 deg the height slope is used.
 
 Projection (``coverage.projection``):
 
 - ``raycast``: the line through the plane point along the raster normal is intersected with the
-  quadric (Newton), so a stroke keeps its exact straight line in the raster plane.
-- ``nearest``: the surface point nearest to the plane point's first guess: its foot on the
-  quadric along the local normal (to first order). Strokes may drift sideways a little where the
-  surface is steep, but the point is the closest one on the surface.
+  local quadric (Newton), so a stroke keeps its straight line in the
+  raster plane; where the surface is tilted more than ~72 deg to that line, the foot point below.
+- ``nearest``: the foot point on the local quadric along its normal below the first guess (the
+  nearest surface point to first order). Strokes may drift sideways a little on steep slopes.
 """
 
 from __future__ import annotations
@@ -27,7 +34,10 @@ from scipy.spatial import cKDTree
 from paintopt.coverage.footprint import RasterFrame
 
 _K_GUESS = 12
-_COS_CREASE = np.cos(np.radians(45.0))
+_COS_CREASE = np.cos(np.radians(30.0))
+_NORMAL_INLIER = 0.05  # [rad-ish] normal residuals below this are always kept
+_HEIGHT_INLIER = 0.002  # [m] height residuals below this are always kept
+_SLOPE_SWITCH = 0.08  # [-] slope disagreement (~4.6 deg) above which the height slope is used
 
 
 @dataclass(frozen=True)
@@ -51,6 +61,7 @@ class SurfaceModel:
     tree2: cKDTree
     max_neighbors: int
     guess_index: np.ndarray
+    facing: np.ndarray
 
     @classmethod
     def build(
@@ -65,6 +76,7 @@ class SurfaceModel:
             points=points, normals=normals, frame=frame, radius=radius, projection=projection,
             tree3=tree3 if tree3 is not None else cKDTree(points, **fast),
             tree2=cKDTree(frame.to_plane(points[gi]), **fast), guess_index=gi,
+            facing=np.ones(len(points), bool) if guess_mask is None else np.asarray(guess_mask, bool),
             max_neighbors=int(min(max_neighbors, len(points))),
         )
 
@@ -98,13 +110,7 @@ class SurfaceModel:
         if len(uv) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         q = self.guess(uv)  # the raster-plane point lifted onto the rough surface
-        if self.projection != "raycast":
-            return self._fit(q, ray=False)
-        # raycast: a second fit centred where the first hit the surface (on the same ray), so the
-        # intersection stays inside the fit's support where the surface is steep to the ray
-        hit, _ = self._fit(q, ray=True)
-        q = self.frame.to_world(uv, (hit - self.frame.origin) @ self.frame.normal)
-        return self._fit(q, ray=True)
+        return self._fit(q, ray=self.projection == "raycast")
 
     def _fit(self, q: np.ndarray, *, ray: bool) -> tuple[np.ndarray, np.ndarray]:
         m, k = len(q), self.max_neighbors
@@ -127,36 +133,49 @@ class SurfaceModel:
         sigma = 0.5 * self.radius
         w = np.where(valid, np.exp(-0.5 * (np.where(valid, dist, 0.0) / sigma) ** 2), 0.0)
         nb = self.points[idx]  # (m, k, 3)
-        # local frame: z along the weighted mean of the neighbours' normals
-        nz = (w[..., None] * self.normals[idx]).sum(axis=1)
+        nl = self.normals[idx]
+        # local frame: z along the weighted mean of the neighbours' normals, first of those facing
+        # the raster plane only (so walls and hole sides seen through the part do not tilt it)
+        wf = w * self.facing[idx]
+        wf = np.where(wf.sum(axis=1, keepdims=True) > 0, wf, w)
+        nz = np.matmul(wf[:, None, :], nl)[:, 0]
         nz_norm = np.linalg.norm(nz, axis=1, keepdims=True)
         bad = nz_norm[:, 0] < 1e-9
         nz = np.where(bad[:, None], self.frame.normal, nz / np.maximum(nz_norm, 1e-12))
-        # drop neighbours across a crease (normal > 45 deg off the local mean), then re-average
-        agree = (self.normals[idx] * nz[:, None, :]).sum(-1) > _COS_CREASE
+        # then every neighbour whose normal agrees with it (beyond a crease: dropped), re-averaged
+        agree = np.matmul(nl, nz[..., None])[..., 0] > _COS_CREASE
         w = np.where(agree.sum(axis=1, keepdims=True) >= 6, w * agree, w)
-        nz = (w[..., None] * self.normals[idx]).sum(axis=1)
+        nz = np.matmul(w[:, None, :], nl)[:, 0]
         nz_norm = np.linalg.norm(nz, axis=1, keepdims=True)
         nz = np.where((nz_norm[:, 0] < 1e-9)[:, None], self.frame.normal, nz / np.maximum(nz_norm, 1e-12))
         ref = np.where(np.abs(nz[:, :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
         ex = ref - (ref * nz).sum(axis=1, keepdims=True) * nz
         ex /= np.linalg.norm(ex, axis=1, keepdims=True)
         ey = np.cross(nz, ex)
-        d = nb - q[:, None, :]
-        x = (d * ex[:, None, :]).sum(-1)
-        y = (d * ey[:, None, :]).sum(-1)
-        z = (d * nz[:, None, :]).sum(-1)
+        frame_t = np.stack([ex, ey, nz], axis=2)  # (m, 3, 3): world -> local by right-multiplying
+        local = np.matmul(nb - q[:, None, :], frame_t)
+        x, y, z = local[..., 0], local[..., 1], local[..., 2]
         # 1) the normal field, linear in the tangent plane: n_xy(x, y) = n0 + J (x, y), a weighted
         #    fit of the neighbours' normals (coordinates scaled by the radius for conditioning)
         s = self.radius
         xs, ys = x / s, y / s
         lin = np.stack([np.ones_like(xs), xs, ys], axis=-1)  # (m, k, 3)
-        nl = self.normals[idx]
-        ncomp = np.stack([(nl * ex[:, None, :]).sum(-1), (nl * ey[:, None, :]).sum(-1)], axis=-1)  # (m, k, 2)
-        lw = lin * w[..., None]
-        ltl = np.einsum("mki,mkj->mij", lw, lin)
-        ltl = ltl + (1e-6 * np.trace(ltl, axis1=1, axis2=2))[:, None, None] * np.eye(3)
-        coef = np.linalg.solve(ltl, np.einsum("mki,mkc->mic", lw, ncomp))  # (m, 3, 2)
+        ncomp = np.matmul(nl, frame_t[:, :, :2])  # (m, k, 2) normals in the tangent plane
+
+        def field(wt: np.ndarray) -> np.ndarray:
+            lw_t = (lin * wt[..., None]).transpose(0, 2, 1)
+            ltl = np.matmul(lw_t, lin)
+            ltl = ltl + (1e-6 * np.trace(ltl, axis1=1, axis2=2))[:, None, None] * np.eye(3)
+            return np.linalg.solve(ltl, np.matmul(lw_t, ncomp))  # (m, 3, 2)
+
+        coef = field(w)
+        # one robust re-weighting: normals bent by a nearby crease or edge (the scan's normal
+        # estimate mixes both sides there) do not follow the linear field; drop them
+        res = np.linalg.norm(np.matmul(lin, coef) - ncomp, axis=-1)
+        med = np.sqrt(np.sum(w * res**2, axis=1) / np.maximum(w.sum(axis=1), 1e-12))
+        keep = res <= np.maximum(2.5 * med, _NORMAL_INLIER)[:, None]
+        w = np.where(keep.sum(axis=1, keepdims=True) >= 6, w * keep, w)
+        coef = field(w)
         n0 = coef[:, 0, :]
         jac = np.transpose(coef[:, 1:, :], (0, 2, 1)) / s  # jac[:, c, j] = d n_c / d x_j  [1/m]
         jac = 0.5 * (jac + np.transpose(jac, (0, 2, 1)))  # a shape operator is symmetric
@@ -167,6 +186,23 @@ class SurfaceModel:
         )
         shape = c[:, 1, None] * x + c[:, 2, None] * y + c[:, 3, None] * x * x + c[:, 4, None] * x * y + c[:, 5, None] * y * y
         c[:, 0] = (w * (z - shape)).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-12)
+        # 3) the slope again, from the heights alone (curvature kept, height outliers such as
+        #    walls dropped). The scan's normals are bent within their own radius of an edge or
+        #    rim; where the two slopes disagree by more than ~4.6 deg, trust the positions.
+        curv = c[:, 3, None] * x * x + c[:, 4, None] * x * y + c[:, 5, None] * y * y
+        r = z - curv
+        resid = r - (c[:, 0, None] + c[:, 1, None] * x + c[:, 2, None] * y)
+        rms = np.sqrt((w * resid**2).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-12))
+        wk = w * (np.abs(resid) <= np.maximum(3.0 * rms, _HEIGHT_INLIER)[:, None])
+        a3_t = (lin * wk[..., None]).transpose(0, 2, 1)
+        ata3 = np.matmul(a3_t, lin) + 1e-9 * np.eye(3)
+        sol = np.linalg.solve(ata3, np.matmul(a3_t, r[..., None]))[..., 0]
+        g_pos = sol[:, 1:3] / s
+        use = np.linalg.norm(g_pos + n0, axis=1) > _SLOPE_SWITCH
+        c[:, 0] = np.where(use, sol[:, 0], c[:, 0])
+        c[:, 1] = np.where(use, g_pos[:, 0], c[:, 1])
+        c[:, 2] = np.where(use, g_pos[:, 1], c[:, 2])
+        n0 = -c[:, 1:3]
         px = py = np.zeros(m)
         if ray:
             # intersect q + lam * n_r with the quadric, in local coordinates (Newton); where the

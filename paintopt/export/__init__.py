@@ -1,6 +1,7 @@
 """Exports: trajectory.csv / .json, program.script (URScript), report.json, atomic output folder."""
 
 from paintopt.export.folder import atomic_output_dir
+from paintopt.export.outputs import write_trajectory_files
 from paintopt.export.report import report_json, write_report
 from paintopt.export.trajectory_io import (
     read_trajectory_csv,
@@ -21,6 +22,7 @@ __all__ = [
     "urscript_servoj",
     "write_report",
     "write_trajectory_csv",
+    "write_trajectory_files",
     "write_trajectory_json",
     "write_urscript",
 ]

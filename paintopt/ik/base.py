@@ -17,7 +17,8 @@ into a :class:`~paintopt.types.JointPath` the same way for every solver:
    limits, the collision world) and classified ``ok`` / ``unreached`` / ``limit`` /
    ``collision`` with a reason. ``JointPath.min_clearance`` is the smallest
    ``distance - required`` over the world's pairs (as ``CollisionWorld.min_clearance``: >= 0
-   means every pair keeps its required margin).
+   means every pair keeps its required margin); pairs far from their limit are screened by a
+   certified bound (:mod:`paintopt.ik.screen`), so values above 5 mm are lower bounds.
 
 If any waypoint is not ``ok`` and ``settings.allow_skip`` is false, :meth:`solve` raises
 :class:`~paintopt.exceptions.NoSolutionFound` carrying the JointPath as ``result``; with
@@ -38,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from paintopt.exceptions import IKError, NoSolutionFound
+from paintopt.ik.screen import PairGaps, PairScreen
 from paintopt.problem import IKSettings
 from paintopt.types import (
     STATUS_COLLISION,
@@ -56,6 +58,8 @@ LIMIT_TOLERANCE = 1e-9
 CLEARANCE_TOLERANCE = 1e-5
 #: std of the random perturbations of q_home used as multi-start seeds [rad]
 START_PERTURBATION = 0.6
+#: configurations whose FK and pair gaps are memoised (a stroke is solved, then checked)
+_MEMO_SIZE = 1024
 
 
 @dataclass(frozen=True)
@@ -95,11 +99,11 @@ def pose_errors(achieved: np.ndarray, target: np.ndarray) -> tuple[float, float,
         ``(position_error [m], axis_error_deg, rotation_error_deg)``: the distance of the
         origins, the angle between the z axes, and the angle of ``R_target^T R_achieved``.
     """
-    pos = float(np.linalg.norm(achieved[:3, 3] - target[:3, 3]))
-    cz = float(np.clip(achieved[:3, 2] @ target[:3, 2], -1.0, 1.0))
-    rel = target[:3, :3].T @ achieved[:3, :3]
-    ct = float(np.clip((np.trace(rel) - 1.0) / 2.0, -1.0, 1.0))
-    return pos, math.degrees(math.acos(cz)), math.degrees(math.acos(ct))
+    a, t = achieved.tolist(), target.tolist()  # plain floats: ~10x faster than numpy on 4x4
+    pos = math.sqrt(sum((a[i][3] - t[i][3]) ** 2 for i in range(3)))
+    cz = sum(a[i][2] * t[i][2] for i in range(3))
+    ct = (sum(a[i][j] * t[i][j] for i in range(3) for j in range(3)) - 1.0) / 2.0  # trace(Rt^T Ra)
+    return pos, math.degrees(math.acos(min(1.0, max(-1.0, cz)))), math.degrees(math.acos(min(1.0, max(-1.0, ct))))
 
 
 def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
@@ -176,16 +180,40 @@ class IKSolver(ABC):
         self.lower = np.asarray(robot.lower, dtype=float)
         self.upper = np.asarray(robot.upper, dtype=float)
         self.q_home = np.asarray(robot.q_home, dtype=float)
-        self._dist_key: bytes | None = None
-        self._dist: Any = None
+        self._fk_memo: dict[bytes, np.ndarray] = {}
+        self._gaps_memo: dict[bytes, PairGaps] = {}
+        self.screen = PairScreen(robot, self.world) if self.world is not None else None
+        if self.screen is not None and not settings.pair_screening:
+            self.screen.enabled = False
 
-    def distances(self, q: np.ndarray) -> Any:
-        """``world.distances(q)``, memoised for the last ``q`` (solvers and :meth:`check` share it)."""
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """tcp pose (4, 4) by numeric Pinocchio, memoised per ``q`` (do not modify it)."""
         key = np.asarray(q, dtype=float).tobytes()
-        if key != self._dist_key:
-            self._dist = self.world.distances(np.asarray(q, dtype=float))
-            self._dist_key = key
-        return self._dist
+        out = self._fk_memo.get(key)
+        if out is None:
+            out = self._fk_memo[key] = self.robot.fk(q, data=self._data)
+            if len(self._fk_memo) > _MEMO_SIZE:
+                self._fk_memo.pop(next(iter(self._fk_memo)))
+        return out
+
+    def pair_gaps(self, q: np.ndarray) -> PairGaps:
+        """Gaps ``distance - required`` of every world pair at ``q`` (exact below
+        :data:`~paintopt.ik.screen.REFRESH`, certified lower bounds above; see
+        :mod:`paintopt.ik.screen`), memoised per ``q`` (a stroke is solved, then checked).
+        Needs a world."""
+        key = np.asarray(q, dtype=float).tobytes()
+        out = self._gaps_memo.get(key)
+        if out is None:
+            out = self._gaps_memo[key] = self.screen.gaps(q)
+            if len(self._gaps_memo) > _MEMO_SIZE:
+                self._gaps_memo.pop(next(iter(self._gaps_memo)))
+        return out
+
+    def min_gap(self, q: np.ndarray) -> float:
+        """Smallest ``distance - required`` at ``q`` [m]; inf without a world or pairs."""
+        if self.screen is None or not len(self.screen.names):
+            return float("inf")
+        return float(np.min(self.pair_gaps(q).gap))
 
     @property
     def axis_only_default(self) -> bool:
@@ -236,18 +264,15 @@ class IKSolver(ABC):
     def check(self, q: np.ndarray, target: np.ndarray, *, axis_only: bool | None = None) -> WaypointCheck:
         """Classify ``q`` for ``target`` independently of the solver (Pinocchio FK, limits, FCL)."""
         axis_only = self.axis_only_default if axis_only is None else axis_only
-        achieved = self.robot.fk(q, data=self._data)
-        pos, axis, rot = pose_errors(achieved, target)
+        pos, axis, rot = pose_errors(self.fk(q), target)
         tol = self.settings
         clearance = float("nan")
         violated: list[str] = []
-        if self.world is not None:
-            d = self.distances(q)
-            if len(d.distance):
-                gap = np.asarray(d.distance) - np.asarray(d.required)
-                clearance = float(np.min(gap))
-                bad = np.flatnonzero(gap < -CLEARANCE_TOLERANCE)
-                violated = [f"{d.pairs[i]} {1e3 * d.distance[i]:.1f} mm < {1e3 * d.required[i]:.1f} mm" for i in bad]
+        if self.screen is not None and len(self.screen.names):
+            d = self.pair_gaps(q)
+            clearance = float(np.min(d.gap))
+            bad = np.flatnonzero(d.gap < -CLEARANCE_TOLERANCE)  # only exact gaps can be this low
+            violated = [f"{d.pairs[i]} {1e3 * d.distance[i]:.1f} mm < {1e3 * d.required[i]:.1f} mm" for i in bad]
         if pos > tol.position_tolerance or axis > tol.axis_tolerance_deg or (
             not axis_only and rot > tol.axis_tolerance_deg
         ):

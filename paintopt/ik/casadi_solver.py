@@ -6,23 +6,31 @@ Per waypoint the problem is
     s.t.    lower <= q <= upper
             d_j(q) - required_j >= 0    (every FCL pair of the collision world)
 
-and it is solved in two stages:
+and it is solved in stages, cheapest first (:meth:`CasadiIK.solve_pose`):
 
-1. **gn** (fast path): ``ik.gn_steps`` unrolled Levenberg-Marquardt steps on the same cost,
-   projected onto the joint limits after every step, as ONE CasADi function compiled to C (see
-   :mod:`paintopt.ik.codegen`) and called through ctypes. The collision constraints are not in
-   it; its result is checked against the collision world afterwards.
-2. **nlp**: only if the fast path misses the pose, or its result violates a clearance, the full
-   NLP above is solved (Ipopt or SQP, ``ik.nlp_solver``), warm-started from the fast path, with
-   the distances and their gradients from ``CollisionWorld.constraint`` (FCL witness points and
-   link Jacobians) through a ``casadi.Callback``. Where the fast path's solution is clear, the
-   collision constraints are inactive and both stages have the same optimum, so the shortcut is
-   exact; :attr:`IKResult.method` says which stage produced each result.
+1. **gn** (fast path): projected Levenberg-Marquardt steps on the same cost (projected onto
+   the joint limits after every step), compiled to C as one CasADi function of ``GN_CHUNK``
+   steps (see :mod:`paintopt.ik.codegen`, called through ctypes) and called until the pose is
+   reached or ``ik.gn_steps`` are spent. The collision constraints are not in it; its result
+   is checked against the collision world afterwards (pairs screened by a certified bound,
+   :mod:`paintopt.ik.screen`).
+2. **nlp**: if the fast path's solution comes closer than required to an obstacle, the full
+   NLP above is solved (Ipopt, ``ik.nlp_solver``) from it, with the tracking as constraints
+   (position on target, spray axis within ``axis_tolerance_deg``) and the distances and their
+   gradients from ``CollisionWorld.constraint`` (FCL witness points and link Jacobians) through
+   a ``casadi.Callback``. Where the fast path's solution is clear, the collision constraints are
+   inactive and both stages have the same optimum, so the shortcut is exact.
+3. **gn-restart** / **nlp-restart**: if that fails, or the fast path missed, ``n_starts`` random
+   seeds through the fast path (the NLP from reached but colliding ones): the clear solution
+   nearest the seed wins. A 5-D task leaves a UR5 no continuous freedom that moves the arm
+   (the roll is the last joint), so clearing an obstacle often needs another IK branch.
 
-The damping follows Sugihara (2011), ``lambda = mu * |r|^2 + lambda0``, which is robust far from the
-solution and vanishes near it (quadratic convergence). With ``ik.mode: stroke`` every stroke is
-afterwards refined as one NLP over all its waypoints with the ``smoothness`` term (one NLP per
-stroke length, built once and cached).
+:attr:`IKResult.method` says which stage produced each result, :attr:`CasadiIK.stats` counts them.
+The damping follows Sugihara (2011), ``lambda = mu * |r|^2 + lambda0``: large far from the
+solution (robust), down to ``lambda0`` near it (fast convergence). With ``ik.mode: stroke`` every
+stroke that stays 5 mm clear is afterwards refined as one NLP over all its waypoints with the
+``smoothness`` term and without collision constraints, then re-checked (one NLP per stroke
+length, built once and cached); see :meth:`CasadiIK.solve_segment`.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import casadi as ca
@@ -59,6 +68,9 @@ GN_CHUNK = 5
 #: GN_ABORT_ERROR (it is heading for a local minimum; a fresh seed is cheaper)
 GN_ABORT_STEPS = 15
 GN_ABORT_ERROR = 0.02
+#: a stroke is refined as one NLP (without collision constraints) only if its warm-started
+#: chain keeps every pair this far beyond its required distance [m]
+STROKE_CLEARANCE = 0.005
 
 
 def _pack(target: np.ndarray, q_prev: np.ndarray, q_nominal: np.ndarray) -> np.ndarray:
@@ -194,7 +206,8 @@ class CasadiIK(IKSolver):
         self._gn: dict[bool, FastFunction] = {}
         self._nlp: dict[tuple[bool, int], Any] = {}
         self._cb: _CollisionCallback | None = None
-        self.stats = {"gn": 0, "nlp": 0, "restarts": 0}
+        #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
+        self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0}
 
     # ------------------------------------------------------------------ building
 
@@ -259,13 +272,14 @@ class CasadiIK(IKSolver):
             self._cb = _CollisionCallback("collision_g", self.world, self.nq)
         return self._cb
 
-    def _nlp_solver(self, roll_fixed: bool, k: int) -> Any:
-        """The NLP over ``k`` consecutive waypoints (k = 1: one pose), built once and cached.
+    def _nlp_solver(self, roll_fixed: bool, k: int, collision: bool = True) -> Any:
+        """The NLP over ``k`` consecutive waypoints (k = 1: one pose), built once and cached
+        (per roll mode, size and whether the collision constraints are in it).
 
         Variables Q (nq, k); parameters: the k waypoint parameter vectors (q_prev of column 0
         is the waypoint before the segment; the other q_prev entries are unused).
         """
-        key = (roll_fixed, k)
+        key = (roll_fixed, k, collision)
         if key in self._nlp:
             return self._nlp[key]
         t0 = time.perf_counter()
@@ -305,7 +319,7 @@ class CasadiIK(IKSolver):
         g_parts = [ca.vertcat(*(t[0] for t in task_g)), ca.vertcat(*(t[1] for t in task_g))]
         lbg = [np.zeros(3 * k), np.full(len(angles) * k, cos_tol)]
         ubg = [np.zeros(3 * k), np.full(len(angles) * k, 1.0)]
-        cb = self._callback()
+        cb = self._callback() if collision else None
         if cb is not None:
             gm = cb.map(k) if k > 1 else cb
             g_parts.append(ca.vec(gm(Qx)))
@@ -327,18 +341,14 @@ class CasadiIK(IKSolver):
                 "max_iter": self.settings.max_iterations, "tol_pr": 1e-10, "tol_du": 1e-10,
                 "error_on_fail": False,
             }
+        if cb is None:
+            opts["expand"] = True  # pure SX: evaluate as one expanded graph
         solver = ca.nlpsol(f"ik_nlp_{'6d' if roll_fixed else '5d'}_{k}", solver_name, nlp, opts)
         self._nlp[key] = (solver, n_g)
         log.debug("NLP %s k=%d (%d constraints) built in %.2f s", solver_name, k, len(n_g[0]), time.perf_counter() - t0)
         return self._nlp[key]
 
     # ------------------------------------------------------------------ solving
-
-    def _min_gap(self, q: np.ndarray) -> float:
-        """Smallest distance - required at ``q`` [m] (inf without a world)."""
-        if self.world is None or int(self.world.n_pairs) == 0:
-            return math.inf
-        return float(np.min(self.distances(q).clearance))
 
     def _reached(self, pe: float, ca_: float, cr: float, roll_fixed: bool) -> bool:
         tol = self.settings
@@ -376,10 +386,11 @@ class CasadiIK(IKSolver):
         self.stats["restarts"] += tries
         return q, reached, steps
 
-    def run_nlp(self, targets: np.ndarray, q_init: np.ndarray, q_prev: np.ndarray, *, roll_fixed: bool) -> tuple[np.ndarray, str, int]:
-        """The constrained NLP over ``len(targets)`` waypoints: ``(Q (k, nq), status, iterations)``."""
+    def run_nlp(self, targets: np.ndarray, q_init: np.ndarray, q_prev: np.ndarray, *, roll_fixed: bool,
+                collision: bool = True) -> tuple[np.ndarray, str, int]:
+        """The NLP over ``len(targets)`` waypoints: ``(Q (k, nq), status, iterations)``."""
         k = len(targets)
-        solver, n_g = self._nlp_solver(roll_fixed, k)
+        solver, n_g = self._nlp_solver(roll_fixed, k, collision)
         p = np.concatenate([_pack(t, q_prev, self.q_home) for t in targets])
         x0 = np.clip(np.asarray(q_init, dtype=float).reshape(k, self.nq), self.lower, self.upper)
         args: dict[str, Any] = {
@@ -394,18 +405,23 @@ class CasadiIK(IKSolver):
 
     def _finish(self, q: np.ndarray, target: np.ndarray, axis_only: bool) -> tuple[bool, float, float, float, float]:
         """Independent verdict on ``q``: (ok, position, axis, rotation error, min gap)."""
-        pos, axis, rot = pose_errors(self.robot.fk(q, data=self._data), target)
+        pos, axis, rot = pose_errors(self.fk(q), target)
         tol = self.settings
         ok = pos <= tol.position_tolerance and axis <= tol.axis_tolerance_deg and (
             axis_only or rot <= tol.axis_tolerance_deg)
-        gap = self._min_gap(q) if ok else -math.inf
+        gap = self.min_gap(q) if ok else -math.inf
         return ok and gap >= -CLEARANCE_TOLERANCE, pos, axis, rot, gap
 
     def solve_pose(self, target: np.ndarray, q_seed: np.ndarray, *, axis_only: bool | None = None) -> IKResult:
-        """Solve one pose: fast path; if it misses or collides, the NLP from it; if that fails
-        too (e.g. the only clear solutions lie on another IK branch, which a local method cannot
-        reach), ``n_starts`` random seeds through the fast path (and the NLP from the reached but
-        colliding ones), keeping the clear solution nearest ``q_seed``.
+        """Solve one pose, cheapest stage first.
+
+        1. fast path from ``q_seed`` (and ``restarts`` random seeds if it misses);
+        2. reached but too close to an obstacle: the constrained NLP from that solution;
+        3. still no clear solution (missed, or the clear solutions lie on another IK branch that
+           a local method cannot reach): ``n_starts`` random seeds through the fast path (the
+           NLP from the reached but colliding ones), keeping the clear solution nearest
+           ``q_seed``;
+        4. missed and nothing found: the NLP from ``q_seed`` as the last resort.
         """
         axis_only = self.axis_only_default if axis_only is None else axis_only
         roll_fixed = not axis_only
@@ -413,28 +429,39 @@ class CasadiIK(IKSolver):
         q_seed = np.asarray(q_seed, dtype=float)
         t0 = time.perf_counter()
         q, reached, iterations = self.run_gn(target, q_seed, roll_fixed=roll_fixed)
-        gap = self._min_gap(q) if reached else -math.inf
-        method, message = "gn", "fast path"
+        gap = self.min_gap(q) if reached else -math.inf
         if reached and gap >= -CLEARANCE_TOLERANCE:
             self.stats["gn"] += 1
             ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
-        else:
-            why = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm"
-            q_nlp, status, its = self.run_nlp(target[None], q if reached else q_seed, q_seed, roll_fixed=roll_fixed)
+            return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
+                            time_s=time.perf_counter() - t0, message="fast path", rotation_error_deg=rot,
+                            method="gn")
+        ok = False
+        message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm"
+        method = "gn"
+        if reached:
+            q_nlp, status, its = self.run_nlp(target[None], q, q_seed, roll_fixed=roll_fixed)
             iterations += its
-            ok, pos, axis, rot, _ = self._finish(q_nlp[0], target, axis_only)
-            q, method, message = q_nlp[0], "nlp", f"{why}; NLP: {status}"
             self.stats["nlp"] += 1
-            if not ok:
-                found = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only)
-                iterations += found[2]
-                if found[0] is not None:
-                    q, method = found[0], found[1]
-                    ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
-                    message = f"{message}; solved from another start ({method})"
-                    self.stats["escalated"] = self.stats.get("escalated", 0) + 1
-                else:
-                    message = f"{message}; no clear solution from {self.settings.n_starts} other starts either"
+            ok = self._finish(q_nlp[0], target, axis_only)[0]
+            q, method, message = q_nlp[0], "nlp", f"{message}; NLP: {status}"
+        if not ok:
+            found, how, its = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only)
+            iterations += its
+            if found is not None:
+                q, method, ok = found, how, True
+                self.stats["escalated"] += 1
+                jump = float(np.max(np.abs(found - q_seed)))
+                message = f"{message}; solved from another start ({how}, max joint change {jump:.2f} rad)"
+            else:
+                message = f"{message}; no clear solution from {self.settings.n_starts} other starts"
+                if not reached:
+                    q_nlp, status, its = self.run_nlp(target[None], q_seed, q_seed, roll_fixed=roll_fixed)
+                    iterations += its
+                    self.stats["nlp"] += 1
+                    ok = self._finish(q_nlp[0], target, axis_only)[0]
+                    q, method, message = q_nlp[0], "nlp", f"{message}; NLP from the seed: {status}"
+        ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
         return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
                         time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
 
@@ -452,7 +479,7 @@ class CasadiIK(IKSolver):
             its += n
             if not reached:
                 continue
-            gap = self._min_gap(q)
+            gap = self.min_gap(q)
             (clear.append(q) if gap >= -CLEARANCE_TOLERANCE else colliding.append((gap, q)))
         if clear:
             return min(clear, key=lambda q: float(np.sum((q - q_ref) ** 2))), "gn-restart", its
@@ -465,24 +492,36 @@ class CasadiIK(IKSolver):
         return None, "", its
 
     def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+        """Waypoint by waypoint; in ``stroke`` mode the chain is then refined as one NLP.
+
+        The stroke NLP (tracking as constraints, cost with the ``smoothness`` term) leaves out
+        the collision constraints: with k waypoints they would cost k x P FCL queries per
+        iteration. It is therefore run only where the warm-started chain keeps every pair at
+        least :data:`STROKE_CLEARANCE` beyond its required distance, and its result is checked
+        like any other; a stroke whose refinement fails or comes closer than required keeps
+        the per-waypoint solutions (the message says so).
+        """
         results = super().solve_segment(targets, q_prev, axis_only=axis_only)
         if self.settings.mode != "stroke" or len(targets) < 2:
             return results
-        # stroke mode: refine the warm-started chain as one NLP with the smoothness term
+        if not all(r.success for r in results):
+            return [replace(r, message=f"{r.message}; stroke refinement skipped: a waypoint failed") for r in results]
+        q_init = np.stack([r.q for r in results])
+        if min(self.min_gap(q) for q in q_init) < STROKE_CLEARANCE:
+            return [replace(r, message=f"{r.message}; stroke refinement skipped: near contact") for r in results]
         axis_only = self.axis_only_default if axis_only is None else axis_only
         t0 = time.perf_counter()
-        q_init = np.stack([r.q for r in results])
         q_all, status, its = self.run_nlp(np.asarray(targets), q_init, np.asarray(q_prev, dtype=float),
-                                          roll_fixed=not axis_only)
+                                          roll_fixed=not axis_only, collision=False)
+        checks = [self._finish(q, t, axis_only) for q, t in zip(q_all, targets)]
         share = (time.perf_counter() - t0) / len(targets)
-        out = []
-        tol = self.settings
-        for r, q, t in zip(results, q_all, targets):
-            pos, axis, rot = pose_errors(self.robot.fk(q, data=self._data), t)
-            ok = pos <= tol.position_tolerance and axis <= tol.axis_tolerance_deg and (
-                axis_only or rot <= tol.axis_tolerance_deg) and self._min_gap(q) >= -CLEARANCE_TOLERANCE
-            out.append(IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis,
-                                iterations=r.iterations + its, time_s=r.time_s + share,
-                                message=f"stroke NLP ({len(targets)} waypoints): {status}",
-                                rotation_error_deg=rot, method="stroke"))
-        return out
+        self.stats["stroke"] += 1
+        if not all(c[0] for c in checks):
+            return [replace(r, time_s=r.time_s + share,
+                            message=f"{r.message}; stroke refinement rejected ({status})") for r in results]
+        return [
+            IKResult(q=q, success=True, position_error=c[1], axis_error_deg=c[2], iterations=r.iterations + its,
+                     time_s=r.time_s + share, message=f"stroke NLP ({len(targets)} waypoints): {status}",
+                     rotation_error_deg=c[3], method="stroke")
+            for r, q, c in zip(results, q_all, checks)
+        ]

@@ -9,10 +9,11 @@ normals and the scan report.
 from paintopt.scan.parts import Part, make_part, scene_meshes
 
 
-def scan(problem, *, rng=None):  # noqa: D103 - documented in pipeline.scan
+def scan(problem, *, rng=None, part=None):
+    """Run perception for a problem; see :func:`paintopt.scan.pipeline.scan`."""
     from paintopt.scan.pipeline import scan as _scan
 
-    return _scan(problem, rng=rng)
+    return _scan(problem, rng=rng, part=part)
 
 
 __all__ = ["Part", "make_part", "scan", "scene_meshes"]

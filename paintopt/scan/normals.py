@@ -157,7 +157,7 @@ def pca(points: np.ndarray, nbr: np.ndarray, *, offsets=None) -> tuple[np.ndarra
 
 
 def estimate_normals(
-    points: np.ndarray, settings: NormalSettings, *, sensor_origin: np.ndarray
+    points: np.ndarray, settings: NormalSettings, *, sensor_origin: np.ndarray, knn=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (N, 3) oriented toward the sensor and curvature (N,) in [0, 1/3].
 
@@ -169,8 +169,13 @@ def estimate_normals(
         settings: ``radius`` [m], ``max_nn``, ``robust_iterations``, ``smoothing_iterations``,
             ``smoothing_max_angle_deg``.
         sensor_origin: (3,) sensor position, world [m].
+        knn: optional :class:`~paintopt.scan.preprocess.KNN` of these points with at least
+            ``max_nn`` columns, to skip a second neighbour search.
     """
-    nbr = neighbours(points, settings.radius, settings.max_nn)
+    if knn is not None and knn.idx.shape[1] >= settings.max_nn:
+        nbr = np.where(knn.dist[:, : settings.max_nn] <= settings.radius, knn.idx[:, : settings.max_nn], len(points))
+    else:
+        nbr = neighbours(points, settings.radius, settings.max_nn)
     off = local_offsets(points, nbr)
     normals, curvature = pca(points, nbr, offsets=off)
     normals = orient_toward(normals, points, sensor_origin)

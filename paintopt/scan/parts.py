@@ -690,11 +690,15 @@ def box_mesh(center, size, yaw: float = 0.0) -> Mesh:
     return Mesh(vertices=v, triangles=tri)
 
 
-def scene_meshes(problem, *, resolution: float = DEFAULT_RESOLUTION) -> dict[str, Mesh]:
+def scene_meshes(problem, *, resolution: float = DEFAULT_RESOLUTION, part: Part | None = None) -> dict[str, Mesh]:
     """World meshes of the scene: ``ground`` and ``table`` (boxes, if enabled) and ``part`` (if known).
 
     The ground is a box of ``ground.size`` x ``ground.size`` centred under the table, top at
     ``ground.z``; the table a box from ``ground.z`` up to its top at ``table.height``.
+
+    Args:
+        resolution: edge length of the part's mesh [m].
+        part: an already built part to use instead of building ``scene.part`` again.
     """
     sc = problem.scene
     out: dict[str, Mesh] = {}
@@ -707,6 +711,8 @@ def scene_meshes(problem, *, resolution: float = DEFAULT_RESOLUTION) -> dict[str
         h = sc.table.height - (sc.ground.z if sc.ground.enabled else 0.0)
         z0 = sc.table.height - h
         out["table"] = box_mesh((cx, cy, z0 + h / 2), (*sc.table.size, h), math.radians(sc.table.yaw))
-    if sc.part is not None:
-        out["part"] = make_part(sc.part).mesh(resolution)
+    if part is None and sc.part is not None:
+        part = make_part(sc.part)
+    if part is not None:
+        out["part"] = part.mesh(resolution)
     return out

@@ -38,12 +38,17 @@ class _Stages:
 
     def __init__(self) -> None:
         self.items: list[StageStat] = []
-        self._t = time.perf_counter()
+        self.cpu: dict[str, float] = {}  # process CPU time per stage [s] (wall time is shared)
+        self.restart()
+
+    def restart(self) -> None:
+        self._t, self._c = time.perf_counter(), time.process_time()
 
     def mark(self, name: str, n: int) -> None:
-        now = time.perf_counter()
+        now, cpu = time.perf_counter(), time.process_time()
         self.items.append(StageStat(name=name, n_points=int(n), time_s=now - self._t))
-        self._t = now
+        self.cpu[name] = cpu - self._c
+        self._t, self._c = now, cpu
 
 
 def _empty(stage: str, why: str, n_before: int) -> ScanError:
@@ -80,8 +85,12 @@ def acquire(problem: Problem, *, rng: np.random.Generator, scene: RaycastScene |
     return RawScan(points=frame.points, frame="sensor", pose=frame.pose, lidar=frame)
 
 
-def preprocess(points: np.ndarray, problem: Problem, *, frame: str, pose: np.ndarray, stages: _Stages) -> tuple[np.ndarray, dict]:
-    """All steps from raw points to the part's cloud (no normals). Returns points and extras."""
+def preprocess(
+    points: np.ndarray, problem: Problem, *, frame: str, pose: np.ndarray, stages: _Stages
+) -> tuple[np.ndarray, dict, pp.KNN | None]:
+    """All steps from raw points to the part's cloud (no normals).
+
+    Returns the points, report extras, and their neighbour table (None if not computed)."""
     s = problem.scan
     extra: dict = {}
     n_raw = int(np.prod(points.shape[:-1]))
@@ -116,20 +125,24 @@ def preprocess(points: np.ndarray, problem: Problem, *, frame: str, pose: np.nda
         extra["planes_kept"] = [{"model": [round(float(x), 6) for x in m], "why": why} for m, why in res.rejected]
         if len(p) == 0:
             raise _empty("planes", "plane removal left no points: the cloud holds only table/ground", n0)
+    # one neighbour search serves outlier removal, clustering and the normals
+    k = max(s.outlier_removal.nb_neighbors + 1, s.cluster.min_points, problem.normals.max_nn)
+    knn = pp.KNN.query(p, k)
     if s.outlier_removal.enabled:
         n0 = len(p)
-        p = p[pp.remove_statistical_outliers(p, s.outlier_removal)]
+        keep = pp.remove_statistical_outliers(p, s.outlier_removal, knn=knn)
+        p, knn = p[keep], knn.subset(keep)
         stages.mark("outliers", len(p))
         if len(p) == 0:
             raise _empty("outliers", "statistical outlier removal left no points", n0)
     if s.cluster.enabled:
-        mask, n_clusters = pp.largest_cluster(p, s.cluster)
-        p = p[mask]
+        mask, n_clusters = pp.largest_cluster(p, s.cluster, knn=knn)
+        p, knn = p[mask], knn.subset(mask)
         stages.mark("cluster", len(p))
         extra["n_clusters"] = n_clusters
     if len(p) < 3:
         raise ScanError(f"only {len(p)} points left after preprocessing: too few to estimate normals", stage="normals", n_points=len(p))
-    return p, extra
+    return p, extra, knn
 
 
 def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part | None = None) -> Cloud:
@@ -147,18 +160,21 @@ def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part
     if part is None and problem.scene.part is not None:
         part = make_part(problem.scene.part)
     stages = _Stages()
-    meshes = scene_meshes(problem) if problem.scene.part is not None or problem.scan.source == "simulated" else {}
-    rc_scene = RaycastScene(meshes) if meshes else None
-    stages._t = time.perf_counter()
+    # the ray-casting scene: for the simulated lidar, and for visibility when the part is known
+    need_scene = part is not None or problem.scan.source == "simulated"
+    rc_scene = RaycastScene(scene_meshes(problem, part=part)) if need_scene else None
+    stages.restart()
     raw = acquire(problem, rng=rng, scene=rc_scene)
     n_raw = int(np.prod(raw.points.shape[:-1]))
     stages.mark("raycast" if raw.lidar is not None else "load", n_raw)
     t0 = time.perf_counter()
-    pts, extra = preprocess(raw.points, problem, frame=raw.frame, pose=raw.pose, stages=stages)
+    pts, extra, knn = preprocess(raw.points, problem, frame=raw.frame, pose=raw.pose, stages=stages)
     origin = raw.pose[:3, 3].copy()
-    normals, curvature = estimate_normals(pts, problem.normals, sensor_origin=origin)
+    normals, curvature = estimate_normals(pts, problem.normals, sensor_origin=origin, knn=knn)
     stages.mark("normals", len(pts))
     extra["preprocess_time_s"] = time.perf_counter() - t0
+    extra["preprocess_cpu_s"] = sum(v for k, v in stages.cpu.items() if k not in ("raycast", "load"))
+    extra["stage_cpu_s"] = dict(stages.cpu)
     extra["raw_points"] = n_raw
     if raw.lidar is not None:
         extra["raw_shape"] = list(raw.lidar.points.shape[:2])
@@ -173,7 +189,10 @@ def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part
             visible_coverage=m["visible_coverage"],
             unseen_fraction=m["unseen_fraction"],
             normal_error_deg=m["normal_error_deg"],
-            extra={**extra, "surface_error_m": m["surface_error_m"], "visibility_samples": m["visibility_samples"]},
+            extra={
+                **extra,
+                **{k: m[k] for k in ("surface_error_m", "visibility_samples", "edge_ambiguous_fraction")},
+            },
         )
     log.info("scan: %d points, %.0f ms after raw", len(pts), 1e3 * extra["preprocess_time_s"])
     return Cloud(points=pts, normals=normals, curvature=curvature, sensor_origin=origin, report=report)
@@ -188,6 +207,7 @@ def write_outputs(cloud: Cloud, out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the output folder is an ordinary one
     try:
         scan_io.save_cloud(tmp / "cloud.ply", cloud.points, cloud.normals)
         rep = cloud.report.to_dict()

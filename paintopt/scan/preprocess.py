@@ -27,12 +27,6 @@ log = logging.getLogger(__name__)
 MAX_PLANE_TILT_DEG = 10.0
 
 
-def _pcd(points: np.ndarray):
-    import open3d as o3d
-
-    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, float)))
-
-
 def finite(points: np.ndarray) -> np.ndarray:
     """Flatten an (N,3) or organized (H,W,3) cloud and drop rows holding NaN or inf."""
     p = np.asarray(points, float).reshape(-1, 3)
@@ -67,14 +61,47 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     return out / counts[:, None]
 
 
-def remove_statistical_outliers(points: np.ndarray, settings: OutlierRemoval) -> np.ndarray:
+@dataclass(frozen=True)
+class KNN:
+    """k nearest neighbours of every point (itself first), sorted by distance.
+
+    ``idx`` (N, k) holds N in slots without a neighbour, ``dist`` (N, k) inf there. One query is
+    shared by outlier removal, clustering and normal estimation (``subset`` follows the cloud as
+    points are dropped; a dropped neighbour becomes an empty slot)."""
+
+    dist: np.ndarray
+    idx: np.ndarray
+
+    @classmethod
+    def query(cls, points: np.ndarray, k: int) -> "KNN":
+        n = len(points)
+        kk = max(1, min(k, n))
+        d, i = cKDTree(points).query(points, k=kk)
+        d, i = d.reshape(n, kk), i.reshape(n, kk)
+        if kk < k:
+            d = np.hstack([d, np.full((n, k - kk), np.inf)])
+            i = np.hstack([i, np.full((n, k - kk), n)])
+        return cls(dist=d, idx=i)
+
+    def subset(self, keep: np.ndarray) -> "KNN":
+        m = int(keep.sum())
+        lut = np.full(len(keep) + 1, m, np.int64)
+        lut[np.flatnonzero(keep)] = np.arange(m)
+        idx = lut[self.idx[keep]]
+        dist = np.where(idx < m, self.dist[keep], np.inf)
+        return KNN(dist=dist, idx=idx)
+
+
+def remove_statistical_outliers(points: np.ndarray, settings: OutlierRemoval, *, knn: KNN | None = None) -> np.ndarray:
     """Mask of points kept: a point goes when its mean distance to its ``nb_neighbors`` nearest
     neighbours exceeds the cloud's mean of that figure by ``std_ratio`` standard deviations
     (the rule of Open3D's ``remove_statistical_outlier``)."""
     if len(points) <= settings.nb_neighbors:
         return np.ones(len(points), bool)
-    d, _ = cKDTree(points).query(points, k=settings.nb_neighbors + 1)
-    mean_d = d[:, 1:].mean(axis=1)
+    if knn is None or knn.dist.shape[1] < settings.nb_neighbors + 1:
+        knn = KNN.query(points, settings.nb_neighbors + 1)
+    d = knn.dist[:, 1 : settings.nb_neighbors + 1]
+    mean_d = np.nanmean(np.where(np.isfinite(d), d, np.nan), axis=1)
     return mean_d <= mean_d.mean() + settings.std_ratio * mean_d.std(ddof=1)
 
 
@@ -109,17 +136,24 @@ def ransac_plane(
     rng: np.random.Generator,
     n_eval: int = 1500,
     max_tilt_deg: float = 90.0,
+    ransac_n: int = 3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Largest plane by RANSAC: (a, b, c, d) and the inlier mask (distance <= ``threshold``).
 
-    Candidates from random triples (only those tilted at most ``max_tilt_deg`` from horizontal)
-    are scored on a random subset of ``n_eval`` points, all at once; the winner is re-fitted by
-    least squares on its inliers in the whole cloud.
+    Candidates from random samples of ``ransac_n`` points (only those tilted at most
+    ``max_tilt_deg`` from horizontal) are scored on a random subset of ``n_eval`` points, all at
+    once; the winner is re-fitted by least squares on its inliers in the whole cloud.
     """
     n = len(points)
     sub = points if n <= n_eval else points[rng.choice(n, n_eval, replace=False)]
-    tri = points[rng.integers(0, n, size=(n_iter, 3))]
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    tri = points[rng.integers(0, n, size=(n_iter, max(3, ransac_n)))]
+    if ransac_n <= 3:
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    else:  # least-squares plane through each sample of ransac_n points
+        cen = tri - tri.mean(axis=1, keepdims=True)
+        _, sv, vt = np.linalg.svd(cen, full_matrices=False)
+        nrm = vt[:, -1] * (sv[:, 1] > 1e-9)[:, None]  # degenerate (collinear) samples drop out
+        tri = tri.mean(axis=1, keepdims=True).repeat(3, axis=1)
     ln = np.linalg.norm(nrm, axis=1)
     ok = (ln > 1e-12) & (np.abs(nrm[:, 2]) >= math.cos(math.radians(max_tilt_deg)) * ln)
     if not ok.any():
@@ -170,6 +204,7 @@ def remove_planes(points: np.ndarray, settings: PlaneRemoval, *, table_height: f
             n_iter=settings.iterations,
             rng=rng,
             max_tilt_deg=MAX_PLANE_TILT_DEG,
+            ransac_n=settings.ransac_n,
         )
         inl = idx_free[inl_mask]
         if len(inl) < max(3, settings.min_inlier_ratio * n):
@@ -221,11 +256,40 @@ def dbscan(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
     return labels
 
 
-def largest_cluster(points: np.ndarray, settings: Clustering) -> tuple[np.ndarray, int]:
+def dbscan_knn(knn: KNN, eps: float, min_points: int) -> np.ndarray:
+    """DBSCAN labels on a k-nearest-neighbour graph: as :func:`dbscan` with the neighbours
+    within ``eps`` limited to the k nearest (k >= min_points keeps core status exact)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(knn.idx)
+    within = (knn.dist <= eps) & (knn.idx < n)
+    core = within.sum(axis=1) >= min_points
+    labels = np.full(n, -1, np.int64)
+    rows = np.broadcast_to(np.arange(n)[:, None], knn.idx.shape)[within]
+    cols = knn.idx[within]
+    both = core[rows] & core[cols]
+    idx = np.flatnonzero(core)
+    if len(idx) == 0:
+        return labels
+    remap = np.full(n, -1, np.int64)
+    remap[idx] = np.arange(len(idx))
+    g = coo_matrix((np.ones(int(both.sum())), (remap[rows[both]], remap[cols[both]])), shape=(len(idx), len(idx)))
+    _, lab = connected_components(g, directed=False)
+    labels[idx] = lab
+    border = core[cols] & ~core[rows]
+    labels[rows[border]] = labels[cols[border]]
+    return labels
+
+
+def largest_cluster(points: np.ndarray, settings: Clustering, *, knn: KNN | None = None) -> tuple[np.ndarray, int]:
     """Mask of the largest DBSCAN cluster and the number of clusters found."""
     if len(points) == 0:
         return np.zeros(0, bool), 0
-    labels = dbscan(points, settings.eps, settings.min_points)
+    if knn is not None and knn.idx.shape[1] >= settings.min_points:
+        labels = dbscan_knn(knn, settings.eps, settings.min_points)
+    else:
+        labels = dbscan(points, settings.eps, settings.min_points)
     good = labels >= 0
     if not good.any():
         raise ScanError(

@@ -39,8 +39,9 @@ def normal_errors_deg(part: Part, points: np.ndarray, normals: np.ndarray) -> tu
 
 def visible_samples(
     part: Part, sensor: Sensor, scene: RaycastScene, *, spacing: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Surface samples (N, 3), their distance to the sensor (N,), and the visible mask (N,)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Surface samples (N, 3), their outward normals (N, 3), distance to the sensor (N,), and
+    the visible mask (N,)."""
     rng = np.random.default_rng(VISIBILITY_SEED)
     s, n = part.sample_surface(spacing, rng=rng)
     T = sensor_pose(sensor)
@@ -56,7 +57,7 @@ def visible_samples(
     in_range = (dist >= sensor.range[0]) & (dist <= sensor.range[1])
     t, _ = scene.cast(o, d)
     unoccluded = t >= dist - 1e-3  # tessellation error of the part mesh is < 1e-5 m
-    return s, dist, facing & in_fov & in_range & unoccluded
+    return s, n, dist, facing & in_fov & in_range & unoccluded
 
 
 def truth_metrics(
@@ -75,7 +76,11 @@ def truth_metrics(
         ScanError: no part of the surface is visible from the sensor.
     """
     err, dist_surf = normal_errors_deg(part, points, normals)
-    s, dist, vis = visible_samples(part, sensor, scene, spacing=spacing)
+    # points whose nearest true surface faces away from the sensor cannot come from it: noise
+    # pushed them past an edge. They stay in the statistics; their share is reported.
+    _, n_true = part.closest(points)
+    away = np.einsum("ij,ij->i", n_true, np.asarray(sensor.position, float) - points) < 0
+    s, _, dist, vis = visible_samples(part, sensor, scene, spacing=spacing)
     if not vis.any():
         raise ScanError(
             f"the sensor at {list(sensor.position)} looking at {list(sensor.look_at)} cannot see the part "
@@ -92,6 +97,7 @@ def truth_metrics(
         "visible_coverage": float(covered.mean()),
         "unseen_fraction": float(1.0 - vis.mean()),
         "visibility_samples": int(len(s)),
+        "edge_ambiguous_fraction": float(away.mean()),
     }
 
 

@@ -1,4 +1,7 @@
-"""Time parameterization: TOPP-RA over the whole joint path with a TCP speed band on strokes.
+"""Time parameterization: TOPP-RA over the whole joint path with a paint-speed band on strokes.
+
+The paint speed is measured at the spray spot (``limits.speed_reference: surface``, default: the
+point ``standoff`` ahead of the nozzle on the spray axis) or at the TCP (``tcp``).
 
 Rule at spray on/off switches (matched velocity, no stop): the path is C1 across every switch
 (see ``path.py``), so the TCP may cross it at speed. The paint speed ``spray.paint_speed`` is
@@ -8,7 +11,9 @@ be slower, so the arm accelerates from the descent into the stroke there, off th
 brakes in the lead-out. Time-optimality makes it as fast as the limits allow, never above the
 paint speed. When ``ToolPath.lead`` is unknown, ``limits.ramp_length`` [m] frees that length at
 each end of every spray-on run instead (0: the whole run is held, so acceleration must happen in
-the spray-off motion before it). Spray-off motion is time-optimal under the joint velocity and
+the spray-off motion before it). ``limits.speed_mode: cap`` drops the lower bound: the strokes
+run as close to the paint speed as the limits allow, never above (the validator's speed share
+then says how close). Spray-off motion is time-optimal under the joint velocity and
 acceleration limits. The trajectory starts and ends at rest.
 
 TOPP-RA enforces the limits at gridpoints only; the result is then checked between gridpoints
@@ -22,7 +27,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import toppra
 import toppra.algorithm as ta
 
 from paintopt.exceptions import TimingError
@@ -40,7 +44,8 @@ SERVO_DT = 0.008  # [s] UR controller servoj period (125 Hz)
 _BAND = 0.01  # relative half-width of the speed band TOPP-RA is given on strokes
 _GRID_DS = 0.004  # [m] max gridpoint spacing along s
 _GRID_DQ = 0.01  # [rad] max joint change between gridpoints
-_MAX_REFINE = 6  # re-solves with shrunk limits
+_MAX_REFINE = 8  # re-solves (grid refinements, then shrunk limits)
+_MAX_SPLIT = 4  # of which grid refinements
 _CHECK_FRACTIONS = np.array([0.0, 0.25, 0.5, 0.75, 0.999])
 
 
@@ -143,21 +148,33 @@ def _speed_band(path: JointSpline, grid: np.ndarray, ramp_length: float) -> tupl
 class _Problem:
     """Everything fixed across the TOPP-RA solves of one path."""
 
-    def __init__(self, path: JointSpline, robot, joint_limits: JointLimits, ramp_length: float) -> None:
+    def __init__(
+        self, path: JointSpline, robot, joint_limits: JointLimits, ramp_length: float, offset: float, *, hold: bool = True
+    ) -> None:
         self.path = path
+        self.hold = hold
         self.limits = joint_limits
-        self.grid = _gridpoints(path)
-        self.q = path(self.grid)
-        self.q1 = path(self.grid, 1)
-        self.q2 = path(self.grid, 2)
-        self.w = tcp_rate(robot, self.q, self.q1)
-        self.dw = np.gradient(self.w, self.grid)
+        self.robot, self.offset = robot, offset
+        self.what = "spray-spot speed" if offset else "TCP speed"
         self.ramp_length = ramp_length
+        self._set_grid(_gridpoints(path))
+
+    def _set_grid(self, grid: np.ndarray) -> None:
+        self.grid = grid
+        self.q = self.path(grid)
+        self.q1 = self.path(grid, 1)
+        self.q2 = self.path(grid, 2)
+        self.w = tcp_rate(self.robot, self.q, self.q1, offset=self.offset)
+
+    def split(self, intervals: np.ndarray) -> None:
+        """Halve the given grid intervals (where the limits were exceeded between gridpoints)."""
+        mid = 0.5 * (self.grid[:-1] + self.grid[1:])[intervals]
+        self._set_grid(np.sort(np.concatenate([self.grid, mid])))
 
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
         """sd at the gridpoints, or None when TOPP-RA finds the problem infeasible."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
-        v_lo = np.where(pinned, speed * (1.0 - _BAND), 0.0)
+        v_lo = np.where(pinned & self.hold, speed * (1.0 - _BAND), 0.0)
         v_hi = np.where(on, speed, np.inf)
         constraints = self.limits.toppra_constraints(vel_factor=vel_factor, acc_factor=acc_factor)
         constraints.append(TcpSpeedBand(self.grid, self.w, v_lo, v_hi))
@@ -167,34 +184,56 @@ class _Problem:
             return None
         return np.asarray(sd, dtype=float)
 
-    def excess(self, profile: SProfile) -> tuple[float, float]:
-        """Largest |qd| / v_lim and |qdd| / a_lim between gridpoints (exact path, const sdd)."""
+    def excess(self, profile: SProfile) -> tuple[float, float, np.ndarray]:
+        """Largest |qd| / v_lim and |qdd| / a_lim between gridpoints (exact path, const sdd),
+        and the grid intervals where either exceeds 1."""
+        nf = len(_CHECK_FRACTIONS)
         s0, ds = self.grid[:-1], np.diff(self.grid)
         s = (s0[:, None] + ds[:, None] * _CHECK_FRACTIONS[None, :]).ravel()
-        u = np.repeat(profile.u, len(_CHECK_FRACTIONS))
-        x0 = np.repeat(profile.sd[:-1] ** 2, len(_CHECK_FRACTIONS))
-        x = np.maximum(x0 + 2.0 * u * (s - np.repeat(s0, len(_CHECK_FRACTIONS))), 0.0)
+        u = np.repeat(profile.u, nf)
+        x0 = np.repeat(profile.sd[:-1] ** 2, nf)
+        x = np.maximum(x0 + 2.0 * u * (s - np.repeat(s0, nf)), 0.0)
         q1, q2 = self.path(s, 1), self.path(s, 2)
-        qd = q1 * np.sqrt(x)[:, None]
-        qdd = q2 * x[:, None] + q1 * u[:, None]
-        rv = float(np.max(np.abs(qd) / self.limits.velocity))
-        ra = float(np.max(np.abs(qdd) / self.limits.acceleration))
-        return rv, ra
+        rv = (np.abs(q1 * np.sqrt(x)[:, None]) / self.limits.velocity).max(axis=1).reshape(-1, nf).max(axis=1)
+        ra = (np.abs(q2 * x[:, None] + q1 * u[:, None]) / self.limits.acceleration).max(axis=1).reshape(-1, nf).max(axis=1)
+        return float(rv.max()), float(ra.max()), (rv > 1.0) | (ra > 1.0)
 
-    def speed_limit(self, speed: float) -> tuple[float, str]:
+    def speed_limit(self) -> tuple[float, str, str]:
         """Fastest constant stroke speed the joint limits allow (analytic, strokes only)."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
         if not pinned.any():
-            return math.inf, ""
+            return math.inf, "", ""
+        # w'(s) by central differences inside the path (one-sided at its ends)
+        s = self.grid[pinned]
+        h = 1e-6 * max(float(self.path.ss[-1]), 1e-3)
+        sp = np.minimum(s + h, self.path.ss[-1])
+        sm = np.maximum(s - h, self.path.ss[0])
+        wp = tcp_rate(self.robot, self.path(sp), self.path(sp, 1), offset=self.offset)
+        wm = tcp_rate(self.robot, self.path(sm), self.path(sm, 1), offset=self.offset)
+        dw = (wp - wm) / (sp - sm)
         v, joint, kind = max_constant_speed(
-            self.q1[pinned], self.q2[pinned], self.w[pinned], self.dw[pinned],
-            self.limits.velocity, self.limits.acceleration,
+            self.q1[pinned], self.q2[pinned], self.w[pinned], dw, self.limits.velocity, self.limits.acceleration,
         )
         k = int(np.argmin(v))
         s_at = self.grid[pinned][k]
         wp = int(np.searchsorted(self.path.ss, s_at, side="right") - 1)
         what = "velocity" if kind[k] == 0 else "acceleration"
-        return float(v[k]), f"joint {int(joint[k]) + 1} {what} near waypoint {int(self.path.keep[wp])}"
+        where = f"joint {int(joint[k]) + 1} {what} near waypoint {int(self.path.keep[wp])}"
+        return float(v[k]), where, self._zigzag(int(joint[k]), wp)
+
+    def _zigzag(self, joint: int, wp: int, half: int = 6) -> str:
+        """A note when the joint path reverses direction again and again near waypoint ``wp``."""
+        a, b = max(wp - half, 0), min(wp + half, len(self.path.q) - 1)
+        dq = np.diff(self.path.q[a : b + 1, joint])
+        dq = dq[np.abs(dq) > 1e-4]
+        flips = int(np.sum(np.sign(dq[1:]) != np.sign(dq[:-1]))) if len(dq) > 1 else 0
+        if flips < 3:
+            return ""
+        return (
+            f"; the joint path zig-zags near waypoint {int(self.path.keep[wp])} (joint {joint + 1} reverses {flips} times in {b - a} waypoints):"
+            f" the IK solutions are not smooth along the stroke (e.g. a free roll about the spray axis);"
+            f" ik.mode: stroke smooths them"
+        )
 
 
 def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float] | None:
@@ -208,11 +247,16 @@ def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float
         if sd is None:
             return None
         profile = SProfile.from_sd(prob.grid, sd)
-        rv, ra = prob.excess(profile)
-        log.debug("TOPP-RA pass %d: duration %.3f s, max |qd|/lim %.5f, max |qdd|/lim %.5f", it, profile.duration, rv, ra)
+        rv, ra, bad = prob.excess(profile)
+        log.debug("TOPP-RA pass %d: %d gridpoints, duration %.3f s, max |qd|/lim %.5f, max |qdd|/lim %.5f",
+                  it, len(prob.grid), profile.duration, rv, ra)
         if rv <= 1.0 and ra <= 1.0:
             return profile, vf, af
-        # limits hold at gridpoints only: shrink the violated one and solve again
+        # limits hold at gridpoints only: first refine the grid where they were exceeded, then
+        # shrink the violated limit for the rest
+        if it < _MAX_SPLIT and bad.mean() < 0.3:
+            prob.split(bad)
+            continue
         if rv > 1.0:
             vf *= 0.999 / rv
         if ra > 1.0:
@@ -225,7 +269,7 @@ def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float
 
 def _max_feasible_speed(prob: _Problem, speed: float) -> float:
     """Bisection on the paint speed for which the whole (refined) problem is feasible."""
-    hi = min(speed, prob.speed_limit(speed)[0] * 1.001)
+    hi = min(speed, prob.speed_limit()[0] * 1.001)
     lo = 0.0
     if _solve_refined(prob, hi) is not None:
         return hi
@@ -235,20 +279,20 @@ def _max_feasible_speed(prob: _Problem, speed: float) -> float:
             lo = mid
         else:
             hi = mid
-        if hi - lo < 2e-3 * speed:
+        if hi - lo < 5e-3 * hi:
             break
     return lo
 
 
 def _infeasible(prob: _Problem, speed: float, limits: LimitSettings) -> TimingError:
-    v_stroke, where = prob.speed_limit(speed)
+    v_stroke, where, note = prob.speed_limit()
     v_max = _max_feasible_speed(prob, speed)
     scales = f"limits.velocity_scale={limits.velocity_scale:g}, limits.acceleration_scale={limits.acceleration_scale:g}"
     if v_stroke < speed:
         msg = (
             f"spray.paint_speed {speed:.4g} m/s is impossible under the joint limits ({scales}): "
-            f"the strokes allow at most {v_stroke:.4g} m/s at constant TCP speed ({where} binds); "
-            f"fastest feasible paint speed for the whole path: {v_max:.4g} m/s"
+            f"the strokes allow at most {v_stroke:.4g} m/s at constant {prob.what} ({where} binds); "
+            f"fastest feasible paint speed for the whole path: {v_max:.4g} m/s{note}"
         )
     else:
         msg = (
@@ -274,19 +318,25 @@ def time_parameterize(
 
     Args:
         joint_path: one configuration per tool-path waypoint; waypoints with non-finite q or
-            status ``skipped`` are left out (their ``waypoint_time`` is NaN).
+            status ``skipped`` are left out (their ``waypoint_time`` is NaN); every other
+            status is timed as given (the validator then judges the errors).
         tool_path: the targets (its ``spray`` flags choose the constant-speed runs).
         robot: a :class:`paintopt.robot.model.Robot` (fk, jacobian, limits).
         limits: scaling of the robot's velocity / acceleration limits.
-        spray: ``paint_speed`` [m/s] is the TCP speed on every spray-on run.
+        spray: ``paint_speed`` [m/s] is held on every on-part spray-on motion, measured at the
+            spray spot (``limits.speed_reference: surface``: the point ``tool_path.standoff``
+            ahead of the nozzle along the spray axis, whose speed over the part sets the film
+            thickness) or at the TCP (``tcp``). They differ on curved parts: over a concave
+            valley with a radius near the standoff the TCP almost stops while the gun turns.
         dt: sample period [s] (0.008 = servoj at 125 Hz).
         ramp_length: [m] length at each end of a spray-on run where the TCP may be slower than
             the paint speed (e.g. coverage.lead_in when lead-ins are sprayed); default
             ``limits.ramp_length`` (0 = none).
 
     Raises:
-        TimingError: the paint speed is impossible under the limits (``result`` = the fastest
-            feasible paint speed [m/s]), or the path is degenerate.
+        TimingError: with ``limits.speed_mode: hold``, the paint speed is impossible under the
+            limits (``result`` = the fastest feasible paint speed [m/s]); or the path is
+            degenerate.
     """
     if len(joint_path) != len(tool_path):
         raise TimingError(f"joint path has {len(joint_path)} waypoints but the tool path {len(tool_path)}")
@@ -312,12 +362,19 @@ def time_parameterize(
 
     jl = JointLimits.from_robot(robot, limits)
     ramp = float(limits.ramp_length if ramp_length is None else ramp_length)
-    prob = _Problem(path, robot, jl, ramp)
+    # paint speed at the spray spot (standoff ahead along the spray axis) or at the TCP
+    offset = float(tool_path.standoff) if limits.speed_reference == "surface" else 0.0
+    prob = _Problem(path, robot, jl, ramp, offset, hold=limits.speed_mode == "hold")
     speed = float(spray.paint_speed)
     solved = _solve_refined(prob, speed)
     if solved is None:
         raise _infeasible(prob, speed, limits)
     profile, vf, af = solved
+    if not prob.hold:
+        v_stroke, where, note = prob.speed_limit()
+        if v_stroke < speed:
+            log.warning("limits.speed_mode cap: the strokes drop to %.4g m/s of %.4g m/s (%s binds)%s",
+                        v_stroke, speed, where, note)
 
     timed = TimedPath(path, profile)
     k = int(math.ceil(profile.duration / dt - 1e-9)) + 1

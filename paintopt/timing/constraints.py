@@ -1,8 +1,9 @@
 """Constraints of the time parameterization, in toppra's canonical-linear form.
 
 TOPP-RA works on ``x = sd^2`` (``sd = ds/dt``) and ``u = sdd`` at gridpoints ``s_i``. Joint velocity
-and acceleration limits are toppra's own constraint classes; the TCP speed on spray-on runs is a
-bound on ``x`` alone: the TCP speed is ``|J_v(q(s)) q'(s)| * sd = w(s) * sd``, so a speed band
+and acceleration limits are toppra's own constraint classes; the paint speed on spray-on runs is
+a bound on ``x`` alone: the speed of the reference point (TCP or spray spot, see ``tcp_rate``)
+is ``|J_r(q(s)) q'(s)| * sd = w(s) * sd``, so a speed band
 ``[v_lo, v_hi]`` is ``(v_lo / w)^2 <= x <= (v_hi / w)^2``.
 """
 
@@ -56,11 +57,11 @@ class JointLimits:
 
 
 class TcpSpeedBand(tc.LinearConstraint):
-    """TCP speed band on chosen gridpoints: ``v_lo <= w(s_i) * sd_i <= v_hi``.
+    """Reference-point speed band on chosen gridpoints: ``v_lo <= w(s_i) * sd_i <= v_hi``.
 
     Args:
         gridpoints: (N+1,) the gridpoints this constraint is evaluated on [m].
-        w: (N+1,) TCP speed per unit path speed, ``|J_v q'(s_i)|`` [m/m].
+        w: (N+1,) reference-point speed per unit path speed, ``|J_r q'(s_i)|`` [m/m].
         v_lo: (N+1,) lower speed bound [m/s] (0 = none).
         v_hi: (N+1,) upper speed bound [m/s] (inf = none).
     """
@@ -85,20 +86,31 @@ class TcpSpeedBand(tc.LinearConstraint):
         return None, None, None, None, None, None, xbound
 
 
-def tcp_rate(robot, q: np.ndarray, dq_ds: np.ndarray) -> np.ndarray:
-    """``|J_v(q_i) q'_i|`` for each row: TCP speed per unit path speed [m/m]."""
+def tcp_rate(robot, q: np.ndarray, dq_ds: np.ndarray, *, offset: float = 0.0) -> np.ndarray:
+    """Speed of the reference point per unit path speed, ``|J_r(q_i) q'_i|`` [m/m].
+
+    The reference point is ``offset`` [m] ahead of the TCP along its +z (the spray axis):
+    0 = the TCP, the standoff = the spray spot on the part. Its velocity is
+    ``v + offset * (omega x z) = (J_v - offset [z]x J_w) qd``.
+    """
     out = np.empty(len(q))
     for i in range(len(q)):
-        out[i] = np.linalg.norm(robot.jacobian(q[i])[:3] @ dq_ds[i])
+        J = robot.jacobian(q[i])
+        if offset:
+            z = robot.fk(q[i])[:3, 2]
+            lin = J[:3] - offset * np.cross(z[None, :], J[3:].T).T
+        else:
+            lin = J[:3]
+        out[i] = np.linalg.norm(lin @ dq_ds[i])
     return out
 
 
 def max_constant_speed(
     q1: np.ndarray, q2: np.ndarray, w: np.ndarray, dw: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fastest constant TCP speed at each gridpoint under joint velocity and acceleration limits.
+    """Fastest constant reference-point speed at each gridpoint under the joint limits.
 
-    At constant TCP speed v, ``sd = v / w`` and ``sdd = sd * d(sd)/ds = -v^2 w' / w^3``, so
+    At constant speed v, ``sd = v / w`` and ``sdd = sd * d(sd)/ds = -v^2 w' / w^3``, so
     ``qd = v q' / w`` and ``qdd = v^2 (q'' / w^2 - q' w' / w^3)``: joint velocity scales with v,
     acceleration with v^2.
 

@@ -121,22 +121,29 @@ def speed_share(
     *,
     paint_speed: float,
     tolerance: float = 0.05,
+    reference: str = "surface",
     dense: Dense | None = None,
 ) -> float:
     """Share of the spray-on TCP path length painted within ``+-tolerance`` of ``paint_speed``.
 
     Spray-on = the time intervals between waypoints the tool path sprays into (from
     ``trajectory.waypoint_time``), without the lead-in / lead-out motions (off the part) when
-    ``tool_path.lead`` is known. TCP speed by finite differences of FK on a dense resampling.
-    Returns NaN when nothing is sprayed.
+    ``tool_path.lead`` is known. Speed by finite differences of FK on a dense resampling, of
+    the spray spot (``reference="surface"``: ``tool_path.standoff`` ahead of the TCP along its
+    +z) or of the TCP (``"tcp"``). Returns NaN when nothing is sprayed.
 
     Args:
         paint_speed: [m/s];  tolerance: relative, e.g. 0.05.
+        reference: ``"surface"`` or ``"tcp"`` (``limits.speed_reference``).
     """
     d = densify(trajectory, robot) if dense is None else dense
     if len(d.t) < 2:
         return math.nan
+    if reference not in ("surface", "tcp"):
+        raise ValueError(f"reference must be 'surface' or 'tcp', got {reference!r}")
     p = d.tcp[:, :3, 3]
+    if reference == "surface":
+        p = p + float(tool_path.standoff) * d.tcp[:, :3, 2]
     step = np.linalg.norm(np.diff(p, axis=0), axis=1)
     h = np.diff(d.t)
     speed = step / np.maximum(h, 1e-15)
@@ -288,7 +295,8 @@ def validate(
     add("spray_flags", not wrong.any(), float(wrong.sum()), 0.0, "samples",
         "" if not wrong.any() else f"spray flag differs from the tool path away from a switch: {_fmt_idx(wrong, tr.t)}")
 
-    share = speed_share(tr, robot, tool_path, paint_speed=spray.paint_speed, tolerance=limits.speed_tolerance, dense=d)
+    share = speed_share(tr, robot, tool_path, paint_speed=spray.paint_speed, tolerance=limits.speed_tolerance,
+                        reference=limits.speed_reference, dense=d)
     if math.isnan(share):
         add("tcp_speed", True, math.nan, limits.min_speed_share, "share", "nothing is sprayed", skipped=True)
     else:
@@ -310,38 +318,52 @@ def _result(checks, tr, n_dense, n_joint, n_coll, min_clear, share, pos_err, axi
 
 
 def _collisions(world, d: Dense, tr: Trajectory) -> tuple[int, float, str]:
-    """Distances at every sample, and at the dense samples between two samples unless
-    conservative advancement proves the motion between them clear."""
-    f = d.factor
-    coarse = np.arange(0, len(d.t), f)
-    slack = np.full(len(d.t), np.nan)
-    dist = np.full(len(d.t), np.nan)
-    worst_pair = {}
+    """Clearances along the dense samples by conservative advancement.
 
-    def eval_at(i):
+    Between two dense samples a and b every robot point moves at most ``REACH * m(a, b)``, with
+    ``m`` the joint-space path length (sum of |dq| over the dense steps), so the span is clear
+    if ``slack_a + slack_b > REACH * m(a, b)`` (slack = distance - required, worst pair).
+    Otherwise it is halved, down to single dense steps: every dense sample in or near contact is
+    evaluated. Starts from anchors every 8 trajectory samples.
+    """
+    D = len(d.t)
+    slack = np.full(D, np.nan)
+    dist = np.full(D, np.nan)
+    worst_pair: dict[str, float] = {}
+
+    def eval_at(i: int) -> None:
+        if not np.isnan(slack[i]):
+            return
         pd = world.distances(d.q[i])
+        if not len(pd.distance):
+            slack[i] = dist[i] = np.inf
+            return
         gap = np.asarray(pd.distance) - np.asarray(pd.required)
-        slack[i] = gap.min() if len(gap) else np.inf
-        dist[i] = np.min(pd.distance) if len(gap) else np.inf
-        if len(gap) and gap.min() < 0:
-            name = pd.pairs[int(np.argmin(gap))]
-            worst_pair[name] = min(worst_pair.get(name, np.inf), float(gap.min()))
+        k = int(np.argmin(gap))
+        slack[i] = gap[k]
+        dist[i] = float(np.min(pd.distance))
+        if gap[k] < 0:
+            worst_pair[pd.pairs[k]] = min(worst_pair.get(pd.pairs[k], np.inf), float(gap[k]))
 
-    for i in coarse:
-        eval_at(i)
-    for a, b in zip(coarse[:-1], coarse[1:]):
-        # any point moves at most REACH * sum |dq| between two configurations
-        motion = REACH * np.abs(d.q[a + 1 : b + 1] - d.q[a:b]).sum()
-        if min(slack[a], slack[b]) > motion:
+    cum = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(d.q, axis=0)).sum(axis=1))])
+    anchors = np.unique(np.concatenate([np.arange(0, D, 8 * d.factor), [D - 1]]))
+    for i in anchors:
+        eval_at(int(i))
+    stack = [(int(a), int(b)) for a, b in zip(anchors[:-1], anchors[1:])]
+    while stack:
+        a, b = stack.pop()
+        if b - a <= 1 or slack[a] + slack[b] > REACH * (cum[b] - cum[a]):
             continue
-        for i in range(a + 1, b):
-            eval_at(i)
+        m = (a + b) // 2
+        eval_at(m)
+        stack += [(a, m), (m, b)]
     m = np.isfinite(slack) & (slack < 0)
     min_clear = float(np.nanmin(dist)) if np.isfinite(dist).any() else math.nan
     detail = ""
     if m.any():
-        pairs = ", ".join(f"{k} ({1000 * v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1]))
+        pairs = ", ".join(f"{k} ({1000 * -v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1]))
         detail = f"{_fmt_idx(m, d.t)} below the required clearance: {pairs}"
+    log.debug("collision check: %d of %d dense samples evaluated", int(np.isfinite(slack).sum()), D)
     return int(m.sum()), min_clear, detail
 
 

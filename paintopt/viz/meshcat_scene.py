@@ -189,6 +189,10 @@ class RecordingWindow:
             out.append(self._animation)
         return out
 
+    def get_scene(self) -> str:
+        """What ``Visualizer.static_html()`` calls: the page without extras."""
+        return self.static_html()
+
     def static_html(self, *, title: str = "paintopt", head: str = "", body: str = "", script: str = "") -> str:
         """A self-contained page: the viewer's JavaScript, the commands, and extra markup.
 
@@ -497,29 +501,22 @@ def build_scene(
     film = as_film_thickness(thickness)
     bar = color_bar_for(film, style.colormap) if film is not None else None
     n_pts = n_nrm = 0
-    if cloud is not None and len(cloud):
-        idx = subsample_indices(len(cloud), style.max_cloud_points)
-        pts = cloud.points[idx]
+    has_cloud = cloud is not None and len(cloud) > 0
+    source = cloud.points if has_cloud else (np.asarray(film.points, float) if film is not None else np.empty((0, 3)))
+    if len(source):
+        pts = source[subsample_indices(len(source), style.max_cloud_points)]
         if film is not None:
             col = thickness_colors(pts, film, bar)
         else:
             col = np.tile(np.asarray(style.cloud_color), (len(pts), 1))
-        vis["cloud/points"].set_object(
-            mg.Points(mg.PointsGeometry(pts.T.astype(np.float32), col.T.astype(np.float32)), mg.PointsMaterial(size=style.cloud_point_size))
-        )
+        geom = mg.PointsGeometry(pts.T.astype(np.float32), col.T.astype(np.float32))
+        vis["cloud/points"].set_object(mg.Points(geom, mg.PointsMaterial(size=style.cloud_point_size)))
         n_pts = len(pts)
+    if has_cloud and style.n_normals > 0:
         nid = subsample_indices(len(cloud), style.n_normals)
         seg = np.stack([cloud.points[nid], cloud.points[nid] + style.normal_length * cloud.normals[nid]], 1).reshape(-1, 3)
         vis["cloud/normals"].set_object(_lines(seg.T.astype(np.float32), style.normal_color))
         n_nrm = len(nid)
-    elif film is not None:
-        idx = subsample_indices(len(film.points), style.max_cloud_points)
-        pts = np.asarray(film.points)[idx]
-        col = thickness_colors(pts, film, bar)
-        vis["cloud/points"].set_object(
-            mg.Points(mg.PointsGeometry(pts.T.astype(np.float32), col.T.astype(np.float32)), mg.PointsMaterial(size=style.cloud_point_size))
-        )
-        n_pts = len(pts)
 
     standoff = 0.15
     if tool_path is not None and len(tool_path) > 1:

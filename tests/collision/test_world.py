@@ -11,12 +11,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from paintopt.collision.geometry import Obstacle, box_obstacle, ground_obstacle, mesh_obstacle
+from paintopt.collision.geometry import Obstacle, box_obstacle, mesh_obstacle
 from paintopt.collision.world import GROUND_MIN_THICKNESS, SELF_MIN_JOINT_GAP, CollisionWorld, scene_obstacles
-from paintopt.problem import CollisionSettings, load_problem, PACKAGE_ROOT
+from paintopt.problem import PACKAGE_ROOT, CollisionSettings, load_problem
 from paintopt.types import Mesh
 
-SETTINGS = CollisionSettings(margin=0.01, nozzle_margin=0.05)
 
 
 # ----------------------------------------------------------------------------- a toy robot
@@ -317,3 +316,29 @@ def test_part_from_cloud_nozzle_distance_is_signed(ur5, default_problem) -> None
     # penetration depth = the smallest escape translation: sideways for the 9 mm-radius nozzle
     assert -0.021 < d.distance[k] < -0.005
     assert "nozzle_0:part" in w.colliding(q, with_margin=False)
+
+
+def test_part_branch_and_bound_equals_brute_force(ur5, default_problem) -> None:
+    w = CollisionWorld.from_problem(ur5, default_problem, _sampled_cloud(default_problem))
+    part = next(o for o in w.obstacles if o.name == "part")
+    pieces = [fcl.CollisionObject(g, fcl.Transform()) for g in part.pieces.geometries]
+    req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+    rng = np.random.default_rng(11)
+    data = ur5.create_data()
+    gm = ur5.collision_model
+    gd = pin.GeometryData(gm)
+    for _ in range(5):
+        q = ur5.q_home + rng.normal(0.0, 0.5, ur5.nq)
+        d = w.distances(q)
+        pin.forwardKinematics(ur5.model, data, q)
+        pin.updateGeometryPlacements(ur5.model, data, gm, gd)
+        for k, name in enumerate(d.pairs):
+            elem, obs = name.split(":")
+            if obs != "part":
+                continue
+            g = gm.geometryObjects[gm.getGeometryId(elem)]
+            m = gd.oMg[gm.getGeometryId(elem)]
+            shape = fcl.Cylinder(g.geometry.radius, 2 * g.geometry.halfLength)
+            o = fcl.CollisionObject(shape, fcl.Transform(m.rotation, m.translation))
+            brute = min(fcl.distance(o, pc, req, fcl.DistanceResult()) for pc in pieces)
+            assert d.distance[k] == pytest.approx(brute, abs=1e-9), name

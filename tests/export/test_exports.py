@@ -179,3 +179,18 @@ def test_atomic_dir_replaces_only_on_success(tmp_path):
     with pytest.raises(PaintoptError, match="not a folder"):
         with atomic_output_dir(f):
             pass
+
+
+def test_write_trajectory_files(tmp_path, traj, ur5):
+    from paintopt.export import write_trajectory_files
+    from paintopt.problem import OutputSettings
+
+    tp = ToolPath(poses=ur5.fk_batch(traj.q[::20][:11]), stroke=np.zeros(11, int), spray=np.ones(11, bool),
+                  arc_length=np.zeros(11), surface_point=np.full((11, 3), np.nan),
+                  surface_normal=np.full((11, 3), np.nan), standoff=0.15)
+    files = write_trajectory_files(tmp_path, traj, robot=ur5, tool_path=tp, spray=SpraySettings(),
+                                   outputs=OutputSettings())
+    assert sorted(files) == ["program.script", "trajectory.csv", "trajectory.json"]
+    _, names = read_trajectory_json(files["trajectory.json"])
+    assert names == ur5.joint_names
+    assert files["program.script"].read_text().count("servoj(") == len(traj.t)

@@ -97,3 +97,45 @@ def raster_paths(ur5):
 def make_raster():
     """The ``raster(robot, **kw)`` builder, for tests that need their own variant."""
     return raster
+
+
+def arc_stroke(robot, *, radius: float = 0.25, half_angle_deg: float = 20.0, spacing: float = 0.01,
+               center=(-0.5, 0.0, -0.1), standoff: float = 0.15):
+    """One stroke on a circular arc in the y-z plane, the tool aimed at the arc's centre (a concave
+    surface of radius ``radius - standoff``): the spray spot moves (radius - standoff) / radius as
+    fast as the TCP."""
+    c = np.asarray(center, dtype=float)
+    a = np.radians(half_angle_deg)
+    n = int(np.ceil(2 * a * radius / spacing)) + 1
+    th = np.linspace(-a, a, n)
+    M = n + 2
+    poses = np.tile(np.eye(4), (M, 1, 1))
+    for i, t in enumerate(th):
+        radial = np.array([0.0, np.sin(t), np.cos(t)])
+        z = -radial
+        x = np.array([0.0, np.cos(t), -np.sin(t)])
+        poses[i + 1, :3, 0], poses[i + 1, :3, 1], poses[i + 1, :3, 2] = x, np.cross(z, x), z
+        poses[i + 1, :3, 3] = c + radius * radial
+    poses[0] = poses[1]
+    poses[0, :3, 3] = poses[1, :3, 3] - 0.05 * poses[1, :3, 2]  # approach: back along the axis
+    poses[-1] = poses[-2]
+    poses[-1, :3, 3] = poses[-2, :3, 3] - 0.05 * poses[-2, :3, 2]
+    spray = np.zeros(M, bool)
+    spray[2:M - 1] = True
+    P = poses[:, :3, 3]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    lead = np.zeros(M, bool)
+    lead[1:4] = lead[M - 4:M - 1] = True  # 2 cm lead-in / lead-out
+    tp = ToolPath(poses=poses, stroke=np.where(spray, 0, -1), spray=spray, arc_length=arc,
+                  surface_point=np.full((M, 3), np.nan), surface_normal=np.full((M, 3), np.nan), standoff=standoff,
+                  lead=lead)
+    q = dls_ik(robot, poses, np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0]))
+    jp = JointPath(q=q, status=np.array([STATUS_OK] * M, dtype=object), position_error=np.zeros(M),
+                   axis_error_deg=np.zeros(M), solve_time=np.zeros(M), iterations=np.zeros(M, dtype=int),
+                   min_clearance=np.full(M, np.nan), solver="dls-test")
+    return tp, jp
+
+
+@pytest.fixture(scope="session")
+def make_arc():
+    return arc_stroke

@@ -158,3 +158,34 @@ def test_bad_input_is_a_timing_error(ur5, raster_paths):
     still = dataclasses.replace(jp, q=np.repeat(jp.q[:1], len(jp), axis=0))
     with pytest.raises(TimingError, match="does not move"):
         time_parameterize(still, tp, ur5, LimitSettings(), SpraySettings())
+
+
+@pytest.mark.parametrize("reference", ["surface", "tcp"])
+def test_speed_reference_on_a_concave_arc(ur5, make_arc, reference):
+    """Spray spot = TCP + standoff * z; on the arc it moves (R - d) / R as fast as the TCP."""
+    R, d, v = 0.25, 0.15, 0.08
+    tp, jp = make_arc(ur5, radius=R, standoff=d)
+    tr = time_parameterize(jp, tp, ur5, LimitSettings(speed_reference=reference), SpraySettings(paint_speed=v))
+    T = ur5.fk_batch(tr.q)
+    tcp = T[:, :3, 3]
+    spot = tcp + d * T[:, :3, 2]
+    v_tcp = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / tr.dt
+    v_spot = np.linalg.norm(np.diff(spot, axis=0), axis=1) / tr.dt
+    held = _held_mask(tr, tp)
+    assert held.sum() > 30
+    held_v = v_spot[held] if reference == "surface" else v_tcp[held]
+    other = v_tcp[held] if reference == "surface" else v_spot[held]
+    ratio = R / (R - d) if reference == "surface" else (R - d) / R
+    assert np.all(np.abs(held_v - v) <= 0.015 * v)
+    assert np.allclose(other, ratio * held_v, rtol=0.02)
+
+
+def test_speed_mode_cap_never_raises_and_stays_below(ur5, raster_paths):
+    tp, jp = raster_paths
+    limits = LimitSettings(velocity_scale=0.2, acceleration_scale=0.2, speed_mode="cap")
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=2.0))
+    v = np.linalg.norm(np.diff(ur5.fk_batch(tr.q)[:, :3, 3], axis=0), axis=1) / tr.dt
+    held = _held_mask(tr, tp)
+    assert v[held].max() <= 2.0 and v[held].min() > 0.01
+    vlim, alim = _limits(ur5, limits)
+    assert np.all(np.abs(np.diff(tr.q, axis=0)) / tr.dt <= vlim * (1 + 1e-6))

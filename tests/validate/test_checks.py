@@ -182,3 +182,38 @@ def test_collision_is_caught(H, ur5):
                 "max_position_error_mm", "max_axis_error_deg"):
         assert key in rep
     assert rep["duration_s"] == pytest.approx(T) and rep["min_clearance_mm"] > 1000
+
+
+def test_speed_share_reference_point(ur5):
+    """Only wrist 2 turns: TCP and spray spot circle its axis at their own distances from it."""
+    import pinocchio as pin
+
+    from paintopt.types import ToolPath, Trajectory
+
+    omega, n, dt, d = 0.5, 126, 0.008, 0.15
+    t = np.arange(n) * dt
+    rate = np.zeros(6)
+    rate[4] = omega
+
+    def f(tt):
+        tt = np.atleast_1d(tt)
+        return Q0 + np.outer(tt, rate), np.tile(rate, (len(tt), 1)), np.zeros((len(tt), 6))
+
+    data = ur5.model.createData()
+    pin.forwardKinematics(ur5.model, data, Q0)
+    M5 = data.oMi[5]  # wrist_2_joint, axis = its local z
+    o, a = M5.translation, M5.rotation[:, 2]
+    T = ur5.fk(Q0)
+    dist = lambda p: np.linalg.norm(np.cross(p - o, a))  # noqa: E731
+    v_tcp, v_spot = omega * dist(T[:3, 3]), omega * dist(T[:3, 3] + d * T[:3, 2])
+    assert abs(v_tcp - v_spot) > 0.1 * v_tcp  # the two differ on this motion
+    wt = np.linspace(0, t[-1], 6)
+    spray = np.ones(6, bool)
+    spray[0] = False
+    tp = ToolPath(poses=ur5.fk_batch(f(wt)[0]), stroke=np.zeros(6, int), spray=spray, arc_length=np.zeros(6),
+                  surface_point=np.full((6, 3), np.nan), surface_normal=np.full((6, 3), np.nan), standoff=d)
+    q, qd, qdd = f(t)
+    tr = Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=np.ones(n, bool), dt=dt, waypoint_time=wt, spline=f)
+    assert speed_share(tr, ur5, tp, paint_speed=v_tcp, tolerance=0.01, reference="tcp") == pytest.approx(1.0)
+    assert speed_share(tr, ur5, tp, paint_speed=v_spot, tolerance=0.01, reference="surface") == pytest.approx(1.0)
+    assert speed_share(tr, ur5, tp, paint_speed=v_tcp, tolerance=0.01, reference="surface") == 0.0

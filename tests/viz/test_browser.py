@@ -45,7 +45,7 @@ def masks(png):
 def test_page_draws_robot_and_part_and_arm_moves(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
     page = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, style=STYLE)
     t_idle, t_spray = 0.2, 1.5  # spraying between 1 s and 2 s (see conftest)
-    shots = [screenshot(page, tmp_path / f"t{t}.png", t=t) for t in (t_idle, t_spray)]
+    shots = [screenshot(page, tmp_path / f"t{t}.png", t=t, budget_ms=1000) for t in (t_idle, t_spray)]
     (r0, p0, c0), (r1, p1, c1) = (masks(s) for s in shots)
     n = r0.size
     for rob, part in ((r0, p0), (r1, p1)):

@@ -204,6 +204,16 @@ def test_thickness_colours_use_the_colormap_at_nearest_sample():
     assert "viridis" in bar.describe() and "100 um" in bar.describe()
 
 
+def test_thickness_without_cloud_draws_its_own_points(viz_robot, viz_meshes):
+    pts = np.array([[0.5, 0.0, 0.4], [0.6, 0.0, 0.4]])
+    vis, window = recording_visualizer()
+    info = build_scene(vis, viz_robot, viz_meshes, None, None, thickness=FilmThickness(pts, np.array([10.0, 90.0]), 50.0))
+    assert info.n_cloud_points == 2 and info.color_bar is not None
+    assert "/meshcat/cloud/points" in {c["path"] for c in by_type(decoded(window), "set_object")}
+    # Visualizer.static_html() works on the recording window too
+    assert "MeshCat.Viewer" in vis.static_html()
+
+
 def test_paint_result_like_record_is_accepted():
     from types import SimpleNamespace
 

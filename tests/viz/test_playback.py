@@ -55,7 +55,7 @@ def test_load_run_round_trip(tmp_path, viz_out_writer, viz_problem_dict, viz_clo
     np.testing.assert_allclose(run.trajectory.q, viz_trajectory.q, atol=1e-12)
     np.testing.assert_array_equal(run.trajectory.spray, viz_trajectory.spray)
     np.testing.assert_allclose(run.thickness.values, 42.0)
-    assert run.thickness.target == 50.0  # the viz_problem's spray.target_thickness_um
+    assert run.thickness.target == 50.0  # the problem's spray.target_thickness_um
     assert {"ground", "table", "part"} <= set(run.scene_meshes)
 
 

@@ -1,0 +1,73 @@
+"""Benchmark the FCL collision world: microseconds per ``constraint`` / ``distances`` call.
+
+The default problem's world (ground box, table box, the part rebuilt from a scanned cloud, or
+from samples of the true part with ``--no-scan``), the default UR5 with self-collision on.
+Configurations: q_home plus N(0, 0.3 rad) perturbations (a painting pose neighbourhood) and
+uniform within the limits. Also reports the cost split: FK + placement of the robot objects,
+FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients.
+
+Run: ``.venv/bin/python benchmarks/bench_collision.py [--n 500] [--no-scan]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from paintopt.collision.world import CollisionWorld
+from paintopt.problem import PACKAGE_ROOT, load_problem
+from paintopt.robot.model import load_robot
+
+
+def _per_call_us(fn, qs) -> float:
+    t0 = time.perf_counter()
+    for q in qs:
+        fn(q)
+    return 1e6 * (time.perf_counter() - t0) / len(qs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=500, help="configurations per set")
+    ap.add_argument("--no-scan", action="store_true", help="part from samples of the true part")
+    a = ap.parse_args()
+    problem = load_problem(PACKAGE_ROOT / "problems" / "default.yaml")
+    robot = load_robot(problem.robot)
+    cloud = None
+    if not a.no_scan:
+        from paintopt.scan import scan
+
+        cloud = scan(problem)
+    t0 = time.perf_counter()
+    world = CollisionWorld.from_problem(robot, problem, cloud)
+    build = time.perf_counter() - t0
+    part = next(o for o in world.obstacles if o.name == "part")
+    n_self = sum(1 for p in world.pair_names if p.split(":")[1] in world.element_names)
+    print(f"world: {world.n_pairs} pairs ({n_self} self), part {'from the scan' if cloud else 'sampled'}: "
+          f"{len(part.pieces.geometries)} convex pieces; built in {1e3 * build:.0f} ms")
+    rng = np.random.default_rng(0)
+    sets = {
+        "near q_home": [robot.q_home + rng.normal(0.0, 0.3, robot.nq) for _ in range(a.n)],
+        "uniform": list(rng.uniform(robot.lower, robot.upper, size=(a.n, robot.nq))),
+    }
+    for name, qs in sets.items():
+        for q in qs[:20]:  # warm up
+            world.constraint(q)
+        us_c = _per_call_us(world.constraint, qs)
+        us_d = _per_call_us(world.distances, qs)
+        us_place = _per_call_us(lambda q: world._place(q, jacobians=True), qs)
+        pieced = np.array([p.pieced for p in world._pairs])
+        prim = np.flatnonzero(~pieced)
+        us_prim = _per_call_us(lambda q: world.distances(q, prim), qs) - _per_call_us(
+            lambda q: world._place(q, jacobians=False), qs)
+        us_part = _per_call_us(lambda q: world.distances(q, np.flatnonzero(pieced)), qs) - _per_call_us(
+            lambda q: world._place(q, jacobians=False), qs)
+        print(f"{name:12s}: constraint {us_c:7.0f} us, distances {us_d:7.0f} us | placement {us_place:4.0f} us, "
+              f"{prim.size} primitive pairs {us_prim:5.0f} us ({us_prim / max(prim.size, 1):.1f} us/pair), "
+              f"{int(pieced.sum())} part pairs {us_part:5.0f} us, gradient ~{us_c - us_d:4.0f} us")
+
+
+if __name__ == "__main__":
+    main()

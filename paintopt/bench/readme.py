@@ -1,0 +1,308 @@
+"""The README's performance section, generated from the bench figures.
+
+``render(bench, scaling, compare)`` takes the three mappings written by ``paintopt bench``
+(``bench.json``, ``scaling.json``, ``compare.json``; any may be None) and returns Markdown:
+the machine, the suite's stage times and quality, the scaling slopes, the IK comparison, and
+every target of the issues judged **met**, **NOT met** or *not measured*, with the figure it
+was judged on. ``write_section(readme, text)`` puts it between the ``<!-- bench:start -->`` and
+``<!-- bench:end -->`` markers and leaves the rest of the file untouched.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from paintopt.bench.suite import STAGES
+
+log = logging.getLogger(__name__)
+
+START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+MET, NOT_MET, UNMEASURED = "met", "NOT met", "not measured"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One target: what it asks, the figure found, and whether it holds."""
+
+    area: str
+    target: str
+    value: str
+    status: str  # MET | NOT_MET | UNMEASURED
+    source: str = ""
+
+
+# ----------------------------------------------------------------------------- lookups
+
+
+def _cases(bench: dict | None, *, problem: str | None = None, solver: str | None = None) -> list[dict]:
+    if not bench:
+        return []
+    return [c for c in bench.get("cases", [])
+            if (problem is None or c.get("problem") == problem) and (solver is None or c.get("solver") == solver)]
+
+
+def _ok(x: Any) -> bool:
+    return x is not None and not (isinstance(x, float) and not math.isfinite(x))
+
+
+def _case_value(c: dict, key: str) -> Any:
+    if key.startswith("t:"):
+        return (c.get("timings_s") or {}).get(key[2:], {}).get("median")
+    return (c.get("quality") or {}).get(key)
+
+
+def _judge(
+    area: str, target: str, cases: list[dict], key: str, ok: Callable[[float], bool], fmt: Callable[[float], str],
+    *, worst: Callable[[list[float]], float] = max, source: str = "bench.json",
+) -> Verdict:
+    """Judge ``key`` over ``cases``: a failed case or a value breaking ``ok`` is NOT met."""
+    if not cases:
+        return Verdict(area, target, "-", UNMEASURED, source)
+    failed = [c for c in cases if c.get("status") != "ok"]
+    vals = [(c, _case_value(c, key)) for c in cases if c.get("status") == "ok"]
+    vals = [(c, v) for c, v in vals if _ok(v)]
+    parts = []
+    if vals:
+        w = worst([v for _, v in vals])
+        label = "" if len(vals) == 1 else ("worst " if len(cases) > 1 else "")
+        parts.append(f"{label}{fmt(w)}")
+        bad = [f"{c['problem']}/{c['solver']}" for c, v in vals if not ok(v)]
+        if bad:
+            parts.append("fails on " + ", ".join(bad))
+    if failed:
+        parts.append("failed: " + ", ".join(f"{c.get('problem')}/{c.get('solver')}" for c in failed))
+    if not vals and not failed:
+        return Verdict(area, target, "-", UNMEASURED, source)
+    status = MET if vals and not failed and all(ok(v) for _, v in vals) else NOT_MET
+    return Verdict(area, target, "; ".join(parts), status, source)
+
+
+def _single(area: str, target: str, value: Any, ok: Callable[[float], bool], fmt: Callable[[float], str],
+            source: str, why_missing: str = "") -> Verdict:
+    if not _ok(value):
+        return Verdict(area, target, why_missing or "-", UNMEASURED, source)
+    return Verdict(area, target, fmt(value), MET if ok(value) else NOT_MET, source)
+
+
+def _compare_row(compare: dict | None, case: str, solver: str) -> dict | None:
+    if not compare or compare.get("status") != "ok":
+        return None
+    return next((r for r in compare.get("rows", []) if r["case"] == case and r["solver"] == solver), None)
+
+
+# ----------------------------------------------------------------------------- targets
+
+
+def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> list[Verdict]:
+    """Every target of the issues, judged on the figures at hand."""
+    out: list[Verdict] = []
+    ms = lambda v: f"{1e3 * v:.0f} ms"  # noqa: E731
+    deg = lambda v: f"{v:.2f} deg"  # noqa: E731
+    pct = lambda v: f"{100 * v:.2f} %"  # noqa: E731
+
+    # perception (the scan does not depend on the solver: judge the casadi case, else any)
+    sine = _cases(bench, problem="default", solver="casadi") or _cases(bench, problem="default")[:1]
+    out.append(_judge("perception", "sine panel normal error median <= 2 deg", sine, "normal_error_median_deg",
+                      lambda v: v <= 2.0, deg))
+    out.append(_judge("perception", "sine panel normal error p95 <= 5 deg", sine, "normal_error_p95_deg",
+                      lambda v: v <= 5.0, deg))
+    s250 = (scaling or {}).get("scan_250k") or {}
+    v = (s250.get("times_s") or {}).get("raw_to_normals", {}).get("median") if s250.get("status") == "ok" else None
+    out.append(_single("perception", "raw scan of 250k rays -> normal-annotated cloud < 0.3 s", v,
+                       lambda x: x < 0.3, lambda x: f"{1e3 * x:.0f} ms ({s250.get('rays')} rays, "
+                       f"{s250.get('cloud_points')} points)", "scaling.json scan_250k",
+                       s250.get("error") or ""))
+
+    # IK on the random-pose set
+    r = _compare_row(compare, "random", "casadi")
+    n_random = (compare or {}).get("n_random")
+    src = f"compare.json random set (n = {n_random})"
+    out.append(_single("IK", "random-pose 10k set: casadi success >= 99.7 % at 1e-5 m",
+                       None if r is None else r["success_rate"], lambda x: x >= 0.997 and (n_random or 0) >= 10_000,
+                       lambda x: pct(x) + ("" if (n_random or 0) >= 10_000 else f" (only {n_random} poses)"), src,
+                       (compare or {}).get("error") or ""))
+    out.append(_single("IK", "random-pose 10k set: casadi mean <= 0.36 ms (failures included)",
+                       None if r is None else r["time_mean_ms"], lambda x: x <= 0.36, lambda x: f"{x:.3f} ms", src))
+
+    # IK along the paint paths, collisions on (every problem's casadi run)
+    paths = _cases(bench, solver="casadi")
+    out.append(_judge("IK", "paint paths: median <= 0.3 ms per waypoint", paths, "ik_median_ms_per_waypoint",
+                      lambda v: v <= 0.3, lambda v: f"{v:.3f} ms"))
+    out.append(_judge("IK", "paint paths: zero collisions", paths, "collisions", lambda v: v == 0,
+                      lambda v: f"{v:.0f} colliding samples"))
+    out.append(_judge("IK", "paint paths: zero limit violations", paths, "joint_limit_violations", lambda v: v == 0,
+                      lambda v: f"{v:.0f} samples"))
+    out.append(_judge("IK", "paint paths: no configuration flips within a stroke", paths, "flips_in_strokes",
+                      lambda v: v == 0, lambda v: f"{v:.0f} flips"))
+    out.append(_judge("IK", "paint paths: position error <= 0.1 mm", paths, "ik_max_position_error_mm",
+                      lambda v: v <= 0.1, lambda v: f"{v:.4f} mm"))
+    out.append(_judge("IK", "paint paths: axis error <= 0.5 deg", paths, "ik_max_axis_error_deg",
+                      lambda v: v <= 0.5, deg))
+
+    # solve
+    default = _cases(bench, problem="default", solver="casadi")
+    out.append(_judge("solve", "default.yaml scan-to-validated-trajectory < 1.5 s (timings_s.total)", default,
+                      "t:total", lambda v: v < 1.5, ms))
+    fit = (scaling or {}).get("solve_fit_250_4000") or {}
+    out.append(_single("solve", "linear growth with waypoints (250 -> 4,000): log-log slope <= 1.15",
+                       fit.get("slope"), lambda x: x <= 1.15, lambda x: f"slope {x:.2f} over {fit.get('n')} sizes",
+                       "scaling.json"))
+
+    # paint
+    for prob, cov_min, cov_max in (("flat_panel", 0.995, 0.05), ("default", 0.99, 0.08), ("drum", 0.99, 0.08)):
+        cs = _cases(bench, problem=prob, solver="casadi") or _cases(bench, problem=prob)[:1]
+        label = {"default": "sine panel (default)", "flat_panel": "flat panel", "drum": "drum"}[prob]
+        out.append(_judge("paint", f"{label} coverage >= {100 * cov_min:g} %", cs, "paint_coverage",
+                          lambda v, m=cov_min: v >= m, pct, worst=min))
+        out.append(_judge("paint", f"{label} cov <= {100 * cov_max:g} %", cs, "paint_cov",
+                          lambda v, m=cov_max: v <= m, pct))
+    out.append(_judge("paint", "paint simulation of the default problem < 1 s", default, "t:paint",
+                      lambda v: v < 1.0, ms))
+
+    # memory
+    mem = (scaling or {}).get("memory_largest_scan") or {}
+    big = mem.get("rays") or 0
+    out.append(_single("memory", "peak memory < 1.5 GB for a 1M-point scan",
+                       mem.get("peak_rss_mb") if big >= 900_000 else None, lambda x: x < 1536,
+                       lambda x: f"{x:.0f} MB ({big} rays, whole worker process)", "scaling.json",
+                       f"largest scan measured: {big} rays" if big else ""))
+    return out
+
+
+# ----------------------------------------------------------------------------- rendering
+
+
+def _fmt(x: Any, spec: str) -> str:
+    return "-" if not _ok(x) else format(x, spec)
+
+
+def _machine_line(m: dict | None) -> str:
+    if not m:
+        return "unknown machine"
+    return (f"{m.get('cpu')}, {m.get('cores')} cores, {m.get('ram_gb')} GB RAM, Python {m.get('python')} "
+            f"({m.get('platform')}); load average at start {m.get('load_avg_at_start')}")
+
+
+def _suite_md(bench: dict) -> list[str]:
+    st = bench.get("settings", {})
+    lines = [f"Median of {st.get('repeats')} runs after {st.get('warmup')} warm-up run(s) of `pipeline.run` "
+             "(no files written), each case in a fresh process; times in ms, `total` with min-max; "
+             "peak MB = the worker's peak resident set.", "",
+             "| problem | solver | " + " | ".join(STAGES) + " | peak MB | reached | pos mm | axis deg | "
+             "collisions | clearance mm | duration s | speed share | coverage | cov |",
+             "|" + "---|" * (len(STAGES) + 12)]
+    for c in bench.get("cases", []):
+        q = c.get("quality") or {}
+        if c.get("status") != "ok":
+            err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")[:160]
+            lines.append(f"| {c.get('problem')} | {c.get('solver')} | **failed**: {err} |" + " |" * (len(STAGES) + 10))
+            continue
+        ts = c.get("timings_s", {})
+        cells = [_fmt(1e3 * ts[k]["median"], ".0f") if _ok(ts.get(k, {}).get("median")) else "-" for k in STAGES]
+        tot = ts.get("total", {})
+        if _ok(tot.get("min")):
+            cells[-1] += f" ({1e3 * tot['min']:.0f}-{1e3 * tot['max']:.0f})"
+        lines.append(
+            f"| {c['problem']} | {c['solver']} | " + " | ".join(cells)
+            + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {q.get('reached')}/{q.get('waypoints')}"
+            f" | {_fmt(q.get('ik_max_position_error_mm'), '.4f')} | {_fmt(q.get('ik_max_axis_error_deg'), '.2f')}"
+            f" | {q.get('collisions', '-')} | {_fmt(q.get('min_clearance_mm'), '.1f')} | {_fmt(q.get('duration_s'), '.1f')}"
+            f" | {_fmt(q.get('tcp_speed_within_tolerance'), '.3f')} | {_fmt(q.get('paint_coverage'), '.4f')}"
+            f" | {_fmt(q.get('paint_cov'), '.3f')} |"
+        )
+    return lines
+
+
+def _scaling_md(scaling: dict) -> list[str]:
+    lines = [f"Problem `{Path(scaling.get('problem_file', '')).name}`, solver {scaling.get('solver')}; "
+             f"log-log slope of the median time against the size, over all sizes and over the upper half "
+             f"(judged); above {scaling.get('superlinear_slope')} a stage is named super-linear.", "",
+             "| sweep | sizes | stage | slope (all) | slope (upper half) | verdict |", "|---|---|---|---|---|---|"]
+    for sweep, key, size in (("cloud", "cloud_fits", "rays"), ("waypoints", "waypoint_fits", "waypoints")):
+        rows = [r for r in scaling.get(sweep if sweep == "cloud" else "waypoints", {}).get("rows", [])
+                if r.get("status") == "ok"]
+        sizes = sorted(r[size] for r in rows)
+        span = f"{sizes[0]}-{sizes[-1]} {size}" if sizes else "-"
+        for name, f in (scaling.get(key) or {}).items():
+            verdict = "**super-linear**" if f.get("superlinear") else ("-" if f.get("judged_slope") is None else "linear or better")
+            lines.append(f"| {sweep} | {span} | {name} | {_fmt(f.get('slope'), '.2f')} | "
+                         f"{_fmt(f.get('slope_upper'), '.2f')} | {verdict} |")
+    sl = scaling.get("superlinear") or {}
+    names = [f"{n} ({s})" for s in ("cloud", "waypoints") for n in sl.get(s, [])]
+    lines += ["", "Super-linear stages: " + (", ".join(names) if names else "none") + "."]
+    failed = [r for s in ("cloud", "waypoints") for r in scaling.get(s, {}).get("rows", []) if r.get("status") != "ok"]
+    for r in failed:
+        lines.append(f"Failed size {r.get('rays', r.get('target_waypoints'))}: {r.get('error')}")
+    return lines
+
+
+def _compare_md(compare: dict) -> list[str]:
+    if compare.get("status") != "ok":
+        return [f"compare-IK failed: {compare.get('error')}"]
+    lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets (seed {compare.get('seed')}) "
+             "and every problem's path; times per pose or waypoint.", "",
+             "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
+             "| limit viol. | collisions | flips |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in compare.get("rows", []):
+        lines.append(f"| {r['case']} | {r['solver']} | {r['n']} | {_fmt(100 * r['success_rate'], '.2f')} % | "
+                     f"{_fmt(r['time_median_ms'], '.3f')} | {_fmt(r['time_mean_ms'], '.3f')} | {_fmt(r['time_p95_ms'], '.3f')} | "
+                     f"{_fmt(r['max_position_error_m'], '.1e')} | {_fmt(r['max_axis_error_deg'], '.3f')} | "
+                     f"{r['joint_limit_violations']} | {r['collisions']} | {'-' if r['configuration_flips'] is None else r['configuration_flips']} |")
+    return lines
+
+
+def render(bench: dict | None, scaling: dict | None, compare: dict | None) -> str:
+    """The Markdown performance section (without the markers)."""
+    machine = next((d.get("machine") for d in (bench, scaling, compare) if d and d.get("machine")), None)
+    dates = sorted(d.get("created") for d in (bench, scaling, compare) if d and d.get("created"))
+    vs = verdicts(bench, scaling, compare)
+    n_met = sum(v.status == MET for v in vs)
+    n_not = sum(v.status == NOT_MET for v in vs)
+    lines = ["## Performance", "",
+             "Generated by `paintopt bench --readme` from `bench.json`, `scaling.json` and `compare.json`; "
+             "do not edit by hand.", "",
+             f"Machine: {_machine_line(machine)}.", f"Measured: {', '.join(dates) if dates else '-'}.", "",
+             "### Targets", "",
+             f"{n_met} of {len(vs)} targets met, {n_not} not met, {len(vs) - n_met - n_not} not measured.", "",
+             "| area | target | measured | verdict |", "|---|---|---|---|"]
+    for v in vs:
+        mark = {MET: "met", NOT_MET: "**NOT met**", UNMEASURED: "*not measured*"}[v.status]
+        lines.append(f"| {v.area} | {v.target} | {v.value.replace('|', '/')} | {mark} |")
+    lines += ["", "### Suite", ""]
+    lines += _suite_md(bench) if bench else ["Not run (`paintopt bench`)."]
+    lines += ["", "### Scaling", ""]
+    if scaling:
+        lines += _scaling_md(scaling)
+        mem = scaling.get("memory_largest_scan")
+        if mem:
+            lines += ["", f"Peak memory of the largest scan ({mem['rays']} rays): {_fmt(mem['peak_rss_mb'], '.0f')} MB "
+                      "(whole worker process, imports included)."]
+    else:
+        lines += ["Not run (`paintopt bench --scaling`)."]
+    lines += ["", "### IK solvers", ""]
+    lines += _compare_md(compare) if compare else ["Not run (`paintopt bench --compare`)."]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_section(readme: Path | str, text: str) -> Path:
+    """Replace what is between the bench markers in ``readme`` with ``text``.
+
+    If the file has no markers, the section and its markers are appended at the end (the rest
+    of the file is never changed).
+    """
+    readme = Path(readme)
+    body = readme.read_text(encoding="utf-8") if readme.exists() else ""
+    block = f"{START}\n{text.rstrip()}\n{END}"
+    if START in body and END in body and body.index(START) < body.index(END):
+        i, j = body.index(START), body.index(END) + len(END)
+        body = body[:i] + block + body[j:]
+    else:
+        log.warning("%s: no %s ... %s markers; appending the section at the end", readme, START, END)
+        body = body.rstrip("\n") + ("\n\n" if body else "") + block + "\n"
+    readme.write_text(body, encoding="utf-8")
+    return readme
