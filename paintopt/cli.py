@@ -209,6 +209,99 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command("solve", "scan -> normals -> path -> IK -> timing -> validation -> paint; write the output folder")
+def _solve_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--solver", choices=["casadi", "pinv"], default=None, help="IK solver (default ik.solver)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+    p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
+    p.add_argument("--no-playback", action="store_true", help="do not write playback.html")
+    p.add_argument("--play", action="store_true", help="open the Meshcat playback after solving")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.problem import load_problem
+
+        problem = load_problem(a.problem)
+        from paintopt import pipeline
+
+        with _StageProgress() as progress:
+            result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, progress=progress)
+            progress("write", 0, 0)
+            out = pipeline.write_outputs(result, a.out, playback=False if a.no_playback else None)
+        _print_summary(result, out)
+        if not result.ok:
+            print(
+                "paintopt solve: trajectory FAILED validation (written with status failed_validation): "
+                + "; ".join(result.validation.failures),
+                file=sys.stderr,
+            )
+            return EXIT_FAILED
+        if a.play:
+            from paintopt.viz import run_play
+
+            return int(run_play(out) or 0)
+        return EXIT_OK
+
+    p.set_defaults(run=run)
+
+
+class _StageProgress:
+    """A one-line live status of the running stage (rich), as a pipeline progress callback."""
+
+    def __enter__(self) -> "_StageProgress":
+        from rich.console import Console
+
+        self._console = Console(stderr=True)
+        self._status = self._console.status("starting")
+        self._status.__enter__()
+        return self
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        text = f"{stage} {done}/{total}" if total else stage
+        self._status.update(f"[bold]{text}")
+
+    def __exit__(self, *exc: object) -> None:
+        self._status.__exit__(*exc)
+
+
+def _print_summary(result, out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    r = result.report
+    table = Table(title=f"paintopt solve: {r['problem']} ({r['solver']})", show_header=True)
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+
+    def fmt(v, unit=""):
+        if v is None:
+            return "-"
+        return f"{v:.4g}{unit}" if isinstance(v, float) else f"{v}{unit}"
+
+    rows = [
+        ("waypoints reached", f"{r['reached']} / {r['waypoints']}"),
+        ("max position error", fmt(r.get("max_position_error_mm"), " mm")),
+        ("max axis error", fmt(r.get("max_axis_error_deg"), " deg")),
+        ("joint-limit violations", fmt(r.get("joint_limit_violations"))),
+        ("collisions", fmt(r.get("collisions"))),
+        ("min clearance", fmt(r.get("min_clearance_mm"), " mm")),
+        ("duration", fmt(r.get("duration_s"), " s")),
+        ("spray length within 5 % of paint speed", fmt(r.get("tcp_speed_within_5pct"))),
+    ]
+    paint = r.get("paint")
+    if paint:
+        rows += [
+            ("paint coverage", fmt(paint.get("coverage"))),
+            ("film mean / cov", f"{fmt(paint.get('mean_thickness_um'), ' um')} / {fmt(paint.get('cov'))}"),
+        ]
+    rows.append(("compute time (timings_s.total)", fmt(r["timings_s"].get("total"), " s")))
+    for k, v in rows:
+        table.add_row(k, v)
+    console = Console()
+    console.print(table)
+    console.print(f"outputs: {out}")
+
+
 # ----------------------------------------------------------------------------- entry
 
 

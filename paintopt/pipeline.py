@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 
-from paintopt.exceptions import ValidationFailed
 from paintopt.problem import Problem
 from paintopt.types import Cloud, JointPath, Mesh, ToolPath, Trajectory
 
@@ -51,6 +50,10 @@ class SolveResult:
     scene_meshes: dict[str, Mesh]
     timings_s: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.validation.ok)
 
 
 class _Clock:
@@ -83,7 +86,9 @@ def run(
 
     Raises:
         ScanError, CoverageError, NoSolutionFound, TimingError: a stage could not finish.
-        ValidationFailed: the trajectory failed an independent check (``exc.validation``).
+
+    A trajectory that fails the independent validation is returned with ``result.ok`` False
+    and ``report["status"] == "failed_validation"``: written, never as a success.
     """
     from paintopt.collision import CollisionWorld
     from paintopt.coverage import plan
@@ -153,9 +158,7 @@ def run(
     full = build_report(result, trajectory_report(trajectory, validation))
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
-        raise ValidationFailed(
-            "trajectory failed validation: " + "; ".join(validation.failures), validation=validation
-        )
+        log.error("trajectory failed validation: %s", "; ".join(validation.failures))
     return result
 
 
@@ -165,6 +168,7 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     reached = jp.reached
     spray_on = tp.spray.astype(bool)
     rep: dict[str, Any] = {
+        "status": "ok" if result.validation.ok else "failed_validation",
         "problem": result.problem.name,
         "problem_file": str(result.problem.source) if result.problem.source else None,
         "solver": result.solver,
@@ -195,8 +199,8 @@ def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, pla
     import shutil
 
     from paintopt.coverage import save_toolpath
-    from paintopt.export import atomic_output_dir, write_report, write_trajectory_csv, write_trajectory_json
-    from paintopt.export import write_urscript
+    from paintopt.export import atomic_output_dir, write_report
+    from paintopt.export.outputs import write_trajectory_files
     from paintopt.scan.pipeline import write_outputs as write_cloud
 
     problem = result.problem
@@ -209,11 +213,8 @@ def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, pla
         if "part" in result.scene_meshes:
             _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"])
         save_toolpath(result.tool_path, tmp / "toolpath.json")
-        names = list(result.robot.joint_names)
-        write_trajectory_csv(tmp / "trajectory.csv", result.trajectory)
-        write_trajectory_json(tmp / "trajectory.json", result.trajectory, joint_names=names)
-        write_urscript(tmp / "program.script", result.trajectory, problem.spray, robot=result.robot,
-                       mode=problem.outputs.urscript, tool_path=result.tool_path)
+        write_trajectory_files(tmp, result.trajectory, robot=result.robot, tool_path=result.tool_path,
+                               spray=problem.spray, outputs=problem.outputs)
         if result.paint is not None:
             from paintopt.paint import write_paint_outputs
 
@@ -237,7 +238,10 @@ def _plots(result: SolveResult, folder: Path) -> None:
 
     folder.mkdir(parents=True, exist_ok=True)
     plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
-    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder)
+    limits = result.problem.limits
+    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder,
+                    paint_speed=result.problem.spray.paint_speed, speed_tolerance=limits.speed_tolerance,
+                    reference=limits.speed_reference)
 
 
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:

@@ -373,7 +373,7 @@ class LimitSettings(_Model):
         description="hold: paint speed exactly on strokes (error if impossible); cap: at most it, as close as the limits allow",
     )
     speed_reference: Literal["surface", "tcp"] = Field(
-        default="surface",
+        default="tcp",
         description="where paint_speed is measured: the spray spot (standoff ahead along the spray axis) or the TCP",
     )
 

@@ -1,10 +1,13 @@
 """The benchmark worker: one measurement in a fresh process, so its peak memory is its own.
 
 The parent (:func:`run_in_subprocess`) starts ``python -m paintopt.bench.worker SPEC OUT``,
-where SPEC is a JSON file naming a task and its arguments, and reaps the child with
-``os.wait4``: the kernel's ``ru_maxrss`` of that one child is its honest peak resident set
-(imports, warm-up and every repeat included). The child also records its RSS right after
-importing the stages, so the share the measurement itself adds can be told apart.
+where SPEC is a JSON file naming a task and its arguments. Just before it exits, the child
+reads its own ``VmHWM`` (the kernel's high-water mark of its resident set) from
+``/proc/self/status``: the honest peak of that process, imports, warm-up and every repeat
+included. (The ``ru_maxrss`` that ``os.wait4`` returns is kept as a cross-check only: Linux
+carries the pre-``exec`` image of the forked parent into it, so it can be no lower than the
+parent's size.) The child also records its RSS right after importing the stages, so the
+share the measurement itself adds can be told apart.
 """
 
 from __future__ import annotations
@@ -12,7 +15,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -25,26 +27,36 @@ log = logging.getLogger(__name__)
 
 #: what `peak_rss_mb` means in every JSON file the bench writes
 MEMORY_METHOD = (
-    "peak resident set size of a fresh worker process per measurement (kernel ru_maxrss from "
-    "os.wait4 on that child; includes Python, numpy/open3d/pinocchio/casadi imports and warm-up)"
+    "peak resident set size of a fresh worker process per measurement (VmHWM from "
+    "/proc/self/status at its end; includes Python, numpy/open3d/pinocchio/casadi imports and warm-up)"
 )
 
 
-def rss_now_mb() -> float:
-    """Current resident set of this process [MB] from /proc/self/status (NaN if unavailable)."""
+def _status_mb(key: str) -> float:
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(key + ":"):
                 return float(line.split()[1]) / 1024.0
     except OSError:
         pass
     return float("nan")
 
 
+def rss_now_mb() -> float:
+    """Current resident set of this process [MB] from /proc/self/status (NaN if unavailable)."""
+    return _status_mb("VmRSS")
+
+
+def peak_rss_mb() -> float:
+    """High-water mark of this process's resident set since its exec [MB] (VmHWM)."""
+    return _status_mb("VmHWM")
+
+
 def _tasks() -> dict[str, Any]:
     from paintopt.bench import scaling, suite
 
     return {
+        "probe": probe,
         "case": suite.bench_case,
         "compare": suite.compare_task,
         "scan_size": scaling.measure_scan_size,
@@ -52,11 +64,22 @@ def _tasks() -> dict[str, Any]:
     }
 
 
+def probe(*, alloc_mb: float = 0.0, exit_code: int | None = None, sleep_s: float = 0.0) -> dict[str, Any]:
+    """A check of the measurement itself: touch ``alloc_mb`` of memory, sleep, optionally die."""
+    import numpy as np
+
+    block = np.ones(int(alloc_mb * 1024 * 1024 / 8))  # written, so resident
+    time.sleep(sleep_s)
+    if exit_code is not None:
+        os._exit(exit_code)
+    return {"status": "ok", "error": None, "allocated_mb": block.nbytes / 1024**2, "rss_now_mb": rss_now_mb()}
+
+
 def run_in_subprocess(task: str, kwargs: dict[str, Any], *, timeout_s: float) -> dict[str, Any]:
     """Run ``task(**kwargs)`` in a fresh worker process and return its JSON result.
 
     The result always has ``status`` (``ok`` | ``failed``), ``error`` (None or the message),
-    ``peak_rss_mb`` (the child's kernel-measured peak), ``rss_after_import_mb`` and ``wall_s``.
+    ``peak_rss_mb`` (the child's VmHWM), ``wait4_maxrss_mb``, ``rss_after_import_mb`` and ``wall_s``.
     A crash, a non-zero exit or a timeout becomes ``status: failed`` with the reason, never an
     exception here.
     """
@@ -72,7 +95,7 @@ def run_in_subprocess(task: str, kwargs: dict[str, Any], *, timeout_s: float) ->
             )
             status, usage, timed_out = _wait(proc, timeout_s)
         wall = time.perf_counter() - t0
-        peak = usage.ru_maxrss / 1024.0 if usage is not None else float("nan")  # Linux: kB
+        maxrss = usage.ru_maxrss / 1024.0 if usage is not None else float("nan")  # Linux: kB
         try:
             result = json.loads(out.read_text(encoding="utf-8"))
         except (OSError, ValueError):
@@ -82,14 +105,16 @@ def run_in_subprocess(task: str, kwargs: dict[str, Any], *, timeout_s: float) ->
             else:
                 why = f"worker exited with code {status}" + (f": {' | '.join(tail)}" if tail else "")
             result = {"status": "failed", "error": why, "error_type": "WorkerError"}
-    result["peak_rss_mb"] = peak
+    result.setdefault("peak_rss_mb", float("nan"))  # a dead child could not report it
+    result["wait4_maxrss_mb"] = maxrss
     result["wall_s"] = wall
     result.setdefault("memory_method", MEMORY_METHOD)
     return result
 
 
 def _wait(proc: subprocess.Popen, timeout_s: float) -> tuple[int | None, Any, bool]:
-    """Reap ``proc`` ourselves with ``wait4`` (Popen.wait would discard the child's rusage)."""
+    """Reap ``proc`` ourselves with ``wait4`` (Popen.wait would discard the child's rusage);
+    kill its process group after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     timed_out = False
     while True:
@@ -114,7 +139,7 @@ def main(argv: list[str]) -> int:
     except Exception as exc:  # the parent reports it; a failing task must not lose the message
         result = {"status": "failed", "error": f"{type(exc).__name__}: {exc}", "error_type": type(exc).__name__,
                   "traceback": traceback.format_exc(limit=6)}
-    result["self_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    result["peak_rss_mb"] = peak_rss_mb()
     tmp = out_path.with_suffix(".tmp")
     tmp.write_text(json.dumps(result, default=_json_default), encoding="utf-8")
     os.replace(tmp, out_path)

@@ -457,8 +457,8 @@ def _support_fn(problem: Any, floor_z: float) -> Any:
 
 
 def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
-    """The part as a pieced height-map solid (:func:`~paintopt.collision.geometry.height_grid`)
-    built from surface points [m] (the scanned cloud, or samples of a known part)."""
+    """The part as a height-map solid (:func:`~paintopt.collision.geometry.height_grid`) in convex
+    pieces, built from surface points [m] (the scanned cloud, or samples of a known part)."""
     if len(points) == 0:
         raise PaintoptError("collision world: no part points (empty cloud), no part to build")
     settings = problem.ik.collision

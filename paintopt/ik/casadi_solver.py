@@ -68,6 +68,11 @@ GN_CHUNK = 5
 #: GN_ABORT_ERROR (it is heading for a local minimum; a fresh seed is cheaper)
 GN_ABORT_STEPS = 15
 GN_ABORT_ERROR = 0.02
+#: a missed pose goes to the NLP (hard position, axis within tolerance) only if the fast path's
+#: least-squares compromise came this close: the NLP bridges tolerance-sized gaps (a small tilt
+#: the exact-pose cost does not take), not an unreachable target [m], [deg]
+NLP_RESCUE_POSITION = 0.01
+NLP_RESCUE_AXIS_DEG = 5.0
 #: a stroke is refined as one NLP (without collision constraints) only if its warm-started
 #: chain keeps every pair this far beyond its required distance [m]
 STROKE_CLEARANCE = 0.005
@@ -455,12 +460,24 @@ class CasadiIK(IKSolver):
                 message = f"{message}; solved from another start ({how}, max joint change {jump:.2f} rad)"
             else:
                 message = f"{message}; no clear solution from {self.settings.n_starts} other starts"
-                if not reached:
-                    q_nlp, status, its = self.run_nlp(target[None], q_seed, q_seed, roll_fixed=roll_fixed)
+                _, gn_pos, gn_axis, _, _ = self._finish(q, target, axis_only)
+                near = gn_pos <= NLP_RESCUE_POSITION and gn_axis <= NLP_RESCUE_AXIS_DEG
+                if not reached and not near:
+                    message = (f"{message}; the fast path stayed {1e3 * gn_pos:.1f} mm / {gn_axis:.1f} deg away: "
+                               "taken as out of reach")
+                elif not reached:
+                    # reachability first, without the (costly) collision constraints
+                    q_nlp, status, its = self.run_nlp(target[None], q_seed, q_seed, roll_fixed=roll_fixed,
+                                                      collision=False)
                     iterations += its
                     self.stats["nlp"] += 1
-                    ok = self._finish(q_nlp[0], target, axis_only)[0]
+                    ok, _, _, _, gap = self._finish(q_nlp[0], target, axis_only)
                     q, method, message = q_nlp[0], "nlp", f"{message}; NLP from the seed: {status}"
+                    if not ok and gap > -math.inf and self._callback() is not None:  # reached, too close
+                        q_nlp, status, its = self.run_nlp(target[None], q, q_seed, roll_fixed=roll_fixed)
+                        iterations += its
+                        ok = self._finish(q_nlp[0], target, axis_only)[0]
+                        q, message = q_nlp[0], f"{message}; with clearances: {status}"
         ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
         return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
                         time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)

@@ -1,11 +1,13 @@
-"""PCA normals and curvature of a cloud, oriented toward the sensor, optionally smoothed.
+"""PCA normals and curvature of a cloud, oriented toward the sensor, edge-aware and smoothed.
 
-Normals come from PCA over hybrid (radius, max_nn) neighbourhoods (as Open3D's
-``estimate_normals``; the tests check they agree); curvature is
-the surface variation lambda0 / (lambda0 + lambda1 + lambda2) of each covariance (0 on a plane,
-1/3 for isotropic scatter). Smoothing replaces each normal by the mean of its neighbours' (same
-neighbourhood), ``smoothing_iterations`` times, which lowers noise at the cost of rounding sharp
-edges by about one radius.
+Normals come from PCA over hybrid neighbourhoods, the ``max_nn`` nearest points within
+``radius`` (as Open3D's ``estimate_normals``; a test checks they agree); curvature is the
+surface variation lambda0 / (lambda0 + lambda1 + lambda2) of each covariance (0 on a plane, 1/3
+for isotropic scatter). Plain PCA tilts normals next to edges (the neighbourhood spans two faces),
+so ``robust_iterations`` re-fit each plane with Tukey weights on the neighbours' plane distance.
+Smoothing then replaces each normal by the mean of the neighbours' normals that lie within
+``smoothing_max_angle_deg`` of it, ``smoothing_iterations`` times: less noise, edges kept.
+Eigen-decompositions are closed form (3x3), so everything is vectorised over the cloud.
 """
 
 from __future__ import annotations

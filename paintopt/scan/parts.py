@@ -15,6 +15,7 @@ of the patch candidates, which is exact.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from abc import ABC, abstractmethod
@@ -654,7 +655,22 @@ class MeshFilePart(Part):
 
 
 def make_part(spec: PartSpec) -> Part:
-    """The :class:`Part` for a ``scene.part`` spec (procedural or mesh file)."""
+    """The :class:`Part` for a ``scene.part`` spec (procedural or mesh file).
+
+    Procedural parts are cached by spec (specs are frozen), so the stages that each ask for the
+    part share one instance and its tessellation; mesh-file parts are read afresh each time.
+    """
+    if spec.kind == "mesh":
+        return _build_part(spec)
+    return _cached_part(spec)
+
+
+@functools.lru_cache(maxsize=32)
+def _cached_part(spec: PartSpec) -> Part:
+    return _build_part(spec)
+
+
+def _build_part(spec: PartSpec) -> Part:
     builders = {
         "flat_panel": _flat_panel,
         "sine_panel": _sine_panel,
@@ -665,7 +681,7 @@ def make_part(spec: PartSpec) -> Part:
     if spec.kind == "mesh":
         assert isinstance(spec, MeshPart)
         v, t = load_mesh_file(spec.file)
-        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=getattr(spec, "recenter", True))
+        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter)
     elif spec.kind in builders:
         part = builders[spec.kind](spec)
     else:  # pragma: no cover - the schema rejects unknown kinds

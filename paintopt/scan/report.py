@@ -75,10 +75,11 @@ def truth_metrics(
     Raises:
         ScanError: no part of the surface is visible from the sensor.
     """
-    err, dist_surf = normal_errors_deg(part, points, normals)
+    q, n_true = part.closest(points)
+    err = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", normals, n_true), -1.0, 1.0)))
+    dist_surf = np.linalg.norm(points - q, axis=1)
     # points whose nearest true surface faces away from the sensor cannot come from it: noise
     # pushed them past an edge. They stay in the statistics; their share is reported.
-    _, n_true = part.closest(points)
     away = np.einsum("ij,ij->i", n_true, np.asarray(sensor.position, float) - points) < 0
     s, _, dist, vis = visible_samples(part, sensor, scene, spacing=spacing)
     if not vis.any():

@@ -169,7 +169,12 @@ class _Problem:
     def split(self, intervals: np.ndarray) -> None:
         """Halve the given grid intervals (where the limits were exceeded between gridpoints)."""
         mid = 0.5 * (self.grid[:-1] + self.grid[1:])[intervals]
-        self._set_grid(np.sort(np.concatenate([self.grid, mid])))
+        q, q1, q2 = self.path(mid), self.path(mid, 1), self.path(mid, 2)
+        w = tcp_rate(self.robot, q, q1, offset=self.offset)
+        order = np.argsort(np.concatenate([self.grid, mid]), kind="stable")
+        self.grid = np.concatenate([self.grid, mid])[order]
+        self.q, self.q1, self.q2 = (np.concatenate([a, b])[order] for a, b in ((self.q, q), (self.q1, q1), (self.q2, q2)))
+        self.w = np.concatenate([self.w, w])[order]
 
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
         """sd at the gridpoints, or None when TOPP-RA finds the problem infeasible."""

@@ -10,9 +10,11 @@ is ``|J_r(q(s)) q'(s)| * sd = w(s) * sd``, so a speed band
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 import toppra.constraint as tc
 
 from paintopt.problem import LimitSettings
@@ -93,15 +95,18 @@ def tcp_rate(robot, q: np.ndarray, dq_ds: np.ndarray, *, offset: float = 0.0) ->
     0 = the TCP, the standoff = the spray spot on the part. Its velocity is
     ``v + offset * (omega x z) = (J_v - offset [z]x J_w) qd``.
     """
+    model, data = robot.model, robot.create_data()
+    fid = robot.frame_id(robot.tcp_frame)
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
     out = np.empty(len(q))
     for i in range(len(q)):
-        J = robot.jacobian(q[i])
+        # one call: forward kinematics, the frame placement and its Jacobian
+        J = pin.computeFrameJacobian(model, data, q[i], fid, lwa)
+        v = J[:3] @ dq_ds[i]
         if offset:
-            z = robot.fk(q[i])[:3, 2]
-            lin = J[:3] - offset * np.cross(z[None, :], J[3:].T).T
-        else:
-            lin = J[:3]
-        out[i] = np.linalg.norm(lin @ dq_ds[i])
+            z = data.oMf[fid].rotation[:, 2]
+            v = v + offset * np.cross(J[3:] @ dq_ds[i], z)
+        out[i] = math.sqrt(v @ v)
     return out
 
 

@@ -24,26 +24,30 @@ def plot_trajectory(
     tool_path: ToolPath,
     out_dir: Path | str,
     *,
-    paint_speed: float,
+    paint_speed: float | None = None,
     speed_tolerance: float = 0.05,
     velocity_limit: np.ndarray | None = None,
+    reference: str = "surface",
     prefix: str = "trajectory",
 ) -> list[Path]:
     """Write three PNGs into ``out_dir`` and return their paths.
 
     ``<prefix>_tcp_path.png``: target waypoints vs the achieved TCP path (top view and side view),
     spray on in red. ``<prefix>_joints.png``: joint angles [deg] and velocities [deg/s] against
-    the (scaled) velocity limit. ``<prefix>_tcp_speed.png``: TCP speed [m/s] by FK finite
-    differences with the paint-speed band.
+    the (scaled) velocity limit. ``<prefix>_tcp_speed.png``: speed [m/s] by FK finite
+    differences of the spray spot (``tool_path.standoff`` ahead along the spray axis) and of the
+    TCP, with the paint-speed band (held at the spot for ``reference="surface"``, else the TCP).
 
     Args:
-        paint_speed: [m/s];  speed_tolerance: relative band half-width.
+        paint_speed: [m/s] (None: no band drawn);  speed_tolerance: relative band half-width.
         velocity_limit: (n,) [rad/s] to draw (default the robot's).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     tr = trajectory
-    tcp = robot.fk_batch(tr.q)[:, :3, 3]
+    poses = robot.fk_batch(tr.q)
+    tcp = poses[:, :3, 3]
+    spot = tcp + float(tool_path.standoff) * poses[:, :3, 2]
     target = tool_path.positions
     spray = np.asarray(tr.spray, dtype=bool)
     paths = []
@@ -91,14 +95,20 @@ def plot_trajectory(
     plt, fig, ax = _figure(1, 1, (11, 4))
     a = ax[0, 0]
     if len(tr.t) > 1:
-        v = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / tr.dt
         tm = 0.5 * (tr.t[1:] + tr.t[:-1])
-        a.plot(tm, v, lw=1, color="tab:blue", label="TCP speed (FK finite differences)")
-        a.fill_between(tm, 0, v.max() * 1.05, where=spray[1:] & spray[:-1], color="tab:red", alpha=0.12, label="spray on")
-    a.axhspan(paint_speed * (1 - speed_tolerance), paint_speed * (1 + speed_tolerance), color="tab:green", alpha=0.25,
-              label=f"paint speed +-{100 * speed_tolerance:g} %")
+        v_tcp = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / tr.dt
+        v_spot = np.linalg.norm(np.diff(spot, axis=0), axis=1) / tr.dt
+        main, other = (v_spot, v_tcp) if reference == "surface" else (v_tcp, v_spot)
+        names = ("spray spot", "TCP") if reference == "surface" else ("TCP", "spray spot")
+        a.plot(tm, other, lw=0.7, color="0.6", label=f"{names[1]} speed")
+        a.plot(tm, main, lw=1.1, color="tab:blue", label=f"{names[0]} speed (FK finite differences)")
+        top = max(main.max(), other.max()) * 1.05
+        a.fill_between(tm, 0, top, where=spray[1:] & spray[:-1], color="tab:red", alpha=0.12, label="spray on")
+    if paint_speed is not None:
+        a.axhspan(paint_speed * (1 - speed_tolerance), paint_speed * (1 + speed_tolerance), color="tab:green",
+                  alpha=0.25, label=f"paint speed +-{100 * speed_tolerance:g} %")
     a.set_xlabel("t [s]")
-    a.set_ylabel("TCP speed [m/s]")
+    a.set_ylabel("speed [m/s]")
     a.grid(alpha=0.3)
     a.legend(fontsize=8, loc="upper right")
     fig.tight_layout()

@@ -24,6 +24,7 @@ def test_plot_trajectory_writes_pngs(tmp_path):
     tp = ToolPath(poses=poses, stroke=np.zeros(4, int), spray=np.ones(4, bool), arc_length=np.zeros(4),
                   surface_point=np.full((4, 3), np.nan), surface_normal=np.full((4, 3), np.nan), standoff=0.15)
     paths = plot_trajectory(tr, robot, tp, tmp_path / "plots", paint_speed=0.2)
+    assert len(plot_trajectory(tr, robot, tp, tmp_path / "p2")) == 3  # the band is optional
     assert [p.name for p in paths] == ["trajectory_tcp_path.png", "trajectory_joints.png", "trajectory_tcp_speed.png"]
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
