@@ -25,15 +25,13 @@ import numpy as np
 
 from paintopt.collision.geometry import box_obstacle, ground_obstacle, table_obstacle
 from paintopt.collision.world import CollisionWorld
-from paintopt.ik.base import elbow_up, pose_errors
+from paintopt.ik.base import FLIP_STEP, elbow_up, pose_errors
 from paintopt.ik.casadi_solver import CasadiIK
 from paintopt.ik.random_poses import random_pose_set
 from paintopt.problem import CollisionSettings, IKSettings, RobotSpec, Scene
 from paintopt.robot.model import load_robot
 from paintopt.types import STATUS_COLLISION, ToolPath
 
-#: a joint step inside a stroke larger than this counts as a configuration flip [rad]
-FLIP_STEP = 0.5
 
 
 def scene_world(robot, *, with_panel: bool, settings: CollisionSettings, standoff: float = 0.15):
@@ -115,17 +113,51 @@ def raster_path(z: float, *, n_strokes: int = 6, per_stroke: int = 50, x=(0.35, 
                     surface_point=np.full((m, 3), np.nan), surface_normal=np.full((m, 3), np.nan), standoff=0.15)
 
 
+class _CpuTimed(CasadiIK):
+    """CasadiIK that also records the CPU time of every waypoint (solve + independent check)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.cpu: dict[bytes, float] = {}
+
+    def solve_pose(self, target, q_seed, *, axis_only=None):
+        c0 = time.process_time()
+        r = super().solve_pose(target, q_seed, axis_only=axis_only)
+        key = np.asarray(target).tobytes()
+        self.cpu[key] = self.cpu.get(key, 0.0) + time.process_time() - c0
+        return r
+
+    def check(self, q, target, *, axis_only=None):
+        c0 = time.process_time()
+        out = super().check(q, target, axis_only=axis_only)
+        key = np.asarray(target).tobytes()
+        self.cpu[key] = self.cpu.get(key, 0.0) + time.process_time() - c0
+        return out
+
+
 def bench_path(robot, jit: bool, mode: str) -> None:
     settings = IKSettings(mode=mode)
     world, sc = scene_world(robot, with_panel=True, settings=settings.collision)
     path = raster_path(sc.table.height + 0.15)
-    ik = CasadiIK(robot, settings=settings, world=world, jit=jit)
-    ik.solve_pose(path.poses[0], robot.q_home)  # build / load outside the timing
-    ik.stats = {k: 0 for k in ik.stats}
-    t0, c0 = time.perf_counter(), time.process_time()
-    jp = ik.solve(path)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    ik = _CpuTimed(robot, settings=settings, world=world, jit=jit)
+    ik.solve_pose(path.poses[0], robot.q_home)  # build / load the fast path outside the timing
+    print(f"paint raster ({mode} mode): {len(path)} waypoints, {len(np.unique(path.stroke))} strokes, "
+          f"z = {sc.table.height + 0.15:.2f} m, collision world: {world.n_pairs} pairs")
+    runs = ("first run (builds the stroke NLPs)", "second run (NLPs cached)") if mode == "stroke" else ("run",)
+    for run in runs:
+        ik.stats = {k: 0 for k in ik.stats}
+        ik.cpu = {}
+        q0, p0 = ik.screen.n_queries, ik.screen.n_pair_queries
+        t0, c0 = time.perf_counter(), time.process_time()
+        jp = ik.solve(path)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        _report_path(robot, path, jp, ik, world, settings, wall, cpu, run,
+                     ik.screen.n_queries - q0, ik.screen.n_pair_queries - p0)
+
+
+def _report_path(robot, path, jp, ik, world, settings, wall, cpu, run, n_q, n_pq) -> None:
     ms = 1e3 * jp.solve_time[1:]  # waypoint 0 is the multi-start pick
+    cpu_ms = 1e3 * np.array([ik.cpu.get(t.tobytes(), np.nan) for t in path.poses[1:]])
     flips = 0
     for s in np.unique(path.stroke):
         idx = np.flatnonzero(path.stroke == s)
@@ -133,22 +165,23 @@ def bench_path(robot, jit: bool, mode: str) -> None:
         ups = {elbow_up(robot, q) for q in jp.q[idx]}
         flips += int(np.sum(steps > FLIP_STEP)) + (len(ups) - 1)
     n_coll = int(np.sum(jp.status == STATUS_COLLISION))
-    print(f"paint raster ({mode} mode): {len(path)} waypoints, {len(np.unique(path.stroke))} strokes, "
-          f"z = {sc.table.height + 0.15:.2f} m, collision world: {world.n_pairs} pairs")
-    print(f"  time per waypoint [ms] (IK + collision check, waypoint 0 excluded): median {np.median(ms):.3f}  "
-          f"mean {ms.mean():.3f}  p95 {np.percentile(ms, 95):.3f};  first waypoint ({settings.n_starts} starts) "
-          f"{1e3 * jp.solve_time[0]:.1f} ms;  total wall {wall:.2f} s, CPU {cpu:.2f} s")
-    print(f"  stages: {ik.stats};  FCL: {ik.screen.n_queries} queries, {ik.screen.n_pair_queries} pair distances "
+    print(f"  {run}: total wall {wall:.2f} s, CPU {cpu:.2f} s")
+    print(f"    per waypoint [ms] (solve + independent check; waypoint 0 excluded): wall median {np.median(ms):.3f} "
+          f"mean {ms.mean():.3f} p95 {np.percentile(ms, 95):.3f};  CPU median {np.nanmedian(cpu_ms):.3f} "
+          f"mean {np.nanmean(cpu_ms):.3f} p95 {np.nanpercentile(cpu_ms, 95):.3f};  first waypoint "
+          f"({settings.n_starts} starts) {1e3 * jp.solve_time[0]:.1f} ms wall")
+    print(f"    stages: {ik.stats};  FCL: {n_q} queries, {n_pq} pair distances "
           f"(of {len(path) * world.n_pairs} without screening)")
-    print(f"  status: { {s: int(np.sum(jp.status == s)) for s in np.unique(jp.status)} };  collisions {n_coll};  "
+    print(f"    status: { {str(s): int(np.sum(jp.status == s)) for s in np.unique(jp.status)} };  collisions {n_coll};  "
           f"min clearance (distance - required; a lower bound above 5 mm) {1e3 * np.nanmin(jp.min_clearance):.1f} mm;  "
           f"flips {flips}")
-    print(f"  position error max {1e3 * np.max(jp.position_error):.4f} mm;  axis error max "
+    print(f"    position error max {1e3 * np.max(jp.position_error):.4f} mm;  axis error max "
           f"{np.max(jp.axis_error_deg):.4f} deg")
-    targets_met = (np.median(ms) <= 0.3 and n_coll == 0 and flips == 0 and np.max(jp.position_error) <= 1e-4
-                   and np.max(jp.axis_error_deg) <= 0.5)
-    print(f"  targets (median <= 0.3 ms, 0 collisions, 0 flips, <= 0.1 mm, <= 0.5 deg): "
-          f"{'MET' if targets_met else 'NOT met'}")
+    for label, med in (("wall", np.median(ms)), ("CPU", np.nanmedian(cpu_ms))):
+        met = (med <= 0.3 and n_coll == 0 and flips == 0 and np.max(jp.position_error) <= 1e-4
+               and np.max(jp.axis_error_deg) <= 0.5)
+        print(f"    targets (median <= 0.3 ms [{label}], 0 collisions, 0 flips, <= 0.1 mm, <= 0.5 deg): "
+              f"{'MET' if met else 'NOT met'}")
 
 
 def main() -> None:

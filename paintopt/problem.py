@@ -330,7 +330,7 @@ class IKSettings(_Model):
     position_tolerance: Pos = 1.0e-5
     axis_tolerance_deg: Pos = 0.5
     max_iterations: Annotated[int, Field(ge=1)] = 100
-    spray_axis_rotation: Literal["free", "fixed"] = "free"
+    spray_axis_rotation: Literal["free", "fixed"] = "fixed"
     n_starts: Annotated[int, Field(ge=1)] = 16
     seed: int = 0
     allow_skip: bool = False

@@ -7,9 +7,9 @@ scene:
     radius: 0.07
     length: 0.4
     axis: x
-    pose: {xyz: [0.5, 0.0, 0.3]}
+    pose: {xyz: [0.42, 0.0, 0.3]}
   sensor:
-    position: [0.5, -0.55, 1.05]
-    look_at: [0.5, 0.0, 0.35]
+    position: [0.42, -0.55, 1.05]
+    look_at: [0.42, 0.0, 0.35]
 scan:
-  crop_box: {min: [0.25, -0.15, 0.28], max: [0.75, 0.15, 0.5]}
+  crop_box: {min: [0.17, -0.15, 0.28], max: [0.67, 0.15, 0.5]}

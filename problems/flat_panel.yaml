@@ -6,9 +6,9 @@ scene:
     kind: flat_panel
     size: [0.4, 0.3]
     thickness: 0.02
-    pose: {xyz: [0.5, 0.0, 0.3]}
+    pose: {xyz: [0.42, 0.0, 0.3]}
   sensor:
-    position: [0.5, -0.55, 1.05]
-    look_at: [0.5, 0.0, 0.32]
+    position: [0.42, -0.55, 1.05]
+    look_at: [0.42, 0.0, 0.32]
 scan:
-  crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
+  crop_box: {min: [0.17, -0.2, 0.28], max: [0.67, 0.2, 0.5]}

@@ -9,9 +9,9 @@ scene:
     holes:                    # (x, y, radius) in the panel frame [m]
       - [0.06, 0.0, 0.04]
       - [-0.1, 0.06, 0.025]
-    pose: {xyz: [0.5, 0.0, 0.3]}
+    pose: {xyz: [0.42, 0.0, 0.3]}
   sensor:
-    position: [0.5, -0.55, 1.05]
-    look_at: [0.5, 0.0, 0.32]
+    position: [0.42, -0.55, 1.05]
+    look_at: [0.42, 0.0, 0.32]
 scan:
-  crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
+  crop_box: {min: [0.17, -0.2, 0.28], max: [0.67, 0.2, 0.5]}

@@ -6,8 +6,8 @@ name: real_scan
 description: Organized lidar frame from a file, sensor frame, unknown part.
 scene:
   sensor:                     # the pose the frame was taken from (file_frame: sensor)
-    position: [0.5, -0.55, 1.05]
-    look_at: [0.5, 0.0, 0.33]
+    position: [0.42, -0.55, 1.05]
+    look_at: [0.42, 0.0, 0.33]
     fov_deg: [50.0, 40.0]
     resolution_deg: [0.3, 0.3]
     range: [0.1, 1.2]          # the floor behind the table is farther: no return (NaN)
@@ -17,5 +17,5 @@ scan:
   file: scans/sine_panel_frame.npy
   file_frame: sensor
   seed: 0
-  crop_box: {min: [0.25, -0.2, 0.28], max: [0.75, 0.2, 0.5]}
+  crop_box: {min: [0.17, -0.2, 0.28], max: [0.67, 0.2, 0.5]}
   voxel_size: 0.005

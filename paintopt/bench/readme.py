@@ -58,13 +58,18 @@ def _case_value(c: dict, key: str) -> Any:
 
 def _judge(
     area: str, target: str, cases: list[dict], key: str, ok: Callable[[float], bool], fmt: Callable[[float], str],
-    *, worst: Callable[[list[float]], float] = max, source: str = "bench.json",
+    *, worst: Callable[[list[float]], float] = max, source: str = "bench.json", any_status: bool = False,
 ) -> Verdict:
-    """Judge ``key`` over ``cases``: a failed case or a value breaking ``ok`` is NOT met."""
+    """Judge ``key`` over ``cases``: a failed case or a value breaking ``ok`` is NOT met.
+
+    With ``any_status`` a failed case's figure counts when it has one (perception figures
+    survive a later stage's failure).
+    """
     if not cases:
         return Verdict(area, target, "-", UNMEASURED, source)
-    failed = [c for c in cases if c.get("status") != "ok"]
-    vals = [(c, _case_value(c, key)) for c in cases if c.get("status") == "ok"]
+    usable = lambda c: c.get("status") == "ok" or (any_status and _ok(_case_value(c, key)))  # noqa: E731
+    failed = [c for c in cases if not usable(c)]
+    vals = [(c, _case_value(c, key)) for c in cases if usable(c)]
     vals = [(c, v) for c, v in vals if _ok(v)]
     parts = []
     if vals:
@@ -108,9 +113,9 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     # perception (the scan does not depend on the solver: judge the casadi case, else any)
     sine = _cases(bench, problem="default", solver="casadi") or _cases(bench, problem="default")[:1]
     out.append(_judge("perception", "sine panel normal error median <= 2 deg", sine, "normal_error_median_deg",
-                      lambda v: v <= 2.0, deg))
+                      lambda v: v <= 2.0, deg, any_status=True))
     out.append(_judge("perception", "sine panel normal error p95 <= 5 deg", sine, "normal_error_p95_deg",
-                      lambda v: v <= 5.0, deg))
+                      lambda v: v <= 5.0, deg, any_status=True))
     s250 = (scaling or {}).get("scan_250k") or {}
     v = (s250.get("times_s") or {}).get("raw_to_normals", {}).get("median") if s250.get("status") == "ok" else None
     out.append(_single("perception", "raw scan of 250k rays -> normal-annotated cloud < 0.3 s", v,
@@ -123,11 +128,11 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     n_random = (compare or {}).get("n_random")
     src = f"compare.json random set (n = {n_random})"
     out.append(_single("IK", "random-pose 10k set: casadi success >= 99.7 % at 1e-5 m",
-                       None if r is None else r["success_rate"], lambda x: x >= 0.997 and (n_random or 0) >= 10_000,
+                       None if r is None else r.get("success_rate"), lambda x: x >= 0.997 and (n_random or 0) >= 10_000,
                        lambda x: pct(x) + ("" if (n_random or 0) >= 10_000 else f" (only {n_random} poses)"), src,
                        (compare or {}).get("error") or ""))
     out.append(_single("IK", "random-pose 10k set: casadi mean <= 0.36 ms (failures included)",
-                       None if r is None else r["time_mean_ms"], lambda x: x <= 0.36, lambda x: f"{x:.3f} ms", src))
+                       None if r is None else r.get("time_mean_ms"), lambda x: x <= 0.36, lambda x: f"{x:.3f} ms", src))
 
     # IK along the paint paths, collisions on (every problem's casadi run)
     paths = _cases(bench, solver="casadi")
@@ -165,12 +170,17 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
                       lambda v: v < 1.0, ms))
 
     # memory
-    mem = (scaling or {}).get("memory_largest_scan") or {}
+    sweep = (scaling or {}).get("memory_largest_scan") or {}
+    mem = (scaling or {}).get("memory_1m_default") or {}
+    note = ""
+    if sweep.get("peak_rss_mb") is not None:
+        note = (f"; sweep without voxel filter: {sweep['peak_rss_mb']:.0f} MB at {sweep['rays']} rays"
+                if sweep.get("voxel_size") is None else "")
     big = mem.get("rays") or 0
     out.append(_single("memory", "peak memory < 1.5 GB for a 1M-point scan",
                        mem.get("peak_rss_mb") if big >= 900_000 else None, lambda x: x < 1536,
-                       lambda x: f"{x:.0f} MB ({big} rays, whole worker process)", "scaling.json",
-                       f"largest scan measured: {big} rays" if big else ""))
+                       lambda x: f"{x:.0f} MB ({big} rays, voxel {mem.get('voxel_size')} m, whole worker process{note})",
+                       "scaling.json scan_1m_default", "1M-ray scan not run"))
     return out
 
 
@@ -184,23 +194,31 @@ def _fmt(x: Any, spec: str) -> str:
 def _machine_line(m: dict | None) -> str:
     if not m:
         return "unknown machine"
+    load = m.get("load_avg_at_start")
     return (f"{m.get('cpu')}, {m.get('cores')} cores, {m.get('ram_gb')} GB RAM, Python {m.get('python')} "
-            f"({m.get('platform')}); load average at start {m.get('load_avg_at_start')}")
+            f"({m.get('platform')})" + (f"; load average at start {load}" if load else ""))
 
 
 def _suite_md(bench: dict) -> list[str]:
     st = bench.get("settings", {})
     lines = [f"Median of {st.get('repeats')} runs after {st.get('warmup')} warm-up run(s) of `pipeline.run` "
              "(no files written), each case in a fresh process; times in ms, `total` with min-max; "
-             "peak MB = the worker's peak resident set.", "",
-             "| problem | solver | " + " | ".join(STAGES) + " | peak MB | reached | pos mm | axis deg | "
+             "peak MB = the worker's peak resident set. A failed case shows `~` the time each stage ran "
+             "before the failure (from the progress calls: `scan` includes normals, `ik` the collision world).", "",
+             "| problem | solver | status | " + " | ".join(STAGES) + " | peak MB | reached | pos mm | axis deg | "
              "collisions | clearance mm | duration s | speed share | coverage | cov |",
-             "|" + "---|" * (len(STAGES) + 12)]
+             "|" + "---|" * (len(STAGES) + 13)]
+    failures = []
     for c in bench.get("cases", []):
         q = c.get("quality") or {}
+        reached = f"{q['reached']}/{q['waypoints']}" if "reached" in q else "-"
         if c.get("status") != "ok":
-            err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")[:160]
-            lines.append(f"| {c.get('problem')} | {c.get('solver')} | **failed**: {err} |" + " |" * (len(STAGES) + 10))
+            part = c.get("partial_timings_s") or {}
+            cells = [f"~{1e3 * part[k]:.0f}" if _ok(part.get(k)) else "" for k in STAGES]
+            err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")
+            failures.append(f"- {c.get('problem')} / {c.get('solver')}: {err[:300]}")
+            lines.append(f"| {c.get('problem')} | {c.get('solver')} | **failed** | " + " | ".join(cells)
+                         + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {reached} |" + " |" * 8)
             continue
         ts = c.get("timings_s", {})
         cells = [_fmt(1e3 * ts[k]["median"], ".0f") if _ok(ts.get(k, {}).get("median")) else "-" for k in STAGES]
@@ -208,13 +226,16 @@ def _suite_md(bench: dict) -> list[str]:
         if _ok(tot.get("min")):
             cells[-1] += f" ({1e3 * tot['min']:.0f}-{1e3 * tot['max']:.0f})"
         lines.append(
-            f"| {c['problem']} | {c['solver']} | " + " | ".join(cells)
-            + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {q.get('reached')}/{q.get('waypoints')}"
+            f"| {c['problem']} | {c['solver']} | ok | " + " | ".join(cells)
+            + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {reached}"
             f" | {_fmt(q.get('ik_max_position_error_mm'), '.4f')} | {_fmt(q.get('ik_max_axis_error_deg'), '.2f')}"
-            f" | {q.get('collisions', '-')} | {_fmt(q.get('min_clearance_mm'), '.1f')} | {_fmt(q.get('duration_s'), '.1f')}"
+            f" | {q.get('collisions', '-')} | {_fmt(q.get('min_clearance_mm'), '.1f')}"
+            f" | {_fmt(q.get('duration_s'), '.1f')}"
             f" | {_fmt(q.get('tcp_speed_within_tolerance'), '.3f')} | {_fmt(q.get('paint_coverage'), '.4f')}"
             f" | {_fmt(q.get('paint_cov'), '.3f')} |"
         )
+    if failures:
+        lines += ["", "Failed cases:", "", *failures]
     return lines
 
 
@@ -229,7 +250,8 @@ def _scaling_md(scaling: dict) -> list[str]:
         sizes = sorted(r[size] for r in rows)
         span = f"{sizes[0]}-{sizes[-1]} {size}" if sizes else "-"
         for name, f in (scaling.get(key) or {}).items():
-            verdict = "**super-linear**" if f.get("superlinear") else ("-" if f.get("judged_slope") is None else "linear or better")
+            verdict = ("**super-linear**" if f.get("superlinear")
+                       else "-" if f.get("judged_slope") is None else "linear or better")
             lines.append(f"| {sweep} | {span} | {name} | {_fmt(f.get('slope'), '.2f')} | "
                          f"{_fmt(f.get('slope_upper'), '.2f')} | {verdict} |")
     sl = scaling.get("superlinear") or {}
@@ -244,15 +266,19 @@ def _scaling_md(scaling: dict) -> list[str]:
 def _compare_md(compare: dict) -> list[str]:
     if compare.get("status") != "ok":
         return [f"compare-IK failed: {compare.get('error')}"]
-    lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets (seed {compare.get('seed')}) "
-             "and every problem's path; times per pose or waypoint.", "",
+    lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets "
+             f"(seed {compare.get('seed')}) and every problem's path; times per pose or waypoint.", "",
              "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
              "| limit viol. | collisions | flips |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in compare.get("rows", []):
-        lines.append(f"| {r['case']} | {r['solver']} | {r['n']} | {_fmt(100 * r['success_rate'], '.2f')} % | "
-                     f"{_fmt(r['time_median_ms'], '.3f')} | {_fmt(r['time_mean_ms'], '.3f')} | {_fmt(r['time_p95_ms'], '.3f')} | "
-                     f"{_fmt(r['max_position_error_m'], '.1e')} | {_fmt(r['max_axis_error_deg'], '.3f')} | "
-                     f"{r['joint_limit_violations']} | {r['collisions']} | {'-' if r['configuration_flips'] is None else r['configuration_flips']} |")
+        rate = r.get("success_rate")
+        flips = r.get("configuration_flips")
+        lines.append(
+            f"| {r['case']} | {r['solver']} | {r['n']} | {_fmt(None if rate is None else 100 * rate, '.2f')} % | "
+            f"{_fmt(r.get('time_median_ms'), '.3f')} | {_fmt(r.get('time_mean_ms'), '.3f')} | "
+            f"{_fmt(r.get('time_p95_ms'), '.3f')} | {_fmt(r.get('max_position_error_m'), '.1e')} | "
+            f"{_fmt(r.get('max_axis_error_deg'), '.3f')} | {r.get('joint_limit_violations')} | {r.get('collisions')} | "
+            f"{'-' if flips is None else flips} |")
     return lines
 
 
@@ -278,10 +304,12 @@ def render(bench: dict | None, scaling: dict | None, compare: dict | None) -> st
     lines += ["", "### Scaling", ""]
     if scaling:
         lines += _scaling_md(scaling)
-        mem = scaling.get("memory_largest_scan")
-        if mem:
-            lines += ["", f"Peak memory of the largest scan ({mem['rays']} rays): {_fmt(mem['peak_rss_mb'], '.0f')} MB "
-                      "(whole worker process, imports included)."]
+        for key, what in (("memory_largest_scan", "largest scan of the sweep"),
+                          ("memory_1m_default", "1M-ray scan with the problem's own settings")):
+            mem = scaling.get(key)
+            if mem:
+                lines += ["", f"Peak memory of the {what} ({mem['rays']} rays, voxel {mem.get('voxel_size')} m): "
+                          f"{_fmt(mem['peak_rss_mb'], '.0f')} MB (whole worker process, imports included)."]
     else:
         lines += ["Not run (`paintopt bench --scaling`)."]
     lines += ["", "### IK solvers", ""]

@@ -5,8 +5,8 @@ Two sweeps, each size in its own worker process (so each size's peak memory is i
 * **cloud**: the simulated lidar's field of view is narrowed to ``SWEEP_FOV_DEG`` around the
   part (so that even the 10k-ray frame resolves it for the clustering and normals) and its
   angular resolution set so the raw frame holds ``rays`` rays (10k -> 1M);
-  ``scan.voxel_size`` is None by default so every later step sees the growth too. Timed: ``raycast`` (the simulator), ``preprocess`` (valid .. cluster),
-  ``normals``, ``scan`` as the pipeline counts it (the whole ``scan()`` call minus normals:
+  ``scan.voxel_size`` is None by default so every later step sees the growth too. Timed:
+  ``raycast`` (the simulator), ``preprocess`` (valid .. cluster), ``normals``, ``scan`` as the pipeline counts it (the whole ``scan()`` call minus normals:
   simulator, preprocessing and truth metrics), and ``path`` (coverage planning on that cloud).
 * **waypoints**: ``coverage.point_spacing`` is set so the tool path holds ``n`` waypoints
   (250 -> 16,000) on the problem's part; the scan is done once, untimed. Timed, as in
@@ -16,7 +16,7 @@ Two sweeps, each size in its own worker process (so each size's peak memory is i
 
 Per stage the log-log slope of time against size is fitted (all sizes, and the upper half
 alone, where fixed costs no longer hide the growth); a stage whose slope exceeds
-``SUPERLINEAR_SLOPE`` is named super-linear.
+``SUPERLINEAR_SLOPE`` on either is named super-linear.
 """
 
 from __future__ import annotations
@@ -74,8 +74,10 @@ def stage_fits(
 ) -> dict[str, dict[str, Any]]:
     """Per stage: the fit over all sizes, over the upper half, and the verdict.
 
-    ``superlinear`` is judged on the upper-half slope when it has >= 3 points (fixed costs
-    flatten the small sizes), else on the full slope.
+    ``superlinear`` if either slope exceeds ``threshold``: fixed costs only ever flatten the
+    full-range slope, so a steep full slope is real growth over that range, and the upper half
+    (>= 3 points) shows growth that the small sizes' fixed costs hide.
+    ``judged_slope`` is the larger of the two.
     """
     sizes = np.asarray(sizes, float)
     order = np.argsort(sizes)
@@ -86,7 +88,7 @@ def stage_fits(
         full = fit_loglog(s, t)
         half = len(s) // 2
         upper = fit_loglog(s[half:], t[half:]) if len(s) - half >= 3 else {"slope": None, "n": len(s) - half}
-        judged = upper["slope"] if upper["slope"] is not None else full["slope"]
+        judged = max((x for x in (full["slope"], upper["slope"]) if x is not None), default=None)
         out[name] = {
             "slope": full["slope"], "r2": full["r2"], "n": full["n"], "slope_upper": upper["slope"],
             "judged_slope": judged, "superlinear": bool(judged is not None and judged > threshold),
@@ -130,6 +132,8 @@ def measure_scan_size(
     from paintopt.coverage import plan
     from paintopt.problem import load_problem
     from paintopt.scan import scan
+
+    import paintopt.scan.pipeline  # noqa: F401 - before the RSS baseline
 
     problem = load_problem(problem_file)
     fov = tuple(fov_deg) if fov_deg is not None else problem.scene.sensor.fov_deg
@@ -279,8 +283,9 @@ def run_scaling(
 ) -> dict[str, Any]:
     """Both sweeps on one problem; the ``scaling.json`` mapping.
 
-    Also measures the default-settings scan of a 250k-ray frame (the perception target): the
-    problem's own field of view and voxel size, resolution set for 250k rays.
+    Also measures the default-settings scans (the problem's own field of view and voxel size,
+    resolution set for the ray count) of a 250k-ray frame (the perception time target) and,
+    when the sweep reaches 1M rays, of the largest frame (the memory target).
     """
     from paintopt.bench.worker import MEMORY_METHOD, run_in_subprocess
     from paintopt.problem import load_problem
@@ -298,6 +303,13 @@ def run_scaling(
     scan_250k = run_in_subprocess(
         "scan_size", {"problem_file": problem_file, "rays": 250_000, "voxel_size": own_voxel,
                       "repeats": max(3, repeats), "plan_path": False}, timeout_s=timeout_s)
+    big = max(cloud_sizes, default=0)
+    scan_big = None
+    if big >= 900_000:
+        say(f"scan {big} rays, default field of view and voxel size (memory target)")
+        scan_big = run_in_subprocess(
+            "scan_size", {"problem_file": problem_file, "rays": int(big), "voxel_size": own_voxel,
+                          "repeats": 1, "plan_path": False}, timeout_s=timeout_s)
     wp_rows = []
     calib: dict[str, float] = {}
     if waypoint_sizes:
@@ -315,6 +327,7 @@ def run_scaling(
         "superlinear_slope": SUPERLINEAR_SLOPE,
         "cloud": {"voxel_size": voxel_size, "fov_deg": None if fov_deg is None else list(fov_deg), "rows": cloud_rows},
         "scan_250k": scan_250k,
+        "scan_1m_default": scan_big,
         "waypoints": {"calibration": calib, "rows": wp_rows},
     }
     out.update(analyse(out))
@@ -342,7 +355,15 @@ def analyse(scaling: dict[str, Any]) -> dict[str, Any]:
                           "waypoints": superlinear_stages(out["waypoint_fits"])}
     mem = [(r["rays"], r.get("peak_rss_mb")) for r in scaling["cloud"]["rows"] if r.get("status") == "ok"]
     big = max(mem, default=None)
-    out["memory_largest_scan"] = {"rays": big[0], "peak_rss_mb": big[1]} if big else None
+    if big:
+        out["memory_largest_scan"] = {"rays": big[0], "peak_rss_mb": big[1],
+                                      "voxel_size": scaling["cloud"].get("voxel_size")}
+    else:
+        out["memory_largest_scan"] = None
+    d = scaling.get("scan_1m_default") or {}
+    out["memory_1m_default"] = None
+    if d.get("status") == "ok":
+        out["memory_1m_default"] = {k: d.get(k) for k in ("rays", "peak_rss_mb", "voxel_size", "cloud_points")}
     return out
 
 
@@ -359,9 +380,10 @@ def scaling_tables(scaling: dict[str, Any]) -> list[Any]:
         t.add_column(c, justify="right")
     for r in scaling["cloud"]["rows"]:
         ts = r.get("times_s", {})
+        status = "ok" if r.get("status") == "ok" else f"FAILED {r.get('error', '')[:60]}"
         t.add_row(str(r.get("rays", r.get("requested_rays", "?"))), str(r.get("cloud_points", "-")),
-                  *[_ms(ts.get(s, {}).get("median")) for s in CLOUD_STAGES], _ms(ts.get("raw_to_normals", {}).get("median")),
-                  _f(r.get("peak_rss_mb"), ".0f"), r.get("status", "?") if r.get("status") == "ok" else f"FAILED {r.get('error', '')[:60]}")
+                  *[_ms(ts.get(s, {}).get("median")) for s in CLOUD_STAGES],
+                  _ms(ts.get("raw_to_normals", {}).get("median")), _f(r.get("peak_rss_mb"), ".0f"), status)
     tables.append(t)
     t = Table(title="scaling: waypoints (median, ms)")
     for c in ("waypoints", "reached", *WAYPOINT_STAGES, "solve", "peak MB", "status"):

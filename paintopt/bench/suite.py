@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import platform
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -212,16 +213,24 @@ def bench_case(
 
     out: dict[str, Any] = {"problem_file": str(problem_file), "solver": solver, "repeats": repeats,
                            "warmup": warmup, "status": "ok", "error": None, "quality": {}}
+    marks: list[tuple[str, float]] = []
+
+    def mark(stage: str, done: int, total: int) -> None:
+        marks.append((stage, time.perf_counter()))
+
+    problem = None
     try:
         problem = load_problem(problem_file)
         out["problem"] = problem.name
         if overrides:
             problem = override(problem, overrides)
+        _import_stages()
         out["rss_after_import_mb"] = rss_now_mb()
         samples: list[dict[str, float]] = []
         result = None
         for i in range(warmup + max(1, repeats)):
-            result = run(problem, solver=solver, paint=paint)
+            marks.clear()
+            result = run(problem, solver=solver, paint=paint, progress=mark)
             if i >= warmup:
                 samples.append(dict(result.timings_s))
         out["samples_s"] = samples
@@ -230,7 +239,51 @@ def bench_case(
     except Exception as exc:  # a failing problem is a result of the bench, reported with its cause
         out.update(status="failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__)
         out["quality"] = failure_figures(exc)
+        out["partial_timings_s"] = progress_intervals(marks, time.perf_counter())
         log.warning("bench %s / %s failed: %s", problem_file, solver, exc)
+        if problem is not None and marks and marks[-1][0] != "scan":
+            out["quality"].update(_scan_only(problem))
+    return out
+
+
+def _scan_only(problem: Any) -> dict[str, Any]:
+    """Perception figures from a scan alone (it does not depend on the later stage that failed)."""
+    from paintopt.scan import scan
+
+    try:
+        return {**scan_figures(scan(problem)), "scan_figures_from": "scan-only run after the pipeline failed"}
+    except Exception as exc:  # the scan passed inside the pipeline; say so if it does not now
+        return {"scan_figures_from": f"scan-only run failed: {exc}"}
+
+
+def _import_stages() -> None:
+    """Import every stage's package (the pipeline imports them lazily) so the RSS taken next
+    is the libraries' share, before any data."""
+    import paintopt.collision  # noqa: F401
+    import paintopt.coverage  # noqa: F401
+    import paintopt.ik.casadi_solver  # noqa: F401
+    import paintopt.ik.pinv  # noqa: F401
+    import paintopt.paint  # noqa: F401
+    import paintopt.robot  # noqa: F401
+    import paintopt.scan.pipeline  # noqa: F401
+    import paintopt.timing  # noqa: F401
+    import paintopt.validate  # noqa: F401
+
+
+def progress_intervals(marks: Sequence[tuple[str, float]], t_end: float) -> dict[str, float]:
+    """Seconds from each stage's first progress call to the next stage's (the last to ``t_end``).
+
+    What a failed run still tells: how long each stage ran before the one that raised. The
+    ``ik`` interval includes building the collision world (the pipeline reports ``ik`` first).
+    """
+    starts: list[tuple[str, float]] = []
+    for stage, t in marks:
+        if not starts or starts[-1][0] != stage:
+            starts.append((stage, t))
+    ends = [t for _, t in starts[1:]] + [t_end]
+    out: dict[str, float] = {}
+    for (stage, t0), t1 in zip(starts, ends):
+        out[stage] = out.get(stage, 0.0) + (t1 - t0)
     return out
 
 
@@ -411,8 +464,11 @@ def suite_table(bench: dict[str, Any]) -> Any:
     for c in bench["cases"]:
         q = c.get("quality") or {}
         if c["status"] != "ok":
-            t.add_row(c.get("problem", "?"), c["solver"], f"[red]FAILED[/red] {c.get('error', '')[:110]}",
-                      *[""] * (len(STAGES) - 2), "", _num(c.get("peak_rss_mb"), ".0f"), *[""] * 9)
+            part = c.get("partial_timings_s") or {}
+            t.add_row(f"{c.get('problem', '?')} [red]FAILED[/red]", c["solver"],
+                      *[f"~{_ms(part[k])}" if k in part else "" for k in STAGES[:-1]], "",
+                      _num(c.get("peak_rss_mb"), ".0f"),
+                      f"{q['reached']}/{q['waypoints']}" if "reached" in q else "", *[""] * 8)
             continue
         ts = c["timings_s"]
         tot = ts.get("total", {})

@@ -12,7 +12,10 @@ into a :class:`~paintopt.types.JointPath` the same way for every solver:
 2. Every later waypoint is warm-started from the last accepted configuration (which is also
    the "previous waypoint" the solver's continuity cost pulls toward), one segment at a time;
    a segment is a run of waypoints with the same stroke index, so a solver may solve a whole
-   stroke at once by overriding :meth:`IKSolver.solve_segment`.
+   stroke at once by overriding :meth:`IKSolver.solve_segment`. If a waypoint inside a stroke
+   could only be solved on another IK branch (a joint step above :data:`FLIP_STEP`), the
+   stroke's earlier waypoints are re-solved backwards on that branch
+   (:meth:`IKSolver.avoid_flips`), so the reconfiguration falls before the stroke.
 3. Each waypoint is checked independently of the solver (numeric Pinocchio FK, the robot's
    limits, the collision world) and classified ``ok`` / ``unreached`` / ``limit`` /
    ``collision`` with a reason. ``JointPath.min_clearance`` is the smallest
@@ -32,7 +35,7 @@ import logging
 import math
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -58,6 +61,10 @@ LIMIT_TOLERANCE = 1e-9
 CLEARANCE_TOLERANCE = 1e-5
 #: std of the random perturbations of q_home used as multi-start seeds [rad]
 START_PERTURBATION = 0.6
+#: a joint step larger than this between consecutive waypoints of a stroke is a flip [rad]
+FLIP_STEP = 0.5
+#: flips per stroke that :meth:`IKSolver.avoid_flips` tries to move out of it
+MAX_FLIP_REPAIRS = 3
 #: configurations whose FK and pair gaps are memoised (a stroke is solved, then checked)
 _MEMO_SIZE = 1024
 
@@ -141,6 +148,27 @@ def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
     return bool(d @ up > 0.0)
 
 
+def revolute_mask(model: Any) -> np.ndarray:
+    """(nq,) True for revolute joints (2 pi periodic in the configuration)."""
+    mask = np.zeros(model.nq, dtype=bool)
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == 1 and (jm.shortname().startswith("JointModelR") and "Unbounded" not in jm.shortname()):
+            mask[jm.idx_q] = True
+    return mask
+
+
+def wrap_near(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray, revolute: np.ndarray) -> np.ndarray:
+    """``q`` with each revolute joint shifted by a multiple of 2 pi to lie nearest ``q_ref``
+    within the limits: the same pose, without a needless full turn."""
+    q = np.array(q, dtype=float)
+    k = np.round((q_ref - q) / (2 * np.pi))
+    cand = q + 2 * np.pi * k
+    ok = revolute & (cand >= lower - LIMIT_TOLERANCE) & (cand <= upper + LIMIT_TOLERANCE)
+    q[ok] = np.clip(cand[ok], lower[ok], upper[ok])
+    return q
+
+
 def limit_centredness(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
     """Sum of squared distances from the middle of each joint range, in half-ranges (0 = centred)."""
     mid = 0.5 * (lower + upper)
@@ -180,6 +208,7 @@ class IKSolver(ABC):
         self.lower = np.asarray(robot.lower, dtype=float)
         self.upper = np.asarray(robot.upper, dtype=float)
         self.q_home = np.asarray(robot.q_home, dtype=float)
+        self.revolute = revolute_mask(robot.model)
         self._fk_memo: dict[bytes, np.ndarray] = {}
         self._gaps_memo: dict[bytes, PairGaps] = {}
         self.screen = PairScreen(robot, self.world) if self.world is not None else None
@@ -317,6 +346,35 @@ class IKSolver(ABC):
         )
         return best, chk
 
+    def avoid_flips(self, targets: np.ndarray, results: list[IKResult]) -> list[IKResult]:
+        """Move a configuration flip out of a stroke: if a waypoint could only be solved on
+        another IK branch (a joint step above :data:`FLIP_STEP`), the waypoints before it are
+        re-solved backwards from it, on its branch; kept if that leaves fewer flips and no more
+        failures. The flip then falls on the transition into the stroke, where no paint goes.
+        """
+        def flips(rs: list[IKResult]) -> list[int]:
+            return [k for k in range(1, len(rs)) if rs[k].success and rs[k - 1].success
+                    and float(np.max(np.abs(rs[k].q - rs[k - 1].q))) > FLIP_STEP]
+
+        for _ in range(MAX_FLIP_REPAIRS):
+            found = flips(results)
+            if not found:
+                break
+            k = found[0]
+            new = list(results)
+            for m in range(k - 1, -1, -1):
+                r = self.solve_pose(targets[m], new[m + 1].q)
+                new[m] = replace(r, time_s=r.time_s + results[m].time_s, iterations=r.iterations + results[m].iterations,
+                                 message=f"re-solved backwards on the branch of waypoint +{k}: {r.message}")
+            n_fail_old = sum(not r.success for r in results)
+            n_fail_new = sum(not r.success for r in new)
+            if len(flips(new)) < len(found) and n_fail_new <= n_fail_old:
+                log.debug("stroke: flip at waypoint +%d moved out of the stroke", k)
+                results = new
+            else:
+                break
+        return results
+
     def solve(self, tool_path: ToolPath, q_start: np.ndarray | None = None) -> JointPath:
         """Solve every waypoint of ``tool_path`` (see the module docstring).
 
@@ -340,6 +398,8 @@ class IKSolver(ABC):
         methods: dict[str, int] = {}
         if m == 0:
             return JointPath(q, status.astype(str), pos_err, axis_err, times, iters, clear, self.name, ())
+        self._fk_memo.clear()
+        self._gaps_memo.clear()
         t0 = time.perf_counter()
 
         def record(i: int, r: IKResult, c: WaypointCheck) -> None:
@@ -362,6 +422,8 @@ class IKSolver(ABC):
             while j < m and stroke[j] == stroke[i]:
                 j += 1
             results = self.solve_segment(tool_path.poses[i:j], q_last)
+            if stroke[i] >= 0:
+                results = self.avoid_flips(tool_path.poses[i:j], results)
             for k, r in enumerate(results):
                 c = self.check(r.q, tool_path.poses[i + k])
                 record(i + k, r, c)

@@ -44,7 +44,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from paintopt.ik.base import CLEARANCE_TOLERANCE, IKResult, IKSolver, pose_errors
+from paintopt.ik.base import CLEARANCE_TOLERANCE, IKResult, IKSolver, pose_errors, wrap_near
 from paintopt.ik.codegen import FastFunction
 from paintopt.ik.tasks import (
     CostSum,
@@ -454,6 +454,7 @@ class CasadiIK(IKSolver):
             found, how, its = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only)
             iterations += its
             if found is not None:
+                found = wrap_near(found, q_seed, self.lower, self.upper, self.revolute)
                 q, method, ok = found, how, True
                 self.stats["escalated"] += 1
                 jump = float(np.max(np.abs(found - q_seed)))
@@ -499,6 +500,7 @@ class CasadiIK(IKSolver):
             gap = self.min_gap(q)
             (clear.append(q) if gap >= -CLEARANCE_TOLERANCE else colliding.append((gap, q)))
         if clear:
+            clear = [wrap_near(q, q_ref, self.lower, self.upper, self.revolute) for q in clear]
             return min(clear, key=lambda q: float(np.sum((q - q_ref) ** 2))), "gn-restart", its
         # least-violating first; a few NLPs at most (each costs many FCL queries)
         for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:

@@ -36,7 +36,7 @@ log = logging.getLogger(__name__)
 REFRESH = 0.005
 #: once a query is due, pairs with a bound below this are refreshed with it (one FK and
 #: placement pass serves them all, and their next refreshes fall together) [m]
-REFRESH_BATCH = 0.03
+REFRESH_BATCH = 0.06
 
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 

@@ -56,13 +56,11 @@ def sym3_eigvals(C: np.ndarray) -> np.ndarray:
 
 def _weighted_cov(P: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Weighted covariance (N, 3, 3) of neighbour sets P (N, k, 3) with weights w (N, k)."""
-    S = np.maximum(w.sum(axis=1, dtype=np.float64), 1e-15)
-    wp = w[..., None] * P
-    m = wp.sum(axis=1, dtype=np.float64) / S[:, None]
-    C = np.empty((len(P), 3, 3))
-    for i in range(3):
-        for j in range(i, 3):
-            C[:, i, j] = C[:, j, i] = (wp[..., i] * P[..., j]).sum(axis=1, dtype=np.float64) / S - m[:, i] * m[:, j]
+    # einsum / batched matmul: several times faster than .sum(axis=1) over the middle axis
+    S = np.maximum(w.sum(axis=1).astype(np.float64), 1e-15)
+    m = np.einsum("nk,nki->ni", w, P).astype(np.float64) / S[:, None]
+    M = np.matmul((w[..., None] * P).transpose(0, 2, 1), P).astype(np.float64)
+    C = M / S[:, None, None] - m[:, :, None] * m[:, None, :]
     return C, m
 
 
@@ -98,7 +96,7 @@ def robust_refine(points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iter
     cnt = valid.sum(axis=1)
     rows = np.arange(len(points))
     n = normals.copy()
-    m = P.sum(axis=1) / np.maximum(cnt, 1)[:, None]
+    m = np.einsum("nki->ni", P) / np.maximum(cnt, 1)[:, None]
     for _ in range(iterations):
         r = np.abs(np.einsum("nkj,nj->nk", P - m[:, None, :], n))
         mad = np.sort(np.where(valid, r, np.inf), axis=1)[rows, np.maximum(cnt - 1, 0) // 2]
@@ -120,8 +118,8 @@ def smooth_normals(normals: np.ndarray, nbr: np.ndarray, iterations: int, max_an
     for _ in range(iterations):
         padded = np.vstack([n, np.zeros((1, 3))]).astype(np.float32)
         nb = padded[nbr]
-        close = np.einsum("nkj,nj->nk", nb, n.astype(np.float32)) >= cos_max
-        s = (nb * close[..., None]).sum(axis=1, dtype=np.float64)
+        close = (np.einsum("nkj,nj->nk", nb, n.astype(np.float32)) >= cos_max).astype(np.float32)
+        s = np.einsum("nk,nkj->nj", close, nb).astype(np.float64)
         norm = np.linalg.norm(s, axis=1, keepdims=True)
         n = np.where(norm > 1e-12, s / np.maximum(norm, 1e-15), n)
     return n

@@ -58,10 +58,24 @@ def start_server(host: str = "127.0.0.1", *, timeout: float = 20.0) -> tuple[sub
     return proc, zmq_url, web_url
 
 
+def _exit_with_parent(parent: int, period: float = 1.0) -> None:
+    """Stop when the process that started us is gone (killed without cleaning up)."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(0)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--host", default="127.0.0.1")
     args = parser.parse_args(argv)
+    _exit_with_parent(os.getppid())
     bridge = LocalBridge(host=args.host)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)

@@ -424,7 +424,7 @@ def decimate(mesh: Mesh, max_triangles: int) -> Mesh:
         if len(out.triangles) <= max_triangles:
             break
         voxel *= 1.25
-    log.info("viz: mesh simplified from %d to %d triangles for display (cell %.1f mm)", len(mesh.triangles), len(out.triangles), 1e3 * voxel)
+    log.debug("viz: mesh simplified from %d to %d triangles for display (cell %.1f mm)", len(mesh.triangles), len(out.triangles), 1e3 * voxel)
     return Mesh(np.asarray(out.vertices), np.asarray(out.triangles))
 
 

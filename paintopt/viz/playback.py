@@ -16,6 +16,8 @@ import html as _html
 import io
 import json
 import logging
+import signal
+import threading
 import time
 import webbrowser
 from dataclasses import dataclass
@@ -322,6 +324,17 @@ def load_run(out_dir: Path | str) -> PlaybackData:
 # ----------------------------------------------------------------------------- live server
 
 
+def _sigterm_as_interrupt() -> Any:
+    """Make SIGTERM stop ``play`` like Ctrl-C (so the server is cleaned up); main thread only."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
+
+
 def run_play(
     out_dir: Path | str,
     *,
@@ -348,6 +361,7 @@ def run_play(
         raise PlaybackError(f"--speed: must be > 0, got {speed}")
     run = load_run(out_dir)
     proc, zmq_url, web_url = start_server(host)
+    previous = _sigterm_as_interrupt()
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself; we echo it below
             vis = meshcat.Visualizer(zmq_url=zmq_url)
@@ -370,6 +384,8 @@ def run_play(
         except KeyboardInterrupt:
             echo("paintopt play: stopped")
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         proc.terminate()
         try:
             proc.wait(timeout=5)

@@ -46,11 +46,21 @@ def test_stage_fits_names_the_superlinear_stage():
     fits = stage_fits(n, times)
     assert superlinear_stages(fits) == ["quadratic"]
     assert fits["quadratic"]["judged_slope"] == pytest.approx(2.0, abs=0.1)
+    assert fits["fixed_plus_linear"]["judged_slope"] < SUPERLINEAR_SLOPE
     assert fits["linear"]["judged_slope"] == pytest.approx(1.0, abs=0.1)
     # n log n grows faster than n but at these sizes its local slope is 1 + 1/ln n ~ 1.1
     assert 1.0 < fits["nlogn"]["judged_slope"] < SUPERLINEAR_SLOPE
     # the full-range slope of fixed + linear is well below 1, the upper half shows the growth
     assert fits["fixed_plus_linear"]["slope"] < fits["fixed_plus_linear"]["slope_upper"]
+
+
+def test_growth_that_levels_off_is_still_named():
+    # steep at small sizes, flat at the large ones (e.g. a neighbour count that saturates)
+    n = np.array([1e4, 3e4, 1e5, 2.5e5, 5e5, 1e6])
+    t = np.array([0.09, 0.27, 1.05, 8.3, 16.0, 12.5])
+    f = stage_fits(n, {"normals": t})["normals"]
+    assert f["slope_upper"] < 1.0 < SUPERLINEAR_SLOPE < f["slope"]
+    assert f["superlinear"] and f["judged_slope"] == f["slope"]
 
 
 def test_stage_fits_sorts_sizes():
@@ -80,8 +90,9 @@ def test_analyse_on_synthetic_rows():
     wsizes = [250, 500, 1000, 2000, 4000]
     wp = [row("waypoints", n, {"path": 1e-4 * n, "ik": 3e-4 * n, "solve": 4e-4 * n}) for n in wsizes]
     wp.append({"status": "failed", "error": "timed out", "target_waypoints": 8000})
-    out = analyse({"cloud": {"rows": cloud}, "waypoints": {"rows": wp}})
+    out = analyse({"cloud": {"rows": cloud, "voxel_size": None}, "waypoints": {"rows": wp}})
     assert out["superlinear"]["cloud"] == ["normals"]
     assert out["superlinear"]["waypoints"] == []
     assert out["solve_fit_250_4000"]["slope"] == pytest.approx(1.0)
-    assert out["memory_largest_scan"] == {"rays": 1_000_000, "peak_rss_mb": 1100.0}
+    assert out["memory_largest_scan"] == {"rays": 1_000_000, "peak_rss_mb": 1100.0, "voxel_size": None}
+    assert out["memory_1m_default"] is None

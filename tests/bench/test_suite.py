@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from paintopt.bench.suite import bench_case, clean_json, override, spread, stage_spread
+from paintopt.bench.suite import bench_case, clean_json, override, progress_intervals, spread, stage_spread
 from paintopt.bench.worker import run_in_subprocess
 
 
@@ -75,3 +75,10 @@ def test_worker_crash_and_timeout_become_failures():
     slow = run_in_subprocess("probe", {"sleep_s": 30}, timeout_s=1.0)
     assert slow["status"] == "failed" and "timed out" in slow["error"]
     assert slow["wall_s"] < 10
+
+
+def test_progress_intervals_of_a_failed_run():
+    marks = [("scan", 0.0), ("path", 1.5), ("ik", 2.0), ("ik", 9.0), ("timing", 10.0)]
+    # ik: from its first call (2.0) to timing's (10.0); timing ran until the failure at 10.25
+    assert progress_intervals(marks, 10.25) == {"scan": 1.5, "path": 0.5, "ik": 8.0, "timing": 0.25}
+    assert progress_intervals([], 1.0) == {}

@@ -163,3 +163,41 @@ def test_registry(robot):
     with pytest.raises(IKError, match="not available"):
         register_solver("broken", "paintopt.no_such_module:X")
         make_solver("broken", robot, IKSettings())
+
+
+def _other_branch(q: np.ndarray) -> np.ndarray:
+    """The elbow-mirrored UR5 configuration with the same tool pose (parallel joints 2-4)."""
+    l1, l2 = 0.425, 0.39225
+    o = q.copy()
+    o[2] = -q[2]
+    o[1] = q[1] + 2 * np.arctan2(l2 * np.sin(q[2]), l1 + l2 * np.cos(q[2]))
+    o[3] = q[3] + q[1] + q[2] - o[1] - o[2]
+    return o
+
+
+def test_a_flip_inside_a_stroke_is_moved_to_its_start(robot):
+    """A solver that can reach waypoint 6 only on the other elbow branch: the stroke's earlier
+    waypoints are re-solved on that branch, so the stroke has no flip."""
+    s = np.linspace(0, 1, 10)[:, None]
+    qs = Q_HOME + s * np.array([0.3, 0.1, -0.2, 0.1, 0.2, 0.1])
+    path = _path(robot, qs, stroke=[-1] + [0] * 9)
+    forced = path.poses[6].tobytes()
+    alt = _other_branch(qs[6])
+    np.testing.assert_allclose(robot.fk(alt), path.poses[6], atol=1e-9)
+
+    class BranchSolver(DLSSolver):
+        def solve_pose(self, target, q_seed, *, axis_only=None):
+            if target.tobytes() == forced:
+                return super().solve_pose(target, alt, axis_only=axis_only)
+            return super().solve_pose(target, q_seed, axis_only=axis_only)
+
+    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False})
+    jp = BranchSolver(robot, settings=settings).solve(path)
+    assert np.all(jp.status == STATUS_OK)
+    steps = np.abs(np.diff(jp.q[1:], axis=0)).max(axis=1)
+    assert steps.max() < 0.5, steps
+    assert not elbow_up(robot, jp.q[1]) == elbow_up(robot, qs[1])  # stroke moved to the other branch
+    # the same solver without the repair flips at waypoint 6
+    no_repair = type("NoRepair", (BranchSolver,), {"avoid_flips": lambda self, t, r: r})
+    jp0 = no_repair(robot, settings=settings).solve(path)
+    assert np.abs(jp0.q[6] - jp0.q[5]).max() > 0.5

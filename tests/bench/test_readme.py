@@ -1,0 +1,107 @@
+"""The generated README section: targets judged from the figures, and the marker-bounded write."""
+
+from __future__ import annotations
+
+from paintopt.bench.readme import END, MET, NOT_MET, START, UNMEASURED, render, verdicts, write_section
+
+
+def _case(problem, solver="casadi", status="ok", **quality):
+    c = {"problem": problem, "solver": solver, "status": status, "quality": quality,
+         "timings_s": {"total": {"median": quality.pop("total", 1.0), "min": 0.9, "max": 1.2},
+                       "paint": {"median": quality.pop("paint", 0.5)}}}
+    if status != "ok":
+        c["error"] = "NoSolutionFound: 3 of 10 waypoints failed"
+    return c
+
+
+def _bench(*cases):
+    return {"settings": {"repeats": 3, "warmup": 1}, "machine": {"cpu": "Test CPU", "cores": 2, "ram_gb": 8.0,
+                                                                 "python": "3.11.7", "platform": "linux"},
+            "created": "2026-01-01T00:00:00Z", "cases": list(cases)}
+
+
+def _by_target(vs):
+    return {v.target: v for v in vs}
+
+
+def test_targets_met_and_not_met():
+    good_ik = dict(ik_median_ms_per_waypoint=0.2, collisions=0, joint_limit_violations=0, flips_in_strokes=0,
+                   ik_max_position_error_mm=0.01, ik_max_axis_error_deg=0.1)
+    bench = _bench(
+        _case("default", normal_error_median_deg=1.5, normal_error_p95_deg=6.0, paint_coverage=0.995,
+              paint_cov=0.05, total=1.2, paint=0.4, **good_ik),
+        _case("flat_panel", paint_coverage=0.99, paint_cov=0.03, **{**good_ik, "ik_median_ms_per_waypoint": 0.4}),
+    )
+    v = _by_target(verdicts(bench, None, None))
+    assert v["sine panel normal error median <= 2 deg"].status == MET
+    assert v["sine panel normal error p95 <= 5 deg"].status == NOT_MET
+    assert v["default.yaml scan-to-validated-trajectory < 1.5 s (timings_s.total)"].status == MET
+    # flat panel coverage 99.0 % is below its 99.5 % bar; its cov 3 % is within 5 %
+    assert v["flat panel coverage >= 99.5 %"].status == NOT_MET
+    assert v["flat panel cov <= 5 %"].status == MET
+    # the along-path median is judged on the worst problem
+    ik = v["paint paths: median <= 0.3 ms per waypoint"]
+    assert ik.status == NOT_MET and "flat_panel/casadi" in ik.value and "0.400" in ik.value
+    assert v["paint paths: zero collisions"].status == MET
+    # nothing measured for these
+    assert v["drum coverage >= 99 %"].status == UNMEASURED
+    assert v["peak memory < 1.5 GB for a 1M-point scan"].status == UNMEASURED
+    assert v["random-pose 10k set: casadi success >= 99.7 % at 1e-5 m"].status == UNMEASURED
+
+
+def test_failed_case_is_not_met():
+    bench = _bench(_case("default", ik_median_ms_per_waypoint=0.1), _case("drum", status="failed"))
+    v = _by_target(verdicts(bench, None, None))
+    assert v["paint paths: median <= 0.3 ms per waypoint"].status == NOT_MET
+    assert "failed: drum/casadi" in v["paint paths: median <= 0.3 ms per waypoint"].value
+    assert v["drum coverage >= 99 %"].status == NOT_MET
+
+
+def test_compare_and_scaling_targets():
+    compare = {"status": "ok", "n_random": 10000, "rows": [
+        {"case": "random", "solver": "casadi", "success_rate": 0.998, "time_mean_ms": 0.5}]}
+    scaling = {"scan_250k": {"status": "ok", "rays": 250000, "cloud_points": 20000,
+                             "times_s": {"raw_to_normals": {"median": 0.25}}},
+               "solve_fit_250_4000": {"slope": 1.3, "n": 5},
+               "memory_largest_scan": {"rays": 1_000_000, "peak_rss_mb": 2100.0, "voxel_size": None},
+               "memory_1m_default": {"rays": 999_808, "peak_rss_mb": 900.0, "voxel_size": 0.005}}
+    v = _by_target(verdicts(None, scaling, compare))
+    assert v["random-pose 10k set: casadi success >= 99.7 % at 1e-5 m"].status == MET
+    assert v["random-pose 10k set: casadi mean <= 0.36 ms (failures included)"].status == NOT_MET
+    assert v["raw scan of 250k rays -> normal-annotated cloud < 0.3 s"].status == MET
+    assert v["linear growth with waypoints (250 -> 4,000): log-log slope <= 1.15"].status == NOT_MET
+    mem = v["peak memory < 1.5 GB for a 1M-point scan"]
+    assert mem.status == MET and "900 MB" in mem.value and "2100 MB" in mem.value
+    # a 1000-pose set cannot meet the 10k-set target
+    compare["n_random"] = 1000
+    assert _by_target(verdicts(None, None, compare))[
+        "random-pose 10k set: casadi success >= 99.7 % at 1e-5 m"].status == NOT_MET
+
+
+def test_render_names_machine_and_counts():
+    text = render(_bench(_case("default", normal_error_median_deg=1.0)), None, None)
+    assert text.startswith("## Performance")
+    assert "Test CPU, 2 cores, 8.0 GB RAM, Python 3.11.7" in text
+    n = len(verdicts(None, None, None))
+    assert f"3 of {n} targets met, 0 not met, {n - 3} not measured" in text  # median, total, paint
+    assert "Not run (`paintopt bench --scaling`)" in text
+
+
+def test_write_section_touches_only_the_markers(tmp_path):
+    readme = tmp_path / "README.md"
+    before, after = "# Title\n\nintro\n\n", "\n\n## Later\n\ntext\n"
+    readme.write_text(before + f"{START}\nold\n{END}" + after)
+    write_section(readme, "## Performance\n\nnew figures\n")
+    assert readme.read_text() == before + f"{START}\n## Performance\n\nnew figures\n{END}" + after
+    # no markers: appended, the rest untouched
+    other = tmp_path / "OTHER.md"
+    other.write_text("# Other\n")
+    write_section(other, "x")
+    assert other.read_text() == f"# Other\n\n{START}\nx\n{END}\n"
+
+
+def test_perception_survives_a_later_failure():
+    c = _case("default", status="failed", normal_error_median_deg=1.2, normal_error_p95_deg=4.0)
+    v = _by_target(verdicts(_bench(c), None, None))
+    assert v["sine panel normal error median <= 2 deg"].status == MET
+    assert v["paint simulation of the default problem < 1 s"].status == NOT_MET  # the pipeline did fail
