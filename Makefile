@@ -18,6 +18,7 @@ setup-test: setup
 demo: setup
 	$(BIN)/paintopt fk
 	$(BIN)/paintopt workspace $(PROBLEM)
+	$(BIN)/paintopt solve $(PROBLEM)
 
 test: setup-test
 	$(BIN)/python -m pytest -q
