@@ -3,7 +3,7 @@
 The default problem's world (ground box, table box, the part rebuilt from a scanned cloud, or
 from samples of the true part with ``--no-scan``), the default UR5 with self-collision on.
 Configurations: q_home plus N(0, 0.3 rad) perturbations (a painting pose neighbourhood) and
-uniform within the limits. Also reports the cost split: FK + placement of the robot objects,
+uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a busy machine). Also reports the cost split: FK + placement of the robot objects,
 FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients.
 
 Run: ``.venv/bin/python benchmarks/bench_collision.py [--n 500] [--no-scan]``
@@ -21,11 +21,18 @@ from paintopt.problem import PACKAGE_ROOT, load_problem
 from paintopt.robot.model import load_robot
 
 
-def _per_call_us(fn, qs) -> float:
-    t0 = time.perf_counter()
-    for q in qs:
-        fn(q)
-    return 1e6 * (time.perf_counter() - t0) / len(qs)
+def _per_call_us(fn, qs, batches: int = 5) -> float:
+    """Mean CPU time per call [us] (``time.process_time``: not inflated when other processes
+    share the cores) of the fastest of ``batches`` batches."""
+    size = max(len(qs) // batches, 1)
+    best = float("inf")
+    for b in range(0, len(qs), size):
+        chunk = qs[b:b + size]
+        t0 = time.process_time()
+        for q in chunk:
+            fn(q)
+        best = min(best, (time.process_time() - t0) / len(chunk))
+    return 1e6 * best
 
 
 def main() -> None:

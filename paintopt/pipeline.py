@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from paintopt.exceptions import ProblemError
 from paintopt.problem import Problem
 from paintopt.types import Cloud, JointPath, Mesh, ToolPath, Trajectory
 
@@ -67,6 +68,41 @@ class _Clock:
         return out
 
 
+def check_scene(problem: Problem, *, tolerance: float = 0.01) -> None:
+    """Refuse a known part that does not rest on the table: floating, sunk in, or off its edge.
+
+    Args:
+        tolerance: [m] allowed gap between the part's lowest point and the table top.
+
+    Raises:
+        ProblemError: naming ``scene.part.pose`` and by how much the part is off.
+    """
+    table = problem.scene.table
+    if problem.scene.part is None or not table.enabled:
+        return
+    from paintopt.scan import make_part
+
+    lo, hi = make_part(problem.scene.part).bounds()
+    where = problem.source or "<problem>"
+    if abs(lo[2] - table.height) > tolerance:
+        raise ProblemError(
+            where, "scene.part.pose",
+            f"the part is off the table: its lowest point is at z = {lo[2]:.3f} m, the table top at "
+            f"{table.height:.3f} m (more than {tolerance * 1e3:.0f} mm apart)",
+        )
+    yaw = np.radians(table.yaw)
+    rot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])  # world -> table xy
+    corners = np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+    local = (corners - np.asarray(table.center)) @ rot.T
+    half = np.asarray(table.size) / 2
+    if np.any(np.abs(local) > half + tolerance):
+        raise ProblemError(
+            where, "scene.part.pose",
+            f"the part is off the table: its footprint x [{lo[0]:.3f}, {hi[0]:.3f}] y [{lo[1]:.3f}, {hi[1]:.3f}] m "
+            f"reaches past the table's edge (centre {list(table.center)}, size {list(table.size)})",
+        )
+
+
 def run(
     problem: Problem,
     *,
@@ -104,6 +140,7 @@ def run(
     clock = _Clock()
     t_total = time.perf_counter()
 
+    check_scene(problem)
     robot = load_robot(problem.robot)
     report("scan", 0, 0)
     cloud = clock.time("scan", lambda: scan(problem, rng=rng))

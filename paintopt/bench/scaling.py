@@ -12,7 +12,8 @@ Two sweeps, each size in its own worker process (so each size's peak memory is i
   (250 -> 16,000) on the problem's part; the scan is done once, untimed. Timed, as in
   :func:`paintopt.pipeline.run`: ``path``, ``collision_world``, ``ik``, ``timing``,
   ``validate``, ``paint``. ``ik.allow_skip`` is set, and a rejected trajectory does not stop
-  the run, so growth is measured even where a stage's result is not usable.
+  the run, so growth is measured even where a stage's result is not usable; a stage that
+  raises ends that size's run (noted in the row).
 
 Per stage the log-log slope of time against size is fitted (all sizes, and the upper half
 alone, where fixed costs no longer hide the growth); a stage whose slope exceeds
@@ -186,6 +187,7 @@ def measure_waypoint_size(
     from paintopt.bench.worker import rss_now_mb
     from paintopt.collision import CollisionWorld
     from paintopt.coverage import plan
+    from paintopt.exceptions import TimingError
     from paintopt.ik import make_solver
     from paintopt.problem import load_problem
     from paintopt.robot import load_robot
@@ -219,8 +221,11 @@ def measure_waypoint_size(
         reached = int(jp.reached.sum())
         try:
             traj = timed("timing", lambda: time_parameterize(jp, tool_path, robot, problem.limits, problem.spray))
-        except Exception as exc:  # later stages need a trajectory; report how far it got
-            notes.append(f"timing: {type(exc).__name__}: {exc}")
+        except TimingError as exc:
+            # later stages need a trajectory. (Re-timing at the slower speed the error names was
+            # tried: the duration, and with it validate and paint, then grows by 50x, which
+            # measures the speed, not the waypoint count.)
+            notes.append(f"timing: {exc}")
             samples.append(row)
             break
         val = timed("validate", lambda: validate(traj, robot, tool_path, problem.limits, problem.spray,

@@ -28,6 +28,7 @@ from paintopt.coverage.raster import (
     principal_angle,
     wrap_half_turn,
 )
+from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, SpraySettings
@@ -36,6 +37,7 @@ from paintopt.types import Cloud, ToolPath
 log = logging.getLogger(__name__)
 
 MIN_POINTS = 50
+_POINT_SMOOTHING = 1.0  # smoothing length of the surface points along a stroke, in steps
 
 
 def stroke_spacing(width: float, overlap: float) -> float:
@@ -90,33 +92,6 @@ def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tupl
     return cands[best], info
 
 
-def _smooth_along(v: np.ndarray, half: int) -> np.ndarray:
-    """Local linear fit (order-1 Savitzky-Golay) of the rows of ``v`` over +-half samples.
-
-    Linear trends pass unchanged (no bias where the normal turns along a curved stroke); at the
-    ends the window is cut, not shrunk, so the end samples are smoothed too.
-    """
-    n = len(v)
-    if half <= 0 or n < 3:
-        return v
-    j = np.arange(n, dtype=float)
-    lo = np.maximum(j - half, 0).astype(int)
-    hi = np.minimum(j + half, n - 1).astype(int) + 1
-
-    def csum(a: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.zeros((1, *a.shape[1:])), np.cumsum(a, axis=0)])
-
-    s0 = (hi - lo).astype(float)
-    c1, c2 = csum(j), csum(j * j)
-    s1, s2 = c1[hi] - c1[lo], c2[hi] - c2[lo]
-    cv, cjv = csum(v), csum(j[:, None] * v)
-    sv, sjv = cv[hi] - cv[lo], cjv[hi] - cjv[lo]
-    det = s0 * s2 - s1 * s1
-    slope = (s0[:, None] * sjv - s1[:, None] * sv) / det[:, None]
-    mean_j = s1 / s0
-    return sv / s0[:, None] + slope * (j - mean_j)[:, None]
-
-
 def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray:
     """Replace rows of ``values`` at samples off the footprint between two on-footprint samples
     (a hole sprayed over) by linear interpolation in ``s``: the path crosses the hole on the
@@ -168,9 +143,9 @@ def _lift_segments(
     points, normals = surf.project(uv_final)
     in_final = fp.contains(uv_final)
 
-    half = max(1, int(round(0.5 * coverage.normal_smoothing_radius / ps)))
     lead_in = coverage.lead_in
     lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
+    max_rate = math.radians(coverage.max_axis_turn_rate)
     out: list[Stroke3D] = []
     start = 0
     dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
@@ -179,16 +154,24 @@ def _lift_segments(
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])
         n = _bridge(normals[sl], ss[sl], in_final[sl])
-        n = _smooth_along(n, half)
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        travel = np.gradient(p, axis=0)
+        # the mean step of the on-part samples; the leads are cut into as near that as fits
+        # their length, so the spacing is (nearly) uniform through the part's edges
+        step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
+        k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
+        k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
+        p = smooth_points(p, edge_weights(in_final[sl], step, step), step=step, smoothing=_POINT_SMOOTHING * step)
+        # the axis: smooth along the stroke, its scanned normals distrusted near the edges, its
+        # turn fading out toward an edge where a lead follows (the lead holds the edge's pose)
+        n = smooth_axis(
+            n, edge_weights(in_final[sl], step, coverage.edge_zone), step=step, smoothing=coverage.axis_smoothing,
+            max_turn_rate=max_rate, still_ends=(k_in > 0, k_out > 0),
+        )
+        travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
         # a degenerate step (repeated point) travels along the raster direction instead
         still = np.linalg.norm(travel, axis=1) < 1e-9
         travel[still] = dir3 if fwd else -dir3
         rot = tool_frames(n, travel)
         x0, x1 = rot[0, :, 0], rot[-1, :, 0]  # tangent (travel made normal to the axis) at the ends
-        k_in = int(math.ceil(lead_in / ps - 1e-9)) if lead_in > 0 else 0
-        k_out = int(math.ceil(lead_out / ps - 1e-9)) if lead_out > 0 else 0
         off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
         off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
         p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])

@@ -55,7 +55,7 @@ class SceneStyle:
         max_frames: the frame rate is lowered so that no animation has more frames than this.
         colormap: matplotlib colour map of the film thickness.
         camera_offset: [m] camera position relative to its target (world axes); the target is
-            the midpoint of the robot base and the part (or cloud) centre.
+            the midpoint of the robot base and the part (or cloud) centre, raised 0.1 m.
     """
 
     robot_color: Rgb | None = None
@@ -81,7 +81,7 @@ class SceneStyle:
     fps: float = 30.0
     max_frames: int = 3600
     colormap: str = "viridis"
-    camera_offset: tuple[float, float, float] = (0.40, -1.15, 0.65)
+    camera_offset: tuple[float, float, float] = (0.40, -1.10, 0.80)
 
 
 @dataclass(frozen=True)
@@ -450,7 +450,7 @@ def _lines(points: np.ndarray, rgb: Rgb) -> Any:
 
 
 def scene_target(robot: Any, scene_meshes: dict[str, Mesh], cloud: Cloud | None) -> np.ndarray:
-    """Camera target: midpoint of the robot base and the part (or cloud) centre."""
+    """Camera target: midpoint of the robot base and the part (or cloud) centre, raised 0.1 m."""
     base = robot.model.jointPlacements[1].translation if robot.model.njoints > 1 else np.zeros(3)
     if "part" in scene_meshes:
         v = scene_meshes["part"].vertices
@@ -459,7 +459,8 @@ def scene_target(robot: Any, scene_meshes: dict[str, Mesh], cloud: Cloud | None)
         centre = 0.5 * (cloud.points.min(0) + cloud.points.max(0))
     else:
         centre = np.asarray(base, float) + [0.5, 0.0, 0.0]
-    return 0.5 * (np.asarray(base, float) + centre)
+    # a little above the table: the arm rises well above the part
+    return 0.5 * (np.asarray(base, float) + centre) + [0.0, 0.0, 0.1]
 
 
 def build_scene(

@@ -313,8 +313,9 @@ def test_part_from_cloud_nozzle_distance_is_signed(ur5, default_problem) -> None
         q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-6 * np.eye(3), e)
     assert np.linalg.norm(ur5.fk(q)[:3, 3] - target[:3, 3]) < 1e-6
     d = w.distances(q)
-    # penetration depth = the smallest escape translation: sideways for the 9 mm-radius nozzle
-    assert -0.021 < d.distance[k] < -0.005
+    # penetration depth = the smallest escape translation of the deepest piece: at most the 2 cm
+    # plus the solid's conservative excess (~1 cm), possibly less (sideways for the thin nozzle)
+    assert -0.035 < d.distance[k] < -0.005
     assert "nozzle_0:part" in w.colliding(q, with_margin=False)
 
 

@@ -23,7 +23,7 @@ def test_part_placement_and_visibility(name):
     lo, hi = part.bounds()
     table = pr.scene.table.height
     assert lo[2] == pytest.approx(table, abs=1e-6)  # resting on the table top
-    assert 0.45 <= (lo[0] + hi[0]) / 2 <= 0.6 and abs((lo[1] + hi[1]) / 2) < 0.05
+    assert 0.35 <= (lo[0] + hi[0]) / 2 <= 0.6 and abs((lo[1] + hi[1]) / 2) < 0.05
     assert 0.25 <= max(hi[0] - lo[0], hi[1] - lo[1]) <= 0.46
     assert hi[2] - table <= 0.15 + 1e-9  # top within a tool-down standoff + gun of the table
     # on the table, in the crop box

@@ -45,7 +45,9 @@ def masks(png):
 def test_page_draws_robot_and_part_and_arm_moves(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
     page = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, style=STYLE)
     t_idle, t_spray = 0.2, 1.5  # spraying between 1 s and 2 s (see conftest)
-    shots = [screenshot(page, tmp_path / f"t{t}.png", t=t, budget_ms=1000) for t in (t_idle, t_spray)]
+    # small window: software WebGL renders a playing page frame by frame (costly on 2 cores)
+    size = (400, 300)
+    shots = [screenshot(page, tmp_path / f"t{t}.png", t=t, size=size, budget_ms=1000) for t in (t_idle, t_spray)]
     (r0, p0, c0), (r1, p1, c1) = (masks(s) for s in shots)
     n = r0.size
     for rob, part in ((r0, p0), (r1, p1)):
@@ -56,9 +58,9 @@ def test_page_draws_robot_and_part_and_arm_moves(tmp_path, viz_robot, viz_meshes
     # the part did not move
     assert (p0 ^ p1).sum() < 0.3 * p0.sum()
     # spray cone only while spraying
-    assert c0.sum() < 20 and c1.sum() > 100, (c0.sum(), c1.sum())
+    assert c0.sum() < 5 and c1.sum() > 25, (c0.sum(), c1.sum())
     # without a fragment the animation plays by itself: after 2.5 s of (virtual) time the arm
     # is far from its start pose
-    ra, pa, _ = masks(screenshot(page, tmp_path / "autoplay.png", budget_ms=2500))
-    assert pa.sum() > 0.003 * n
+    ra, pa, _ = masks(screenshot(page, tmp_path / "autoplay.png", size=size, budget_ms=2500))
+    assert pa.sum() > 0.003 * n and ra.sum() > 0.003 * n
     assert (r0 ^ ra).sum() > 0.3 * min(r0.sum(), ra.sum())

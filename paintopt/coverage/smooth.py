@@ -1,0 +1,175 @@
+"""The spray axis along one stroke, smooth enough to be painted at constant speed.
+
+The gun moves at constant TCP speed ``v`` while spraying (lead-in and lead-out included), so an
+axis that turns by ``theta(s)`` along the path [rad, s in m] asks the wrist for an angular
+acceleration ``v^2 theta''(s)``: a kink of a few degrees between two 1 cm waypoints is already
+far beyond a UR5's joint accelerations. The scanned normals are noisy and, within a few cm of
+an edge (part rim, hole, crease), bent toward the other side. So the axis of a stroke is not the
+per-point normal but a penalised fit over the whole stroke (leads included):
+
+    minimise  sum_i w_i |z_i - n_i|^2  +  lam sum_i |z_{i-1} - 2 z_i + z_{i+1}|^2
+              +  mu (|z_1 - z_0|^2 + |z_{n-1} - z_{n-2}|^2)
+
+(a Whittaker smoother of order 2; ``lam = (axis_smoothing / step)^4``, so detail shorter than
+about ``2 pi axis_smoothing`` is smoothed away and linear trends pass unchanged). Lead points
+carry no data (``w = 0``): the turn of the axis fades out linearly along each lead, to zero at
+its far end (the ``mu`` term), with no jump in turn rate at the part's edge. Within
+``edge_zone`` of an on-part end the weights ramp down to nearly zero (the interior's trend is
+extrapolated there), and a few Cauchy re-weightings drop the remaining outliers. Last, a
+forward-backward pass caps the turn between neighbours at ``max_axis_turn_rate``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import solveh_banded
+
+_EPS_WEIGHT = 1e-3  # weight of a sample right at an edge (relative to an interior one)
+_CAUCHY_DEG = 3.0  # [deg] residual at which a sample's weight is halved
+_REWEIGHTS = 3
+_END_STIFF = 100.0  # mu / lam: the turn rate at a lead's far end is (nearly) zero
+_POINT_INLIER = 5e-4  # [m] surface points off the smoothed trace by this have their weight halved
+
+
+def edge_weights(inside: np.ndarray, step: float, edge_zone: float) -> np.ndarray:
+    """(n,) data weights in [_EPS_WEIGHT, 1] for the on-part samples of one stroke.
+
+    Args:
+        inside: (n,) True where the sample lies on the footprint (False: a gap sprayed over,
+            its normal interpolated, not measured).
+        step: sample spacing [m];  edge_zone: [m] the ramp's length from an end or a gap.
+    """
+    n = len(inside)
+    i = np.arange(n, dtype=float)
+    d = np.minimum(i, n - 1 - i) * step
+    out = np.flatnonzero(~np.asarray(inside, bool))
+    if len(out):
+        d = np.minimum(d, np.abs(i[:, None] - out[None, :]).min(axis=1) * step)
+    if edge_zone <= 0:
+        w = np.ones(n)
+    else:
+        w = np.clip(d / edge_zone, 0.0, 1.0) ** 2
+    w[~np.asarray(inside, bool)] = 0.0
+    return np.maximum(w, _EPS_WEIGHT)
+
+
+def _penalty_bands(n: int, lam: float, mu: tuple[float, float]) -> np.ndarray:
+    """Upper banded form (3, n) of ``lam D2^T D2`` plus ``mu[0]``, ``mu[1]`` times the squared
+    first difference at the start, end."""
+    ab = np.zeros((3, n))
+    if n >= 3:
+        # D2^T D2: rows of D2 are (1, -2, 1) at k-1, k, k+1 for k = 1 .. n-2
+        diag = np.zeros(n)
+        off1 = np.zeros(n - 1)
+        off2 = np.zeros(n - 2)
+        c = np.array([1.0, -2.0, 1.0])
+        for k in range(1, n - 1):
+            diag[k - 1 : k + 2] += c * c
+            off1[k - 1] += c[0] * c[1]
+            off1[k] += c[1] * c[2]
+            off2[k - 1] += c[0] * c[2]
+        ab[2] = lam * diag
+        ab[1, 1:] = lam * off1
+        ab[0, 2:] = lam * off2
+    if n >= 2:
+        for (a, b), m in zip(((0, 1), (n - 2, n - 1)), mu):
+            ab[2, a] += m
+            ab[2, b] += m
+            ab[1, b] -= m
+    return ab
+
+
+def whittaker(
+    values: np.ndarray, weight: np.ndarray, *, lam: float, mu: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
+    """Rows of ``values`` (n, d) smoothed: the minimiser of the functional in the module doc."""
+    n = len(values)
+    ab = _penalty_bands(n, lam, mu)
+    ab[2] += weight
+    return solveh_banded(ab, weight[:, None] * values)
+
+
+def rate_limit(z: np.ndarray, max_step: float) -> np.ndarray:
+    """Unit vectors (n, 3) with the angle between neighbours capped at ``max_step`` [rad]:
+    a forward then a backward pass, each turning a vector toward its predecessor as needed."""
+    z = z.copy()
+    if max_step <= 0 or len(z) < 2:
+        return z
+
+    def toward(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        ang = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
+        if ang <= max_step:
+            return b
+        # slerp from a toward b by max_step
+        perp = b - (a @ b) * a
+        perp /= max(np.linalg.norm(perp), 1e-15)
+        return math.cos(max_step) * a + math.sin(max_step) * perp
+
+    for i in range(1, len(z)):
+        z[i] = toward(z[i - 1], z[i])
+    for i in range(len(z) - 2, -1, -1):
+        z[i] = toward(z[i + 1], z[i])
+    return z
+
+
+def smooth_axis(
+    normals: np.ndarray,
+    weight: np.ndarray,
+    *,
+    step: float,
+    smoothing: float,
+    max_turn_rate: float,
+    still_ends: tuple[bool, bool] = (True, True),
+) -> np.ndarray:
+    """Smoothed unit normals (n, 3) of one stroke, leads included.
+
+    Args:
+        normals: (n, 3) unit normal estimates (rows with ``weight == 0`` are ignored).
+        weight: (n,) data weights: 0 on lead points, :func:`edge_weights` on the part.
+        step: sample spacing along the stroke [m].
+        smoothing: [m] the smoothing length (``coverage.axis_smoothing``).
+        max_turn_rate: [rad/m] largest turn of the axis per metre of travel.
+        still_ends: (start, end): no turn at that end (the far end of a lead).
+    """
+    n = len(normals)
+    if n < 2 or not (weight > 0).any():
+        return normals
+    lam = (smoothing / step) ** 4
+    mu = (_END_STIFF * lam * still_ends[0], _END_STIFF * lam * still_ends[1])
+    nrm = np.where(weight[:, None] > 0, normals, 0.0)
+    w = weight.astype(float).copy()
+    z = nrm
+    for it in range(_REWEIGHTS + 1):
+        z = whittaker(nrm, w, lam=lam, mu=mu)
+        z /= np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+        if it == _REWEIGHTS:
+            break
+        res = np.degrees(np.arccos(np.clip((z * nrm).sum(axis=1), -1.0, 1.0)))
+        w = weight / (1.0 + (res / _CAUCHY_DEG) ** 2)
+    return rate_limit(z, max_turn_rate * step)
+
+
+def smooth_points(
+    points: np.ndarray, weight: np.ndarray, *, step: float, smoothing: float, inlier: float = _POINT_INLIER
+) -> np.ndarray:
+    """Surface points (n, 3) of one stroke's part, robustly smoothed along it.
+
+    The fits right at an edge are pulled toward the wall or the table beyond it (by millimetres):
+    those samples get a low ``weight`` and, like any other point off the stroke's smooth trace
+    by more than ``inlier`` [m], are re-weighted down (Cauchy), so the trace is extrapolated from
+    its neighbours there. ``smoothing`` [m] is short: real curvature passes unchanged.
+    """
+    if len(points) < 3:
+        return points
+    lam = (smoothing / step) ** 4
+    w = weight.astype(float).copy()
+    out = points
+    for it in range(_REWEIGHTS + 1):
+        out = whittaker(points, w, lam=lam)
+        if it == _REWEIGHTS:
+            break
+        res = np.linalg.norm(out - points, axis=1)
+        w = weight / (1.0 + (res / inlier) ** 2)
+    return out

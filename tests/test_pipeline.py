@@ -1,0 +1,171 @@
+"""The problem suite end to end (regression), and `paintopt solve` on bad input.
+
+Each problem in problems/ is solved once per session; the checks re-read the written files and
+verify them with numeric Pinocchio, independently of the validator that already ran.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from paintopt import pipeline
+from paintopt.problem import load_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
+EXPECTED_FILES = (
+    "problem.yaml", "cloud.ply", "toolpath.json", "trajectory.csv", "trajectory.json", "program.script",
+    "report.json", "playback.html", "thickness.ply",
+)
+REPORT_KEYS = (
+    "problem", "solver", "waypoints", "reached", "max_position_error_mm", "max_axis_error_deg",
+    "joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_5pct",
+)
+TIMING_KEYS = ("scan", "normals", "path", "ik", "timing", "validate", "total")
+
+_SOLVED: dict[str, Path] = {}
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    def get(problem_file: Path) -> Path:
+        if problem_file.name not in _SOLVED:
+            out = tmp_path_factory.mktemp(problem_file.stem) / "out"
+            result = pipeline.run(load_problem(problem_file))
+            pipeline.write_outputs(result, out)
+            _SOLVED[problem_file.name] = out
+        return _SOLVED[problem_file.name]
+
+    return get
+
+
+def test_suite_has_every_part_kind():
+    kinds = set()
+    for f in PROBLEMS:
+        part = yaml.safe_load(f.read_text())["scene"].get("part")
+        kinds.add(part["kind"] if part else "unknown (real scan)")
+    assert {"flat_panel", "sine_panel", "cylinder", "box", "hood", "mesh", "unknown (real scan)"} <= kinds
+    assert (ROOT / "problems" / "default.yaml").exists()
+
+
+@pytest.mark.parametrize("problem_file", PROBLEMS, ids=[p.stem for p in PROBLEMS])
+def test_problem_solves_cleanly(problem_file, solved):
+    out = solved(problem_file)
+    for name in EXPECTED_FILES:
+        assert (out / name).is_file(), name
+    report = json.loads((out / "report.json").read_text())
+    for key in REPORT_KEYS:
+        assert key in report, key
+    for key in TIMING_KEYS:
+        assert report["timings_s"][key] >= 0, key
+    assert report["status"] == "ok", report["validation"]["failures"]
+    assert report["reached"] == report["waypoints"]
+    assert report["joint_limit_violations"] == 0
+    assert report["collisions"] == 0
+    assert report["min_clearance_mm"] > 0
+    assert report["max_position_error_mm"] <= 1.0
+    assert report["tcp_speed_within_5pct"] >= 0.95
+
+
+@pytest.mark.parametrize("problem_file", PROBLEMS, ids=[p.stem for p in PROBLEMS])
+def test_written_trajectory_respects_limits_and_follows_the_path(problem_file, solved):
+    """Re-read trajectory.csv / toolpath.json and check them with plain Pinocchio."""
+    out = solved(problem_file)
+    problem = load_problem(problem_file)
+    model = pin.buildModelFromUrdf(str(problem.robot.urdf))
+    data = model.createData()
+    limits = yaml.safe_load(problem.robot.limits.read_text())["joints"]
+    names = [model.names[i] for i in range(1, model.njoints)]
+
+    header = (out / "trajectory.csv").read_text().splitlines()[0].split(",")
+    rows = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    t = rows[:, header.index("t")]
+    q = rows[:, [header.index(f"q{i}") for i in range(1, 7)]]
+    spray = rows[:, header.index("spray")] > 0.5
+    assert np.all(np.diff(t) > 0)
+    assert np.all(q >= model.lowerPositionLimit - 1e-9) and np.all(q <= model.upperPositionLimit + 1e-9)
+    qd = np.diff(q, axis=0) / np.diff(t)[:, None]
+    vmax = np.array([limits[n]["velocity"] for n in names]) * problem.limits.velocity_scale
+    assert np.all(np.abs(qd) <= vmax * 1.02)
+
+    # TCP while spraying lies on the tool path polyline (base pose applied by hand)
+    tp = json.loads((out / "toolpath.json").read_text())
+    targets = np.asarray(tp["poses"])[:, :3, 3]
+    base = problem.robot.base_pose.matrix()
+    fid = model.getFrameId(problem.robot.tcp_frame)
+    tcp = []
+    for qi in q[spray][:: max(1, spray.sum() // 200)]:
+        pin.framesForwardKinematics(model, data, qi)
+        tcp.append(base[:3, :3] @ data.oMf[fid].translation + base[:3, 3])
+    tcp = np.asarray(tcp)
+    a, b = targets[:-1], targets[1:]
+    ab = b - a
+    s = np.clip(np.einsum("kij,ij->ki", tcp[:, None] - a[None], ab) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
+    dist = np.linalg.norm(tcp[:, None] - (a[None] + s[..., None] * ab[None]), axis=2).min(axis=1)
+    assert dist.max() < 2e-3
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def _solve_cli(tmp_path: Path, patch: dict) -> tuple[subprocess.CompletedProcess, Path]:
+    data = yaml.safe_load((ROOT / "problems" / "box.yaml").read_text())
+
+    def merge(d, p):
+        for k, v in p.items():
+            if isinstance(v, dict) and isinstance(d.get(k), dict):
+                merge(d[k], v)
+            else:
+                d[k] = v
+
+    merge(data, patch)
+    problem = tmp_path / "bad.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    res = subprocess.run(
+        [sys.executable, "-m", "paintopt.cli", "solve", str(problem), "--out", str(out), "--no-playback"],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    return res, out
+
+
+@pytest.mark.parametrize(
+    ("patch", "message"),
+    [
+        ({"scene": {"part": {"pose": {"xyz": [0.42, 0.0, 0.45]}}}}, "scene.part.pose: the part is off the table"),
+        ({"scene": {"part": {"pose": {"xyz": [1.2, 0.0, 0.3]}}}}, "scene.part.pose: the part is off the table"),
+        ({"scene": {"sensor": {"look_at": [0.42, 3.0, 1.4]}}}, "sensor"),
+        ({"spray": {"paint_speed": 3.0}}, "spray.paint_speed 3 m/s is impossible"),
+    ],
+    ids=["floating", "off-the-edge", "sensor-sees-nothing", "impossible-speed"],
+)
+def test_solve_bad_input_exits_2_and_writes_nothing(tmp_path, patch, message):
+    res, out = _solve_cli(tmp_path, patch)
+    assert res.returncode == 2, res.stderr
+    assert message in res.stderr
+    assert "Traceback" not in res.stderr + res.stdout
+    assert not out.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+def test_solve_unreachable_part_exits_2(tmp_path):
+    patch = {
+        "scene": {
+            "table": {"center": [0.9, 0.0], "size": [2.2, 0.8]},
+            "part": {"pose": {"xyz": [1.5, 0.0, 0.3]}},
+            "sensor": {"position": [1.5, -0.55, 1.05], "look_at": [1.5, 0.0, 0.36]},
+        },
+        "scan": {"crop_box": {"min": [1.25, -0.2, 0.28], "max": [1.75, 0.2, 0.5]}},
+    }
+    res, out = _solve_cli(tmp_path, patch)
+    assert res.returncode == 2, res.stderr
+    assert "unreachable" in res.stderr or "not reached" in res.stderr
+    assert not out.exists()
