@@ -160,23 +160,29 @@ def _lift_segments(
         k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
         k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         p = smooth_points(p, edge_weights(in_final[sl], step, step), step=step, smoothing=_POINT_SMOOTHING * step)
-        # the axis: smooth along the stroke, its scanned normals distrusted near the edges, its
-        # turn fading out toward an edge where a lead follows (the lead holds the edge's pose)
-        n = smooth_axis(
-            n, edge_weights(in_final[sl], step, coverage.edge_zone), step=step, smoothing=coverage.axis_smoothing,
-            max_turn_rate=max_rate, still_ends=(k_in > 0, k_out > 0),
+        # the axis, over the whole stroke: smooth, the scanned normals distrusted near the
+        # edges, the leads without data (their turn fades out to none at their far ends)
+        weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
+        n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
+        steps = np.concatenate([
+            np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
+            np.full(k_out, lead_out / max(k_out, 1)),
+        ])
+        n_all = smooth_axis(
+            n_all, weight, step=step, smoothing=coverage.axis_smoothing, max_turn_rate=max_rate,
+            still_ends=(k_in > 0, k_out > 0), steps=steps,
         )
         travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
         # a degenerate step (repeated point) travels along the raster direction instead
         still = np.linalg.norm(travel, axis=1) < 1e-9
         travel[still] = dir3 if fwd else -dir3
-        rot = tool_frames(n, travel)
-        x0, x1 = rot[0, :, 0], rot[-1, :, 0]  # tangent (travel made normal to the axis) at the ends
+        # the leads go straight on along the tangent at the edges (travel made normal to the axis)
+        x0, x1 = tool_frames(n_all[[k_in, k_in + m - 1]], travel[[0, -1]])[:, :, 0]
         off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
         off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
         p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
-        n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
-        r_all = np.concatenate([np.repeat(rot[:1], k_in, 0), rot, np.repeat(rot[-1:], k_out, 0)])
+        travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
+        r_all = tool_frames(n_all, travel_all)
         lead = np.zeros(len(p_all), bool)
         lead[:k_in] = True
         lead[len(p_all) - k_out :] = True

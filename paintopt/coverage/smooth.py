@@ -91,26 +91,28 @@ def whittaker(
     return solveh_banded(ab, weight[:, None] * values)
 
 
-def rate_limit(z: np.ndarray, max_step: float) -> np.ndarray:
-    """Unit vectors (n, 3) with the angle between neighbours capped at ``max_step`` [rad]:
-    a forward then a backward pass, each turning a vector toward its predecessor as needed."""
+def rate_limit(z: np.ndarray, max_step: np.ndarray | float) -> np.ndarray:
+    """Unit vectors (n, 3) with the angle between neighbours i, i+1 capped at ``max_step[i]``
+    [rad] ((n-1,) or a scalar): a forward then a backward pass, each turning a vector toward its
+    predecessor as far as needed."""
     z = z.copy()
-    if max_step <= 0 or len(z) < 2:
+    limit = np.broadcast_to(np.asarray(max_step, float), (max(len(z) - 1, 0),))
+    if len(z) < 2:
         return z
 
-    def toward(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def toward(a: np.ndarray, b: np.ndarray, cap: float) -> np.ndarray:
         ang = math.acos(float(np.clip(a @ b, -1.0, 1.0)))
-        if ang <= max_step:
+        if ang <= cap:
             return b
-        # slerp from a toward b by max_step
+        # slerp from a toward b by the cap
         perp = b - (a @ b) * a
         perp /= max(np.linalg.norm(perp), 1e-15)
-        return math.cos(max_step) * a + math.sin(max_step) * perp
+        return math.cos(cap) * a + math.sin(cap) * perp
 
     for i in range(1, len(z)):
-        z[i] = toward(z[i - 1], z[i])
+        z[i] = toward(z[i - 1], z[i], limit[i - 1])
     for i in range(len(z) - 2, -1, -1):
-        z[i] = toward(z[i + 1], z[i])
+        z[i] = toward(z[i + 1], z[i], limit[i])
     return z
 
 
@@ -122,6 +124,7 @@ def smooth_axis(
     smoothing: float,
     max_turn_rate: float,
     still_ends: tuple[bool, bool] = (True, True),
+    steps: np.ndarray | None = None,
 ) -> np.ndarray:
     """Smoothed unit normals (n, 3) of one stroke, leads included.
 
@@ -132,6 +135,8 @@ def smooth_axis(
         smoothing: [m] the smoothing length (``coverage.axis_smoothing``).
         max_turn_rate: [rad/m] largest turn of the axis per metre of travel.
         still_ends: (start, end): no turn at that end (the far end of a lead).
+        steps: (n-1,) the actual distances between neighbours [m] for the rate limit
+            (default ``step`` each).
     """
     n = len(normals)
     if n < 2 or not (weight > 0).any():
@@ -148,7 +153,7 @@ def smooth_axis(
             break
         res = np.degrees(np.arccos(np.clip((z * nrm).sum(axis=1), -1.0, 1.0)))
         w = weight / (1.0 + (res / _CAUCHY_DEG) ** 2)
-    return rate_limit(z, max_turn_rate * step)
+    return rate_limit(z, max_turn_rate * (step if steps is None else np.asarray(steps, float)))
 
 
 def smooth_points(

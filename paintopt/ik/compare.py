@@ -202,6 +202,10 @@ def _colliding(world: Any, q: np.ndarray) -> np.ndarray:
     return np.array([world.min_clearance(qi) < -CLEARANCE_TOLERANCE for qi in q])
 
 
+#: random restarts of the CasADi fast path per target in the random-pose protocol
+RANDOM_RESTARTS = 200
+
+
 def evaluate_pose_set(
     robot: Any,
     pose_set: Any,
@@ -212,12 +216,23 @@ def evaluate_pose_set(
     make: Callable[..., Any] = make_solver,
     q_seed: np.ndarray | None = None,
 ) -> list[SolverStats]:
-    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config."""
+    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config.
+
+    The solvers run without collision constraints, as in the TRAC-IK protocol (pure IK of
+    reachable poses); ``world`` only counts the solutions that collide.
+    """
     seed = np.asarray(robot.q_home if q_seed is None else q_seed, dtype=float)
     rows = []
     for cfg in configs:
         settings = cfg.settings(base)
-        solver = make(cfg.solver, robot, settings, world)
+        if cfg.solver == "casadi":
+            # pure IK as in the protocol: no pull toward a previous or nominal configuration, and
+            # random restarts allowed (TRAC-IK restarts too)
+            weights = settings.weights.model_copy(update={"previous": 0.0, "nominal": 0.0})
+            settings = settings.model_copy(
+                update={"restarts": max(settings.restarts, RANDOM_RESTARTS), "weights": weights}
+            )
+        solver = make(cfg.solver, robot, settings, None)
         n = len(pose_set)
         q = np.zeros((n, robot.nq))
         times, iters = np.zeros(n), np.zeros(n)

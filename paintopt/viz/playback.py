@@ -294,6 +294,27 @@ def read_thickness(path: Path, target: float | None) -> FilmThickness:
     return FilmThickness(pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target)
 
 
+def _load_run_problem(out: Path) -> Any:
+    """``problem.yaml`` is the input as given, so its relative paths (a part mesh, a scan file)
+    point next to the original problem file; ``report.json``'s ``problem_file`` says where that was."""
+    import yaml
+
+    from paintopt.exceptions import ProblemError
+    from paintopt.problem import load_problem, parse_problem
+
+    path = _need(out / "problem.yaml")
+    try:
+        return load_problem(path)
+    except ProblemError as exc:
+        if not exc.reason.startswith("file not found") or not (out / "report.json").is_file():
+            raise
+        source = _read_json(out / "report.json").get("problem_file")
+        if not isinstance(source, str):
+            raise
+        log.debug("play: resolving %s against %s", path, Path(source).parent)
+        return parse_problem(yaml.safe_load(path.read_text(encoding="utf-8")), path=path, base_dir=Path(source).parent)
+
+
 def load_run(out_dir: Path | str) -> PlaybackData:
     """Read an output folder of ``paintopt solve`` (see the module docstring for the files)."""
     from paintopt.problem import load_problem
@@ -303,7 +324,7 @@ def load_run(out_dir: Path | str) -> PlaybackData:
     out = Path(out_dir)
     if not out.is_dir():
         raise PlaybackError(f"{out}: not a folder")
-    problem = load_problem(_need(out / "problem.yaml"))
+    problem = _load_run_problem(out)
     robot = load_robot(problem.robot)
     meshes = dict(scene_meshes(problem))
     if "part" not in meshes and (out / "part.ply").is_file():

@@ -98,9 +98,17 @@ def test_lead_points_extend_tangent_past_edge(cloud_of):
         d_in = np.linalg.norm(tp.surface_point[idx[0]] - tp.surface_point[first_on])
         d_out = np.linalg.norm(tp.surface_point[idx[-1]] - tp.surface_point[last_on])
         assert np.isclose(d_in, 0.04) and np.isclose(d_out, 0.02)
-        # same orientation as the edge point, on the tangent (flat: same height)
-        assert np.allclose(tp.poses[idx[0], :3, :3], tp.poses[first_on, :3, :3])
+        # on the tangent (flat: same height), straight on along the edge pose's x
         assert abs(tp.surface_point[idx[0], 2] - tp.surface_point[first_on, 2]) < 1e-3
+        for end, edge in ((idx[0], first_on), (idx[-1], last_on)):
+            d = tp.surface_point[end] - tp.surface_point[edge]
+            x = tp.poses[edge, :3, 0]
+            assert abs(abs(d @ x) / np.linalg.norm(d) - 1) < 1e-9
+        # the axis keeps (on a flat part, nearly) the edge pose's orientation: it only finishes
+        # the turn it had at the edge, fading out along the lead
+        for end, edge in ((idx[0], first_on), (idx[-1], last_on)):
+            rel = tp.poses[end, :3, :3].T @ tp.poses[edge, :3, :3]
+            assert np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))) < 0.5
 
 
 def test_same_line_pieces_connect_without_lift(cloud_of):

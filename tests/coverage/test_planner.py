@@ -129,10 +129,11 @@ def test_auto_direction_fewest_strokes_rotated_rectangle(cloud_of):
 
 def test_fixed_direction(cloud_of):
     cloud, _ = cloud_of("flat")
-    tp = plan(cloud, CoverageSettings(direction=90.0), SpraySettings())
+    cov, spray = CoverageSettings(direction=90.0), SpraySettings()
+    tp = plan(cloud, cov, spray)
     d = np.asarray(tp.meta["direction"])
     assert abs(d[1]) > 0.999
-    assert tp.meta["n_lines"] == math.ceil(0.4 / stroke_spacing(0.08, 0.3))
+    assert tp.meta["n_lines"] == math.ceil(0.4 / stroke_spacing(spray.width, cov.overlap))
 
 
 def test_uniform_arc_length_sampling(cloud_of):

@@ -135,3 +135,24 @@ def test_reads_the_paint_lanes_thickness_ply(tmp_path):
 def test_play_cli_rejects_bad_speed(tmp_path, capsys):
     assert main(["play", str(tmp_path), "--no-open", "--speed", "0"]) == 2
     assert "--speed: must be > 0" in capsys.readouterr().err
+
+
+def test_relative_problem_files_resolve_via_report(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+    import json
+
+    import yaml
+
+    # the original problem lives elsewhere, with its mesh part next to it
+    src = tmp_path / "orig"
+    (src / "parts").mkdir(parents=True)
+    import open3d as o3d
+
+    o3d.io.write_triangle_mesh(str(src / "parts" / "p.stl"), o3d.geometry.TriangleMesh.create_box(0.1, 0.1, 0.1).compute_triangle_normals())
+    d = dict(viz_problem_dict, scene={"part": {"kind": "mesh", "file": "parts/p.stl", "pose": {"xyz": [0.5, 0.0, 0.3]}}})
+    (src / "prob.yaml").write_text(yaml.safe_dump(d), encoding="utf-8")
+    out = viz_out_writer(tmp_path / "run", d, viz_cloud, viz_tool_path, viz_trajectory)
+    with pytest.raises(Exception, match="file not found"):
+        load_run(out)  # no report.json: nowhere to look
+    (out / "report.json").write_text(json.dumps({"problem_file": str(src / "prob.yaml")}), encoding="utf-8")
+    run = load_run(out)
+    assert "part" in run.scene_meshes
