@@ -278,6 +278,9 @@ def _print_summary(result, out: Path) -> None:
             return "-"
         return f"{v:.4g}{unit}" if isinstance(v, float) else f"{v}{unit}"
 
+    def pct(v):
+        return "-" if v is None else f"{100 * v:.1f} %"
+
     rows = [
         ("waypoints reached", f"{r['reached']} / {r['waypoints']}"),
         ("max position error", fmt(r.get("max_position_error_mm"), " mm")),
@@ -286,15 +289,19 @@ def _print_summary(result, out: Path) -> None:
         ("collisions", fmt(r.get("collisions"))),
         ("min clearance", fmt(r.get("min_clearance_mm"), " mm")),
         ("duration", fmt(r.get("duration_s"), " s")),
-        ("spray length within 5 % of paint speed", fmt(r.get("tcp_speed_within_5pct"))),
+        ("spray length within 5 % of paint speed", pct(r.get("tcp_speed_within_5pct"))),
     ]
     paint = r.get("paint")
     if paint:
         rows += [
-            ("paint coverage", fmt(paint.get("coverage"))),
-            ("film mean / cov", f"{fmt(paint.get('mean_thickness_um'), ' um')} / {fmt(paint.get('cov'))}"),
+            ("paint coverage", pct(paint.get("coverage"))),
+            ("film mean / cov", f"{fmt(paint.get('mean_thickness_um'), ' um')} / {pct(paint.get('cov'))}"),
+            ("overspray", pct(paint.get("overspray"))),
         ]
-    rows.append(("compute time (timings_s.total)", fmt(r["timings_s"].get("total"), " s")))
+    t = r["timings_s"]
+    rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
+    rows.append(("  scan / path / ik / timing / validate",
+                 " / ".join(fmt(t.get(k)) for k in ("scan", "path", "ik", "timing", "validate")) + " s"))
     for k, v in rows:
         table.add_row(k, v)
     console = Console()

@@ -87,7 +87,7 @@ def test_spray_on_strokes_are_smooth(name):
 def test_rate_limit_caps_the_turn():
     """A tighter turn-rate limit than the part's own curvature is honoured along the strokes."""
     problem, _ = _planned("hood")
-    cov = problem.coverage.model_copy(update={"max_axis_turn_rate": 80.0})  # hood needs ~100 deg/m
+    cov = problem.coverage.model_copy(update={"max_axis_turn_rate": 80.0})  # the hood turns up to ~200 deg/m
     from paintopt.scan import scan
 
     tp = plan(scan(problem), cov, problem.spray)
