@@ -103,6 +103,15 @@ def check_scene(problem: Problem, *, tolerance: float = 0.01) -> None:
         )
 
 
+def preload() -> None:
+    """Import the libraries the stages load lazily (Open3D ~1.5 s, parts of SciPy), so that
+    ``timings_s`` measure compute, not imports."""
+    import importlib
+
+    for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "paintopt.paint"):
+        importlib.import_module(name)
+
+
 def run(
     problem: Problem,
     *,
@@ -138,6 +147,7 @@ def run(
     report = progress or _no_progress
     solver_name = solver or problem.ik.solver
     clock = _Clock()
+    preload()
     t_total = time.perf_counter()
 
     check_scene(problem)

@@ -276,10 +276,10 @@ class CoverageSettings(_Model):
         default=70.0, description="[deg] points whose normal is tilted more from the raster normal (walls) are left out of the footprint"
     )
     axis_smoothing: Pos = Field(
-        default=0.03, description="[m] smoothing length of the spray axis along a stroke (detail shorter than ~2 pi x this is removed)"
+        default=0.02, description="[m] smoothing length of the spray axis along a stroke (detail shorter than ~2 pi x this is removed)"
     )
     edge_zone: NonNeg = Field(
-        default=0.03, description="[m] within this of a stroke's end on the part the scanned normals are distrusted"
+        default=0.01, description="[m] within this of a stroke's end on the part the scanned normals are distrusted"
     )
     max_axis_turn_rate: Pos = Field(default=500.0, description="[deg/m] largest spray-axis turn per metre of travel")
 

@@ -98,7 +98,7 @@ def test_written_trajectory_respects_limits_and_follows_the_path(problem_file, s
 
     # TCP while spraying lies on the tool path polyline (base pose applied by hand)
     tp = json.loads((out / "toolpath.json").read_text())
-    targets = np.asarray(tp["poses"])[:, :3, 3]
+    targets = np.asarray(tp["waypoints"]["poses"])[:, :3, 3]
     base = problem.robot.base_pose.matrix()
     fid = model.getFrameId(problem.robot.tcp_frame)
     tcp = []

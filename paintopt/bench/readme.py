@@ -100,6 +100,24 @@ def _compare_row(compare: dict | None, case: str, solver: str) -> dict | None:
     return next((r for r in compare.get("rows", []) if r["case"] == case and r["solver"] == solver), None)
 
 
+def _compare_path_cases(compare: dict | None) -> list[dict]:
+    """compare-IK's casadi rows on the problems' paths, shaped as bench cases."""
+    if not compare or compare.get("status") != "ok":
+        return []
+    out = []
+    for r in compare.get("rows", []):
+        if r.get("case") == "random" or r.get("solver") != "casadi":
+            continue
+        pos = r.get("max_position_error_m")
+        out.append({"problem": r["case"], "solver": r["solver"], "status": "ok", "quality": {
+            "ik_median_ms_per_waypoint": r.get("time_median_ms"), "collisions": r.get("collisions"),
+            "joint_limit_violations": r.get("joint_limit_violations"),
+            "configuration_flips": r.get("configuration_flips"),
+            "ik_max_position_error_mm": None if pos is None else 1e3 * pos,
+            "ik_max_axis_error_deg": r.get("max_axis_error_deg"), "success_rate": r.get("success_rate")}})
+    return out
+
+
 # ----------------------------------------------------------------------------- targets
 
 
@@ -134,20 +152,28 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     out.append(_single("IK", "random-pose 10k set: casadi mean <= 0.36 ms (failures included)",
                        None if r is None else r.get("time_mean_ms"), lambda x: x <= 0.36, lambda x: f"{x:.3f} ms", src))
 
-    # IK along the paint paths, collisions on (every problem's casadi run)
-    paths = _cases(bench, solver="casadi")
+    # IK along the paint paths, collisions on: compare-IK's per-problem rows (IK alone, every
+    # waypoint solved, allow_skip), else every problem's casadi pipeline run
+    paths = _compare_path_cases(compare)
+    src = "compare.json problem paths" if paths else "bench.json"
+    flips_key = "configuration_flips" if paths else "flips_in_strokes"
+    paths = paths or _cases(bench, solver="casadi")
     out.append(_judge("IK", "paint paths: median <= 0.3 ms per waypoint", paths, "ik_median_ms_per_waypoint",
-                      lambda v: v <= 0.3, lambda v: f"{v:.3f} ms"))
+                      lambda v: v <= 0.3, lambda v: f"{v:.3f} ms", source=src))
     out.append(_judge("IK", "paint paths: zero collisions", paths, "collisions", lambda v: v == 0,
-                      lambda v: f"{v:.0f} colliding samples"))
+                      lambda v: f"{v:.0f} colliding", source=src))
     out.append(_judge("IK", "paint paths: zero limit violations", paths, "joint_limit_violations", lambda v: v == 0,
-                      lambda v: f"{v:.0f} samples"))
-    out.append(_judge("IK", "paint paths: no configuration flips within a stroke", paths, "flips_in_strokes",
-                      lambda v: v == 0, lambda v: f"{v:.0f} flips"))
+                      lambda v: f"{v:.0f} outside limits", source=src))
+    where = "" if flips_key == "flips_in_strokes" else " (whole path, strokes and transitions)"
+    out.append(_judge("IK", "paint paths: no configuration flips within a stroke", paths, flips_key,
+                      lambda v: v == 0, lambda v: f"{v:.0f} flips{where}", source=src))
     out.append(_judge("IK", "paint paths: position error <= 0.1 mm", paths, "ik_max_position_error_mm",
-                      lambda v: v <= 0.1, lambda v: f"{v:.4f} mm"))
+                      lambda v: v <= 0.1, lambda v: f"{v:.4f} mm", source=src))
     out.append(_judge("IK", "paint paths: axis error <= 0.5 deg", paths, "ik_max_axis_error_deg",
-                      lambda v: v <= 0.5, deg))
+                      lambda v: v <= 0.5, deg, source=src))
+    if src.startswith("compare"):
+        out.append(_judge("IK", "paint paths: every waypoint reached (success 100 %)", paths, "success_rate",
+                          lambda v: v >= 1.0, pct, worst=min, source=src))
 
     # solve
     default = _cases(bench, problem="default", solver="casadi")
@@ -179,7 +205,8 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     big = mem.get("rays") or 0
     out.append(_single("memory", "peak memory < 1.5 GB for a 1M-point scan",
                        mem.get("peak_rss_mb") if big >= 900_000 else None, lambda x: x < 1536,
-                       lambda x: f"{x:.0f} MB ({big} rays, voxel {mem.get('voxel_size')} m, whole worker process{note})",
+                       lambda x: f"{x:.0f} MB ({big} rays, voxel {mem.get('voxel_size')} m, "
+                                 f"whole worker process{note})",
                        "scaling.json scan_1m_default", "1M-ray scan not run"))
     return out
 
@@ -226,7 +253,8 @@ def _suite_md(bench: dict) -> list[str]:
         if _ok(tot.get("min")):
             cells[-1] += f" ({1e3 * tot['min']:.0f}-{1e3 * tot['max']:.0f})"
         lines.append(
-            f"| {c['problem']} | {c['solver']} | ok | " + " | ".join(cells)
+            f"| {c['problem']} | {c['solver']} | {'ok' if q.get('validation_ok', True) else '**failed validation**'} | "
+            + " | ".join(cells)
             + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {reached}"
             f" | {_fmt(q.get('ik_max_position_error_mm'), '.4f')} | {_fmt(q.get('ik_max_axis_error_deg'), '.2f')}"
             f" | {q.get('collisions', '-')} | {_fmt(q.get('min_clearance_mm'), '.1f')}"
@@ -234,6 +262,9 @@ def _suite_md(bench: dict) -> list[str]:
             f" | {_fmt(q.get('tcp_speed_within_tolerance'), '.3f')} | {_fmt(q.get('paint_coverage'), '.4f')}"
             f" | {_fmt(q.get('paint_cov'), '.3f')} |"
         )
+        if not q.get("validation_ok", True):
+            failures.append(f"- {c['problem']} / {c['solver']} (validation): "
+                            + "; ".join(q.get("validation_failures", []))[:300].replace("|", "/"))
     if failures:
         lines += ["", "Failed cases:", "", *failures]
     return lines
@@ -295,10 +326,10 @@ def render(bench: dict | None, scaling: dict | None, compare: dict | None) -> st
              f"Machine: {_machine_line(machine)}.", f"Measured: {', '.join(dates) if dates else '-'}.", "",
              "### Targets", "",
              f"{n_met} of {len(vs)} targets met, {n_not} not met, {len(vs) - n_met - n_not} not measured.", "",
-             "| area | target | measured | verdict |", "|---|---|---|---|"]
+             "| area | target | measured | verdict | from |", "|---|---|---|---|---|"]
     for v in vs:
         mark = {MET: "met", NOT_MET: "**NOT met**", UNMEASURED: "*not measured*"}[v.status]
-        lines.append(f"| {v.area} | {v.target} | {v.value.replace('|', '/')} | {mark} |")
+        lines.append(f"| {v.area} | {v.target} | {v.value.replace('|', '/')} | {mark} | {v.source} |")
     lines += ["", "### Suite", ""]
     lines += _suite_md(bench) if bench else ["Not run (`paintopt bench`)."]
     lines += ["", "### Scaling", ""]

@@ -6,8 +6,9 @@ Two sweeps, each size in its own worker process (so each size's peak memory is i
   part (so that even the 10k-ray frame resolves it for the clustering and normals) and its
   angular resolution set so the raw frame holds ``rays`` rays (10k -> 1M);
   ``scan.voxel_size`` is None by default so every later step sees the growth too. Timed:
-  ``raycast`` (the simulator), ``preprocess`` (valid .. cluster), ``normals``, ``scan`` as the pipeline counts it (the whole ``scan()`` call minus normals:
-  simulator, preprocessing and truth metrics), and ``path`` (coverage planning on that cloud).
+  ``raycast`` (the simulator), ``preprocess`` (valid .. cluster), ``normals``, ``scan`` as the
+  pipeline counts it (the whole ``scan()`` call minus normals: simulator, preprocessing and
+  truth metrics), and ``path`` (coverage planning on that cloud).
 * **waypoints**: ``coverage.point_spacing`` is set so the tool path holds ``n`` waypoints
   (250 -> 16,000) on the problem's part; the scan is done once, untimed. Timed, as in
   :func:`paintopt.pipeline.run`: ``path``, ``collision_world``, ``ik``, ``timing``,

@@ -177,7 +177,14 @@ def failure_figures(exc: BaseException) -> dict[str, Any]:
         return validation_figures(val)
     jp = getattr(exc, "result", None)
     if jp is not None and hasattr(jp, "status"):
-        return {"waypoints": int(len(jp)), "reached": int(np.sum(jp.reached))}
+        from paintopt.types import STATUS_COLLISION, STATUS_LIMIT
+
+        ms = 1e3 * np.asarray(jp.solve_time, float)
+        return {"waypoints": int(len(jp)), "reached": int(np.sum(jp.reached)),
+                "ik_median_ms_per_waypoint": float(np.median(ms)) if len(ms) else None,
+                "ik_mean_ms_per_waypoint": float(np.mean(ms)) if len(ms) else None,
+                "ik_collision_waypoints": int(np.sum(jp.status == STATUS_COLLISION)),
+                "ik_limit_waypoints": int(np.sum(jp.status == STATUS_LIMIT))}
     return {}
 
 
@@ -472,8 +479,9 @@ def suite_table(bench: dict[str, Any]) -> Any:
             continue
         ts = c["timings_s"]
         tot = ts.get("total", {})
+        name = c["problem"] if q.get("validation_ok", True) else f"{c['problem']} [yellow]INVALID[/yellow]"
         t.add_row(
-            c["problem"], c["solver"], *[_ms(ts.get(k, {}).get("median")) for k in STAGES[:-1]],
+            name, c["solver"], *[_ms(ts.get(k, {}).get("median")) for k in STAGES[:-1]],
             f"{_ms(tot.get('median'))} ({_ms(tot.get('min'))}-{_ms(tot.get('max'))})",
             _num(c.get("peak_rss_mb"), ".0f"), f"{q.get('reached')}/{q.get('waypoints')}",
             _num(q.get("traj_max_position_error_mm"), ".3f"), _num(q.get("traj_max_axis_error_deg"), ".2f"),

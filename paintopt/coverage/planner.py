@@ -2,9 +2,9 @@
 
 Steps: raster plane and footprint grid (:mod:`.footprint`) -> parallel segments over the
 footprint at the surface spacing ``spray.width * (1 - coverage.overlap)`` (:mod:`.raster`) ->
-each segment lifted onto the surface, resampled uniformly by 3D arc length, normals smoothed
-along it, lead-in/out on the extrapolated tangent (here) -> snake order, transitions, approach
-and retreat (:mod:`.order`).
+each segment lifted onto the surface, resampled uniformly by 3D arc length, lead-in/out on the
+extrapolated tangent at the same step, the spray axis fitted smoothly over the whole stroke
+(:mod:`.smooth`; here) -> snake order, transitions, approach and retreat (:mod:`.order`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from paintopt.coverage.raster import (
     principal_angle,
     wrap_half_turn,
 )
-from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points
+from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points, trace_tangents
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, SpraySettings
@@ -108,6 +108,39 @@ def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray
     return out
 
 
+def _split_at_walls(
+    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, coverage: CoverageSettings
+) -> list[tuple[Segment, bool]]:
+    """Segments cut where the surface under them drops or rises steeper than
+    ``coverage.max_surface_tilt`` (a wall seen edge-on from the raster plane, e.g. a flange's top
+    above the plate it stands on): one stroke cannot follow a step, its pieces become strokes of
+    their own, a grid cell clear of the wall on either side."""
+    a, b = axes(lay.angle)
+    step = 0.5 * coverage.grid_resolution
+    max_slope = math.tan(math.radians(min(coverage.max_surface_tilt, 89.0)))
+    margin = coverage.grid_resolution
+    s_all = [np.linspace(seg.s0, seg.s1, max(2, int(math.ceil(seg.length / step)) + 1)) for seg, _ in ordered]
+    uv = np.concatenate([s[:, None] * a + seg.t * b for s, (seg, _) in zip(s_all, ordered)])
+    h = (surf.rough(uv) - surf.frame.origin) @ surf.frame.normal
+    out: list[tuple[Segment, bool]] = []
+    start = 0
+    for s, (seg, fwd) in zip(s_all, ordered):
+        hs = h[start : start + len(s)]
+        start += len(s)
+        jump = np.flatnonzero(np.abs(np.diff(hs)) > max_slope * np.diff(s))
+        if not len(jump):
+            out.append((seg, fwd))
+            continue
+        cuts = 0.5 * (s[jump] + s[jump + 1])
+        lo = np.r_[seg.s0, cuts + margin]
+        hi = np.r_[cuts - margin, seg.s1]
+        pieces = [Segment(line=seg.line, t=seg.t, s0=float(l), s1=float(u))
+                  for l, u in zip(lo, hi) if u - l >= max(coverage.min_stroke_length, 1e-9)]
+        log.debug("coverage: line %d cut at %d step(s) of the surface", seg.line, len(jump))
+        out.extend((p, fwd) for p in (pieces if fwd else pieces[::-1]))
+    return out
+
+
 def _lift_segments(
     ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
 ) -> list[Stroke3D]:
@@ -115,6 +148,7 @@ def _lift_segments(
     a, b = axes(lay.angle)
     ps = coverage.point_spacing
     step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
+    ordered = _split_at_walls(ordered, lay, surf, coverage)
     # pass 1: dense samples of every segment, lifted roughly in one batch, to measure 3D arc length
     dense_s, counts = [], []
     for seg, fwd in ordered:
@@ -159,9 +193,16 @@ def _lift_segments(
         step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
         k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
         k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
-        p = smooth_points(p, edge_weights(in_final[sl], step, step), step=step, smoothing=_POINT_SMOOTHING * step)
-        # the axis, over the whole stroke: smooth, the scanned normals distrusted near the
-        # edges, the leads without data (their turn fades out to none at their far ends)
+        # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
+        p = smooth_points(p, edge_weights(in_final[sl], step, 0.0), step=step, smoothing=_POINT_SMOOTHING * step)
+        # the normal made perpendicular to the trace: its tilt along the stroke from the
+        # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
+        if m > 2:
+            tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
+            n = n - (n * tan).sum(axis=1, keepdims=True) * tan
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
+        # leads without data (they carry the edge's turn on, so its rate never jumps)
         weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
         n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
         steps = np.concatenate([
@@ -170,7 +211,7 @@ def _lift_segments(
         ])
         n_all = smooth_axis(
             n_all, weight, step=step, smoothing=coverage.axis_smoothing, max_turn_rate=max_rate,
-            still_ends=(k_in > 0, k_out > 0), steps=steps,
+            steps=steps,
         )
         travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
         # a degenerate step (repeated point) travels along the raster direction instead

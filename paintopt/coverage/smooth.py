@@ -8,15 +8,19 @@ an edge (part rim, hole, crease), bent toward the other side. So the axis of a s
 per-point normal but a penalised fit over the whole stroke (leads included):
 
     minimise  sum_i w_i |z_i - n_i|^2  +  lam sum_i |z_{i-1} - 2 z_i + z_{i+1}|^2
-              +  mu (|z_1 - z_0|^2 + |z_{n-1} - z_{n-2}|^2)
 
 (a Whittaker smoother of order 2; ``lam = (axis_smoothing / step)^4``, so detail shorter than
 about ``2 pi axis_smoothing`` is smoothed away and linear trends pass unchanged). Lead points
-carry no data (``w = 0``): the turn of the axis fades out linearly along each lead, to zero at
-its far end (the ``mu`` term), with no jump in turn rate at the part's edge. Within
-``edge_zone`` of an on-part end the weights ramp down to nearly zero (the interior's trend is
-extrapolated there), and a few Cauchy re-weightings drop the remaining outliers. Last, a
+carry no data (``w = 0``): the axis carries the turn it has at the part's edge straight on
+along each lead (the natural end of the smoother), so the turn rate never jumps while spraying;
+on a flat part the leads keep the edge's orientation. Within ``edge_zone`` of an on-part end
+(and of a gap sprayed over) the weights ramp down to nearly zero: the interior's trend is
+extrapolated there. A few Cauchy re-weightings drop the remaining outliers. Last, a
 forward-backward pass caps the turn between neighbours at ``max_axis_turn_rate``.
+
+Before that fit the planner makes each normal perpendicular to the stroke's smoothed surface
+trace (:func:`trace_tangents`): the trace is accurate up to the edge, so the normal's tilt along
+the stroke, where the edge bending mostly is, comes from the positions.
 """
 
 from __future__ import annotations
@@ -26,10 +30,11 @@ import math
 import numpy as np
 from scipy.linalg import solveh_banded
 
+AXIS_ORDER = 2  # order of the differences penalised in the axis fit
 _EPS_WEIGHT = 1e-3  # weight of a sample right at an edge (relative to an interior one)
 _CAUCHY_DEG = 3.0  # [deg] residual at which a sample's weight is halved
 _REWEIGHTS = 3
-_END_STIFF = 100.0  # mu / lam: the turn rate at a lead's far end is (nearly) zero
+_END_STIFF = 100.0  # mu / lam for still_ends: the turn rate at that end is (nearly) zero
 _POINT_INLIER = 5e-4  # [m] surface points off the smoothed trace by this have their weight halved
 
 
@@ -55,39 +60,30 @@ def edge_weights(inside: np.ndarray, step: float, edge_zone: float) -> np.ndarra
     return np.maximum(w, _EPS_WEIGHT)
 
 
-def _penalty_bands(n: int, lam: float, mu: tuple[float, float]) -> np.ndarray:
-    """Upper banded form (3, n) of ``lam D2^T D2`` plus ``mu[0]``, ``mu[1]`` times the squared
-    first difference at the start, end."""
-    ab = np.zeros((3, n))
-    if n >= 3:
-        # D2^T D2: rows of D2 are (1, -2, 1) at k-1, k, k+1 for k = 1 .. n-2
-        diag = np.zeros(n)
-        off1 = np.zeros(n - 1)
-        off2 = np.zeros(n - 2)
-        c = np.array([1.0, -2.0, 1.0])
-        for k in range(1, n - 1):
-            diag[k - 1 : k + 2] += c * c
-            off1[k - 1] += c[0] * c[1]
-            off1[k] += c[1] * c[2]
-            off2[k - 1] += c[0] * c[2]
-        ab[2] = lam * diag
-        ab[1, 1:] = lam * off1
-        ab[0, 2:] = lam * off2
-    if n >= 2:
-        for (a, b), m in zip(((0, 1), (n - 2, n - 1)), mu):
-            ab[2, a] += m
-            ab[2, b] += m
-            ab[1, b] -= m
+def _penalty_bands(n: int, lam: float, mu: tuple[float, float], order: int = 2) -> np.ndarray:
+    """Upper banded form (order + 1, n) of ``lam D^T D`` (D: the ``order``-th differences) plus
+    ``mu[0]``, ``mu[1]`` times the squared first difference at the start, end."""
+    k = min(order, max(n - 1, 0))
+    m = np.zeros((n, n))
+    if n > order:
+        d = np.diff(np.eye(n), order, axis=0)
+        m += lam * d.T @ d
+    for (i, j), w in zip(((0, 1), (n - 2, n - 1)), mu):
+        if n >= 2 and w:
+            m[[i, j, i, j], [i, j, j, i]] += (w, w, -w, -w)
+    ab = np.zeros((order + 1, n))
+    for u in range(k + 1):  # upper band u sits in row order - u, shifted right by u
+        ab[order - u, u:] = np.diagonal(m, u)
     return ab
 
 
 def whittaker(
-    values: np.ndarray, weight: np.ndarray, *, lam: float, mu: tuple[float, float] = (0.0, 0.0)
+    values: np.ndarray, weight: np.ndarray, *, lam: float, mu: tuple[float, float] = (0.0, 0.0), order: int = 2
 ) -> np.ndarray:
-    """Rows of ``values`` (n, d) smoothed: the minimiser of the functional in the module doc."""
-    n = len(values)
-    ab = _penalty_bands(n, lam, mu)
-    ab[2] += weight
+    """Rows of ``values`` (n, d) smoothed: the minimiser of the functional in the module doc
+    (with ``order``-th differences in the penalty)."""
+    ab = _penalty_bands(len(values), lam, mu, order)
+    ab[-1] += weight
     return solveh_banded(ab, weight[:, None] * values)
 
 
@@ -123,7 +119,7 @@ def smooth_axis(
     step: float,
     smoothing: float,
     max_turn_rate: float,
-    still_ends: tuple[bool, bool] = (True, True),
+    still_ends: tuple[bool, bool] = (False, False),
     steps: np.ndarray | None = None,
 ) -> np.ndarray:
     """Smoothed unit normals (n, 3) of one stroke, leads included.
@@ -141,13 +137,13 @@ def smooth_axis(
     n = len(normals)
     if n < 2 or not (weight > 0).any():
         return normals
-    lam = (smoothing / step) ** 4
+    lam = (smoothing / step) ** (2 * AXIS_ORDER)
     mu = (_END_STIFF * lam * still_ends[0], _END_STIFF * lam * still_ends[1])
     nrm = np.where(weight[:, None] > 0, normals, 0.0)
     w = weight.astype(float).copy()
     z = nrm
     for it in range(_REWEIGHTS + 1):
-        z = whittaker(nrm, w, lam=lam, mu=mu)
+        z = whittaker(nrm, w, lam=lam, mu=mu, order=AXIS_ORDER)
         z /= np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
         if it == _REWEIGHTS:
             break
@@ -178,3 +174,17 @@ def smooth_points(
         res = np.linalg.norm(out - points, axis=1)
         w = weight / (1.0 + (res / inlier) ** 2)
     return out
+
+
+def trace_tangents(points: np.ndarray, *, step: float, smoothing: float) -> np.ndarray:
+    """(n, 3) unit tangents of a stroke's surface trace, smoothed like the axis (``smoothing`` [m]).
+
+    The trace's points are accurate to a fraction of a millimetre up to the part's edge, where
+    the scanned normals are bent by tens of degrees: a normal made perpendicular to this tangent
+    has its pitch (its tilt along the stroke) from the trace, not from the bent normals.
+    """
+    t = np.gradient(points, axis=0) if len(points) > 1 else np.zeros_like(points)
+    if len(points) > AXIS_ORDER + 1:
+        lam = (smoothing / step) ** (2 * AXIS_ORDER)
+        t = whittaker(t, np.ones(len(t)), lam=lam, order=AXIS_ORDER)
+    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)

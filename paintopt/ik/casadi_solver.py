@@ -381,6 +381,20 @@ class CasadiIK(IKSolver):
         gn = self._gn_fast(roll_fixed)
         params = _pack(target, q_seed, self.q_home)
         q, reached, steps = self._descend(gn, np.asarray(q_seed, dtype=float), params, roll_fixed, abort=False)
+        # a snake reversal turns the tool half a turn about its axis between two close poses: the
+        # seed with the last joint (the roll) turned by +-pi is then nearly the answer, where a
+        # local descent from the seed itself stalls and random starts find a far-off branch
+        for flip in (math.pi, -math.pi):
+            if reached or not roll_fixed:
+                break
+            seed = np.asarray(q_seed, dtype=float).copy()
+            seed[-1] += flip
+            if not self.lower[-1] <= seed[-1] <= self.upper[-1]:
+                continue
+            q2, ok2, n = self._descend(gn, seed, params, roll_fixed, abort=True)
+            steps += n
+            if ok2:
+                q, reached = q2, True
         tries = 0
         while not reached and tries < self.restarts:
             tries += 1

@@ -43,9 +43,14 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 SERVO_DT = 0.008  # [s] UR controller servoj period (125 Hz)
 _BAND = 0.01  # relative half-width of the speed band TOPP-RA is given on strokes
 _GRID_DS = 0.004  # [m] max gridpoint spacing along s
-_GRID_DQ = 0.01  # [rad] max joint change between gridpoints
+_GRID_DQ = 0.02  # [rad] max joint change between gridpoints (finer costs solve time, gains < 0.1 % duration)
 _MAX_REFINE = 8  # re-solves (grid refinements, then shrunk limits)
 _MAX_SPLIT = 4  # of which grid refinements
+# TOPP-RA holds the limits at gridpoints only and exceeds them between, acceleration by ~1 %,
+# velocity by ~0.01 %: starting that much below saves the re-solve that would shrink them anyway
+_FIRST_VEL_FACTOR = 0.999
+_FIRST_ACC_FACTOR = 0.99
+_SPLIT_ABOVE = 1.02  # refine the grid only for larger excesses; below, shrinking the limit costs less than a re-solve
 _CHECK_FRACTIONS = np.array([0.0, 0.25, 0.5, 0.75, 0.999])
 
 
@@ -246,7 +251,7 @@ def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float
 
     Returns (profile, velocity factor, acceleration factor), or None if infeasible.
     """
-    vf, af = 1.0, 1.0
+    vf, af = _FIRST_VEL_FACTOR, _FIRST_ACC_FACTOR
     for it in range(_MAX_REFINE + 1):
         sd = prob.solve(speed, vf, af)
         if sd is None:
@@ -257,9 +262,9 @@ def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float
                   it, len(prob.grid), profile.duration, rv, ra)
         if rv <= 1.0 and ra <= 1.0:
             return profile, vf, af
-        # limits hold at gridpoints only: first refine the grid where they were exceeded, then
-        # shrink the violated limit for the rest
-        if it < _MAX_SPLIT and bad.mean() < 0.3:
+        # limits hold at gridpoints only: first refine the grid where they were exceeded by more
+        # than a little, then shrink the violated limit for the rest
+        if it < _MAX_SPLIT and bad.mean() < 0.3 and max(rv, ra) > _SPLIT_ABOVE:
             prob.split(bad)
             continue
         if rv > 1.0:

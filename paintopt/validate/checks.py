@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from scipy.interpolate import CubicHermiteSpline
 
 from paintopt.problem import LimitSettings, SpraySettings
@@ -31,6 +32,7 @@ _REL_TOL = 1e-6  # relative tolerance on joint velocity / acceleration limits
 _POS_TOL = 1e-9  # [rad] on position limits
 _T_TOL = 1e-9  # [s] on the time grid
 _MAX_SUB = 64
+_SEARCH_STEPS = np.linspace(0.0, 3.0, 25)  # refined clearance steps tried, in static steps past the static one
 
 
 @dataclass(frozen=True)
@@ -276,7 +278,7 @@ def validate(
     if world is None:
         add("collision", True, math.nan, math.nan, "m", "no collision world given", skipped=True)
     else:
-        n_coll, min_clear, detail = _collisions(world, d, tr)
+        n_coll, min_clear, detail = _collisions(world, d, tr, robot)
         add("collision", n_coll == 0, min_clear, 0.0, "m", detail)
 
     # --- TCP path error
@@ -317,54 +319,217 @@ def _result(checks, tr, n_dense, n_joint, n_coll, min_clear, share, pos_err, axi
     )
 
 
-def _collisions(world, d: Dense, tr: Trajectory) -> tuple[int, float, str]:
-    """Clearances along the dense samples by conservative advancement.
+def _shape_radius(geometry) -> float:
+    """Radius of a ball about the geometry's origin that holds it [m]; inf if unknown."""
+    kind = type(geometry).__name__
+    if kind == "Sphere":
+        return float(geometry.radius)
+    if kind == "Cylinder":
+        return math.hypot(float(geometry.radius), float(geometry.halfLength))
+    if kind == "Capsule":
+        return float(geometry.radius) + float(geometry.halfLength)
+    if kind == "Box":
+        return float(np.linalg.norm(np.asarray(geometry.halfSide, dtype=float)))
+    try:  # meshes and other shapes: the bounding sphere of their local AABB
+        g = geometry.clone()
+        g.computeLocalAABB()
+        return float(np.linalg.norm(np.asarray(g.aabb_center, dtype=float))) + float(g.aabb_radius)
+    except Exception:  # noqa: BLE001 - an unknown shape gets the global bound
+        return math.inf
 
-    Between two dense samples a and b every robot point moves at most ``REACH * m(a, b)``, with
-    ``m`` the joint-space path length (sum of |dq| over the dense steps), so the span is clear
-    if ``slack_a + slack_b > REACH * m(a, b)`` (slack = distance - required, worst pair).
-    Otherwise it is halved, down to single dense steps: every dense sample in or near contact is
-    evaluated. Starts from anchors every 8 trajectory samples.
+
+def pair_rates(robot, pair_names) -> np.ndarray:
+    """(P, nq) bounds ``w[p, j]`` [m/rad] with ``|d g_p / dt| <= sum_j w[p, j] |qd_j|``.
+
+    ``g_p`` is the distance of pair ``"<element>:<obstacle or element>"``. Its rate is bounded by
+    the speed of the moving points relative to the other body: joint j (revolute) moves a point
+    at ``|qd_j|`` times its distance from j's axis, which is at most the chain length from joint
+    j to the element's joint plus the element's bounding radius (fixed by the geometry, for every
+    configuration). A self pair moves relative to the deepest common link, so only the joints
+    below it count. Pairs or joints this cannot bound get ``REACH``.
+    """
+    model = robot.model
+    geoms = {g.name: g for g in robot.collision_model.geometryObjects}
+    nq = robot.nq
+    revolute = [model.joints[j].shortname().startswith("JointModelR") and model.joints[j].nq == 1
+                for j in range(model.njoints)]
+    link = [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(model.njoints)]
+
+    def chain(k: int) -> list[int]:  # joints from k up to the root, k first
+        out = []
+        while k > 0:
+            out.append(k)
+            k = int(model.parents[k])
+        return out
+
+    def radii(g, stop: set[int]) -> np.ndarray:
+        """Per-q-index distance bound of g's points from each joint axis on g's chain, below ``stop``."""
+        w = np.zeros(nq)
+        r = float(np.linalg.norm(g.placement.translation)) + _shape_radius(g.geometry)
+        for j in chain(int(g.parentJoint)):
+            if j in stop:
+                break
+            iq = int(model.joints[j].idx_q)
+            w[iq] = r if revolute[j] else REACH
+            r += link[j]  # from joint j's origin up to its parent's
+        return w if np.isfinite(w).all() else np.where(w > 0, REACH, 0.0)
+
+    out = np.full((len(pair_names), nq), REACH)
+    for p, name in enumerate(pair_names):
+        a, _, b = name.partition(":")
+        ga, gb = geoms.get(a), geoms.get(b)
+        if ga is None:
+            continue
+        if gb is None:  # a static obstacle
+            out[p] = radii(ga, set())
+        else:
+            common = set(chain(int(ga.parentJoint))) & set(chain(int(gb.parentJoint)))
+            out[p] = radii(ga, common) + radii(gb, common)
+    return out
+
+
+class _AxisRadii:
+    """Distances of the robot's collision elements from the joint axes at one configuration.
+
+    ``at(q)`` -> (E, nq): ``dist(origin of element e, axis of joint j) + radius of e``, a bound
+    on how far any point of e is from that axis at ``q`` [m]; 0 for joints not above e; inf for
+    joints whose axis is not a coordinate axis (those keep the static bound).
+    """
+
+    def __init__(self, robot) -> None:
+        self.model = robot.model
+        self.data = self.model.createData()
+        self.geoms = list(robot.collision_model.geometryObjects)
+        self.index = {g.name: e for e, g in enumerate(self.geoms)}
+        model, nq = self.model, robot.nq
+        self.radius = np.array([_shape_radius(g.geometry) for g in self.geoms])
+        self.parent = np.array([int(g.parentJoint) for g in self.geoms])
+        self.offset = np.array([np.asarray(g.placement.translation, dtype=float) for g in self.geoms])
+        unit = {"X": 0, "Y": 1, "Z": 2}
+        self.joints, self.iq, self.axis = [], [], []
+        for j in range(1, model.njoints):
+            name = model.joints[j].shortname()
+            if model.joints[j].nq == 1 and name.startswith("JointModelR") and name[-1] in unit and "Unaligned" not in name:
+                self.joints.append(j)
+                self.iq.append(int(model.joints[j].idx_q))
+                self.axis.append(unit[name[-1]])
+        self.above = np.zeros((len(self.geoms), nq), dtype=bool)  # joint moves element
+        for e, k in enumerate(self.parent.tolist()):
+            while k > 0:
+                self.above[e, int(model.joints[k].idx_q)] = True
+                k = int(model.parents[k])
+        self.nq = nq
+
+    def at(self, q: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(self.model, self.data, q)
+        oMi = self.data.oMi
+        rot = np.array([oMi[k].rotation for k in range(self.model.njoints)])
+        pos = np.array([oMi[k].translation for k in range(self.model.njoints)])
+        centre = np.einsum("eij,ej->ei", rot[self.parent], self.offset) + pos[self.parent]
+        out = np.full((len(self.geoms), self.nq), np.inf)
+        if self.joints:
+            o = pos[self.joints]  # (J, 3) origins, unit axes (J, 3)
+            a = rot[self.joints, :, self.axis]
+            rel = centre[:, None, :] - o[None]
+            along = np.einsum("ejk,jk->ej", rel, a)
+            out[:, self.iq] = np.sqrt(np.maximum(np.einsum("ejk,ejk->ej", rel, rel) - along**2, 0.0)) + self.radius[:, None]
+        return np.where(self.above, out, 0.0)
+
+
+def _refined_due(cum_q: np.ndarray, i: int, lo: np.ndarray, slack: np.ndarray, w: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """A dense index k >= lo before which the configuration-dependent bound on the slack decrease
+    since sample i stays below ``slack``, for several pairs at once (``lo``: the static one).
+
+    Point speeds about joint j are ``|qd_j| rho_j`` with ``rho_j`` (the distance from j's axis)
+    growing by at most ``sum_{k > j} w_k |dq_k|`` (only deeper joints move the element relative
+    to j's axis), and never above the static ``w_j``: the decrease up to k is at most
+    ``sum_j dQ_j min(w_j, rho_j + sum_{k > j} w_k dQ_k)`` with dQ the accumulated |dq| since i.
+    Joint order along the chain is the q order (Pinocchio's depth-first numbering). The bound
+    is tried at ``_SEARCH_K`` candidates up to 4x the static step; the result is one past the
+    last candidate below ``slack`` (a lower bound on the first index where it is reached).
+    """
+    D = len(cum_q)
+    k = lo[:, None] + np.floor((lo - i)[:, None] * _SEARCH_STEPS[None, :]).astype(np.int64)
+    k = np.minimum(k, D - 1)
+    dq = cum_q[k] - cum_q[i]  # (n, K, nq)
+    prod = w[:, None, :] * dq
+    tail = np.cumsum(prod[:, :, ::-1], axis=2)[:, :, ::-1] - prod
+    drop = np.sum(dq * np.minimum(w[:, None, :], rho[:, None, :] + tail), axis=2)
+    below = drop < slack[:, None]  # monotone in k: True then False
+    last = np.where(below, k, lo[:, None] - 1).max(axis=1)
+    out = np.maximum(lo, last + 1)
+    return np.where(below[:, -1] & (k[:, -1] >= D - 1), D, out)
+
+
+def _collisions(world, d: Dense, tr: Trajectory, robot) -> tuple[int, float, str]:
+    """Clearances along the dense samples by conservative advancement, pair by pair.
+
+    Between dense samples i < k pair p's slack (distance - required) drops by at most
+    ``sum_j w[p, j] * sum |dq_j|`` over the dense steps (``pair_rates``), so after an evaluation
+    with slack s > 0 the pair is next evaluated at the first sample where that bound reaches s
+    (pushed further, for robot-obstacle pairs, by the configuration-dependent bound of
+    ``_refined_due``); a pair at or below its required distance (or NaN) is evaluated at the next
+    sample. Every dense sample with a negative slack is therefore evaluated: the count of
+    colliding samples is exact. Pairs due soon are evaluated along with the due ones (one
+    forward kinematics per call).
     """
     D = len(d.t)
-    slack = np.full(D, np.nan)
-    dist = np.full(D, np.nan)
+    names = tuple(world.pair_names)
+    P = len(names)
+    if P == 0 or D == 0:
+        return 0, math.inf, ""
+    required = np.asarray(world.required, dtype=float)
+    # 1.05: dense chords are slightly shorter than the joint path between them
+    w = 1.05 * pair_rates(robot, names)
+    step = np.abs(np.diff(d.q, axis=0))
+    cum = np.ascontiguousarray(np.vstack([np.zeros((1, P)), np.cumsum(step @ w.T, axis=0)]).T)  # (P, D)
+    # all rows in one sorted array (row p shifted by p * span) for one searchsorted per call
+    span = float(cum[:, -1].max()) + 1.0
+    flat = (cum + span * np.arange(P)[:, None]).ravel()
+    cum_q = np.vstack([np.zeros((1, step.shape[1])), np.cumsum(step, axis=0)])  # (D, nq)
+    radii = _AxisRadii(robot)
+    # robot element of each robot-obstacle pair (-1: self pair or unknown), for the refined bound
+    elem = np.array([radii.index.get(n.partition(":")[0], -1) if n.partition(":")[2] not in radii.index else -1
+                     for n in names])
+    due = np.zeros(P, dtype=np.int64)
+    last = np.full(P, -1, dtype=np.int64)
+    hit = np.zeros(D, dtype=bool)
     worst_pair: dict[str, float] = {}
-
-    def eval_at(i: int) -> None:
-        if not np.isnan(slack[i]):
-            return
-        pd = world.distances(d.q[i])
-        if not len(pd.distance):
-            slack[i] = dist[i] = np.inf
-            return
-        gap = np.asarray(pd.distance) - np.asarray(pd.required)
-        k = int(np.argmin(gap))
-        slack[i] = gap[k]
-        dist[i] = float(np.min(pd.distance))
-        if gap[k] < 0:
-            worst_pair[pd.pairs[k]] = min(worst_pair.get(pd.pairs[k], np.inf), float(gap[k]))
-
-    cum = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(d.q, axis=0)).sum(axis=1))])
-    anchors = np.unique(np.concatenate([np.arange(0, D, 8 * d.factor), [D - 1]]))
-    for i in anchors:
-        eval_at(int(i))
-    stack = [(int(a), int(b)) for a, b in zip(anchors[:-1], anchors[1:])]
-    while stack:
-        a, b = stack.pop()
-        if b - a <= 1 or slack[a] + slack[b] > REACH * (cum[b] - cum[a]):
-            continue
-        m = (a + b) // 2
-        eval_at(m)
-        stack += [(a, m), (m, b)]
-    m = np.isfinite(slack) & (slack < 0)
-    min_clear = float(np.nanmin(dist)) if np.isfinite(dist).any() else math.nan
+    min_dist = math.inf
+    n_calls = 0
+    while True:
+        i = int(due.min())
+        if i >= D:
+            break
+        idx = np.flatnonzero(due <= i + 0.5 * (due - last))
+        pd = world.distances(d.q[i], pairs=idx)
+        n_calls += 1
+        dist = np.asarray(pd.distance, dtype=float)
+        gap = dist - required[idx]
+        if len(dist):
+            min_dist = min(min_dist, float(dist.min()))
+        neg = gap < 0
+        if neg.any():
+            hit[i] = True
+            for k in np.flatnonzero(neg).tolist():
+                worst_pair[names[idx[k]]] = min(worst_pair.get(names[idx[k]], np.inf), float(gap[k]))
+        clear = gap > 0  # NaN: not clear
+        target = cum[idx, i] + np.where(clear, np.minimum(gap, span), 0.0) + span * idx
+        nxt = np.searchsorted(flat, target, side="left") - D * idx
+        nxt = np.where(clear, np.maximum(nxt, i + 1), i + 1)
+        ref = (gap > 0) & (nxt < D) & (elem[idx] >= 0)
+        if ref.any():  # the configuration-dependent bound, often 2x further for the nozzle
+            sel = idx[ref]
+            rho = 1.05 * radii.at(d.q[i])[elem[sel]]
+            nxt[ref] = _refined_due(cum_q, i, nxt[ref], gap[ref], w[sel], rho)
+        due[idx] = nxt
+        last[idx] = i
     detail = ""
-    if m.any():
+    if hit.any():
         pairs = ", ".join(f"{k} ({1000 * -v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1]))
-        detail = f"{_fmt_idx(m, d.t)} below the required clearance: {pairs}"
-    log.debug("collision check: %d of %d dense samples evaluated", int(np.isfinite(slack).sum()), D)
-    return int(m.sum()), min_clear, detail
+        detail = f"{_fmt_idx(hit, d.t)} below the required clearance: {pairs}"
+    log.debug("collision check: %d calls for %d dense samples x %d pairs", n_calls, D, P)
+    return int(hit.sum()), min_dist, detail
 
 
 def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached) -> tuple[float, float, str, str]:

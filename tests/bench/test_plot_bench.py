@@ -25,7 +25,8 @@ def test_plots_write_pngs(tmp_path):
     p = plot_scaling(_scaling(), tmp_path / "scaling.png")
     bench = {"cases": [
         {"problem": "a", "solver": "casadi", "status": "ok",
-         "timings_s": {"scan": {"median": 0.2}, "ik": {"median": 0.5}, "total": {"median": 0.8, "min": 0.7, "max": 0.9}}},
+         "timings_s": {"scan": {"median": 0.2}, "ik": {"median": 0.5},
+                       "total": {"median": 0.8, "min": 0.7, "max": 0.9}}},
         {"problem": "b", "solver": "pinv", "status": "failed", "error": "x"}]}
     q = plot_suite(bench, tmp_path / "bench.png")
     for f in (p, q):

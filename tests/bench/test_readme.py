@@ -105,3 +105,24 @@ def test_perception_survives_a_later_failure():
     v = _by_target(verdicts(_bench(c), None, None))
     assert v["sine panel normal error median <= 2 deg"].status == MET
     assert v["paint simulation of the default problem < 1 s"].status == NOT_MET  # the pipeline did fail
+
+
+def test_path_targets_prefer_compare_rows():
+    compare = {"status": "ok", "n_random": 0, "rows": [
+        {"case": "default", "solver": "casadi", "success_rate": 1.0, "time_median_ms": 0.2, "collisions": 0,
+         "joint_limit_violations": 0, "configuration_flips": 0, "max_position_error_m": 2e-6,
+         "max_axis_error_deg": 0.01},
+        {"case": "drum", "solver": "casadi", "success_rate": 0.9, "time_median_ms": 0.25, "collisions": 2,
+         "joint_limit_violations": 0, "configuration_flips": 1, "max_position_error_m": 5e-6,
+         "max_axis_error_deg": 0.3},
+        {"case": "drum", "solver": "pinv-ref", "success_rate": 0.5, "time_median_ms": 9.0, "collisions": 9,
+         "joint_limit_violations": 3, "configuration_flips": 7, "max_position_error_m": 1e-2,
+         "max_axis_error_deg": 40.0}]}
+    bench = _bench(_case("default", status="failed"))  # the pipeline failing does not hide the IK figures
+    v = _by_target(verdicts(bench, None, compare))
+    assert v["paint paths: median <= 0.3 ms per waypoint"].status == MET
+    assert v["paint paths: zero limit violations"].status == MET  # pinv-ref's 3 do not count
+    col = v["paint paths: zero collisions"]
+    assert col.status == NOT_MET and "drum/casadi" in col.value and col.source.startswith("compare")
+    assert v["paint paths: position error <= 0.1 mm"].value == "worst 0.0050 mm"
+    assert v["paint paths: every waypoint reached (success 100 %)"].status == NOT_MET

@@ -104,8 +104,8 @@ def test_lead_points_extend_tangent_past_edge(cloud_of):
             d = tp.surface_point[end] - tp.surface_point[edge]
             x = tp.poses[edge, :3, 0]
             assert abs(abs(d @ x) / np.linalg.norm(d) - 1) < 1e-9
-        # the axis keeps (on a flat part, nearly) the edge pose's orientation: it only finishes
-        # the turn it had at the edge, fading out along the lead
+        # the axis keeps (on a flat part, nearly) the edge pose's orientation: it only carries
+        # on the turn it had at the edge
         for end, edge in ((idx[0], first_on), (idx[-1], last_on)):
             rel = tp.poses[end, :3, :3].T @ tp.poses[edge, :3, :3]
             assert np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))) < 0.5

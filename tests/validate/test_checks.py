@@ -184,6 +184,84 @@ def test_collision_is_caught(H, ur5):
     assert rep["duration_s"] == pytest.approx(T) and rep["min_clearance_mm"] > 1000
 
 
+def test_collision_count_matches_brute_force(H, ur5):
+    """Skipping samples by the clearance bound finds every colliding dense sample."""
+    from paintopt.validate.checks import densify
+
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, tp = H.make_trajectory(ur5, f)
+    world = _world(ur5, ur5.fk(f(0.3 * T)[0][0])[:3, 3], (0.08, 0.08, 0.08))
+    v = validate(tr, ur5, tp, LimitSettings(min_speed_share=0.0), SpraySettings(), world=world)
+    d = densify(tr, ur5)
+    gaps = np.array([np.min(world.distances(q).clearance) for q in d.q])
+    assert (gaps < 0).sum() > 0
+    assert v.collisions == int((gaps < 0).sum())
+    assert v.min_clearance >= np.min([np.min(world.distances(q).distance) for q in d.q]) - 1e-12
+
+
+def test_pair_rates_bound_distance_changes(ur5):
+    """|change of every pair distance| <= rates . |dq| for random small steps (self pairs too)."""
+    from paintopt.collision.geometry import box_obstacle
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.validate.checks import pair_rates
+
+    pose = np.eye(4)
+    pose[:3, 3] = ur5.fk(Q0)[:3, 3] + [0.0, 0.0, -0.2]
+    obs = [box_obstacle("block", "other", size=np.array([0.3, 0.3, 0.05]), pose=pose)]
+    world = CollisionWorld(ur5, obs, settings=CollisionSettings(margin=0.01, self_collision=True), standoff=0.15)
+    w = pair_rates(ur5, world.pair_names)
+    assert w.shape == (world.n_pairs, 6) and np.all(w >= 0)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(40):
+        q = Q0 + rng.uniform(-0.8, 0.8, 6)
+        dq = rng.normal(size=6) * 2e-3
+        g0 = world.distances(q).distance
+        g1 = world.distances(q + dq).distance
+        bound = w @ np.abs(dq)
+        assert np.all(np.abs(g1 - g0) <= bound + 1e-6)
+        worst = max(worst, float(np.max(np.abs(g1 - g0) / np.maximum(bound, 1e-12))))
+    assert worst > 0.2  # the bound is not vacuous
+
+
+def test_refined_bound_holds_along_motions(ur5):
+    """The configuration-dependent clearance bound: FCL distance changes along straight joint
+    motions stay below it, and it is tighter than the static one somewhere."""
+    from paintopt.collision.geometry import box_obstacle
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.validate.checks import _AxisRadii, _refined_due, pair_rates
+
+    pose = np.eye(4)
+    pose[:3, 3] = ur5.fk(Q0)[:3, 3] + [0.0, 0.0, -0.2]
+    obs = [box_obstacle("block", "other", size=np.array([0.3, 0.3, 0.05]), pose=pose)]
+    world = CollisionWorld(ur5, obs, settings=CollisionSettings(margin=0.01, self_collision=False), standoff=0.15)
+    w = pair_rates(ur5, world.pair_names)
+    radii = _AxisRadii(ur5)
+    elem = np.array([radii.index[n.partition(":")[0]] for n in world.pair_names])
+    rng = np.random.default_rng(5)
+    gain = 0.0
+    for _ in range(12):
+        q0 = Q0 + rng.uniform(-0.8, 0.8, 6)
+        dq = rng.normal(size=6) * 0.05
+        qs = q0 + np.linspace(0.0, 1.0, 41)[:, None] * dq
+        g = np.array([world.distances(q).distance for q in qs])  # (41, P)
+        drop = g[0] - g.min(axis=0)  # largest decrease over the motion per pair
+        cum_q = np.vstack([np.zeros(6), np.cumsum(np.abs(np.diff(qs, axis=0)), axis=0)])
+        rho = radii.at(q0)[elem]
+        # the refined index for a slack of exactly the observed drop must not pass the motion's end
+        reach = _refined_due(cum_q, 0, np.ones(len(w), dtype=np.int64), np.maximum(drop, 1e-9), w, rho)
+        worst_k = np.array([int(np.argmin(g[:, p])) for p in range(len(w))])
+        assert np.all(reach <= np.maximum(worst_k, 1))
+        static = (np.abs(dq) @ w.T)
+        dQ = np.abs(dq)
+        prod = w * dQ
+        tail = np.cumsum(prod[:, ::-1], axis=1)[:, ::-1] - prod
+        refined = np.sum(dQ * np.minimum(w, rho + tail), axis=1)
+        assert np.all(drop <= refined + 1e-6) and np.all(refined <= static + 1e-12)
+        gain = max(gain, float(np.max(static / np.maximum(refined, 1e-12))))
+    assert gain > 1.3
+
+
 def test_speed_share_reference_point(ur5):
     """Only wrist 2 turns: TCP and spray spot circle its axis at their own distances from it."""
     import pinocchio as pin
