@@ -19,3 +19,9 @@ scan:
   seed: 0
   crop_box: {min: [0.17, -0.2, 0.28], max: [0.67, 0.2, 0.5]}
   voxel_size: 0.005
+coverage:
+  # the frame sees the panel's front wall obliquely: the estimated normals along that edge are
+  # bent by up to ~50 deg, which put the outermost stroke's gun out of reach; the panel itself
+  # slopes at most ~17 deg, so points tilted more than 45 deg stay out of the footprint
+  max_surface_tilt: 45
+  direction: 90              # strokes along the crests (world y), as in default.yaml: across them the TCP nearly stalls over the troughs while the axis turns

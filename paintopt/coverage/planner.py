@@ -108,39 +108,6 @@ def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray
     return out
 
 
-def _split_at_walls(
-    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, coverage: CoverageSettings
-) -> list[tuple[Segment, bool]]:
-    """Segments cut where the surface under them drops or rises steeper than
-    ``coverage.max_surface_tilt`` (a wall seen edge-on from the raster plane, e.g. a flange's top
-    above the plate it stands on): one stroke cannot follow a step, its pieces become strokes of
-    their own, a grid cell clear of the wall on either side."""
-    a, b = axes(lay.angle)
-    step = 0.5 * coverage.grid_resolution
-    max_slope = math.tan(math.radians(min(coverage.max_surface_tilt, 89.0)))
-    margin = coverage.grid_resolution
-    s_all = [np.linspace(seg.s0, seg.s1, max(2, int(math.ceil(seg.length / step)) + 1)) for seg, _ in ordered]
-    uv = np.concatenate([s[:, None] * a + seg.t * b for s, (seg, _) in zip(s_all, ordered)])
-    h = (surf.rough(uv) - surf.frame.origin) @ surf.frame.normal
-    out: list[tuple[Segment, bool]] = []
-    start = 0
-    for s, (seg, fwd) in zip(s_all, ordered):
-        hs = h[start : start + len(s)]
-        start += len(s)
-        jump = np.flatnonzero(np.abs(np.diff(hs)) > max_slope * np.diff(s))
-        if not len(jump):
-            out.append((seg, fwd))
-            continue
-        cuts = 0.5 * (s[jump] + s[jump + 1])
-        lo = np.r_[seg.s0, cuts + margin]
-        hi = np.r_[cuts - margin, seg.s1]
-        pieces = [Segment(line=seg.line, t=seg.t, s0=float(l), s1=float(u))
-                  for l, u in zip(lo, hi) if u - l >= max(coverage.min_stroke_length, 1e-9)]
-        log.debug("coverage: line %d cut at %d step(s) of the surface", seg.line, len(jump))
-        out.extend((p, fwd) for p in (pieces if fwd else pieces[::-1]))
-    return out
-
-
 def _lift_segments(
     ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
 ) -> list[Stroke3D]:
@@ -148,7 +115,6 @@ def _lift_segments(
     a, b = axes(lay.angle)
     ps = coverage.point_spacing
     step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
-    ordered = _split_at_walls(ordered, lay, surf, coverage)
     # pass 1: dense samples of every segment, lifted roughly in one batch, to measure 3D arc length
     dense_s, counts = [], []
     for seg, fwd in ordered:
@@ -161,21 +127,31 @@ def _lift_segments(
     uv_dense = ss[:, None] * a + ts[:, None] * b
     p_dense = surf.rough(uv_dense)
     in_dense = fp.contains(uv_dense)
-    # pass 2: resample each at uniform arc length, project again
-    new_s, new_counts = [], []
-    start = 0
-    for (seg, _), s, n in zip(ordered, dense_s, counts):
-        p = _bridge(p_dense[start : start + n], s, in_dense[start : start + n])
-        start += n
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-        m = max(2, int(math.ceil(arc[-1] / ps - 1e-9)) + 1)
-        new_s.append(np.interp(np.linspace(0.0, arc[-1], m), arc, s))
-        new_counts.append(m)
-    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(new_counts, ordered)])
-    ss = np.concatenate(new_s)
-    uv_final = ss[:, None] * a + ts[:, None] * b
-    points, normals = surf.project(uv_final)
-    in_final = fp.contains(uv_final)
+    def resample(s_list: list[np.ndarray], pts: np.ndarray, inside: np.ndarray) -> tuple[list, list]:
+        out_s, out_counts = [], []
+        start = 0
+        for s in s_list:
+            n = len(s)
+            p = _bridge(pts[start : start + n], s, inside[start : start + n])
+            start += n
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+            m = max(2, int(math.ceil(arc[-1] / ps - 1e-9)) + 1)
+            out_s.append(np.interp(np.linspace(0.0, arc[-1], m), arc, s))
+            out_counts.append(m)
+        return out_s, out_counts
+
+    def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
+        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
+        s_all = np.concatenate(s_list)
+        uv_all = s_all[:, None] * a + t_all[:, None] * b
+        return s_all, uv_all, *surf.project(uv_all), fp.contains(uv_all)
+
+    # pass 2: resample each at uniform arc length, project; pass 3: once more by the projected
+    # points' arc (the rough lift's arc comes out long where its guess is noisy: steep, sparse)
+    new_s, new_counts = resample(dense_s, p_dense, in_dense)
+    ss, uv_final, points, normals, in_final = lift(new_s, new_counts)
+    new_s, new_counts = resample(new_s, points, in_final)
+    ss, uv_final, points, normals, in_final = lift(new_s, new_counts)
 
     lead_in = coverage.lead_in
     lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out

@@ -48,6 +48,7 @@ from paintopt.types import (
     STATUS_COLLISION,
     STATUS_LIMIT,
     STATUS_OK,
+    STATUS_SKIPPED,
     STATUS_UNREACHED,
     JointPath,
     ToolPath,
@@ -430,15 +431,28 @@ class IKSolver(ABC):
                 if c.status == STATUS_OK:
                     q_last = r.q
             i = j
+        # A spray-off via point (approach, transition, retreat) that cannot be reached is left
+        # out: the motion skips it, and the validator checks what the motion does instead.
+        spray = np.asarray(tool_path.spray, dtype=bool)
+        sprays_after = np.append(spray[1:], False)
+        # With ik.allow_skip every bad waypoint is left out, and the feasibility report says
+        # what surface that costs.
+        for i in np.flatnonzero(status != STATUS_OK):
+            via = stroke[i] < 0 and not spray[i] and not sprays_after[i] and status[i] == STATUS_UNREACHED
+            if via or self.settings.allow_skip:
+                reasons[i] = f"{'spray-off via point' if via else 'waypoint'} left out: {reasons[i]}"
+                status[i] = STATUS_SKIPPED
         jp = JointPath(
             q=q, status=status.astype(str), position_error=pos_err, axis_error_deg=axis_err,
             solve_time=times, iterations=iters, min_clearance=clear, solver=self.name,
             reasons=tuple(reasons),
         )
-        bad = np.flatnonzero(jp.status != STATUS_OK)
+        bad = np.flatnonzero((jp.status != STATUS_OK) & (jp.status != STATUS_SKIPPED))
+        skipped = int((jp.status == STATUS_SKIPPED).sum())
         log.info(
-            "%s IK: %d/%d waypoints ok in %.3f s (median %.3f ms/waypoint; stages %s)",
-            self.name, m - bad.size, m, time.perf_counter() - t0, 1e3 * float(np.median(times)), methods,
+            "%s IK: %d/%d waypoints ok in %.3f s (median %.3f ms/waypoint; stages %s)%s",
+            self.name, m - bad.size - skipped, m, time.perf_counter() - t0, 1e3 * float(np.median(times)), methods,
+            f"; {skipped} unreachable spray-off via points left out" if skipped else "",
         )
         if bad.size and not self.settings.allow_skip:
             first = int(bad[0])

@@ -1,7 +1,7 @@
 """Generate ``bracket.stl`` (GENERATED data, not a scanned or CAD part): an L bracket.
 
 An L profile in the x-z plane -- a base plate 0.30 m long and 15 mm thick with a 15 mm flange
-rising to 80 mm at +x -- extruded 0.20 m along y. Closed, triangles counter-clockwise seen from
+rising to 40 mm at +x -- extruded 0.20 m along y. Closed, triangles counter-clockwise seen from
 outside, units metres, resting on z = 0. Run: ``.venv/bin/python problems/parts/make_bracket.py``.
 """
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 PROFILE = np.array(  # (x, z), counter-clockwise with x right and z up
-    [(-0.15, 0.0), (0.135, 0.0), (0.15, 0.0), (0.15, 0.08), (0.135, 0.08), (0.135, 0.015), (-0.15, 0.015)]
+    [(-0.15, 0.0), (0.135, 0.0), (0.15, 0.0), (0.15, 0.04), (0.135, 0.04), (0.135, 0.015), (-0.15, 0.015)]
 )
 CAP = [(0, 1, 5), (0, 5, 6), (5, 1, 2), (5, 2, 3), (5, 3, 4)]  # no T-junction at vertex 5
 HALF_Y = 0.10
