@@ -13,7 +13,7 @@ from paintopt.exceptions import IKError, NoSolutionFound
 from paintopt.ik.base import IKResult, IKSolver, elbow_up, limit_centredness, make_solver, pose_errors, register_solver
 from paintopt.problem import IKSettings
 from paintopt.robot.model import Robot
-from paintopt.types import STATUS_LIMIT, STATUS_OK, STATUS_UNREACHED, ToolPath
+from paintopt.types import STATUS_LIMIT, STATUS_OK, STATUS_SKIPPED, STATUS_UNREACHED, ToolPath
 
 ROOT = Path(__file__).resolve().parents[2]
 Q_HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])
@@ -153,7 +153,27 @@ def test_unreached_and_limit_classified_and_raised(robot):
     assert exc.value.result.status[1] == STATUS_UNREACHED
     skip = DLSSolver(robot, settings=settings.model_copy(update={"allow_skip": True}))
     jp = skip.solve(path)
-    assert list(jp.status) == [STATUS_OK, STATUS_UNREACHED] and jp.reasons[1]
+    assert list(jp.status) == [STATUS_OK, STATUS_SKIPPED] and "not reached" in jp.reasons[1]
+
+
+def test_unreachable_spray_off_via_point_is_left_out_not_raised(robot):
+    """A transition waypoint (stroke -1, spray off on both sides) out of reach is skipped."""
+    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False})
+    solver = DLSSolver(robot, settings=settings)
+    base = _path(robot, np.vstack([Q_HOME, Q_HOME, Q_HOME]), stroke=[0, -1, 1])
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    spray = np.array([True, False, False])
+    path = ToolPath(np.stack([base.poses[0], far, base.poses[2]]), base.stroke, spray, base.arc_length,
+                    base.surface_point, base.surface_normal, base.standoff)
+    jp = solver.solve(path)
+    assert list(jp.status) == [STATUS_OK, STATUS_SKIPPED, STATUS_OK]
+    assert "via point left out" in jp.reasons[1]
+    # the same waypoint with spray on into the next one must raise
+    sprayed = ToolPath(path.poses, path.stroke, np.array([True, False, True]), path.arc_length,
+                       path.surface_point, path.surface_normal, path.standoff)
+    with pytest.raises(NoSolutionFound):
+        solver.solve(sprayed)
 
 
 def test_registry(robot):

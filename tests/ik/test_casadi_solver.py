@@ -15,7 +15,7 @@ from paintopt.ik.casadi_solver import CasadiIK
 from paintopt.ik.codegen import find_compiler
 from paintopt.problem import PACKAGE_ROOT, CollisionSettings, IKSettings
 from paintopt.robot.model import Robot
-from paintopt.types import STATUS_OK, STATUS_UNREACHED, ToolPath
+from paintopt.types import STATUS_OK, STATUS_SKIPPED, ToolPath
 
 NO_COLLISION = IKSettings(collision={"enabled": False})
 TOOL_DOWN = np.diag([1.0, -1.0, -1.0])  # tcp x = world x (travel), z = world -z (spray down)
@@ -114,7 +114,7 @@ def test_unreachable_target_reports_failure(ur5):
     r = ik.solve_pose(far, ur5.q_home)
     assert not r.success and r.position_error > 0.3 and "missed" in r.message
     jp = ik.solve(_path(np.stack([_pose([0.5, 0.0, 0.5]), far, _pose([0.5, 0.01, 0.5])])))
-    assert list(jp.status) == [STATUS_OK, STATUS_UNREACHED, STATUS_OK]
+    assert list(jp.status) == [STATUS_OK, STATUS_SKIPPED, STATUS_OK]
     assert "not reached" in jp.reasons[1] and jp.position_error[1] > 0.3
 
 
