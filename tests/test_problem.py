@@ -142,3 +142,38 @@ def test_cli_bad_problem_exits_2_without_traceback(tmp_path):
     assert res.returncode == 2
     assert "coverage.overlap: must be in [0, 1), got 1.5" in res.stderr
     assert "Traceback" not in res.stderr + res.stdout
+
+
+def test_every_key_is_documented():
+    """docs/problem-format.md names every key of the schema (walked from the models)."""
+    from pydantic import BaseModel
+
+    import re
+
+    from paintopt.problem import Pose, Problem
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "problem-format.md").read_text()
+    assert "A pose is `{xyz: [x, y, z], rpy: [roll, pitch, yaw]}`" in doc
+    missing = []
+
+    def walk(model, prefix):
+        for name, info in model.model_fields.items():
+            if name == "source":
+                continue
+            # as its own token or as a segment of a dotted key, e.g. `ground.z`
+            if not re.search(r"`(\w+\.)*" + name + r"(\.\w+)*`", doc):
+                missing.append(prefix + name)
+            for sub in _models(info.annotation):
+                if sub is not Pose:
+                    walk(sub, f"{prefix}{name}.")
+
+    def _models(ann):
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            return [ann]
+        out = []
+        for a in getattr(ann, "__args__", ()) or ():
+            out += _models(a)
+        return out
+
+    walk(Problem, "")
+    assert not missing, f"undocumented keys: {missing}"
