@@ -22,7 +22,7 @@ import numpy as np
 
 from paintopt.exceptions import ProblemError
 from paintopt.problem import Problem
-from paintopt.types import Cloud, JointPath, Mesh, ToolPath, Trajectory
+from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -223,6 +223,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         "spray_waypoints": int(spray_on.sum()),
         "strokes": int(tp.stroke.max() + 1) if len(tp) and tp.stroke.max() >= 0 else 0,
         "reached": int(reached.sum()),
+        "spray_reached": int((reached & spray_on).sum()),
+        "skipped": int((jp.status == STATUS_SKIPPED).sum()),
         "ik_max_position_error_mm": float(np.nanmax(jp.position_error[reached]) * 1e3) if reached.any() else None,
         "ik_max_axis_error_deg": float(np.nanmax(jp.axis_error_deg[reached])) if reached.any() else None,
         "ik_median_time_ms": float(np.median(jp.solve_time) * 1e3) if len(jp) else None,

@@ -67,7 +67,9 @@ def test_problem_solves_cleanly(problem_file, solved):
     for key in TIMING_KEYS:
         assert report["timings_s"][key] >= 0, key
     assert report["status"] == "ok", report["validation"]["failures"]
-    assert report["reached"] == report["waypoints"]
+    # every spray-on waypoint reached; only unreachable spray-off via points may be left out
+    assert report["spray_reached"] == report["spray_waypoints"]
+    assert report["reached"] + report["skipped"] == report["waypoints"]
     assert report["joint_limit_violations"] == 0
     assert report["collisions"] == 0
     assert report["min_clearance_mm"] > 0
