@@ -46,8 +46,8 @@ def test_mesh_part_file_is_a_closed_outward_mesh():
     assert np.all(counts == 2)  # closed: every edge shared by two triangles
     v = m.vertices[m.triangles]
     volume = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6
-    # L bracket: 0.285 x 0.015 plate + 0.015 x 0.08 flange, 0.2 deep; positive = outward winding
-    assert volume == pytest.approx((0.285 * 0.015 + 0.015 * 0.08) * 0.2, rel=1e-6)
+    # L bracket: 0.285 x 0.015 plate + 0.015 x 0.04 flange, 0.2 deep; positive = outward winding
+    assert volume == pytest.approx((0.285 * 0.015 + 0.015 * 0.04) * 0.2, rel=1e-6)
 
 
 def test_real_scan_problem_has_no_part():
