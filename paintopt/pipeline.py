@@ -179,13 +179,15 @@ def run(
             trajectory, robot, tool_path, problem.limits, problem.spray, world=world, reached=joint_path.reached
         ),
     )
+    # "total" is scan to validated trajectory; the paint simulation is timed on its own
+    clock.timings["total"] = time.perf_counter() - t_total
     paint_result = None
     if paint:
         from paintopt.paint import paint_problem
 
         report("paint", 0, 0)
         paint_result = clock.time("paint", lambda: paint_problem(problem, trajectory, robot, cloud=cloud))
-    clock.timings["total"] = time.perf_counter() - t_total
+    clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 
     result = SolveResult(
