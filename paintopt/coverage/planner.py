@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 
 MIN_POINTS = 50
 _POINT_SMOOTHING = 1.0  # smoothing length of the surface points along a stroke, in steps
+_POINT_SMOOTHING_MIN = 0.01  # [m] and at least this: a fine spacing must not pass scan noise on
 
 
 def stroke_spacing(width: float, overlap: float) -> float:
@@ -170,7 +171,7 @@ def _lift_segments(
         k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
         k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
-        p = smooth_points(p, edge_weights(in_final[sl], step, 0.0), step=step, smoothing=_POINT_SMOOTHING * step)
+        p = smooth_points(p, edge_weights(in_final[sl], step, 0.0), step=step, smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN))
         # the normal made perpendicular to the trace: its tilt along the stroke from the
         # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
         if m > 2:
@@ -199,6 +200,14 @@ def _lift_segments(
         off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
         p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
         travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
+        if m > 2:
+            # the roll about the spray axis follows the travel: smooth it over the whole stroke
+            # too, or its rate jumps where the straight leads meet the part's curving trace
+            t_unit = travel_all / np.maximum(np.linalg.norm(travel_all, axis=1, keepdims=True), 1e-12)
+            travel_all = smooth_axis(
+                t_unit, np.concatenate([np.zeros(k_in), np.ones(m), np.zeros(k_out)]), step=step,
+                smoothing=coverage.axis_smoothing, max_turn_rate=max_rate, steps=steps,
+            )
         r_all = tool_frames(n_all, travel_all)
         lead = np.zeros(len(p_all), bool)
         lead[:k_in] = True
