@@ -181,7 +181,9 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
                       "t:total", lambda v: v < 1.5, ms))
     fit = (scaling or {}).get("solve_fit_250_4000") or {}
     out.append(_single("solve", "linear growth with waypoints (250 -> 4,000): log-log slope <= 1.15",
-                       fit.get("slope"), lambda x: x <= 1.15, lambda x: f"slope {x:.2f} over {fit.get('n')} sizes",
+                       # the sweep must reach 4,000 waypoints (250, 1,000, 4,000) to count
+                       fit.get("slope"), lambda x: x <= 1.15 and (fit.get("n") or 0) >= 3,
+                       lambda x: f"slope {x:.2f} over {fit.get('n')} solved sizes of 250-4,000",
                        "scaling.json"))
 
     # paint
