@@ -1,11 +1,11 @@
 # A drum (cylinder) lying along world x: only its upper, sensor-facing side is seen.
 name: drum
-description: Cylinder r = 7 cm, 0.4 m long, lying along x on the table.
+description: Cylinder r = 7 cm, 0.34 m long, lying along x on the table.
 scene:
   part:
     kind: cylinder
     radius: 0.07
-    length: 0.4
+    length: 0.34               # the far end within the tilted tool's reach (x <= 0.59 m)
     axis: x
     pose: {xyz: [0.42, 0.0, 0.3]}
   sensor:
