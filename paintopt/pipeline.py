@@ -252,7 +252,7 @@ def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, pla
     from paintopt.coverage import save_toolpath
     from paintopt.export import atomic_output_dir, write_report
     from paintopt.export.outputs import write_trajectory_files
-    from paintopt.scan.pipeline import write_outputs as write_cloud
+    from paintopt.scan.pipeline import write_cloud_files
 
     problem = result.problem
     out = Path(out_dir) if out_dir is not None else problem.outputs.dir
@@ -260,7 +260,7 @@ def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, pla
     with atomic_output_dir(out) as tmp:
         if problem.source is not None:
             shutil.copyfile(problem.source, tmp / "problem.yaml")
-        write_cloud(result.cloud, tmp)
+        write_cloud_files(result.cloud, tmp)
         if "part" in result.scene_meshes:
             _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"])
         save_toolpath(result.tool_path, tmp / "toolpath.json")

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import logging
-import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -35,23 +32,14 @@ def run_path(problem: Problem, *, out: Path | None = None, plot: bool = True) ->
     out = Path(out) if out is not None else Path(problem.outputs.dir)
     cloud = scan(problem)
     tp = plan(cloud, problem.coverage, problem.spray)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.path-", dir=out.parent))
-    try:
+    from paintopt.export.folder import atomic_output_dir
+
+    with atomic_output_dir(out, merge=True) as tmp:
         files = [save_toolpath(tp, tmp / "toolpath.json")]
         if plot:
             from paintopt.viz.plot_toolpath import plot_toolpath
 
             files.append(plot_toolpath(tp, cloud, tmp / "toolpath.png", title=f"{problem.name}: coverage path"))
-        if not out.exists():
-            os.replace(tmp, out)
-        else:
-            for f in files:
-                os.replace(f, out / f.name)
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     summary = summarize(tp)
     summary.update(out=str(out), files=[str(out / f.name) for f in files], direction_deg=tp.meta.get("direction_deg"))
     return summary

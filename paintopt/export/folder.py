@@ -17,12 +17,13 @@ log = logging.getLogger(__name__)
 
 
 @contextmanager
-def atomic_output_dir(final_dir: Path | str) -> Iterator[Path]:
+def atomic_output_dir(final_dir: Path | str, *, merge: bool = False) -> Iterator[Path]:
     """Write into a temporary folder beside ``final_dir``; rename it into place on success.
 
     On an exception the temporary folder is removed and the exception propagates, so
     ``final_dir`` is untouched (an existing one is kept as it was). On success an existing
-    ``final_dir`` is replaced (renamed away, then removed).
+    ``final_dir`` is replaced (renamed away, then removed), or with ``merge`` only the files
+    written are moved into it (single-stage commands that add to a solve's folder).
 
     Yields:
         the temporary folder to write into.
@@ -40,6 +41,12 @@ def atomic_output_dir(final_dir: Path | str) -> Iterator[Path]:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    if merge and final.exists():
+        for f in tmp.iterdir():
+            os.replace(f, final / f.name)
+        shutil.rmtree(tmp, ignore_errors=True)
+        log.info("wrote into %s", final)
+        return
     backup = None
     if final.exists():
         backup = final.parent / f".{final.name}.old-{uuid.uuid4().hex[:8]}"

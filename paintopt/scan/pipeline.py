@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -198,33 +195,25 @@ def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part
     return Cloud(points=pts, normals=normals, curvature=curvature, sensor_origin=origin, report=report)
 
 
-def write_outputs(cloud: Cloud, out_dir: Path) -> list[Path]:
-    """Write ``cloud.ply`` (points + normals) and ``scan_report.json`` into ``out_dir`` atomically.
+def write_cloud_files(cloud: Cloud, folder: Path) -> list[Path]:
+    """Write ``cloud.ply`` (points + normals) and ``scan_report.json`` into ``folder``."""
+    folder = Path(folder)
+    scan_io.save_cloud(folder / "cloud.ply", cloud.points, cloud.normals)
+    rep = cloud.report.to_dict()
+    rep["n_points"] = len(cloud)
+    rep["sensor_origin"] = [float(v) for v in cloud.sensor_origin]
+    rep["curvature"] = {"median": float(np.median(cloud.curvature)), "max": float(np.max(cloud.curvature))}
+    (folder / "scan_report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n", encoding="utf-8")
+    return [folder / "cloud.ply", folder / "scan_report.json"]
 
-    Files are written into a temporary folder beside ``out_dir`` and then moved in (the whole
-    folder renamed if it does not exist yet), so an error never leaves a half-written output.
-    """
+
+def write_outputs(cloud: Cloud, out_dir: Path) -> list[Path]:
+    """:func:`write_cloud_files` into ``out_dir`` atomically, keeping its other files."""
+    from paintopt.export.folder import atomic_output_dir
+
     out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
-    os.chmod(tmp, 0o755)  # mkdtemp makes it private; the output folder is an ordinary one
-    try:
-        scan_io.save_cloud(tmp / "cloud.ply", cloud.points, cloud.normals)
-        rep = cloud.report.to_dict()
-        rep["n_points"] = len(cloud)
-        rep["sensor_origin"] = [float(v) for v in cloud.sensor_origin]
-        rep["curvature"] = {"median": float(np.median(cloud.curvature)), "max": float(np.max(cloud.curvature))}
-        (tmp / "scan_report.json").write_text(json.dumps(rep, indent=2, default=_json_default) + "\n", encoding="utf-8")
-        names = ["cloud.ply", "scan_report.json"]
-        if not out_dir.exists():
-            os.replace(tmp, out_dir)
-        else:
-            for n in names:
-                os.replace(tmp / n, out_dir / n)
-            shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with atomic_output_dir(out_dir, merge=True) as tmp:
+        names = [f.name for f in write_cloud_files(cloud, tmp)]
     return [out_dir / n for n in names]
 
 
