@@ -215,6 +215,8 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solver", choices=["casadi", "pinv"], default=None, help="IK solver (default ik.solver)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
     p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
+    p.add_argument("--tune", action="store_true",
+                   help="re-time at the paint speed that gives spray.target_thickness_um (re-simulated, re-validated)")
     p.add_argument("--no-playback", action="store_true", help="do not write playback.html")
     p.add_argument("--play", action="store_true", help="open the Meshcat playback after solving")
 
@@ -224,8 +226,11 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
         problem = load_problem(a.problem)
         from paintopt import pipeline
 
+        if a.tune and a.no_paint:
+            print("paintopt solve: --tune needs the paint simulation (drop --no-paint)", file=sys.stderr)
+            return EXIT_BAD_INPUT
         with _StageProgress() as progress:
-            result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, progress=progress)
+            result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
             progress("write", 0, 0)
             out = pipeline.write_outputs(result, a.out, playback=False if a.no_playback else None)
         _print_summary(result, out)
@@ -299,6 +304,14 @@ def _print_summary(result, out: Path) -> None:
             ("film mean / cov", f"{fmt(paint.get('mean_thickness_um'), ' um')} / {pct(paint.get('cov'))}"),
             ("overspray", pct(paint.get("overspray"))),
         ]
+    tuning = r.get("tuning")
+    if tuning:
+        if tuning["status"] == "infeasible":
+            rows.append(("paint speed tuning", "target film needs a speed the limits cannot hold"))
+        else:
+            rows.append((f"paint speed {tuning['status']}", f"{tuning['old_speed']:.4g} -> {tuning['new_speed']:.4g} m/s "
+                         f"(film {tuning['old_mean_thickness_um']:.3g} -> {tuning['new_mean_thickness_um']:.3g} um, "
+                         f"target {tuning['target_thickness_um']:.3g} um)"))
     t = r["timings_s"]
     rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
     rows.append(("  scan / path / ik / timing / validate",

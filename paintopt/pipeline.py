@@ -51,6 +51,8 @@ class SolveResult:
     scene_meshes: dict[str, Mesh]
     timings_s: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
+    #: what ``run(tune=True)`` changed (see :func:`tune_paint_speed`); None without tuning
+    tuning: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -117,6 +119,7 @@ def run(
     *,
     solver: str | None = None,
     paint: bool = True,
+    tune: bool = False,
     progress: ProgressFn | None = None,
     rng: np.random.Generator | None = None,
 ) -> SolveResult:
@@ -126,6 +129,10 @@ def run(
         problem: a loaded problem.
         solver: IK solver name (``casadi`` | ``pinv``); default ``problem.ik.solver``.
         paint: run the paint simulation.
+        tune: after the paint simulation, re-time the same joint path at the paint speed that
+            gives ``spray.target_thickness_um`` (film ~ 1 / speed, verified by re-simulating),
+            re-validate, and return that trajectory; the problem in the result carries the tuned
+            speed and ``result.tuning`` says what changed. Needs ``paint``.
         progress: ``progress(stage, done, total)`` callback for a progress display.
         rng: random generator for the simulated scan; default ``default_rng(problem.scan.seed)``.
 
@@ -187,6 +194,15 @@ def run(
 
         report("paint", 0, 0)
         paint_result = clock.time("paint", lambda: paint_problem(problem, trajectory, robot, cloud=cloud))
+    tuning = None
+    if tune and paint_result is not None:
+        report("tune", 0, 0)
+        tuned = clock.time(
+            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result)
+        )
+        tuning = tuned.summary
+        if tuned.trajectory is not None:
+            problem, trajectory, validation, paint_result = tuned.problem, tuned.trajectory, tuned.validation, tuned.paint
     clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 
@@ -203,6 +219,7 @@ def run(
         paint=paint_result,
         scene_meshes=meshes,
         timings_s=dict(clock.timings),
+        tuning=tuning,
     )
     full = build_report(result, trajectory_report(trajectory, validation))
     result = SolveResult(**{**result.__dict__, "report": full})
@@ -238,7 +255,92 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     }
     if result.paint is not None:
         rep["paint"] = result.paint.to_report_dict()
+    if result.tuning is not None:
+        rep["tuning"] = result.tuning
     return rep
+
+
+@dataclass(frozen=True)
+class SpeedTuned:
+    """Outcome of :func:`tune_paint_speed`: the re-timed, re-validated solve, or only the reason.
+
+    ``summary`` is the ``report.json`` ``tuning`` mapping; its ``status`` is ``tuned``,
+    ``unchanged`` (already on target), ``limited`` (the target needs a speed above what the limits
+    hold: the fastest they hold is used, ``speed_limit``) or ``infeasible`` (nothing faster is
+    possible). ``trajectory`` (and ``validation``, ``paint``) is None when the speed is unchanged.
+    """
+
+    summary: dict[str, Any]
+    problem: Problem
+    trajectory: Trajectory | None = None
+    validation: Any = None
+    paint: Any = None
+
+
+def tune_paint_speed(
+    problem: Problem,
+    robot: Any,
+    tool_path: ToolPath,
+    joint_path: JointPath,
+    world: Any,
+    cloud: Cloud,
+    paint_result: Any,
+    *,
+    tolerance: float = 0.01,
+) -> SpeedTuned:
+    """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.
+
+    The path and the IK do not depend on the speed, so only timing, paint simulation and
+    validation are repeated. A speed the limits cannot hold (TimingError) caps the tuning at the
+    fastest speed the timing stage reports feasible.
+    """
+    from paintopt.exceptions import TimingError
+    from paintopt.paint import paint_problem
+    from paintopt.paint.stage import paint_surface
+    from paintopt.paint.tuning import tune_speed
+    from paintopt.timing import time_parameterize
+    from paintopt.validate import validate
+
+    surface = paint_surface(problem, cloud)
+    timed: dict[float, Trajectory] = {}
+
+    def simulate_at(spray):
+        tr = time_parameterize(joint_path, tool_path, robot, problem.limits, spray)
+        timed[spray.paint_speed] = tr
+        return paint_problem(problem.model_copy(update={"spray": spray}), tr, robot, cloud=cloud, surface=surface)
+
+    base = {"target_thickness_um": problem.spray.target_thickness_um, "old_speed": problem.spray.paint_speed,
+            "old_mean_thickness_um": paint_result.mean_thickness_um}
+    limit = None
+    try:
+        t = tune_speed(problem.spray, simulate_at, result=paint_result, tolerance=tolerance)
+    except TimingError as exc:
+        # too fast for the limits: the fastest speed they hold, when the timing stage names it
+        limit = exc.result if isinstance(exc.result, float) else None
+        if limit is None or limit <= problem.spray.paint_speed:
+            log.warning("tune: the target film needs a paint speed the limits cannot hold: %s", exc)
+            return SpeedTuned({**base, "status": "infeasible", "reason": str(exc)}, problem)
+        try:
+            t = tune_speed(problem.spray, simulate_at, result=paint_result, tolerance=tolerance,
+                           speed_bounds=(1e-3, 0.995 * limit))
+        except TimingError as exc2:
+            log.warning("tune: %s", exc2)
+            return SpeedTuned({**base, "status": "infeasible", "reason": str(exc2)}, problem)
+    status = "tuned" if t.iterations else "unchanged"
+    if limit is not None and abs(t.error) > tolerance:
+        status = "limited"
+        log.warning("tune: the limits hold at most %.4g m/s; film %.1f um instead of %.1f um",
+                    limit, t.new_mean_um, t.target_um)
+    summary = {**t.to_dict(), "status": status, "speed_change": t.new_speed / t.old_speed - 1.0,
+               "speed_limit": limit}
+    if not t.iterations:
+        return SpeedTuned(summary, problem)
+    tuned = problem.model_copy(update={"spray": t.settings})
+    trajectory = timed[t.new_speed]
+    validation = validate(trajectory, robot, tool_path, tuned.limits, tuned.spray, world=world, reached=joint_path.reached)
+    log.info("tune: paint speed %.4f -> %.4f m/s, mean film %.2f -> %.2f um (target %.1f um)",
+             t.old_speed, t.new_speed, t.old_mean_um, t.new_mean_um, t.target_um)
+    return SpeedTuned(summary, tuned, trajectory, validation, t.result)
 
 
 def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, playback: bool | None = None) -> Path:

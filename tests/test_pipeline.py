@@ -171,3 +171,54 @@ def test_solve_unreachable_part_exits_2(tmp_path):
     assert res.returncode == 2, res.stderr
     assert "unreachable" in res.stderr or "not reached" in res.stderr
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- --tune
+
+
+def _tcp_speed_while_spraying(result) -> float:
+    """Median TCP speed [m/s] over spray-on samples, by plain Pinocchio FK and finite differences."""
+    robot, tr = result.robot, result.trajectory
+    data = robot.model.createData()
+    fid = robot.model.getFrameId(robot.tcp_frame)
+    pos = []
+    for q in tr.q:
+        pin.framesForwardKinematics(robot.model, data, q)
+        pos.append(data.oMf[fid].translation.copy())
+    v = np.linalg.norm(np.diff(np.array(pos), axis=0), axis=1) / tr.dt
+    on = tr.spray[1:] & tr.spray[:-1]
+    return float(np.median(v[on]))
+
+
+@pytest.fixture(scope="module")
+def box_problem():
+    return load_problem(ROOT / "problems" / "box.yaml")
+
+
+def test_tune_rescales_the_speed_to_the_target_film(box_problem):
+    target = 60.0  # slower than the problem's speed: the box's strokes hold at most ~0.21 m/s
+    problem = box_problem.model_copy(
+        update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": target})}
+    )
+    result = pipeline.run(problem, tune=True)
+    t = result.report["tuning"]
+    assert result.ok and t["status"] == "tuned"
+    # film ~ 1 / speed: the speed grows by the film's ratio
+    assert t["new_speed"] / t["old_speed"] == pytest.approx(t["old_mean_thickness_um"] / target, rel=0.03)
+    assert result.report["paint"]["mean_thickness_um"] == pytest.approx(target, rel=0.015)
+    assert result.problem.spray.paint_speed == pytest.approx(t["new_speed"])
+    assert _tcp_speed_while_spraying(result) == pytest.approx(t["new_speed"], rel=0.03)
+    assert "tune" in result.timings_s
+
+
+def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
+    problem = box_problem.model_copy(
+        update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": 10.0})}
+    )
+    result = pipeline.run(problem, tune=True)
+    t = result.report["tuning"]
+    assert result.ok and t["status"] == "limited"
+    old = box_problem.spray.paint_speed
+    assert old < t["new_speed"] <= t["speed_limit"]
+    assert result.report["paint"]["mean_thickness_um"] > 10.0
+    assert _tcp_speed_while_spraying(result) == pytest.approx(t["new_speed"], rel=0.03)
