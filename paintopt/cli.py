@@ -47,9 +47,15 @@ def _fk_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--urdf", type=Path, default=None, help="URDF (default robots/ur5/ur5_spray.urdf)")
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.robot.validation import print_fk_table
+        from rich.console import Console
 
-        return print_fk_table(urdf=a.urdf)
+        from paintopt.robot.validation import fk_check_table
+
+        table, ok = fk_check_table(urdf=a.urdf)
+        console = Console(width=max(Console().width, 160))
+        console.print(table)
+        console.print("[green]all FK checks pass[/green]" if ok else "[red]FK checks FAILED[/red]")
+        return EXIT_OK if ok else EXIT_FAILED
 
     p.set_defaults(run=run)
 
@@ -64,9 +70,11 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
         from paintopt.problem import load_problem
 
         problem = load_problem(a.problem)
-        from paintopt.robot.workspace import run_workspace
+        from paintopt.robot.workspace import workspace_verdict
 
-        return run_workspace(problem, out=a.out, samples=a.samples)
+        verdict = workspace_verdict(problem, out=a.out, samples=a.samples)
+        print(verdict.message)
+        return EXIT_OK if verdict.ok else EXIT_FAILED
 
     p.set_defaults(run=run)
 

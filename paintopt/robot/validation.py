@@ -17,10 +17,14 @@ import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from paintopt.robot.model import Robot
+
+if TYPE_CHECKING:
+    from rich.table import Table
 
 log = logging.getLogger(__name__)
 
@@ -124,9 +128,8 @@ def _fmt(v: np.ndarray) -> str:
     return " ".join(f"{x: .6f}" for x in v)
 
 
-def print_fk_table(urdf: Path | str | None = None) -> int:
-    """Print the FK validation table (CLI ``paintopt fk``). Returns 0 if every check passes."""
-    from rich.console import Console
+def fk_check_table(urdf: Path | str | None = None) -> tuple["Table", bool]:
+    """The FK validation table (CLI ``paintopt fk`` prints it) and whether every check passes."""
     from rich.table import Table
 
     from paintopt.problem import PACKAGE_ROOT
@@ -157,7 +160,4 @@ def print_fk_table(urdf: Path | str | None = None) -> int:
     table.add_row(
         f"{n} random q: URDF vs DH (4x4)", "", "", "", f"{err:.1e}", "[green]ok[/green]" if good else "[red]FAIL[/red]"
     )
-    console = Console(width=max(Console().width, 160))
-    console.print(table)
-    console.print("[green]all FK checks pass[/green]" if ok else "[red]FK checks FAILED[/red]")
-    return 0 if ok else 1
+    return table, ok

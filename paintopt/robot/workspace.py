@@ -250,16 +250,30 @@ def shoulder_point(robot: Robot) -> np.ndarray:
     return np.array(pin_data.oMi[j].translation)
 
 
-def run_workspace(problem: "Problem", *, out: Path | str | None = None, samples: int = 20000, seed: int = 0) -> int:
-    """``paintopt workspace``: sample, test the part box, write the PNG, print a verdict.
+@dataclass(frozen=True)
+class WorkspaceVerdict:
+    """What ``paintopt workspace`` found: ``ok`` (part box reachable tool-down, or no box to
+    test), a one-line ``message``, the written ``plot`` and the per-point ``check`` (None for a
+    real scan)."""
+
+    ok: bool
+    message: str
+    plot: Path
+    check: "ReachCheck | None"
+
+
+def workspace_verdict(
+    problem: "Problem", *, out: Path | str | None = None, samples: int = 20000, seed: int = 0
+) -> WorkspaceVerdict:
+    """Sample the workspace, test the part box, write the PNG (CLI ``paintopt workspace``).
 
     Args:
         out: PNG file; default ``<outputs.dir>/workspace.png``.
         samples: uniform joint samples (plus as many tool-down candidates).
         seed: random seed.
-    Returns:
-        0 if the part box (corners + centre, at the surface and at the standoff) is reachable
-        with the tool down (or there is no part to test), else 1.
+
+    The verdict is ok if the part box (corners + centre, at the surface and at the standoff) is
+    reachable with the tool down, or if there is no part to test.
     """
     from paintopt.robot.model import load_robot
     from paintopt.viz.plot_workspace import plot_workspace
@@ -289,16 +303,15 @@ def run_workspace(problem: "Problem", *, out: Path | str | None = None, samples:
         ws.tcp.shape[0], int(ws.down.sum()), reach, out_path,
     )
     if check is None:
-        print(f"workspace: no part box to test (real scan); plot written to {out_path}")
-        return 0
+        return WorkspaceVerdict(True, f"workspace: no part box to test (real scan); plot written to {out_path}",
+                                out_path, None)
     for lab, p, r, e in zip(check.labels, check.points, check.reachable, check.error):
         if not r:
             log.info("not reachable with the tool down: %s at %s (best error %.3f m)", lab, np.round(p, 3).tolist(), e)
     n_ok, n = int(check.reachable.sum()), len(check.reachable)
     verdict = "INSIDE" if check.all_reachable else "NOT inside"
-    print(
+    message = (
         f"workspace: part box {verdict} the tool-down reach: {n_ok}/{n} test points reachable "
         f"(8 corners + centre, at the part and {problem.coverage.standoff:g} m above); plot written to {out_path}"
     )
-    return 0 if check.all_reachable else 1
-
+    return WorkspaceVerdict(bool(check.all_reachable), message, out_path, check)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 
 from paintopt.problem import PACKAGE_ROOT, Pose
 from paintopt.robot.model import Robot
-from paintopt.robot.validation import dh_fk, fk_reference_table, print_fk_table, random_dh_error
+from paintopt.robot.validation import dh_fk, fk_check_table, fk_reference_table, random_dh_error
 
 URDF = PACKAGE_ROOT / "robots" / "ur5" / "ur5_spray.urdf"
 
@@ -44,13 +46,19 @@ def test_dh_fk_batch_matches_single():
         np.testing.assert_allclose(dh_fk(q), t)
 
 
-def test_print_fk_table_pass_and_fail(tmp_path, capsys):
-    assert print_fk_table() == 0
-    out = capsys.readouterr().out
-    assert "all FK checks pass" in out and "-0.817250" in out
+def test_fk_check_table_pass_and_fail(tmp_path):
+    from rich.console import Console
+
+    def text(table):
+        console = Console(width=200, record=True, file=io.StringIO())
+        console.print(table)
+        return console.export_text()
+
+    table, ok = fk_check_table()
+    assert ok and "-0.817250" in text(table)
     # a URDF with a wrong forearm length must fail
     bad = tmp_path / "bad.urdf"
     bad.write_text(URDF.read_text().replace('xyz="-0.39225 0 0.10915"', 'xyz="-0.39 0 0.10915"'))
     assert bad.read_text() != URDF.read_text()
-    assert print_fk_table(urdf=bad) == 1
-    assert "FAILED" in capsys.readouterr().out
+    table, ok = fk_check_table(urdf=bad)
+    assert not ok and "FAIL" in text(table)

@@ -9,7 +9,7 @@ import pytest
 from scipy.optimize import minimize
 
 from paintopt.problem import FlatPanel, Pose, parse_problem
-from paintopt.robot.workspace import check_reach, part_box, run_workspace, sample_workspace
+from paintopt.robot.workspace import check_reach, part_box, sample_workspace, workspace_verdict
 
 D = [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823]
 A = [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0]
@@ -95,14 +95,14 @@ def _problem(tmp_path, x):
     return parse_problem(data, path=tmp_path / "p.yaml")
 
 
-def test_run_workspace_writes_png_and_verdict(tmp_path, capsys):
-    assert run_workspace(_problem(tmp_path, 0.5), samples=1500) == 0
+def test_workspace_verdict_writes_png_and_verdict(tmp_path):
+    near = workspace_verdict(_problem(tmp_path, 0.5), samples=1500)
+    assert near.ok and "INSIDE" in near.message
     assert (tmp_path / "out" / "workspace.png").stat().st_size > 10_000
-    assert "INSIDE" in capsys.readouterr().out
     out = tmp_path / "far.png"
-    assert run_workspace(_problem(tmp_path, 1.4), out=out, samples=1500) == 1
+    far = workspace_verdict(_problem(tmp_path, 1.4), out=out, samples=1500)
+    assert not far.ok and "NOT inside" in far.message and far.plot == out
     assert out.is_file()
-    assert "NOT inside" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
