@@ -4,7 +4,8 @@ The default problem's world (ground box, table box, the part rebuilt from a scan
 from samples of the true part with ``--no-scan``), the default UR5 with self-collision on.
 Configurations: q_home plus N(0, 0.3 rad) perturbations (a painting pose neighbourhood) and
 uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a busy machine). Also reports the cost split: FK + placement of the robot objects,
-FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients.
+FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients;
+and the IK's pair screening on a random walk of small steps (cost per call, FCL work left).
 
 Run: ``.venv/bin/python benchmarks/bench_collision.py [--n 500] [--no-scan]``
 """
@@ -74,6 +75,33 @@ def main() -> None:
         print(f"{name:12s}: constraint {us_c:7.0f} us, distances {us_d:7.0f} us | placement {us_place:4.0f} us, "
               f"{prim.size} primitive pairs {us_prim:5.0f} us ({us_prim / max(prim.size, 1):.1f} us/pair), "
               f"{int(pieced.sum())} part pairs {us_part:5.0f} us, gradient ~{us_c - us_d:4.0f} us")
+    bench_screen(robot, world, rng, a.n)
+
+
+def bench_screen(robot, world, rng, n: int) -> None:
+    """The IK's pair screening (paintopt.ik.screen) on a path-like walk: cost of a call that
+    queries nothing, and how many pairs FCL still has to answer per step."""
+    from paintopt.ik.screen import PairScreen
+
+    walk = [robot.q_home.copy()]
+    drift = rng.normal(0.0, 0.003, robot.nq)  # a steady sweep, ~1 cm tool steps
+    for _ in range(n - 1):
+        walk.append(np.clip(walk[-1] + drift + rng.normal(0.0, 0.001, robot.nq), robot.lower, robot.upper))
+    for jit in (True, False):
+        screen = PairScreen(robot, world, jit=jit)
+        screen.gaps(walk[0])
+        q0, p0 = screen.n_queries, screen.n_pair_queries
+        for q in walk:
+            screen.gaps(q)
+        n_q, n_pq = screen.n_queries - q0, screen.n_pair_queries - p0
+        screen.reset()
+        screen.gaps(walk[0])
+        q0 = screen.n_queries
+        us = _per_call_us(screen.gaps, [walk[0] + 1e-9] * n)
+        idle = "" if screen.n_queries == q0 else " (FCL queried: q_home is near contact)"
+        print(f"screen ({'compiled' if screen._fast is not None else 'numpy'}): {us:5.1f} us per call without a query{idle}; "
+              f"walk of {n} steps: {n_q / n:.2f} FCL calls and "
+              f"{n_pq / n:.1f} pair distances per step (of {world.n_pairs})")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,11 @@
    panel; self-collision on), default problem settings. Reports time per waypoint, stage counts,
    collisions, configuration flips inside strokes, position and axis errors.
 
-Run: ``.venv/bin/python benchmarks/bench_ik.py [--n 10000] [--no-jit]``
+3. ``--problems box,hood,...``: each problem's own path (scan -> plan -> IK in its collision
+   world): time per waypoint, FCL queries and pair distances per waypoint, flips in strokes and
+   on transitions.
+
+Run: ``.venv/bin/python benchmarks/bench_ik.py [--n 10000] [--no-jit] [--problems box,drum]``
 """
 
 from __future__ import annotations
@@ -25,8 +29,9 @@ import numpy as np
 
 from paintopt.collision.geometry import box_obstacle, ground_obstacle, table_obstacle
 from paintopt.collision.world import CollisionWorld
-from paintopt.ik.base import FLIP_STEP, elbow_up, pose_errors
+from paintopt.ik.base import FLIP_STEP, pose_errors
 from paintopt.ik.casadi_solver import CasadiIK
+from paintopt.ik.compare import count_flips
 from paintopt.ik.random_poses import random_pose_set
 from paintopt.problem import CollisionSettings, IKSettings, RobotSpec, Scene
 from paintopt.robot.model import load_robot
@@ -158,12 +163,12 @@ def bench_path(robot, jit: bool, mode: str) -> None:
 def _report_path(robot, path, jp, ik, world, settings, wall, cpu, run, n_q, n_pq) -> None:
     ms = 1e3 * jp.solve_time[1:]  # waypoint 0 is the multi-start pick
     cpu_ms = 1e3 * np.array([ik.cpu.get(t.tobytes(), np.nan) for t in path.poses[1:]])
-    flips = 0
+    # branch changes (compare-ik's definition) and joint jumps within strokes
+    flips = count_flips(robot, jp.q, jp.reached, path.stroke)[2]
     for s in np.unique(path.stroke):
         idx = np.flatnonzero(path.stroke == s)
         steps = np.abs(np.diff(jp.q[idx], axis=0)).max(axis=1)
-        ups = {elbow_up(robot, q) for q in jp.q[idx]}
-        flips += int(np.sum(steps > FLIP_STEP)) + (len(ups) - 1)
+        flips += int(np.sum(steps > FLIP_STEP))
     n_coll = int(np.sum(jp.status == STATUS_COLLISION))
     print(f"  {run}: total wall {wall:.2f} s, CPU {cpu:.2f} s")
     print(f"    per waypoint [ms] (solve + independent check; waypoint 0 excluded): wall median {np.median(ms):.3f} "
@@ -184,6 +189,33 @@ def _report_path(robot, path, jp, ik, world, settings, wall, cpu, run, n_q, n_pq
               f"{'MET' if met else 'NOT met'}")
 
 
+def bench_problems(names: list[str], jit: bool) -> None:
+    """Each problem's own path (scan -> plan -> IK, collisions on): time per waypoint, FCL work."""
+    from paintopt.coverage import plan
+    from paintopt.problem import PACKAGE_ROOT, load_problem
+    from paintopt.scan import scan
+
+    print("problem paths (scan -> plan -> casadi IK, collision world from the cloud):")
+    for name in names:
+        problem = load_problem(PACKAGE_ROOT / "problems" / f"{name}.yaml")
+        robot = load_robot(problem.robot)
+        cloud = scan(problem)
+        path = plan(cloud, problem.coverage, problem.spray)
+        world = CollisionWorld.from_problem(robot, problem, cloud)
+        settings = problem.ik.model_copy(update={"allow_skip": True})
+        ik = CasadiIK(robot, settings=settings, world=world, jit=jit)
+        q0, p0 = ik.screen.n_queries, ik.screen.n_pair_queries
+        jp = ik.solve(path)
+        ms = 1e3 * jp.solve_time
+        flips, _, inside, between = count_flips(robot, jp.q, jp.reached, path.stroke)
+        n = len(path)
+        print(f"  {name:17s} {n:4d} waypoints: median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms; "
+              f"FCL {(ik.screen.n_queries - q0) / n:.2f} queries and {(ik.screen.n_pair_queries - p0) / n:.1f} "
+              f"pair distances per waypoint (of {world.n_pairs}); ok {int(np.sum(jp.status == 'ok'))}/{n}; "
+              f"collisions {int(np.sum(jp.status == STATUS_COLLISION))}; flips {inside} in strokes, {between} on "
+              f"transitions; stages {ik.stats}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=10000, help="random poses")
@@ -191,6 +223,7 @@ def main() -> None:
     ap.add_argument("--no-jit", action="store_true", help="CasADi VM instead of compiled C")
     ap.add_argument("--skip-random", action="store_true")
     ap.add_argument("--skip-path", action="store_true")
+    ap.add_argument("--problems", default="", help="comma list of problems/ names to time on their own paths")
     a = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     robot = load_robot(RobotSpec())
@@ -199,6 +232,8 @@ def main() -> None:
     if not a.skip_path:
         for mode in ("waypoint", "stroke"):
             bench_path(robot, not a.no_jit, mode)
+    if a.problems:
+        bench_problems([x for x in a.problems.split(",") if x], not a.no_jit)
 
 
 if __name__ == "__main__":

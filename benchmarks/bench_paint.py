@@ -6,8 +6,11 @@ Prints measured figures (not a test). Paths:
   their straight generators, spaced by arc length.
 - ``planner``: ``paintopt.coverage.plan`` on the part's upward-facing surface samples, driven at
   constant TCP speed (no IK / timing; the full pipeline's figures need the lead's wiring).
+- ``problems``: every ``problems/*.yaml``: scan -> plan -> paint on the true part (the cloud for a
+  real scan) at the paint speed, with the paintable share of the part's area (no IK / timing:
+  ``paintopt solve`` gives the pipeline's figures).
 
-Run: ``.venv/bin/python benchmarks/bench_paint.py [--overlap 0.39] [--spacing 0.004] [--plots DIR]``
+Run: ``.venv/bin/python benchmarks/bench_paint.py [--overlap 0.39] [--spacing 0.004] [--plots DIR] [--only-problems]``
 """
 
 from __future__ import annotations
@@ -112,7 +115,11 @@ def main() -> None:
     ap.add_argument("--spacing", type=float, default=0.004, help="surface sample spacing [m]")
     ap.add_argument("--plots", default=None, help="folder for thickness PNGs")
     ap.add_argument("--no-planner", action="store_true")
+    ap.add_argument("--only-problems", action="store_true", help="only the problems/*.yaml table")
     args = ap.parse_args()
+    if args.only_problems:
+        problems_table()
+        return
     spray = SpraySettings()
     rng = np.random.default_rng(0)
 
@@ -192,6 +199,32 @@ def main() -> None:
             t0 = time.perf_counter()
             r = simulate_toolpath(tp, pts, nrm, spray, point_area=area)
             line(label, r, time.perf_counter() - t0)
+    problems_table()
+
+
+def problems_table() -> None:
+    """Scan -> plan -> paint (constant speed) for every problem file; figures as report.json's."""
+    from pathlib import Path
+
+    from paintopt.coverage import plan
+    from paintopt.paint import simulate_toolpath
+    from paintopt.paint.stage import paint_surface
+    from paintopt.problem import load_problem
+    from paintopt.scan import scan
+
+    print("\nproblems/*.yaml: scan -> plan -> paint at the paint speed (no IK / timing):")
+    for f in sorted((Path(__file__).resolve().parents[1] / "problems").glob("*.yaml")):
+        pr = load_problem(f)
+        cloud = scan(pr)
+        t0 = time.perf_counter()
+        tp = plan(cloud, pr.coverage, pr.spray)
+        t_plan = time.perf_counter() - t0
+        surf = paint_surface(pr, cloud)
+        r = simulate_toolpath(tp, surf.points, surf.normals, pr.spray, mesh=surf.mesh, point_area=surf.area,
+                              standoff=pr.coverage.standoff)
+        print(f"  {f.stem:<18} strokes {tp.meta['n_strokes']:2d}  coverage {r.coverage * 100:6.2f} %  cov {r.cov * 100:5.2f} %  "
+              f"mean {r.mean_thickness_um:5.1f} um  paintable {r.paintable_area:.4f} m^2 = "
+              f"{100 * r.paintable_area / surf.area.sum():4.1f} % of the {surf.source}'s  [plan {t_plan * 1e3:.0f} ms]")
 
 
 def _time(fn, clock=time.perf_counter) -> float:

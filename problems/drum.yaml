@@ -1,4 +1,5 @@
-# A drum (cylinder) lying along world x: only its upper, sensor-facing side is seen.
+# A drum (cylinder) lying along world x, scanned from straight above so both flanks are seen
+# down to ~84 deg from the top; its underside (facing the table) is never seen nor painted.
 name: drum
 description: Cylinder r = 7 cm, 0.34 m long, lying along x on the table.
 scene:
@@ -9,10 +10,14 @@ scene:
     axis: x
     pose: {xyz: [0.42, 0.0, 0.3]}
   sensor:
-    position: [0.42, -0.55, 1.05]
+    # overhead: a sensor off to one side sees that flank only (from [0.42, -0.55, 1.05] the +y
+    # flank ends 46 deg from the top), and the path can only paint what the scan saw
+    position: [0.42, 0.0, 1.05]
     look_at: [0.42, 0.0, 0.35]
 coverage:
-  max_surface_tilt: 50       # the upper part of the drum; lower on its sides the gun nears the table
+  # strokes along the drum at equal arc length over the flanks down to 85 deg from the top: the
+  # outermost (~80 deg) keeps the nozzle ~12 cm above the table and its spray reaches past 85 deg
+  max_surface_tilt: 85
 spray:
   # wrist 3 turns with the drum's curvature: its acceleration (3 rad/s^2) binds above ~0.13 m/s;
   # paint slower with proportionally less flow (~50 um film)

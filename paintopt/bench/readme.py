@@ -113,6 +113,7 @@ def _compare_path_cases(compare: dict | None) -> list[dict]:
             "ik_median_ms_per_waypoint": r.get("time_median_ms"), "collisions": r.get("collisions"),
             "joint_limit_violations": r.get("joint_limit_violations"),
             "configuration_flips": r.get("configuration_flips"),
+            "flips_in_strokes": r.get("flips_in_strokes"),
             "ik_max_position_error_mm": None if pos is None else 1e3 * pos,
             "ik_max_axis_error_deg": r.get("max_axis_error_deg"), "success_rate": r.get("success_rate")}})
     return out
@@ -156,7 +157,6 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     # waypoint solved, allow_skip), else every problem's casadi pipeline run
     paths = _compare_path_cases(compare)
     src = "compare.json problem paths" if paths else "bench.json"
-    flips_key = "configuration_flips" if paths else "flips_in_strokes"
     paths = paths or _cases(bench, solver="casadi")
     out.append(_judge("IK", "paint paths: median <= 0.3 ms per waypoint", paths, "ik_median_ms_per_waypoint",
                       lambda v: v <= 0.3, lambda v: f"{v:.3f} ms", source=src))
@@ -164,9 +164,8 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
                       lambda v: f"{v:.0f} colliding", source=src))
     out.append(_judge("IK", "paint paths: zero limit violations", paths, "joint_limit_violations", lambda v: v == 0,
                       lambda v: f"{v:.0f} outside limits", source=src))
-    where = "" if flips_key == "flips_in_strokes" else " (whole path, strokes and transitions)"
-    out.append(_judge("IK", "paint paths: no configuration flips within a stroke", paths, flips_key,
-                      lambda v: v == 0, lambda v: f"{v:.0f} flips{where}", source=src))
+    out.append(_judge("IK", "paint paths: no configuration flips within a stroke", paths, "flips_in_strokes",
+                      lambda v: v == 0, lambda v: f"{v:.0f} flips within strokes", source=src))
     out.append(_judge("IK", "paint paths: position error <= 0.1 mm", paths, "ik_max_position_error_mm",
                       lambda v: v <= 0.1, lambda v: f"{v:.4f} mm", source=src))
     out.append(_judge("IK", "paint paths: axis error <= 0.5 deg", paths, "ik_max_axis_error_deg",
@@ -302,10 +301,12 @@ def _compare_md(compare: dict) -> list[str]:
     lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets "
              f"(seed {compare.get('seed')}) and every problem's path; times per pose or waypoint.", "",
              "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
-             "| limit viol. | collisions | flips |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| limit viol. | collisions | flips in strokes / on transitions |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in compare.get("rows", []):
         rate = r.get("success_rate")
-        flips = r.get("configuration_flips")
+        fin, ftr = r.get("flips_in_strokes"), r.get("flips_on_transitions")
+        flips = None if fin is None else f"{fin} / {'-' if ftr is None else ftr}"
         lines.append(
             f"| {r['case']} | {r['solver']} | {r['n']} | {_fmt(None if rate is None else 100 * rate, '.2f')} % | "
             f"{_fmt(r.get('time_median_ms'), '.3f')} | {_fmt(r.get('time_mean_ms'), '.3f')} | "

@@ -8,7 +8,8 @@ Strokes run in snake (boustrophedon) order: raster lines alternate direction, th
 line (split at holes) follow each other along it. Between pieces of the same line the gun moves
 straight on over the hole with the spray off; between lines it lifts ``approach_distance`` back
 along the tool axis, crosses (through a mid waypoint raised a further half approach distance
-when the crossing is long) and descends onto the next line's lead-in.
+when the crossing is long, its spray axis the bisector of the two lines' and its roll half-way)
+and descends onto the next line's lead-in.
 
 Spray flag: ``spray[i]`` is True iff the gun sprays on the motion from waypoint ``i - 1`` to
 ``i``, i.e. iff waypoints ``i - 1`` and ``i`` belong to the same stroke. So a stroke's first
@@ -131,6 +132,11 @@ def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: flo
                     up = -(ra[:, 2] + rb[:, 2])
                     up /= max(np.linalg.norm(up), 1e-12)
                     mid_r = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([ra, rb])))([0.5]).as_matrix()[0]
+                    # the spray axis half-way between the two, not the slerp's: the half turn of the
+                    # roll between opposite travels would tilt it out of the crossing's plane
+                    z_mid = ra[:, 2] + rb[:, 2]
+                    if np.linalg.norm(z_mid) > 1e-6:
+                        mid_r = tool_frames(-z_mid[None] / np.linalg.norm(z_mid), mid_r[None, :, 0])[0]
                     b.free(0.5 * (lift + down) + 0.5 * d * up, mid_r)
                 b.free(down, rb)
         b.add_stroke(k, st, standoff)

@@ -124,9 +124,10 @@ def _lift_segments(
         dense_s.append(s if fwd else s[::-1])
         counts.append(n)
     ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
+    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
     ss = np.concatenate(dense_s)
     uv_dense = ss[:, None] * a + ts[:, None] * b
-    p_dense = surf.rough(uv_dense)
+    p_dense = surf.rough(uv_dense, hs)
     in_dense = fp.contains(uv_dense)
     def resample(s_list: list[np.ndarray], pts: np.ndarray, inside: np.ndarray) -> tuple[list, list]:
         out_s, out_counts = [], []
@@ -143,9 +144,10 @@ def _lift_segments(
 
     def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
         t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
+        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
         s_all = np.concatenate(s_list)
         uv_all = s_all[:, None] * a + t_all[:, None] * b
-        return s_all, uv_all, *surf.project(uv_all), fp.contains(uv_all)
+        return s_all, uv_all, *surf.project(uv_all, h_all), fp.contains(uv_all)
 
     # pass 2: resample each at uniform arc length, project; pass 3: once more by the projected
     # points' arc (the rough lift's arc comes out long where its guess is noisy: steep, sparse)
@@ -271,7 +273,7 @@ def plan(
     lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
     lay, dir_info = _choose_layout(
         fp, uv, nrm[facing], frame, coverage, spacing=spacing, merge_gap=lead_in + lead_out,
-        min_length=coverage.min_stroke_length,
+        min_length=coverage.min_stroke_length, heights=(pts[facing] - frame.origin) @ frame.normal,
     )
     if not lay.segments:
         raise CoverageError(

@@ -62,18 +62,24 @@ def edge_weights(inside: np.ndarray, step: float, edge_zone: float) -> np.ndarra
 
 def _penalty_bands(n: int, lam: float, mu: tuple[float, float], order: int = 2) -> np.ndarray:
     """Upper banded form (order + 1, n) of ``lam D^T D`` (D: the ``order``-th differences) plus
-    ``mu[0]``, ``mu[1]`` times the squared first difference at the start, end."""
-    k = min(order, max(n - 1, 0))
-    m = np.zeros((n, n))
+    ``mu[0]``, ``mu[1]`` times the squared first difference at the start, end.
+
+    Built band by band in O(n order^2): ``(D^T D)[i, i+u] = sum_j c_j c_{j+u}`` over the rows
+    of D that touch both columns (``c``: the difference's binomial coefficients)."""
+    ab = np.zeros((order + 1, n))
     if n > order:
-        d = np.diff(np.eye(n), order, axis=0)
-        m += lam * d.T @ d
+        c = np.diff(np.eye(order + 1), order, axis=0)[0]  # e.g. [1, -2, 1]
+        rows = n - order  # row r of D has c at columns r .. r + order
+        for u in range(order + 1):  # upper band u sits in row order - u, shifted right by u
+            band = np.zeros(n - u)
+            for j in range(order + 1 - u):
+                band[j : j + rows] += c[j] * c[j + u]
+            ab[order - u, u:] = lam * band
     for (i, j), w in zip(((0, 1), (n - 2, n - 1)), mu):
         if n >= 2 and w:
-            m[[i, j, i, j], [i, j, j, i]] += (w, w, -w, -w)
-    ab = np.zeros((order + 1, n))
-    for u in range(k + 1):  # upper band u sits in row order - u, shifted right by u
-        ab[order - u, u:] = np.diagonal(m, u)
+            ab[order, i] += w
+            ab[order, j] += w
+            ab[order - 1, j] -= w  # the (i, i+1) entry of the first upper band
     return ab
 
 
@@ -105,9 +111,22 @@ def rate_limit(z: np.ndarray, max_step: np.ndarray | float) -> np.ndarray:
         perp /= max(np.linalg.norm(perp), 1e-15)
         return math.cos(cap) * a + math.sin(cap) * perp
 
-    for i in range(1, len(z)):
+    def first_over(zz: np.ndarray, lim: np.ndarray) -> int:
+        # the first neighbour pair turning more than its cap (-1: none): the passes below only
+        # change samples from there on, so a stroke within the rate costs one vector test
+        ang = np.arccos(np.clip((zz[1:] * zz[:-1]).sum(axis=1), -1.0, 1.0))
+        over = np.flatnonzero(ang > lim)
+        return int(over[0]) if len(over) else -1
+
+    i0 = first_over(z, limit)
+    if i0 < 0:
+        return z
+    for i in range(i0 + 1, len(z)):
         z[i] = toward(z[i - 1], z[i], limit[i - 1])
-    for i in range(len(z) - 2, -1, -1):
+    i1 = first_over(z[::-1], limit[::-1])  # from the end: pair p is pair n - 2 - p
+    if i1 < 0:
+        return z
+    for i in range(len(z) - 2 - i1, -1, -1):
         z[i] = toward(z[i + 1], z[i], limit[i])
     return z
 

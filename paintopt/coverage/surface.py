@@ -22,6 +22,10 @@ Projection (``coverage.projection``):
   raster plane; where the surface is tilted more than ~72 deg to that line, the foot point below.
 - ``nearest``: the foot point on the local quadric along its normal below the first guess (the
   nearest surface point to first order). Strokes may drift sideways a little on steep slopes.
+
+A point given a height along the raster normal (a stroke on a steep flank, see
+:mod:`paintopt.coverage.raster`) starts from that height instead of the first guess and takes
+the foot point, whatever the projection: there the raster normal runs nearly along the surface.
 """
 
 from __future__ import annotations
@@ -100,19 +104,33 @@ class SurfaceModel:
         coef = np.linalg.solve(ata, np.einsum("mki,mk->mi", a, h)[..., None])[..., 0]
         return self.frame.to_world(uv, coef[:, 0])
 
-    def rough(self, uv: np.ndarray) -> np.ndarray:
-        """(M, 3) quick surface points: the plane points lifted to the guess's height (no fit)."""
-        return self.guess(uv)
+    def rough(self, uv: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
+        """(M, 3) quick surface points: the plane points lifted to the guess's height (no fit),
+        or to ``heights`` (M,) [m] along the raster normal where those are finite."""
+        q = self.guess(uv)
+        if heights is not None:
+            given = np.isfinite(heights)
+            if given.any():
+                q[given] = self.frame.to_world(np.asarray(uv, float).reshape(-1, 2)[given], heights[given])
+        return q
 
-    def project(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Surface points (M, 3) [m] and unit smoothed normals (M, 3) under plane points (M, 2)."""
+    def project(self, uv: np.ndarray, heights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Surface points (M, 3) [m] and unit smoothed normals (M, 3) under plane points (M, 2).
+
+        ``heights``: (M,) [m] along the raster normal, NaN where not given. A point with a height
+        (on a steep flank, where the plane point hardly pins the place on the surface) starts
+        there and takes the nearest point of the local fit, whatever ``projection``.
+        """
         uv = np.asarray(uv, float).reshape(-1, 2)
         if len(uv) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
-        q = self.guess(uv)  # the raster-plane point lifted onto the rough surface
-        return self._fit(q, ray=self.projection == "raycast")
+        q = self.rough(uv, heights)  # the raster-plane point lifted onto the rough surface
+        ray = np.full(len(uv), self.projection == "raycast")
+        if heights is not None:
+            ray &= ~np.isfinite(heights)
+        return self._fit(q, ray=ray)
 
-    def _fit(self, q: np.ndarray, *, ray: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _fit(self, q: np.ndarray, *, ray: np.ndarray | bool) -> tuple[np.ndarray, np.ndarray]:
         m, k = len(q), self.max_neighbors
         dist, idx = self.tree3.query(q, k=k, distance_upper_bound=self.radius)
         dist = dist.reshape(m, k)
@@ -204,7 +222,8 @@ class SurfaceModel:
         c[:, 2] = np.where(use, g_pos[:, 1], c[:, 2])
         n0 = -c[:, 1:3]
         px = py = np.zeros(m)
-        if ray:
+        ray = np.broadcast_to(np.asarray(ray, bool), (m,))
+        if ray.any():
             # intersect q + lam * n_r with the quadric, in local coordinates (Newton); where the
             # surface is too steep to the ray or Newton leaves the fit's support, keep the foot point
             nr = self.frame.normal
@@ -219,7 +238,7 @@ class SurfaceModel:
                 lam = lam - (lam * dz - h) / np.where(np.abs(df) > 1e-3, df, 1e-3)
             rx, ry = lam * dx, lam * dy
             h = c[:, 0] + c[:, 1] * rx + c[:, 2] * ry + c[:, 3] * rx * rx + c[:, 4] * rx * ry + c[:, 5] * ry * ry
-            ok = (dz > 0.3) & (np.hypot(rx, ry) < 0.5 * self.radius) & (np.abs(lam * dz - h) < 1e-5)
+            ok = ray & (dz > 0.3) & (np.hypot(rx, ry) < 0.5 * self.radius) & (np.abs(lam * dz - h) < 1e-5)
             px, py = np.where(ok, rx, 0.0), np.where(ok, ry, 0.0)
         h = c[:, 0] + c[:, 1] * px + c[:, 2] * py + c[:, 3] * px * px + c[:, 4] * px * py + c[:, 5] * py * py
         point = q + px[:, None] * ex + py[:, None] * ey + h[:, None] * nz

@@ -212,7 +212,7 @@ class IKSolver(ABC):
         self.revolute = revolute_mask(robot.model)
         self._fk_memo: dict[bytes, np.ndarray] = {}
         self._gaps_memo: dict[bytes, PairGaps] = {}
-        self.screen = PairScreen(robot, self.world) if self.world is not None else None
+        self.screen = PairScreen(robot, self.world, jit=settings.jit) if self.world is not None else None
         if self.screen is not None and not settings.pair_screening:
             self.screen.enabled = False
 

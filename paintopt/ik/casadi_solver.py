@@ -19,7 +19,9 @@ and it is solved in stages, cheapest first (:meth:`CasadiIK.solve_pose`):
    (position on target, spray axis within ``axis_tolerance_deg``) and the distances and their
    gradients from ``CollisionWorld.constraint`` (FCL witness points and link Jacobians) through
    a ``casadi.Callback``. Where the fast path's solution is clear, the collision constraints are
-   inactive and both stages have the same optimum, so the shortcut is exact.
+   inactive and both stages have the same optimum, so the shortcut is exact. Only the pairs
+   within ``NLP_PAIR_WINDOW`` of their limit at the NLP's start are queried (the others are held
+   as satisfied constants); its result is checked against every pair.
 3. **gn-restart** / **nlp-restart**: if that fails, or the fast path missed, ``n_starts`` random
    seeds through the fast path (the NLP from reached but colliding ones): the clear solution
    nearest the seed wins. A 5-D task leaves a UR5 no continuous freedom that moves the arm
@@ -73,6 +75,12 @@ GN_ABORT_ERROR = 0.02
 #: the exact-pose cost does not take), not an unreachable target [m], [deg]
 NLP_RESCUE_POSITION = 0.01
 NLP_RESCUE_AXIS_DEG = 5.0
+#: the NLP's collision constraints cover the pairs whose (screened) gap at its start is below
+#: this; the others are held constant (far from their limit, zero gradient), and the NLP's
+#: result is checked against every pair like any other [m]
+NLP_PAIR_WINDOW = 0.1
+#: the value an NLP's held-constant pair constraint takes [m]
+_HELD_GAP = 1.0
 #: a stroke is refined as one NLP (without collision constraints) only if its warm-started
 #: chain keeps every pair this far beyond its required distance [m]
 STROKE_CLEARANCE = 0.005
@@ -87,7 +95,9 @@ class _CollisionCallback(ca.Callback):
     """``g(q) = distance - required`` (P,) from the collision world, with its Jacobian.
 
     The second derivative is taken as zero (each distance linear near the solution): the NLP's
-    Hessian is then exact on the cost and Gauss-Newton-like on the constraints.
+    Hessian is then exact on the cost and Gauss-Newton-like on the constraints. With
+    :attr:`active` set, only those pairs are queried; the others read :data:`_HELD_GAP` with a
+    zero gradient (a satisfied constant constraint).
     """
 
     def __init__(self, name: str, world: Any, nq: int) -> None:
@@ -99,13 +109,26 @@ class _CollisionCallback(ca.Callback):
         self._g = np.zeros(self.n_pairs)
         self._dg = np.zeros((self.n_pairs, nq))
         self.n_calls = 0
+        self.active: np.ndarray | None = None
         self._refs: list[Any] = []  # keep the derivative callbacks alive
         self.construct(name, {"enable_fd": False})
+
+    def set_active(self, pairs: np.ndarray | None) -> None:
+        """Query only ``pairs`` (indices) from now on; None = all."""
+        self.active = None if pairs is None else np.asarray(pairs, dtype=np.int64)
+        self._key = None
 
     def values(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = np.asarray(q, dtype=float).tobytes()
         if key != self._key:
-            self._g, self._dg = self.world.constraint(np.asarray(q, dtype=float))
+            if self.active is None:
+                self._g, self._dg = self.world.constraint(np.asarray(q, dtype=float))
+            else:
+                self._g = np.full(self.n_pairs, _HELD_GAP)
+                self._dg = np.zeros((self.n_pairs, self.nq))
+                if self.active.size:
+                    g, dg = self.world.constraint(np.asarray(q, dtype=float), pairs=self.active)
+                    self._g[self.active], self._dg[self.active] = g, dg
             self._key = key
             self.n_calls += 1
         return self._g, self._dg
@@ -209,6 +232,7 @@ class CasadiIK(IKSolver):
         self.restarts = settings.restarts if restarts is None else int(restarts)
         self._rng = np.random.default_rng(settings.seed)
         self._gn: dict[bool, FastFunction] = {}
+        self._gn_bound: dict[int, tuple[Any, ...]] = {}  # per compiled fast path: bound call and buffers
         self._nlp: dict[tuple[bool, int], Any] = {}
         self._cb: _CollisionCallback | None = None
         #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
@@ -364,6 +388,26 @@ class CasadiIK(IKSolver):
     def _descend(self, gn: FastFunction, seed: np.ndarray, params: np.ndarray, roll_fixed: bool, *,
                  abort: bool) -> tuple[np.ndarray, bool, int]:
         """LM from ``seed`` in chunks of GN_CHUNK steps until reached or ``gn_steps`` spent."""
+        bound = self._gn_bound.get(id(gn))
+        if bound is None and gn.compiled:
+            bufs = ([np.zeros(self.nq), np.zeros(len(params))], [np.zeros(self.nq), *(np.zeros(1) for _ in range(3))])
+            bound = self._gn_bound[id(gn)] = (gn.bind(*bufs), *bufs)
+        if bound is not None:
+            # in place on fixed buffers: no per-call conversions (a chunk is ~5 us of C)
+            call, (q_in, p_in), (q_out, pe, c_a, c_r) = bound
+            q_in[:] = seed
+            p_in[:] = params
+            steps = 0
+            while steps < self.settings.gn_steps:
+                call.call()
+                q_in[:] = q_out
+                steps += GN_CHUNK
+                pe_f = float(pe[0])
+                if self._reached(pe_f, float(c_a[0]), float(c_r[0]), roll_fixed):
+                    return q_out.copy(), True, steps
+                if abort and steps >= GN_ABORT_STEPS and pe_f > GN_ABORT_ERROR:
+                    break
+            return q_out.copy(), False, steps
         q = seed
         steps = 0
         while steps < self.settings.gn_steps:
@@ -417,6 +461,15 @@ class CasadiIK(IKSolver):
             "lbx": np.tile(self.lower, k), "ubx": np.tile(self.upper, k),
         }
         args["lbg"], args["ubg"] = n_g
+        cb = self._callback() if collision else None
+        if cb is not None:
+            if self.screen is not None and self.screen.enabled:
+                near = np.zeros(cb.n_pairs, dtype=bool)
+                for q0 in x0:
+                    near |= self.pair_gaps(q0).gap < NLP_PAIR_WINDOW
+                cb.set_active(np.flatnonzero(near))
+            else:
+                cb.set_active(None)
         sol = solver(**args)
         st = solver.stats()
         q = np.array(sol["x"]).reshape(k, self.nq)

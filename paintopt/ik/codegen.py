@@ -124,6 +124,14 @@ class FastFunction:
         self._wp = self._w.ctypes.data_as(_P)
         self._iwp = self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))
 
+    def bind(self, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> "BoundCall | None":
+        """A call that reads ``inputs`` and writes ``outputs`` in place (float64, C-contiguous, of
+        the functions' sizes, column-major contents), without per-call conversions or copies;
+        None if not compiled. Each bound call has its own work buffers."""
+        if not self.compiled:
+            return None
+        return BoundCall(self, inputs, outputs)
+
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate; every input flattened column-major; outputs as (rows, cols) arrays (copies)."""
         if not self.compiled:
@@ -135,3 +143,35 @@ class FastFunction:
         if self._c(self._arg, self._res, self._iwp, self._wp, 0) != 0:
             raise RuntimeError(f"compiled {self.fn.name()} returned an error")
         return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes)]
+
+
+class BoundCall:
+    """:meth:`FastFunction.bind`: the compiled function on fixed arrays; ``call()`` evaluates."""
+
+    def __init__(self, fast: FastFunction, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
+        fn = fast.fn
+        if len(inputs) != fast.n_in or len(outputs) != fast.n_out:
+            raise ValueError(f"{fn.name()}: {fast.n_in} inputs and {fast.n_out} outputs expected")
+        for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)]):
+            if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != n:
+                raise ValueError(f"{fn.name()}: bound arrays must be float64, C-contiguous, of the right size")
+        self._keep = (fast, list(inputs), list(outputs))
+        lib = ctypes.CDLL(str(fast.library))
+        self._lib = lib
+        self._c = getattr(lib, fn.name())
+        self._c.restype = ctypes.c_int
+        sz_arg, sz_res = fn.sz_arg(), fn.sz_res()
+        self._w = np.zeros(max(fn.sz_w(), 1))
+        self._iw = np.zeros(max(fn.sz_iw(), 1), dtype=np.int64)
+        self._args = (
+            (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [None] * (sz_arg - len(inputs)))),
+            (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [None] * (sz_res - len(outputs)))),
+            self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+            self._w.ctypes.data_as(_P),
+            0,
+        )
+        self._name = fn.name()
+
+    def call(self) -> None:
+        if self._c(*self._args) != 0:
+            raise RuntimeError(f"compiled {self._name} returned an error")

@@ -20,12 +20,19 @@ position within its tolerance, and the spray axis (paths) or the full rotation (
 within ``ik.axis_tolerance_deg`` where orientation is part of the task), median/mean/p95 solve
 time, max position and axis error over the successful solves, joint-limit violations,
 solutions in collision (closer than a pair's required distance), and on paths the largest joint
-step between consecutive reached waypoints and the number of configuration flips.
+step between consecutive reached waypoints and the number of configuration flips: in all, within
+strokes (both waypoints on the same stroke: paint goes on, the target is 0) and on transitions
+(approach, links between strokes, retreat: allowed, reported).
 
 A configuration flip is a change of the arm's configuration branch between consecutive reached
 waypoints: shoulder (wrist centre in front of / behind the shoulder-lift axis in the arm plane),
-elbow (above / below the shoulder-wrist line, :func:`~paintopt.ik.base.elbow_up`) or wrist
-(sign of ``sin(wrist_2)``).
+elbow (the way the elbow bends about the shoulder-lift axis: the sign of
+``((W - S) x (E - S)) . a_2`` with S, E, W the origins of joints 2, 3, 4 and ``a_2`` the joint-2
+axis; for a UR arm the sign of ``sin(elbow)``, the two elbow solutions of its analytic IK) or
+wrist (sign of ``sin(wrist_2)``). The elbow branch is measured in the arm's own plane, not
+against the vertical as :func:`~paintopt.ik.base.elbow_up` (the start preference) does: with the
+arm folded, the shoulder-wrist line passes the vertical and "above the line" changes sign while
+the joints move by a few milliradians, which is no reconfiguration.
 """
 
 from __future__ import annotations
@@ -45,7 +52,7 @@ import numpy as np
 import pinocchio as pin
 
 from paintopt.exceptions import PaintoptError
-from paintopt.ik.base import CLEARANCE_TOLERANCE, LIMIT_TOLERANCE, elbow_up, make_solver, pose_errors
+from paintopt.ik.base import CLEARANCE_TOLERANCE, LIMIT_TOLERANCE, make_solver, pose_errors
 from paintopt.problem import IKSettings, Problem
 
 log = logging.getLogger(__name__)
@@ -93,8 +100,10 @@ DEFAULT_CONFIGS: tuple[SolverConfig, ...] = (
 class SolverStats:
     """One solver on one case. Times [ms], errors [m] and [deg], steps [rad].
 
-    ``max_joint_step_rad`` and ``configuration_flips`` are None on the random set (independent
-    targets); error maxima are None when nothing succeeded.
+    ``max_joint_step_rad`` and the flip counts are None on the random set (independent
+    targets); error maxima are None when nothing succeeded. ``configuration_flips`` counts every
+    flip along the path, ``flips_in_strokes`` those between two waypoints of the same stroke,
+    ``flips_on_transitions`` the rest (``configuration_flips`` is their sum).
     """
 
     case: str
@@ -111,6 +120,8 @@ class SolverStats:
     max_joint_step_rad: float | None
     configuration_flips: int | None
     iterations_median: float
+    flips_in_strokes: int | None = None
+    flips_on_transitions: int | None = None
 
 
 @dataclass(frozen=True)
@@ -148,8 +159,10 @@ def configuration_branch(robot: Any, q: np.ndarray, *, data: Any = None) -> tupl
     """``(shoulder, elbow, wrist)`` branch signs (+1 / -1) of ``q`` (see the module docstring)."""
     model = robot.model
     data = data if data is not None else model.createData()
-    elbow = 1 if elbow_up(robot, q, data=data) else -1  # also runs the joint Jacobians / FK
+    pin.computeJointJacobians(model, data, np.asarray(q, dtype=float))  # also the FK
     lift = pin.getJointJacobian(model, data, 2, pin.LOCAL_WORLD_ALIGNED)[3:, model.joints[2].idx_v]
+    s_, e_, w_ = (data.oMi[min(i, model.njoints - 1)].translation for i in (2, 3, 4))
+    elbow = 1 if float(np.cross(w_ - s_, e_ - s_) @ lift) >= 0.0 else -1
     up = pin.getJointJacobian(model, data, 1, pin.LOCAL_WORLD_ALIGNED)[3:, model.joints[1].idx_v]
     forward = np.cross(lift, up)  # in the arm plane, horizontal
     wc = data.oMi[min(5, model.njoints - 1)].translation - data.oMi[2].translation
@@ -158,23 +171,40 @@ def configuration_branch(robot: Any, q: np.ndarray, *, data: Any = None) -> tupl
     return shoulder, elbow, wrist
 
 
-def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[int, float]:
-    """Configuration flips and the largest joint step [rad] between consecutive reached waypoints."""
+def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``(i, j)`` of consecutive reached waypoints whose configuration branch differs."""
     idx = np.flatnonzero(reached)
     if idx.size < 2:
-        return 0, 0.0
+        return idx[:0], idx[:0]
     data = robot.model.createData()
     branches = np.array([configuration_branch(robot, q[i], data=data) for i in idx])
-    flips = int(np.sum(np.any(branches[1:] != branches[:-1], axis=1)))
-    step = float(np.max(np.abs(np.diff(q[idx], axis=0))))
-    return flips, step
+    at = np.flatnonzero(np.any(branches[1:] != branches[:-1], axis=1))
+    return idx[at], idx[at + 1]
+
+
+def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None) -> tuple[int, float] | tuple[int, float, int, int]:
+    """Configuration flips and the largest joint step [rad] between consecutive reached waypoints.
+
+    With ``stroke`` (the ToolPath's stroke index per waypoint, -1 off strokes), also the flips
+    within strokes (both waypoints on the same stroke) and on transitions (the others):
+    ``(flips, step, in_strokes, on_transitions)``.
+    """
+    i, j = flip_steps(robot, q, reached)
+    idx = np.flatnonzero(reached)
+    step = float(np.max(np.abs(np.diff(q[idx], axis=0)))) if idx.size >= 2 else 0.0
+    if stroke is None:
+        return int(i.size), step
+    stroke = np.asarray(stroke)
+    inside = int(np.sum((stroke[i] == stroke[j]) & (stroke[i] >= 0)))
+    return int(i.size), step, inside, int(i.size) - inside
 
 
 # ----------------------------------------------------------------------------- statistics
 
 
 def _stats(case: str, label: str, times_s: np.ndarray, success: np.ndarray, pos: np.ndarray, axis: np.ndarray,
-           limits: int, collisions: int, iterations: np.ndarray, step: float | None, flips: int | None) -> SolverStats:
+           limits: int, collisions: int, iterations: np.ndarray, step: float | None, flips: int | None,
+           flips_in_strokes: int | None = None, flips_on_transitions: int | None = None) -> SolverStats:
     t = 1e3 * np.asarray(times_s, dtype=float)
     ok = np.asarray(success, dtype=bool)
     return SolverStats(
@@ -188,6 +218,7 @@ def _stats(case: str, label: str, times_s: np.ndarray, success: np.ndarray, pos:
         joint_limit_violations=int(limits), collisions=int(collisions),
         max_joint_step_rad=step, configuration_flips=flips,
         iterations_median=float(np.median(iterations)) if len(iterations) else float("nan"),
+        flips_in_strokes=flips_in_strokes, flips_on_transitions=flips_on_transitions,
     )
 
 
@@ -281,9 +312,9 @@ def evaluate_path(
             ok &= (axis if axis_only else np.maximum(axis, rot)) <= settings.axis_tolerance_deg
         lim = _outside_limits(robot, jp.q)
         col = _colliding(world, jp.q)
-        flips, step = count_flips(robot, jp.q, ok & ~lim)
+        flips, step, inside, between = count_flips(robot, jp.q, ok & ~lim, tool_path.stroke)
         rows.append(_stats(case, cfg.label, jp.solve_time, ok, pos, axis, int(lim.sum()), int(col.sum()),
-                           jp.iterations, step, flips))
+                           jp.iterations, step, flips, inside, between))
         log.info("compare-ik %s/%s: %.1f %% of %d waypoints in %.1f s", case, cfg.label,
                  100 * rows[-1].success_rate, len(tool_path), time.perf_counter() - t0)
     return rows

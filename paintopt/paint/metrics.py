@@ -7,7 +7,10 @@ Definitions (all over the *paintable* surface, area-weighted by each point's are
   axis while spraying, and (2) it lies in the path's footprint: for at least one spraying time
   sample the ray gun->point meets the standoff plane inside the pattern ellipse scaled by
   ``footprint_scale`` across the stroke, the point faces that gun and is not shadowed. Callers
-  that know better (e.g. the points the cloud saw) pass their own mask.
+  that know better (e.g. the points the cloud saw) pass their own mask. For a raster from above
+  this is the part's upper surface: on a drum lying on the table (problems/drum.yaml, rastered
+  down its flanks) the wall within 85 deg of the top, 39 % of its area; its end caps (walls) and
+  underside (facing the table) are not paintable from above.
 - **coverage**: share of the paintable area with thickness >= ``coverage_threshold`` x target.
 - **mean / std / cov / min / max** of the thickness over the paintable area; ``cov = std / mean``.
 - **overspray**: ``1 - deposited / emitted`` where ``emitted`` = the model's closed-form total flux

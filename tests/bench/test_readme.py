@@ -110,13 +110,16 @@ def test_perception_survives_a_later_failure():
 def test_path_targets_prefer_compare_rows():
     compare = {"status": "ok", "n_random": 0, "rows": [
         {"case": "default", "solver": "casadi", "success_rate": 1.0, "time_median_ms": 0.2, "collisions": 0,
-         "joint_limit_violations": 0, "configuration_flips": 0, "max_position_error_m": 2e-6,
+         "joint_limit_violations": 0, "configuration_flips": 0, "flips_in_strokes": 0,
+         "flips_on_transitions": 0, "max_position_error_m": 2e-6,
          "max_axis_error_deg": 0.01},
         {"case": "drum", "solver": "casadi", "success_rate": 0.9, "time_median_ms": 0.25, "collisions": 2,
-         "joint_limit_violations": 0, "configuration_flips": 1, "max_position_error_m": 5e-6,
+         "joint_limit_violations": 0, "configuration_flips": 3, "flips_in_strokes": 1,
+         "flips_on_transitions": 2, "max_position_error_m": 5e-6,
          "max_axis_error_deg": 0.3},
         {"case": "drum", "solver": "pinv-ref", "success_rate": 0.5, "time_median_ms": 9.0, "collisions": 9,
-         "joint_limit_violations": 3, "configuration_flips": 7, "max_position_error_m": 1e-2,
+         "joint_limit_violations": 3, "configuration_flips": 7, "flips_in_strokes": 7,
+         "flips_on_transitions": 0, "max_position_error_m": 1e-2,
          "max_axis_error_deg": 40.0}]}
     bench = _bench(_case("default", status="failed"))  # the pipeline failing does not hide the IK figures
     v = _by_target(verdicts(bench, None, compare))
@@ -126,3 +129,5 @@ def test_path_targets_prefer_compare_rows():
     assert col.status == NOT_MET and "drum/casadi" in col.value and col.source.startswith("compare")
     assert v["paint paths: position error <= 0.1 mm"].value == "worst 0.0050 mm"
     assert v["paint paths: every waypoint reached (success 100 %)"].status == NOT_MET
+    flips = v["paint paths: no configuration flips within a stroke"]
+    assert flips.status == NOT_MET and "1 flips within strokes" in flips.value  # drum's 2 on transitions are allowed

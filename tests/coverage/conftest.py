@@ -52,6 +52,8 @@ def parts():
         ),
         "sine": make_part(SinePanel(kind="sine_panel", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
         "drum": make_part(Cylinder(kind="cylinder", radius=0.12, length=0.4, axis="x", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
+        # problems/drum.yaml's drum (axis at y = 0, z = 0.37), to be seen from OVERHEAD
+        "drum7": make_part(Cylinder(kind="cylinder", radius=0.07, length=0.34, axis="x", pose=Pose(xyz=(0.42, 0.0, 0.3)))),
         "long30": make_part(
             FlatPanel(kind="flat_panel", size=(0.5, 0.15), pose=Pose(xyz=(0.55, 0.0, 0.3), rpy=(0.0, 0.0, 30.0)))
         ),
@@ -60,12 +62,12 @@ def parts():
 
 @pytest.fixture
 def cloud_of(parts, rng):
-    """cloud_of(name, spacing=0.004, noise=0.001, normal_noise=0.02) -> (Cloud, Part)."""
+    """cloud_of(name, spacing=0.004, noise=0.001, normal_noise=0.02, sensor=SENSOR) -> (Cloud, Part)."""
 
-    def make(name, spacing=0.004, noise=0.001, normal_noise=0.02):
+    def make(name, spacing=0.004, noise=0.001, normal_noise=0.02, sensor=SENSOR):
         part = parts[name]
-        p, n = visible(part, spacing, rng)
-        return make_cloud(p, n, rng=rng, noise=noise, normal_noise=normal_noise), part
+        p, n = visible(part, spacing, rng, sensor=np.asarray(sensor, float))
+        return make_cloud(p, n, rng=rng, noise=noise, normal_noise=normal_noise, sensor=sensor), part
 
     return make
 
@@ -125,6 +127,7 @@ def truth():
         "long30": lambda p: plane_closest(p, 0.32),
         "sine": lambda p: sine_closest(p, x0=0.55, z0=0.35, a=0.03, b=15.0),
         "drum": lambda p: cylinder_closest(p, y0=0.0, z0=0.42, r=0.12),
+        "drum7": lambda p: cylinder_closest(p, y0=0.0, z0=0.37, r=0.07),
     }
 
 

@@ -118,3 +118,20 @@ def test_same_line_pieces_connect_without_lift(cloud_of):
     direct = np.flatnonzero((tp.stroke[1:] >= 0) & (tp.stroke[:-1] >= 0) & (tp.stroke[1:] != tp.stroke[:-1]))
     assert len(direct) >= 1
     assert not tp.spray[direct + 1].any()
+
+
+def test_mid_transition_axis_bisects_the_two_strokes_axes(cloud_of):
+    """Between lines on a drum (axes 40 deg apart, opposite travel): the raised mid waypoint's
+    spray axis is the bisector of the lift's and the descent's (in their plane, no tilt along the
+    drum from the half turn of the roll), its x normal to it."""
+    cloud, _ = cloud_of("drum7", spacing=0.003, noise=0.001, normal_noise=0.02, sensor=(0.42, 0.0, 1.05))
+    tp = plan(cloud, CoverageSettings(max_surface_tilt=85.0), SpraySettings())
+    free = np.flatnonzero(tp.stroke < 0)
+    mids = [i for i in free[1:-1] if tp.stroke[i - 1] < 0 and tp.stroke[i + 1] < 0]
+    assert len(mids) == len(np.unique(tp.stroke[tp.stroke >= 0])) - 1  # every crossing is long here
+    for i in mids:
+        za, zm, zb = tp.axes[i - 1], tp.axes[i], tp.axes[i + 1]
+        bis = (za + zb) / np.linalg.norm(za + zb)
+        assert np.allclose(zm, bis, atol=1e-9)
+        assert abs(zm[0]) < 0.05  # the drum's axis is world x: the mid axis stays across it
+        assert abs(tp.poses[i, :3, 0] @ zm) < 1e-9

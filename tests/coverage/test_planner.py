@@ -171,3 +171,57 @@ def test_error_no_stroke_long_enough(cloud_of):
     cloud, _ = cloud_of("flat")
     with pytest.raises(CoverageError, match="min_stroke_length"):
         plan(cloud, CoverageSettings(min_stroke_length=1.0), SpraySettings())
+
+
+def test_drum_seen_from_above_strokes_at_equal_arc_down_both_flanks(cloud_of, truth, on_poses):
+    """problems/drum.yaml's drum (r = 7 cm), scanned from overhead, rastered down to 85 deg:
+    neighbouring strokes one spacing apart ALONG THE CIRCLE (r x angle, not in the plane),
+    symmetric about the top, the outermost far down the flanks, the axis along the true normal."""
+    r, y0, z0 = 0.07, 0.0, 0.37
+    cloud, _ = cloud_of("drum7", spacing=0.003, noise=0.001, normal_noise=0.02, sensor=(0.42, 0.0, 1.05))
+    cov, spray = CoverageSettings(max_surface_tilt=85.0), SpraySettings()
+    tp = plan(cloud, cov, spray)
+    assert abs(np.asarray(tp.meta["direction"])[0]) > 0.99
+    m = on_poses(tp)
+    sp, st = tp.surface_point[m], tp.stroke[m]
+    phi = np.sort([np.arctan2(sp[st == k, 1] - y0, sp[st == k, 2] - z0).mean() for k in np.unique(st)])
+    spacing = stroke_spacing(spray.width, cov.overlap)
+    # the analytic arc between neighbours: r x their angle apart
+    assert np.allclose(r * np.diff(phi), spacing, rtol=0.03), (np.degrees(phi), r * np.diff(phi))
+    # the cloud reaches ~84 deg each side: ceil(arc / spacing) lines centred on it
+    seen = np.arctan2(cloud.points[:, 1] - y0, cloud.points[:, 2] - z0)
+    arc = r * (seen.max() - seen.min())
+    assert len(phi) == math.ceil(arc / spacing - 1e-9)
+    assert abs(phi[0] + phi[-1]) < np.radians(2.0)  # centred on the top
+    assert np.degrees(min(-phi[0], phi[-1])) > 75.0
+    # standoff and spray axis against the analytic cylinder
+    q, nq = truth["drum7"](tp.positions[m] + cov.standoff * tp.axes[m])
+    assert np.abs(np.linalg.norm(tp.positions[m] - q, axis=1) - cov.standoff).max() <= 1.5e-3
+    ang = np.degrees(np.arccos(np.clip((-tp.axes[m] * nq).sum(axis=1), -1, 1)))
+    assert ang.max() <= 3.0, ang.max()
+
+
+def test_drum_strokes_run_the_whole_length_over_a_sparse_rim(parts, on_poses):
+    """The outermost lines run nearly tangent to the footprint's edge, where a scan's rim points
+    are sparse (here 10-25 % kept beyond 70 deg: cells missing here and there): every one of the
+    five strokes still spans the drum's length (0.25 to 0.59 m)."""
+    from paintopt.types import Cloud, ScanReport
+
+    sensor = np.array([0.42, 0.0, 1.05])
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        p, n = parts["drum7"].sample_surface(0.003, rng=rng)
+        seen = ((sensor - p) * n).sum(axis=1) > 0.05 * np.linalg.norm(sensor - p, axis=1)
+        p, n = p[seen] + 0.001 * rng.standard_normal((seen.sum(), 1)) * n[seen], n[seen]
+        ang = np.degrees(np.arctan2(np.abs(p[:, 1]), p[:, 2] - 0.37))
+        for share in (0.1, 0.25):
+            keep = (ang < 70.0) | (rng.random(len(ang)) < share)
+            cloud = Cloud(points=p[keep], normals=n[keep], curvature=np.zeros(keep.sum()), sensor_origin=sensor,
+                          report=ScanReport(stages=()))
+            tp = plan(cloud, CoverageSettings(max_surface_tilt=85.0), SpraySettings())
+            m = on_poses(tp)
+            strokes = np.unique(tp.stroke[m])
+            assert len(strokes) == 5, (seed, share, len(strokes))
+            for k in strokes:
+                x = tp.surface_point[m & (tp.stroke == k), 0]
+                assert x.min() < 0.265 and x.max() > 0.575, (seed, share, k, x.min(), x.max())

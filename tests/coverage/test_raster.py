@@ -84,3 +84,70 @@ def test_principal_angle_of_rotated_rectangle(rng):
     rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
     fp = build_footprint(uv @ rot.T, res=0.005, closing_radius=0.005, min_hole_diameter=0.04)
     assert abs(math.degrees(principal_angle(fp)) - 30.0) < 1.0
+
+
+def _circle_profile(r, theta_max, n, rng, *, uniform_in="arc"):
+    """Samples of the upper circle h = sqrt(r^2 - t^2) for |theta| <= theta_max (from the top),
+    uniform in arc length or in t; returns (t, h, theta)."""
+    if uniform_in == "arc":
+        th = rng.uniform(-theta_max, theta_max, n)
+    else:
+        th = np.arcsin(rng.uniform(-r * np.sin(theta_max), r * np.sin(theta_max), n) / r)
+    return r * np.sin(th), r * np.cos(th), th
+
+
+@pytest.mark.parametrize("uniform_in", ["arc", "t"])
+def test_surface_arc_of_a_circle_matches_the_analytic_arc(rng, uniform_in):
+    from paintopt.coverage.raster import surface_arc
+
+    r, th_max = 0.07, np.radians(83.0)
+    t, h, th = _circle_profile(r, th_max, 6000, rng, uniform_in=uniform_in)
+    t_lo, t_hi = t.min(), t.max()
+    exact = r * (np.arcsin(t_hi / r) - np.arcsin(t_lo / r))
+    # exact normals: the slope alone gives the arc (tan(theta), capped at 84 deg)
+    slope = np.minimum(np.abs(np.tan(th)), np.sqrt(1 / 0.1**2 - 1))
+    knots, arc, _ = surface_arc(t, h, slope, t_lo, t_hi, bin_width=0.005)
+    assert arc[-1] == pytest.approx(exact, rel=0.01)
+    # and the arc to any offset: r (asin(t / r) - asin(t_lo / r))
+    q = np.linspace(-0.06, 0.06, 7)
+    assert np.allclose(np.interp(q, knots, arc), r * (np.arcsin(q / r) - np.arcsin(t_lo / r)), atol=1.5e-3)
+    # normals bent toward the inside near the rim, as a scan's normal estimate is within its
+    # radius (2 cm) of the cloud's edge: up to 20 deg right at it. The heights (noise along h,
+    # as from a sensor overhead) give the slope there
+    d_rim = r * (th_max - np.abs(th))
+    bent = np.minimum(np.abs(np.tan(np.abs(th) - np.radians(20.0) * np.clip(1 - d_rim / 0.02, 0, 1))), 9.95)
+    for noise in (0.0, 0.002):
+        _, arc_b, _ = surface_arc(t, h + noise * rng.standard_normal(len(t)), bent, t_lo, t_hi, bin_width=0.005)
+        assert arc_b[-1] == pytest.approx(exact, rel=0.015)
+    # from the bent normals alone the arc comes out short (the case the heights are there for)
+    _, arc_n, _ = surface_arc(t, np.zeros_like(h), bent, t_lo, t_hi, bin_width=0.005)
+    assert arc_n[-1] < 0.95 * exact
+
+
+def test_surface_arc_of_a_sine_profile_and_of_a_ring_seen_along_its_axis(rng):
+    from scipy.integrate import quad
+
+    from paintopt.coverage.raster import surface_arc
+
+    a, b = 0.025, 12.0
+    t = rng.uniform(-0.2, 0.2, 8000)
+    h = a * np.sin(b * t)
+    slope = np.abs(a * b * np.cos(b * t))
+    exact = quad(lambda x: np.sqrt(1 + (a * b * np.cos(b * x)) ** 2), t.min(), t.max())[0]
+    _, arc, _ = surface_arc(t, h + 0.002 * rng.standard_normal(len(t)), slope, t.min(), t.max(), bin_width=0.005)
+    assert arc[-1] == pytest.approx(exact, rel=0.005)
+    # a drum lying ALONG t (t = its axis): heights spread over the whole ring at every t, not a
+    # function of t; the fit must not read that spread as a slope (flat: arc = length)
+    phi = rng.uniform(-1.4, 1.4, 8000)
+    _, arc, _ = surface_arc(t, 0.07 * np.cos(phi), np.zeros_like(t), t.min(), t.max(), bin_width=0.005)
+    assert arc[-1] == pytest.approx(t.max() - t.min(), rel=1e-9)
+
+
+def test_surface_arc_without_heights_is_the_normals_integral(rng):
+    from paintopt.coverage.raster import surface_arc
+
+    r, th_max = 0.07, np.radians(70.0)
+    t, _, th = _circle_profile(r, th_max, 4000, rng, uniform_in="t")
+    knots, arc, knot_h = surface_arc(t, None, np.abs(np.tan(th)), t.min(), t.max(), bin_width=0.005)
+    assert arc[-1] == pytest.approx(r * (np.arcsin(t.max() / r) - np.arcsin(t.min() / r)), rel=0.01)
+    assert np.isnan(knot_h).all()

@@ -96,3 +96,68 @@ def test_smooth_points_drops_an_edge_outlier_and_keeps_curvature():
     out = smooth_points(bad, np.ones(30), step=step, smoothing=step)
     err = np.linalg.norm(out - p, axis=1)
     assert err[0] <= 1e-3 and err[1:].max() <= 3.5e-4, err
+
+
+def test_penalty_bands_match_explicit_difference_matrices():
+    """The banded ``lam D^T D`` (+ end terms), built band by band, against the dense product of
+    explicit k-th difference matrices, for orders 1-3 and short strokes (n <= order included)."""
+    from paintopt.coverage.smooth import _penalty_bands
+
+    for order in (1, 2, 3):
+        for n in (1, 2, 3, 4, 5, 9, 31):
+            for mu in ((0.0, 0.0), (4.0, 0.0), (0.0, 2.5), (1.5, 7.0)):
+                dense = np.zeros((n, n))
+                if n > order:
+                    d = np.diff(np.eye(n), order, axis=0)
+                    dense += 3.7 * d.T @ d
+                if n >= 2:
+                    e = np.zeros((2, n))
+                    e[0, :2] = (-1, 1)
+                    e[1, -2:] = (-1, 1)
+                    dense += e.T @ np.diag(mu) @ e
+                ab = _penalty_bands(n, 3.7, mu, order)
+                for u in range(min(order, n - 1) + 1):
+                    assert np.allclose(ab[order - u, u:], np.diagonal(dense, u)), (order, n, mu, u)
+                assert not ab[: order - min(order, n - 1)].any()  # bands beyond the matrix stay empty
+
+
+def test_whittaker_on_a_long_stroke_keeps_a_quadratic_arc():
+    """50,000 samples (a 0.2 mm spacing over 10 m): the banded solve is linear in n (the dense
+    normal equations would need 20 GB); a parabola passes order-2 smoothing almost unchanged
+    (its second differences are constant, the penalty only shifts it at the two ends)."""
+    n = 50_000
+    s = np.linspace(-1.0, 1.0, n)
+    y = np.stack([s, 0.5 * s**2, np.ones(n)], axis=1)
+    out = whittaker(y, np.ones(n), lam=1e2)
+    assert np.abs(out - y)[1000:-1000].max() < 1e-9
+    assert np.abs(out - y).max() < 1e-6
+
+
+def test_rate_limit_equals_the_plain_forward_backward_passes():
+    """The fast path (skip to the first pair over the cap) against the textbook two full passes."""
+
+    def plain(z, cap):
+        z = z.copy()
+        lim = np.broadcast_to(cap, (len(z) - 1,))
+
+        def toward(a, b, c):
+            ang = np.arccos(np.clip(a @ b, -1, 1))
+            if ang <= c:
+                return b
+            perp = b - (a @ b) * a
+            perp /= np.linalg.norm(perp)
+            return np.cos(c) * a + np.sin(c) * perp
+
+        for i in range(1, len(z)):
+            z[i] = toward(z[i - 1], z[i], lim[i - 1])
+        for i in range(len(z) - 2, -1, -1):
+            z[i] = toward(z[i + 1], z[i], lim[i])
+        return z
+
+    rng = np.random.default_rng(5)
+    for trial in range(60):
+        n = int(rng.integers(2, 50))
+        z = rng.standard_normal((n, 3)) * (0.02 if trial % 3 == 0 else 0.2) + [0.0, 0.0, 1.0]
+        z /= np.linalg.norm(z, axis=1, keepdims=True)
+        cap = rng.uniform(0.02, 0.3, n - 1) if trial % 2 else float(rng.uniform(0.02, 0.3))
+        assert np.allclose(rate_limit(z, cap), plain(z, cap), atol=1e-12), trial

@@ -226,3 +226,33 @@ def test_compiled_fast_path_equals_the_casadi_vm(ur5):
         t = ur5.fk(q_true)
         np.testing.assert_allclose(cc.run_gn(t, ur5.q_home, roll_fixed=True)[0],
                                    vm.run_gn(t, ur5.q_home, roll_fixed=True)[0], atol=1e-9)
+
+
+def test_nlp_collision_callback_with_a_window_of_pairs(ur5):
+    """Active pairs: FCL's gap and a gradient matching finite differences of FCL; the rest held
+    at a constant satisfied value with a zero gradient."""
+    from paintopt.ik.casadi_solver import _HELD_GAP
+
+    pose = np.eye(4)
+    pose[:3, 3] = [0.45, 0.1, 0.55]
+    cs = CollisionSettings(self_collision=True)
+    world = CollisionWorld(ur5, [box_obstacle("box", "other", size=np.array([0.1, 0.2, 0.1]), pose=pose)],
+                           settings=cs, standoff=0.15)
+    ik = _solver(ur5, IKSettings(collision=cs), world)
+    cb = ik._callback()
+    active = np.array([0, 3, world.n_pairs - 1])
+    cb.set_active(active)
+    q = ur5.q_home + 0.1
+    g, dg = cb.values(q)
+    d = world.distances(q)
+    np.testing.assert_allclose(g[active], (d.distance - d.required)[active], atol=1e-12)
+    held = np.setdiff1d(np.arange(world.n_pairs), active)
+    assert np.all(g[held] == _HELD_GAP) and np.all(dg[held] == 0.0)
+    h = 1e-6
+    for j in range(ur5.nq):
+        e = np.zeros(ur5.nq)
+        e[j] = h
+        fd = (world.distances(q + e).distance - world.distances(q - e).distance)[active] / (2 * h)
+        np.testing.assert_allclose(dg[active, j], fd, rtol=2e-3, atol=1e-4)  # GJK witness precision
+    cb.set_active(None)
+    np.testing.assert_allclose(cb.values(q)[0], d.distance - d.required, atol=1e-12)

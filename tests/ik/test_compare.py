@@ -60,6 +60,32 @@ def test_count_flips_and_step(ur5) -> None:
     assert flips == 0
 
 
+def test_elbow_branch_is_the_bend_of_the_elbow(ur5) -> None:
+    """Elbow branch = the two elbow solutions of the UR analytic IK: the sign of sin(elbow)."""
+    rng = np.random.default_rng(0)
+    q = rng.uniform(ur5.lower, ur5.upper, size=(300, ur5.nq))
+    q = q[np.abs(np.sin(q[:, 2])) > 1e-3]
+    elbow = np.array([configuration_branch(ur5, qi)[1] for qi in q])
+    s = np.sign(np.sin(q[:, 2]))
+    assert np.all(elbow == s) or np.all(elbow == -s)
+    # a folded arm turning through the vertical: a few mrad per step, no flip
+    qf = np.radians([-35.9, -155.3, 148.3, -106.7, -74.1, -33.6])
+    path = qf + np.linspace(0.0, 1.0, 20)[:, None] * np.radians([-30.0, -4.0, -2.0, 13.0, 9.0, -28.0])
+    assert count_flips(ur5, path, np.ones(20, bool))[0] == 0
+
+
+def test_flips_split_into_strokes_and_transitions(ur5) -> None:
+    q = np.tile(ur5.q_home, (6, 1))
+    q[2:, 4] = -q[2:, 4]  # wrist flip between 1 and 2: inside stroke 0
+    q[4:, 4] = -q[4:, 4]  # and back between 3 and 4: from stroke 0 to the transition
+    stroke = np.array([0, 0, 0, 0, -1, 1])
+    flips, _, inside, between = count_flips(ur5, q, np.ones(6, bool), stroke)
+    assert (flips, inside, between) == (2, 1, 1)
+    # an unreached waypoint between two reached ones of the same stroke: still within the stroke
+    reached = np.array([True, False, True, True, True, True])
+    assert count_flips(ur5, q, reached, stroke)[2:] == (1, 1)
+
+
 def test_evaluate_path_metrics(ur5) -> None:
     start = ur5.fk(ur5.q_home)
     poses = np.stack([start] * 5)
@@ -73,6 +99,7 @@ def test_evaluate_path_metrics(ur5) -> None:
     for r in rows:
         assert r.n == 5 and r.success_rate == pytest.approx(0.8)
         assert r.configuration_flips == 0 and r.max_joint_step_rad < 0.1
+        assert r.flips_in_strokes == 0 and r.flips_on_transitions == 0
         assert r.joint_limit_violations == 0 and r.collisions == 0  # no world given
     assert rows[0].max_position_error_m <= 0.01 and rows[1].max_position_error_m <= 1e-5
 

@@ -229,3 +229,114 @@ def test_paintable_is_the_facing_footprint():
     narrow = simulate(T, t, np.ones(len(t), bool), pts, nrm, SET, standoff=H, point_area=1.6e-5, footprint_scale=0.5)
     np.testing.assert_array_equal(narrow.paintable[: len(top)][clear], (ay < 0.5 * a)[clear])
     assert narrow.coverage == pytest.approx(1.0) and r.coverage < 1.0
+
+
+def _cylinder_stroke(phi: float, *, r: float, v: float = 0.2, half: float = 0.25, n: int = 200):
+    """A straight stroke along +x around a cylinder (axis = world x, radius r): the gun at the
+    standoff on the radius at angle ``phi`` [rad] from +z, spraying at the axis."""
+    radial = np.array([0.0, math.sin(phi), math.cos(phi)])
+    xs = np.linspace(-half, half, n)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    z = -radial
+    x = np.array([1.0, 0.0, 0.0])
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, np.cross(z, x), z
+    T[:, :3, 3] = xs[:, None] * x + (r + H) * radial
+    return T, (xs + half) / v
+
+
+def _line_film_on_cylinder(theta: float, phi: float, *, r: float, v: float = 0.2) -> float:
+    """Film [um] at angle ``theta`` on the cylinder (x = 0) from an infinitely long stroke at
+    ``phi``, by quadrature of the projected rate along the stroke: (1/v) int T_s dx, with
+    T_s = T(u, w) h^2 cos(alpha) / (|gp|^2 cos^3(theta_ray)) (models.py's formula, written out)."""
+    p = r * np.array([0.0, math.sin(theta), math.cos(theta)])
+    n = p / r
+    radial = np.array([0.0, math.sin(phi), math.cos(phi)])
+    ez, ex = -radial, np.array([1.0, 0.0, 0.0])
+    ey = np.cross(ez, ex)
+
+    def rate(xg: float) -> float:
+        gp = p - ((r + H) * radial + xg * ex)
+        d = np.linalg.norm(gp)
+        lz = gp @ ez
+        cos_a = -(gp @ n) / d
+        if lz <= 0 or cos_a <= 0:
+            return 0.0
+        u, w = (gp @ ey) * H / lz, (gp @ ex) * H / lz
+        return _hand_rate(u, w) * H * H * cos_a / (d * d * (lz / d) ** 3)
+
+    return integrate.quad(rate, -0.1, 0.1, limit=200, points=[0.0])[0] / v
+
+
+def test_film_on_a_cylinder_matches_the_line_integral():
+    """A stroke along a 7 cm cylinder (the drum's), axis on the normal: the simulated film on a
+    ring of points across it equals the quadrature of the projected rate (convex surface:
+    wider and thinner than on a plane, zero past the grazing ray)."""
+    r, phi = 0.07, math.radians(30.0)
+    th = np.radians(np.arange(-40.0, 100.0, 2.0))
+    pts = r * np.stack([np.zeros_like(th), np.sin(th), np.cos(th)], axis=1)
+    T, t = _cylinder_stroke(phi, r=r)
+    res = simulate(T, t, np.ones(len(t), bool), pts, pts / r, SET, standoff=H, point_area=1e-6)
+    ref = np.array([_line_film_on_cylinder(a, phi, r=r) for a in th])
+    assert ref.max() > 10.0 and (ref == 0).sum() >= 5  # the pattern's rim lies inside the ring
+    assert np.allclose(res.thickness_um, ref, rtol=0.01, atol=0.01 * ref.max())
+    # wider on the cylinder than on the plane: film beyond a / h of the axis's angle
+    reach = np.degrees(th[ref > 0]) - math.degrees(phi)
+    assert reach.max() > math.degrees(math.atan(SET.width / 2 / H)) + 10
+
+
+def test_strokes_at_equal_arc_paint_a_cylinder_evenly():
+    """Strokes one spacing apart ALONG THE CIRCLE (r x 40 deg = 0.049 m = width (1 - 0.39)),
+    0 and +-40, +-80 deg, on the 7 cm drum: the film over +-80 deg (simulated) is even, cov < 8 %,
+    everywhere above half the mean (the coverage threshold); with strokes at equal steps IN THE
+    PLANE instead (the same 5 strokes at y steps of 3.3 cm across the drum's 14 cm seen from
+    above) the flanks get too little and the film is uneven."""
+    r = 0.07
+    th = np.radians(np.linspace(-80.0, 80.0, 81))
+    pts = r * np.stack([np.zeros_like(th), np.sin(th), np.cos(th)], axis=1)
+
+    def film(phis):
+        total = np.zeros(len(th))
+        for phi in phis:
+            T, t = _cylinder_stroke(phi, r=r)
+            total += simulate(T, t, np.ones(len(t), bool), pts, pts / r, SET, standoff=H, point_area=1e-6).thickness_um
+        return total
+
+    even = film(np.radians([-80.0, -40.0, 0.0, 40.0, 80.0]))
+    assert even.std() / even.mean() < 0.08, even.std() / even.mean()
+    assert even.min() > 0.5 * even.mean()
+    planar = film(np.arcsin(np.array([-2, -1, 0, 1, 2]) * 0.0325 / r))
+    assert planar.std() / planar.mean() > 0.15
+
+
+def test_planned_drum_is_painted_evenly_down_its_flanks():
+    """plan() on a scan-like cloud of problems/drum.yaml's drum seen from overhead (1 mm noise
+    along the normal, 0.02 rad on the normals), painted at constant speed on the TRUE cylinder:
+    the paintable surface is the wall within 85 deg of the top (the analytic area, to 3 %),
+    covered >= 99 % with cov <= 8 %; the caps and the underside are not paintable."""
+    from paintopt.coverage import plan
+    from paintopt.problem import CoverageSettings, Cylinder, Pose
+    from paintopt.scan.parts import make_part
+    from paintopt.types import Cloud, ScanReport
+
+    rng = np.random.default_rng(2)
+    r, length, c = 0.07, 0.34, np.array([0.42, 0.0, 0.37])
+    part = make_part(Cylinder(kind="cylinder", radius=r, length=length, axis="x", pose=Pose(xyz=(0.42, 0.0, 0.3))))
+    sensor = np.array([0.42, 0.0, 1.05])
+    p, n = part.sample_surface(0.003, rng=rng)
+    seen = ((sensor - p) * n).sum(axis=1) > 0.05 * np.linalg.norm(sensor - p, axis=1)
+    p, n = p[seen], n[seen]
+    p = p + 0.001 * rng.standard_normal(len(p))[:, None] * n
+    n = n + 0.02 * rng.standard_normal(n.shape)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cloud = Cloud(points=p, normals=n, curvature=np.zeros(len(p)), sensor_origin=sensor, report=ScanReport(stages=()))
+    spray = SpraySettings(paint_speed=0.12, film_rate=198.0)
+    tp = plan(cloud, CoverageSettings(max_surface_tilt=85.0), spray)
+    sp, sn = part.sample_surface(0.004, rng=rng)
+    res = simulate_toolpath(tp, sp, sn, spray, mesh=part.mesh(), point_area=part.area() / len(sp), standoff=H)
+    d = sp - c
+    wall = np.abs(np.hypot(d[:, 1], d[:, 2]) - r) < 1e-6
+    top = np.degrees(np.arccos(np.clip(d[:, 2] / r, -1, 1)))
+    assert not res.paintable[~wall].any()  # caps: walls at the ends
+    assert not res.paintable[wall & (top > 86.0)].any()
+    assert res.paintable_area == pytest.approx(2 * math.radians(85.0) * r * length, rel=0.03)
+    assert res.coverage >= 0.99 and res.cov <= 0.08, (res.coverage, res.cov)
