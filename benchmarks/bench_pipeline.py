@@ -4,7 +4,9 @@
 
 Prints ``timings_s`` of ``pipeline.run`` per stage for each problem: the first call in the
 process (caches cold; imports are done by ``pipeline.preload`` before the clock starts) and
-the best of the repeats, with the waypoint count and the validation status.
+the best of the repeats, with the waypoint count and the validation status. ``total`` is scan to
+validated trajectory; ``scan_truth`` (the scan's truth metrics against the known part) and
+``paint`` are timed outside it.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import argparse
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-STAGES = ("scan", "normals", "path", "collision_world", "ik", "timing", "validate", "paint", "total")
+STAGES = ("scan", "normals", "path", "collision_world", "ik", "timing", "validate", "total", "scan_truth", "paint")
 
 
 def main() -> None:

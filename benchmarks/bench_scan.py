@@ -69,6 +69,23 @@ def timing(repeats: int) -> None:
           f"   max {np.median(e[:, 2]):.1f}   (medians over runs; worst run p95 {e[:, 1].max():.2f})")
 
 
+def truth_split(repeats: int) -> None:
+    """``scan()`` as ``pipeline.run`` times it (no truth metrics) and the truth metrics alone."""
+    from paintopt.scan import add_truth_metrics
+
+    problem = load_problem(PROBLEMS / "default.yaml")
+    plain, truth = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        cloud = scan(problem, truth=False)
+        plain.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        add_truth_metrics(cloud, problem)
+        truth.append(time.perf_counter() - t)
+    print(f"default.yaml as solved: scan() without truth metrics median {1e3 * np.median(plain):.1f} ms wall"
+          f" (timings_s.scan + normals); truth metrics alone {1e3 * np.median(truth):.1f} ms (timings_s.scan_truth)")
+
+
 def all_problems() -> None:
     print(f"\n{'problem':<18}{'points':>8}{'after raw [ms]':>16}{'CPU [ms]':>10}{'median':>8}{'p95':>7}{'max':>7}{'covered':>9}{'unseen':>8}")
     for name in ["default", "flat_panel", "flat_panel_holes", "drum", "box", "hood", "mesh_part", "real_scan"]:
@@ -109,6 +126,7 @@ def main() -> None:
     ap.add_argument("--sweep", action="store_true", help="normal-estimation settings sweep")
     a = ap.parse_args()
     timing(a.repeats)
+    truth_split(a.repeats)
     if a.all:
         all_problems()
     if a.sweep:

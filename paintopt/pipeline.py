@@ -110,7 +110,12 @@ def preload() -> None:
     ``timings_s`` measure compute, not imports."""
     import importlib
 
-    for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "paintopt.paint"):
+    from paintopt.ik.base import BUILTIN_SOLVERS
+
+    solvers = tuple(target.split(":")[0] for target in BUILTIN_SOLVERS.values())
+    for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "casadi",
+                 "toppra", "fcl", "paintopt.collision", "paintopt.timing", "paintopt.validate", "paintopt.paint",
+                 *solvers):
         importlib.import_module(name)
 
 
@@ -147,7 +152,7 @@ def run(
     from paintopt.ik import make_solver
     from paintopt.ik.feasibility import check_feasibility
     from paintopt.robot import load_robot
-    from paintopt.scan import scan, scene_meshes
+    from paintopt.scan import add_truth_metrics, scan, scene_meshes
     from paintopt.timing import time_parameterize
     from paintopt.validate import trajectory_report, validate
 
@@ -160,7 +165,8 @@ def run(
     check_scene(problem)
     robot = load_robot(problem.robot)
     report("scan", 0, 0)
-    cloud = clock.time("scan", lambda: scan(problem, rng=rng))
+    # truth metrics (the cloud against the known part) judge the scan, they do not plan: timed apart
+    cloud = clock.time("scan", lambda: scan(problem, rng=rng, truth=False))
     normals_s = sum(s.time_s for s in cloud.report.stages if s.name.startswith("normal"))
     clock.timings["scan"] -= normals_s
     clock.timings["normals"] = normals_s
@@ -170,7 +176,8 @@ def run(
 
     report("ik", 0, len(tool_path))
     world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
-    ik = make_solver(solver_name, robot, problem.ik, world=world)
+    # building the solver (pair-screen and fast-path functions, loading their compiled code) is timed apart
+    ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
     report("ik", len(tool_path), len(tool_path))
     feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
@@ -186,8 +193,9 @@ def run(
             trajectory, robot, tool_path, problem.limits, problem.spray, world=world, reached=joint_path.reached
         ),
     )
-    # "total" is scan to validated trajectory; the paint simulation is timed on its own
+    # "total" is scan to validated trajectory; scan truth metrics and paint are timed on their own
     clock.timings["total"] = time.perf_counter() - t_total
+    cloud = clock.time("scan_truth", lambda: add_truth_metrics(cloud, problem))
     paint_result = None
     if paint:
         from paintopt.paint import paint_problem

@@ -205,6 +205,7 @@ def measure_waypoint_size(
     notes: list[str] = []
     tool_path = None
     reached = 0
+    checks: list[dict[str, Any]] = []  # per repeat that reached validation: ok, speed share, duration
     for _ in range(max(1, repeats)):
         row: dict[str, float] = {}
 
@@ -231,6 +232,7 @@ def measure_waypoint_size(
             break
         val = timed("validate", lambda: validate(traj, robot, tool_path, problem.limits, problem.spray,
                                                  world=world, reached=jp.reached))
+        checks.append({"ok": bool(val.ok), "speed_share": float(val.speed_share), "duration_s": float(traj.duration)})
         if not val.ok:
             notes.append("validation: " + "; ".join(val.failures)[:300])
         if paint:
@@ -247,6 +249,10 @@ def measure_waypoint_size(
         "ms_per_waypoint": {k: 1e3 * spread([s[k] for s in samples if k in s])["median"] / len(tool_path)
                             for k in keys},
         "notes": notes, "rss_after_import_mb": rss0,
+        # solved: timed and validated in every repeat (the paint speed held, by the validator's share)
+        "validated": bool(checks) and len(checks) == max(1, repeats) and all(c["ok"] for c in checks),
+        "speed_share": min((c["speed_share"] for c in checks), default=None),
+        "duration_s": checks[-1]["duration_s"] if checks else None,
     }
 
 
@@ -354,8 +360,11 @@ def analyse(scaling: dict[str, Any]) -> dict[str, Any]:
     out["cloud_fits"] = stage_fits(sizes, series)
     sizes, series = _median_series(scaling["waypoints"]["rows"], "waypoints", (*WAYPOINT_STAGES, "solve"))
     out["waypoint_fits"] = stage_fits(sizes, series)
-    # the solve target: linear growth with waypoints from 250 to 4,000
-    lin = [(n, t) for n, t in zip(sizes, series.get("solve", [])) if 200 <= n <= 5000]
+    # the solve target: linear growth with waypoints from 250 to 4,000, over the sizes that solved
+    # (validated trajectory; rows from before the "validated" key count as solved when timed)
+    ok_rows = [r for r in scaling["waypoints"]["rows"] if r.get("status") == "ok"]
+    solved = [r.get("validated", True) for r in ok_rows]
+    lin = [(n, t) for n, t, v in zip(sizes, series.get("solve", []), solved) if 200 <= n <= 5000 and v]
     out["solve_fit_250_4000"] = fit_loglog([n for n, _ in lin], [t for _, t in lin])
     out["superlinear"] = {"cloud": superlinear_stages(out["cloud_fits"]),
                           "waypoints": superlinear_stages(out["waypoint_fits"])}
@@ -392,7 +401,7 @@ def scaling_tables(scaling: dict[str, Any]) -> list[Any]:
                   _ms(ts.get("raw_to_normals", {}).get("median")), _f(r.get("peak_rss_mb"), ".0f"), status)
     tables.append(t)
     t = Table(title="scaling: waypoints (median, ms)")
-    for c in ("waypoints", "reached", *WAYPOINT_STAGES, "solve", "peak MB", "status"):
+    for c in ("waypoints", "reached", *WAYPOINT_STAGES, "solve", "share", "peak MB", "status"):
         t.add_column(c, justify="right")
     for r in scaling["waypoints"]["rows"]:
         ts = r.get("times_s", {})
@@ -401,7 +410,7 @@ def scaling_tables(scaling: dict[str, Any]) -> list[Any]:
             status += " (" + "; ".join(r["notes"])[:60] + ")"
         t.add_row(str(r.get("waypoints", r.get("target_waypoints"))), str(r.get("reached", "-")),
                   *[_ms(ts.get(s, {}).get("median")) for s in (*WAYPOINT_STAGES, "solve")],
-                  _f(r.get("peak_rss_mb"), ".0f"), status)
+                  _f(r.get("speed_share"), ".3f"), _f(r.get("peak_rss_mb"), ".0f"), status)
     tables.append(t)
     t = Table(title=f"log-log slopes (super-linear above {SUPERLINEAR_SLOPE})")
     for c in ("sweep", "stage", "slope (all)", "slope (upper half)", "r2", "verdict"):

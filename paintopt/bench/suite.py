@@ -30,7 +30,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 #: the stage keys of ``SolveResult.timings_s``, in pipeline order
-STAGES = ("scan", "normals", "path", "collision_world", "ik", "timing", "validate", "paint", "total")
+STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint", "total")
 SCHEMA = "paintopt.bench/1"
 
 

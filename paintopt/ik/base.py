@@ -465,10 +465,12 @@ class IKSolver(ABC):
 
 # ----------------------------------------------------------------------------- registry
 
-_REGISTRY: dict[str, str] = {
+#: the solvers paintopt ships, ``name -> "module.path:ClassName"``
+BUILTIN_SOLVERS: dict[str, str] = {
     "casadi": "paintopt.ik.casadi_solver:CasadiIK",
     "pinv": "paintopt.ik.pinv:PinvIK",
 }
+_REGISTRY: dict[str, str] = dict(BUILTIN_SOLVERS)
 
 
 def register_solver(name: str, target: str) -> None:

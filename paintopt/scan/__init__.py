@@ -9,11 +9,18 @@ normals and the scan report.
 from paintopt.scan.parts import Part, make_part, scene_meshes
 
 
-def scan(problem, *, rng=None, part=None):
+def scan(problem, *, rng=None, part=None, truth=True):
     """Run perception for a problem; see :func:`paintopt.scan.pipeline.scan`."""
     from paintopt.scan.pipeline import scan as _scan
 
-    return _scan(problem, rng=rng, part=part)
+    return _scan(problem, rng=rng, part=part, truth=truth)
 
 
-__all__ = ["Part", "make_part", "scan", "scene_meshes"]
+def add_truth_metrics(cloud, problem, *, part=None, scene=None):
+    """The cloud with truth metrics against the known part; see :func:`paintopt.scan.pipeline.add_truth_metrics`."""
+    from paintopt.scan.pipeline import add_truth_metrics as _add
+
+    return _add(cloud, problem, part=part, scene=scene)
+
+
+__all__ = ["Part", "add_truth_metrics", "make_part", "scan", "scene_meshes"]

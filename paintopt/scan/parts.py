@@ -63,10 +63,17 @@ def _n_div(length: float, res: float) -> int:
 
 def weld(vertices: np.ndarray, triangles: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices closer than ``tol`` [m] and drop triangles that became degenerate."""
+    if len(vertices) == 0:
+        return vertices, np.zeros((0, 3), np.int64)
     key = np.round(vertices / tol).astype(np.int64)
-    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    v = vertices[first]
-    t = inv.reshape(-1)[triangles]
+    # np.unique(key, axis=0) by a stable lexsort: same groups, same order, ~3x faster
+    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
+    ks = key[order]
+    new = np.concatenate([[True], np.any(ks[1:] != ks[:-1], axis=1)])
+    inv = np.empty(len(key), np.int64)
+    inv[order] = np.cumsum(new) - 1
+    v = vertices[order[new]]
+    t = inv[triangles]
     ok = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
     return v, t[ok]
 

@@ -142,13 +142,17 @@ def preprocess(
     return p, extra, knn
 
 
-def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part | None = None) -> Cloud:
+def scan(
+    problem: Problem, *, rng: np.random.Generator | None = None, part: Part | None = None, truth: bool = True
+) -> Cloud:
     """Run perception for a problem: the part's cloud in world with normals, curvature, report.
 
     Args:
         problem: the problem (``scene``, ``scan``, ``normals`` sections are used).
         rng: noise generator; default ``np.random.default_rng(problem.scan.seed)``.
         part: the true part, if already built (default from ``scene.part``; None if unknown).
+        truth: add the truth metrics against the known part to the report (else call
+            :func:`add_truth_metrics` later: they are not needed to plan, only to judge the scan).
 
     Raises:
         ScanError: empty or all-NaN cloud, nothing in the crop box, part not visible, ...
@@ -177,22 +181,42 @@ def scan(problem: Problem, *, rng: np.random.Generator | None = None, part: Part
         extra["raw_shape"] = list(raw.lidar.points.shape[:2])
         extra["returns"] = int(np.isfinite(raw.lidar.ranges).sum())
     report = ScanReport(stages=tuple(stages.items), extra=extra)
-    if part is not None and rc_scene is not None:
-        m = truth_metrics(
-            part, pts, normals, sensor=problem.scene.sensor, scene=rc_scene, voxel_size=problem.scan.voxel_size
-        )
-        report = ScanReport(
-            stages=report.stages,
-            visible_coverage=m["visible_coverage"],
-            unseen_fraction=m["unseen_fraction"],
-            normal_error_deg=m["normal_error_deg"],
-            extra={
-                **extra,
-                **{k: m[k] for k in ("surface_error_m", "visibility_samples", "edge_ambiguous_fraction")},
-            },
-        )
     log.info("scan: %d points, %.0f ms after raw", len(pts), 1e3 * extra["preprocess_time_s"])
-    return Cloud(points=pts, normals=normals, curvature=curvature, sensor_origin=origin, report=report)
+    cloud = Cloud(points=pts, normals=normals, curvature=curvature, sensor_origin=origin, report=report)
+    if truth:
+        cloud = add_truth_metrics(cloud, problem, part=part, scene=rc_scene)
+    return cloud
+
+
+def add_truth_metrics(
+    cloud: Cloud, problem: Problem, *, part: Part | None = None, scene: RaycastScene | None = None
+) -> Cloud:
+    """The cloud with the truth metrics against the known part in its report (normal and
+    surface error, visible coverage; see :func:`paintopt.scan.report.truth_metrics`).
+
+    Args:
+        part: the true part (default from ``scene.part``); without one the cloud is returned as is.
+        scene: the ray-casting scene of the problem (default built from its meshes).
+    """
+    if part is None and problem.scene.part is not None:
+        part = make_part(problem.scene.part)
+    if part is None:
+        return cloud
+    if scene is None:
+        scene = RaycastScene(scene_meshes(problem, part=part))
+    m = truth_metrics(
+        part, cloud.points, cloud.normals, sensor=problem.scene.sensor, scene=scene, voxel_size=problem.scan.voxel_size
+    )
+    rep = cloud.report
+    report = ScanReport(
+        stages=rep.stages,
+        visible_coverage=m["visible_coverage"],
+        unseen_fraction=m["unseen_fraction"],
+        normal_error_deg=m["normal_error_deg"],
+        extra={**rep.extra, **{k: m[k] for k in ("surface_error_m", "visibility_samples", "edge_ambiguous_fraction")}},
+    )
+    return Cloud(points=cloud.points, normals=cloud.normals, curvature=cloud.curvature,
+                 sensor_origin=cloud.sensor_origin, report=report)
 
 
 def write_cloud_files(cloud: Cloud, folder: Path) -> list[Path]:

@@ -32,7 +32,7 @@ import toppra.algorithm as ta
 from paintopt.exceptions import TimingError
 from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.timing.constraints import JointLimits, TcpSpeedBand, max_constant_speed, tcp_rate
-from paintopt.timing.path import JointSpline, build_joint_spline
+from paintopt.timing.path import JointSpline, build_joint_spline, span_count
 from paintopt.types import STATUS_SKIPPED, JointPath, ToolPath, Trajectory
 
 log = logging.getLogger(__name__)
@@ -43,7 +43,7 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 SERVO_DT = 0.008  # [s] UR controller servoj period (125 Hz)
 _BAND = 0.01  # relative half-width of the speed band TOPP-RA is given on strokes
 _GRID_DS = 0.004  # [m] max gridpoint spacing along s
-_GRID_DQ = 0.02  # [rad] max joint change between gridpoints (finer costs solve time, gains < 0.1 % duration)
+_GRID_DQ = 0.04  # [rad] max joint change between gridpoints (0.02 costs 30 % more solve time for 0.06 % shorter default.yaml)
 _MAX_REFINE = 8  # re-solves (grid refinements, then shrunk limits)
 _MAX_SPLIT = 4  # of which grid refinements
 # TOPP-RA holds the limits at gridpoints only and exceeds them between, acceleration by ~1 %,
@@ -52,6 +52,8 @@ _FIRST_VEL_FACTOR = 0.999
 _FIRST_ACC_FACTOR = 0.99
 _SPLIT_ABOVE = 1.02  # refine the grid only for larger excesses; below, shrinking the limit costs less than a re-solve
 _CHECK_FRACTIONS = np.array([0.0, 0.25, 0.5, 0.75, 0.999])
+# toppra.constants SMALL, TINY, MAX_TRIES (its forward pass's round-off safeguards)
+_TOPPRA_SMALL, _TOPPRA_TINY, _TOPPRA_MAX_TRIES = 1e-5, 1e-8, 10
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,14 @@ class SProfile:
     @property
     def duration(self) -> float:
         return float(self.t[-1])
+
+    def time_at(self, s: np.ndarray) -> np.ndarray:
+        """Time [s] at which the path reaches ``s`` (exact for constant sdd between gridpoints)."""
+        s = np.clip(np.asarray(s, dtype=float), self.s[0], self.s[-1])
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.u) - 1)
+        ds = s - self.s[i]
+        sd = np.sqrt(np.maximum(self.sd[i] ** 2 + 2.0 * self.u[i] * ds, 0.0))
+        return self.t[i] + 2.0 * ds / np.maximum(self.sd[i] + sd, 1e-12)
 
     def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(s, sd, sdd) at times ``t`` [s]; before 0 / after the end the path is at rest."""
@@ -118,15 +128,32 @@ class TimedPath:
 
 
 def _gridpoints(path: JointSpline) -> np.ndarray:
-    """Gridpoints: every waypoint, subdivided by ``_GRID_DS`` / ``_GRID_DQ``, plus a point just
-    before every segment junction, where q'' jumps (so both sides are constrained)."""
-    ds = np.diff(path.ss)
-    dq = np.max(np.abs(np.diff(path.q, axis=0)), axis=1)
-    n = np.maximum.reduce([np.full(len(ds), 2), np.ceil(ds / _GRID_DS), np.ceil(dq / _GRID_DQ)]).astype(int)
-    parts = [np.linspace(a, b, k, endpoint=False) for a, b, k in zip(path.ss[:-1], path.ss[1:], n)]
-    junctions = sorted({k for run in path.runs for k in run} - {0, len(path.ss) - 1})
-    extra = [path.ss[k] - 1e-3 * (path.ss[k] - path.ss[k - 1]) / n[k - 1] for k in junctions]
-    return np.unique(np.concatenate(parts + [path.ss[-1:], np.asarray(extra, dtype=float)]))
+    """Gridpoints at most ``_GRID_DS`` of path and ``_GRID_DQ`` of any joint apart, placed by the
+    path's length and joint motion alone (not by the waypoint count): between the points that
+    must be gridpoints (spray / hold switches, path ends) they are spread evenly in the measure
+    ``max(ds / _GRID_DS, |dq|_inf / _GRID_DQ)``, accumulated over the spline's breakpoints.
+    Plus a point just before every segment junction, where q'' jumps (so both sides are
+    constrained)."""
+    last = len(path.ss) - 1
+    switch = np.flatnonzero((np.diff(path.interval_spray.astype(np.int8)) != 0)
+                            | (np.diff(path.interval_hold.astype(np.int8)) != 0)) + 1
+    fixed = np.unique(path.ss[np.concatenate([[0, last], switch])])
+    # the measure on a fine base: the breakpoints (kept waypoints), their midpoints, the fixed points
+    x = path.poly.x
+    base = np.unique(np.concatenate([x, 0.5 * (x[:-1] + x[1:]), fixed]))
+    step = np.maximum(np.diff(base) / _GRID_DS, np.max(np.abs(np.diff(path(base), axis=0)), axis=1) / _GRID_DQ)
+    m = np.concatenate([[0.0], np.cumsum(step)])
+    mf = np.interp(fixed, base, m)
+    n = np.maximum(np.ceil(np.diff(mf) - 1e-9), 1).astype(np.int64)  # grid intervals per fixed span
+    i = np.repeat(np.arange(len(n)), n)
+    j = np.arange(len(i)) - np.repeat(np.cumsum(n) - n, n)
+    grid = np.interp(mf[i] + (mf[i + 1] - mf[i]) * (j / n[i]), m, base)
+    grid = np.unique(np.concatenate([grid, fixed]))
+    junctions = np.array(sorted({k for run in path.runs for k in run} - {0, last}), dtype=np.int64)
+    sj = path.ss[junctions]
+    pos = np.searchsorted(grid, sj)  # grid[pos] == sj
+    extra = sj - 1e-3 * (sj - grid[np.maximum(pos - 1, 0)]) if len(sj) else np.zeros(0)
+    return np.unique(np.concatenate([grid, extra]))
 
 
 def _speed_band(path: JointSpline, grid: np.ndarray, ramp_length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -148,6 +175,62 @@ def _speed_band(path: JointSpline, grid: np.ndarray, ramp_length: float) -> tupl
         on |= inside
         far |= inside & (grid >= sa + ramp_length - eps) & (grid <= sb - ramp_length + eps)
     return on, on & far & hold
+
+
+def _parameterize(solver, sd_start: float = 0.0, sd_end: float = 0.0) -> np.ndarray | None:
+    """TOPP-RA's two passes (``toppra.algorithm.TOPPRA.compute_parameterization``) on its own
+    Seidel solver wrapper, without toppra's per-stage Python overhead (array allocation, NaN
+    checks and logging per step; ~3x faster). Same LPs in the same order, same safeguards.
+
+    Returns sd at the gridpoints, or None when the path is not controllable.
+    """
+    n = solver.get_no_stages()
+    nv = solver.get_no_vars()
+    deltas = [float(d) for d in solver.get_deltas()]
+    solve = solver.solve_stagewise_optim
+    nan = math.nan
+    g_up = np.zeros(nv)
+    g_up[0], g_up[1] = 1e-9, -1.0
+    g_lo = -g_up
+    # backward pass: controllable sets [lo, hi] of x = sd^2
+    lo = [0.0] * (n + 1)
+    hi = [0.0] * (n + 1)
+    lo[n] = hi[n] = sd_end**2
+    solver.setup_solver()
+    for i in range(n - 1, -1, -1):
+        x_hi = solve(i, None, g_up, nan, nan, lo[i + 1], hi[i + 1])[1]
+        x_lo = solve(i, None, g_lo, nan, nan, lo[i + 1], hi[i + 1])[1]
+        if x_hi != x_hi or x_lo != x_lo:  # NaN: not controllable
+            solver.close_solver()
+            return None
+        lo[i], hi[i] = max(x_lo, 0.0), x_hi
+    solver.close_solver()
+    x = [0.0] * (n + 1)
+    x[0] = sd_start**2
+    if x[0] + _TOPPRA_SMALL < lo[0] or hi[0] + _TOPPRA_SMALL < x[0]:
+        return None
+    # forward pass: the largest controllable x at every stage
+    g = np.zeros(nv)
+    g[1] = -1.0
+    solver.setup_solver()
+    i, tries = 0, 0
+    while i < n:
+        g[0] = -2.0 * deltas[i]
+        u = solve(i, None, g, x[i], x[i], lo[i + 1], hi[i + 1])[0]
+        if u != u:  # slightly infeasible by round-off: toppra's remedy, retry a little slower
+            if tries < _TOPPRA_MAX_TRIES:
+                x[i] = max(x[i] - _TOPPRA_TINY, 0.999 * x[i])
+                tries += 1
+                continue
+            solver.close_solver()
+            return None
+        tries = 0
+        xn = x[i] + 2.0 * deltas[i] * u
+        xn = max(xn - _TOPPRA_TINY, 0.9999 * xn)
+        x[i + 1] = min(hi[i + 1], max(lo[i + 1], xn))
+        i += 1
+    solver.close_solver()
+    return np.sqrt(np.asarray(x))
 
 
 class _Problem:
@@ -189,23 +272,32 @@ class _Problem:
         constraints = self.limits.toppra_constraints(vel_factor=vel_factor, acc_factor=acc_factor)
         constraints.append(TcpSpeedBand(self.grid, self.w, v_lo, v_hi))
         algo = ta.TOPPRA(constraints, self.path, gridpoints=self.grid, solver_wrapper="seidel")
-        _, sd, _ = algo.compute_parameterization(0.0, 0.0)
+        sd = _parameterize(algo.solver_wrapper)
         if sd is None or not np.all(np.isfinite(sd)):
             return None
-        return np.asarray(sd, dtype=float)
+        return sd
 
     def excess(self, profile: SProfile) -> tuple[float, float, np.ndarray]:
         """Largest |qd| / v_lim and |qdd| / a_lim between gridpoints (exact path, const sdd),
-        and the grid intervals where either exceeds 1."""
+        and the grid intervals where either exceeds 1. Checked at fixed fractions of every grid
+        interval and at the spline's breakpoints (the waypoints), where q'' has its kinks."""
         nf = len(_CHECK_FRACTIONS)
         s0, ds = self.grid[:-1], np.diff(self.grid)
-        s = (s0[:, None] + ds[:, None] * _CHECK_FRACTIONS[None, :]).ravel()
-        u = np.repeat(profile.u, nf)
-        x0 = np.repeat(profile.sd[:-1] ** 2, nf)
-        x = np.maximum(x0 + 2.0 * u * (s - np.repeat(s0, nf)), 0.0)
+        n = len(ds)
+        xb = self.path.poly.x
+        xb = xb[(xb > self.grid[0]) & (xb < self.grid[-1])]
+        ib = np.clip(np.searchsorted(self.grid, xb, side="right") - 1, 0, n - 1)
+        s = np.concatenate([(s0[:, None] + ds[:, None] * _CHECK_FRACTIONS[None, :]).ravel(), xb])
+        iv = np.concatenate([np.repeat(np.arange(n), nf), ib])  # grid interval of each check point
+        u = profile.u[iv]
+        x = np.maximum(profile.sd[:-1][iv] ** 2 + 2.0 * u * (s - s0[iv]), 0.0)
         q1, q2 = self.path(s, 1), self.path(s, 2)
-        rv = (np.abs(q1 * np.sqrt(x)[:, None]) / self.limits.velocity).max(axis=1).reshape(-1, nf).max(axis=1)
-        ra = (np.abs(q2 * x[:, None] + q1 * u[:, None]) / self.limits.acceleration).max(axis=1).reshape(-1, nf).max(axis=1)
+        rv_pt = (np.abs(q1 * np.sqrt(x)[:, None]) / self.limits.velocity).max(axis=1)
+        ra_pt = (np.abs(q2 * x[:, None] + q1 * u[:, None]) / self.limits.acceleration).max(axis=1)
+        rv = np.zeros(n)
+        ra = np.zeros(n)
+        np.maximum.at(rv, iv, rv_pt)
+        np.maximum.at(ra, iv, ra_pt)
         return float(rv.max()), float(ra.max()), (rv > 1.0) | (ra > 1.0)
 
     def speed_limit(self) -> tuple[float, str, str]:
@@ -361,11 +453,11 @@ def time_parameterize(
         raise TimingError(f"only {len(idx)} usable waypoints in the joint path (need 2)")
     spray_all = np.asarray(tool_path.spray, dtype=bool)
     # a left-out waypoint's interval is sprayed if any interval it stands for was
-    spray_u = np.array([spray_all[idx[0]]] + [spray_all[i + 1 : j + 1].any() for i, j in zip(idx[:-1], idx[1:])])
+    spray_u = np.concatenate([[spray_all[idx[0]]], span_count(spray_all, idx) > 0])
     # hold the paint speed on spray-on motions between two on-part (non-lead) waypoints
     lead = np.zeros(len(tool_path), dtype=bool) if tool_path.lead is None else np.asarray(tool_path.lead, dtype=bool)
     hold_all = spray_all & ~lead & ~np.concatenate([[False], lead[:-1]])
-    hold_u = np.array([hold_all[idx[0]]] + [hold_all[i + 1 : j + 1].all() for i, j in zip(idx[:-1], idx[1:])])
+    hold_u = np.concatenate([[hold_all[idx[0]]], span_count(hold_all, idx) == np.diff(idx)])
     q = q_all[idx]
     tcp = robot.fk_batch(q)[:, :3, 3]
     path = build_joint_spline(q, tcp, spray_u, hold_u)
@@ -392,11 +484,9 @@ def time_parameterize(
     qs, qd, qdd = timed(t)
     spray_s = timed.spray(t)
 
-    # waypoint times: kept waypoints at their s, merged ones at the one they merged into
-    t_at_ss = np.interp(path.ss, prob.grid, profile.t)
-    pos = np.cumsum(np.isin(np.arange(len(idx)), path.keep)) - 1
+    # waypoint times: every usable waypoint (kept, thinned out or merged) at its own s
     wt = np.full(len(tool_path), np.nan)
-    wt[idx] = t_at_ss[pos]
+    wt[idx] = profile.time_at(path.s_all)
     log.info(
         "timed %d waypoints: %.2f s, %d samples at %.0f Hz, %d spray runs at %.3f m/s (limit factors v %.4f, a %.4f)",
         len(idx), profile.duration, k, 1.0 / dt, len(path.runs), speed, vf, af,

@@ -11,6 +11,14 @@ while moving) is one not-a-knot cubic spline, and every spray-off stretch betwee
 cubic spline *clamped* to the tangents of the runs it joins, so ``q'(s)`` is continuous at every
 spray on/off switch and the TCP can cross it at the paint speed without a joint-velocity jump.
 The ends of the whole path use natural end conditions (the trajectory starts and ends at rest).
+
+Dense waypoints are *thinned* to about ``THIN_DS`` apart before the spline is built (every
+waypoint next to a longer step, at a spray / hold switch or at a path end is kept). Interpolating
+them all would turn the IK's waypoint-level noise (~1e-5 rad) into curvature that grows with the
+inverse square of the spacing (q'' ~ noise / ds^2), and the joint acceleration limits would then
+cap the paint speed. The spline, and with it the timing grid, then depends on the path's length
+and shape, not on the waypoint count; the left-out waypoints are passed within the
+interpolation error (the validator checks the TCP against every target).
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ log = logging.getLogger(__name__)
 
 JOINT_METRIC = 0.1  # rho [m/rad]: weight of joint motion in the path parameter
 _MIN_STEP = 1e-7  # [m] waypoints closer than this in the mixed metric are merged
+THIN_DS = 0.008  # [m] spacing dense waypoints are thinned to (steps below THIN_DS / 2 are dense; 4 mm lets 4x more noise into q'')
 
 
 def spray_runs(interval_spray: np.ndarray) -> list[tuple[int, int]]:
@@ -42,6 +51,12 @@ def spray_runs(interval_spray: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(starts, ends)]
 
 
+def span_count(flags: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """For consecutive kept indices ``(i, j)`` of ``idx``: how many of ``flags[i+1 .. j]`` are set."""
+    c = np.concatenate([[0], np.cumsum(np.asarray(flags, dtype=np.int64))])  # c[k] = sum(flags[:k])
+    return c[idx[1:] + 1] - c[idx[:-1] + 1]
+
+
 @dataclass(frozen=True)
 class JointSpline:
     """The path q(s): a C1 piecewise cubic in joint space, in toppra's path interface.
@@ -53,7 +68,9 @@ class JointSpline:
         interval_hold: (W-1,) the paint speed must be held along interval k (spray on and not a
             lead-in/out interval).
         keep: (W,) index of each kept waypoint in the caller's waypoint list.
-        poly: the scipy PPoly holding every segment.
+        poly: the scipy PPoly holding every segment (breakpoints at the kept waypoints).
+        s_all: (M,) path parameter of every waypoint given, kept or not [m] (a left-out
+            waypoint's own chord-length position, for its time).
     """
 
     ss: np.ndarray
@@ -62,6 +79,7 @@ class JointSpline:
     interval_hold: np.ndarray
     keep: np.ndarray
     poly: PPoly
+    s_all: np.ndarray | None = None
 
     # toppra's AbstractGeometricPath interface (duck-typed)
     def __call__(self, s: float | np.ndarray, order: int = 0) -> np.ndarray:
@@ -109,17 +127,17 @@ def build_joint_spline(q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: 
     if q.ndim != 2 or len(q) < 2:
         raise TimingError(f"the joint path needs at least 2 waypoints, got {len(q)}")
     step = np.sqrt(np.sum(np.diff(tcp, axis=0) ** 2, axis=1) + JOINT_METRIC**2 * np.sum(np.diff(q, axis=0) ** 2, axis=1))
+    s_all = np.concatenate([[0.0], np.cumsum(step)])
     # merge coincident waypoints (a zero-length interval would make the spline singular)
-    keep = np.concatenate([[True], step > _MIN_STEP])
-    idx = np.flatnonzero(keep)
+    idx = np.flatnonzero(np.concatenate([[True], step > _MIN_STEP]))
     if len(idx) < 2:
         raise TimingError("the joint path does not move: every waypoint is at the same configuration")
-    qk, tk = q[idx], tcp[idx]
+    idx = idx[_thin(s_all[idx], span_count(spray, idx) > 0, span_count(hold, idx) == np.diff(idx))]
+    qk = q[idx]
     # a merged interval inherits spray if any of the intervals it stands for was sprayed
-    interval_spray = np.array([spray[i + 1 : j + 1].any() for i, j in zip(idx[:-1], idx[1:])], dtype=bool)
-    interval_hold = np.array([hold[i + 1 : j + 1].all() for i, j in zip(idx[:-1], idx[1:])], dtype=bool)
-    dstep = np.sqrt(np.sum(np.diff(tk, axis=0) ** 2, axis=1) + JOINT_METRIC**2 * np.sum(np.diff(qk, axis=0) ** 2, axis=1))
-    ss = np.concatenate([[0.0], np.cumsum(dstep)])
+    interval_spray = span_count(spray, idx) > 0
+    interval_hold = span_count(hold, idx) == np.diff(idx)
+    ss = s_all[idx]
 
     runs = spray_runs(interval_spray)
     # segment boundaries: run ends, plus the path ends
@@ -153,4 +171,35 @@ def build_joint_spline(q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: 
     coeffs = np.concatenate([sp.c for sp in ordered], axis=1)
     poly = PPoly(coeffs, ss, extrapolate=True)
     log.debug("joint spline: %d waypoints (%d merged), %d spray runs, length %.3f", len(ss), len(q) - len(ss), len(runs), ss[-1])
-    return JointSpline(ss=ss, q=qk, interval_spray=interval_spray, interval_hold=interval_hold, keep=idx, poly=poly)
+    return JointSpline(ss=ss, q=qk, interval_spray=interval_spray, interval_hold=interval_hold, keep=idx, poly=poly,
+                       s_all=s_all)
+
+
+def _thin(s: np.ndarray, spray: np.ndarray, hold: np.ndarray) -> np.ndarray:
+    """Positions (into ``s``, (W,) increasing) of the waypoints to keep: about ``THIN_DS`` apart
+    where they are denser than ``THIN_DS / 2``; every waypoint next to a longer step, where the
+    (W-1,) interval flags ``spray`` / ``hold`` change, and the two ends are kept."""
+    W = len(s)
+    ds = np.diff(s)
+    must = np.zeros(W, dtype=bool)
+    must[[0, -1]] = True
+    sparse = ds >= 0.5 * THIN_DS
+    must[:-1] |= sparse
+    must[1:] |= sparse
+    flags = spray.astype(np.int8) * 2 + hold.astype(np.int8)
+    must[1:-1] |= flags[1:] != flags[:-1]
+    anchors = np.flatnonzero(must)
+    keep = [anchors]
+    for u, v in zip(anchors[:-1], anchors[1:]):
+        if v - u < 2:
+            continue
+        # a dense stretch: the waypoints nearest to evenly spaced targets
+        n = max(1, int(round((s[v] - s[u]) / THIN_DS)))
+        if n >= v - u:
+            keep.append(np.arange(u + 1, v))
+            continue
+        target = s[u] + (s[v] - s[u]) * np.arange(1, n) / n
+        j = np.clip(np.searchsorted(s, target), u + 1, v)
+        j = np.where((j > u + 1) & (target - s[j - 1] < s[j] - target), j - 1, j)
+        keep.append(j[(j > u) & (j < v)])
+    return np.unique(np.concatenate(keep))

@@ -3,11 +3,12 @@
 Written apart from ``paintopt.timing`` (it never imports it): it sees only the Trajectory
 record, the robot, the tool path and the settings, and recomputes everything itself — joint
 rates by finite differences of the samples a controller will execute, TCP poses by forward
-kinematics, clearances through the collision world.
+kinematics (its own, vectorised over the samples: ``kinematics.py``), clearances through the
+collision world.
 
-Dense sampling: the samples are subdivided uniformly in time until neighbouring dense samples
-are <= 1 mm of TCP travel and <= 0.5 deg per joint apart, through ``trajectory.spline`` when it
-is there, else a cubic Hermite interpolation of (q, qd).
+Dense sampling: each sample interval is subdivided uniformly in time until neighbouring dense
+samples are <= 1 mm of TCP travel and <= 0.5 deg per joint apart, through ``trajectory.spline``
+when it is there, else a cubic Hermite interpolation of (q, qd).
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from scipy.interpolate import CubicHermiteSpline
 
 from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory, Validation, ValidationCheck
+from paintopt.validate.kinematics import BatchKinematics
 
 log = logging.getLogger(__name__)
 
@@ -32,12 +33,19 @@ _REL_TOL = 1e-6  # relative tolerance on joint velocity / acceleration limits
 _POS_TOL = 1e-9  # [rad] on position limits
 _T_TOL = 1e-9  # [s] on the time grid
 _MAX_SUB = 64
-_SEARCH_STEPS = np.linspace(0.0, 3.0, 25)  # refined clearance steps tried, in static steps past the static one
+# FCL's GJK distance between curved shapes (cylinders) is not exact far from contact: measured
+# 3.6 mm too long at 225 mm. A skip may only use the slack beyond that error.
+FCL_REL_TOL = 0.03
+FCL_ABS_TOL = 2e-4  # [m]
 
 
 @dataclass(frozen=True)
 class Dense:
-    """The trajectory resampled densely: t (D,), q (D, n), qd, qdd, TCP poses (D, 4, 4)."""
+    """The trajectory resampled densely: t (D,), q (D, n), qd, qdd, TCP poses (D, 4, 4).
+
+    ``sample`` (D,): the trajectory sample interval each dense sample lies in (it starts there);
+    ``factor``: the largest subdivision of one sample interval.
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -45,6 +53,7 @@ class Dense:
     qdd: np.ndarray
     tcp: np.ndarray
     factor: int
+    sample: np.ndarray
 
 
 def _interpolator(traj: Trajectory):
@@ -61,19 +70,38 @@ def _interpolator(traj: Trajectory):
     return f
 
 
-def densify(traj: Trajectory, robot) -> Dense:
-    """Resample so that dense neighbours are <= 1 mm TCP and <= 0.5 deg per joint apart."""
-    p = robot.fk_batch(traj.q)[:, :3, 3]
-    dp = np.linalg.norm(np.diff(p, axis=0), axis=1) if len(p) > 1 else np.zeros(1)
-    dq = np.max(np.abs(np.diff(traj.q, axis=0)), axis=1) if len(p) > 1 else np.zeros(1)
+def _tcp_poses(robot, q: np.ndarray, kin: BatchKinematics | None = None) -> np.ndarray:
+    kin = BatchKinematics(robot.model) if kin is None else kin
+    return kin.frame(q, robot.frame_id(robot.tcp_frame))
+
+
+def densify(traj: Trajectory, robot, *, kin: BatchKinematics | None = None) -> Dense:
+    """Resample so that dense neighbours are <= 1 mm TCP and <= 0.5 deg per joint apart.
+
+    Each sample interval is subdivided uniformly in time by its own factor (from its TCP chord
+    and largest joint step), so slow stretches are not sampled as densely as the fastest one.
+    """
+    kin = BatchKinematics(robot.model) if kin is None else kin
+    if len(traj.t) < 2:
+        q, qd, qdd = _interpolator(traj)(traj.t.copy())
+        q = np.asarray(q)
+        return Dense(t=traj.t.copy(), q=q, qd=np.asarray(qd), qdd=np.asarray(qdd), tcp=_tcp_poses(robot, q, kin),
+                     factor=1, sample=np.zeros(len(traj.t), dtype=np.int64))
+    p = _tcp_poses(robot, traj.q, kin)[:, :3, 3]
+    dp = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    dq = np.max(np.abs(np.diff(traj.q, axis=0)), axis=1)
     # 1.25: the path between samples is longer than the chord
-    need = max(1.0, 1.25 * dp.max() / DENSE_TCP_STEP, 1.25 * dq.max() / DENSE_JOINT_STEP)
-    factor = int(min(_MAX_SUB, math.ceil(need)))
-    n = (len(traj.t) - 1) * factor + 1
-    t = traj.t[0] + np.arange(n) * (traj.dt / factor) if len(traj.t) > 1 else traj.t.copy()
-    t = np.minimum(t, traj.t[-1])
+    need = np.maximum.reduce([np.ones(len(dp)), 1.25 * dp / DENSE_TCP_STEP, 1.25 * dq / DENSE_JOINT_STEP])
+    sub = np.minimum(_MAX_SUB, np.ceil(need)).astype(np.int64)
+    interval = np.repeat(np.arange(len(sub)), sub)
+    j = np.arange(len(interval)) - np.repeat(np.cumsum(sub) - sub, sub)
+    t0, t1 = traj.t[:-1], traj.t[1:]
+    t = np.concatenate([t0[interval] + (t1 - t0)[interval] * (j / sub[interval]), traj.t[-1:]])
+    sample = np.concatenate([interval, [len(traj.t) - 1]])
     q, qd, qdd = _interpolator(traj)(t)
-    return Dense(t=t, q=np.asarray(q), qd=np.asarray(qd), qdd=np.asarray(qdd), tcp=robot.fk_batch(q), factor=factor)
+    q = np.asarray(q)
+    return Dense(t=t, q=q, qd=np.asarray(qd), qdd=np.asarray(qdd), tcp=_tcp_poses(robot, q, kin),
+                 factor=int(sub.max()), sample=sample)
 
 
 def spray_intervals(traj: Trajectory, tool_path: ToolPath, *, on_part: bool = False) -> np.ndarray:
@@ -86,25 +114,27 @@ def spray_intervals(traj: Trajectory, tool_path: ToolPath, *, on_part: bool = Fa
     if on_part and tool_path.lead is not None:
         lead = np.asarray(tool_path.lead, dtype=bool)
         on = on & ~lead & ~np.concatenate([[False], lead[:-1]])
-    out = []
-    last = None  # index of the previous waypoint with a time
-    for k in range(len(wt)):
-        if not np.isfinite(wt[k]):
-            continue
-        if last is not None and on[last + 1 : k + 1].any() and wt[k] > wt[last]:
-            out.append((wt[last], wt[k]))
-        last = k
-    if not out:
+    idx = np.flatnonzero(np.isfinite(wt))  # waypoints with a time; consecutive ones are motions
+    if len(idx) < 2:
         return np.zeros((0, 2))
-    iv = np.array(out)
-    # merge touching intervals
-    merged = [iv[0]]
-    for a, b in iv[1:]:
-        if a <= merged[-1][1] + 1e-12:
-            merged[-1] = np.array([merged[-1][0], max(merged[-1][1], b)])
-        else:
-            merged.append(np.array([a, b]))
-    return np.array(merged)
+    a, b = idx[:-1], idx[1:]
+    sprayed = (_span_count(on, idx) > 0) & (wt[b] > wt[a])
+    if not sprayed.any():
+        return np.zeros((0, 2))
+    t0, t1 = wt[a][sprayed], wt[b][sprayed]
+    # merge touching intervals: a new one starts where it begins after every earlier end
+    end_so_far = np.maximum.accumulate(t1)
+    start = np.concatenate([[True], t0[1:] > end_so_far[:-1] + 1e-12])
+    group = np.cumsum(start) - 1
+    ends = np.full(int(group[-1]) + 1, -np.inf)
+    np.maximum.at(ends, group, t1)
+    return np.stack([t0[start], ends], axis=1)
+
+
+def _span_count(flags: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """For consecutive indices ``(i, j)`` of ``idx``: how many of ``flags[i+1 .. j]`` are set."""
+    c = np.concatenate([[0], np.cumsum(np.asarray(flags, dtype=np.int64))])
+    return c[idx[1:] + 1] - c[idx[:-1] + 1]
 
 
 def _inside(t: np.ndarray, iv: np.ndarray) -> np.ndarray:
@@ -233,7 +263,8 @@ def validate(
         add("samples_match_spline", dev <= 1e-6, dev, 1e-6, "rad",
             "" if dev <= 1e-6 else f"samples differ from the trajectory's spline by {dev:.3g} rad")
 
-    d = densify(tr, robot)
+    kin = BatchKinematics(robot.model)
+    d = densify(tr, robot, kin=kin)
     vlim = np.asarray(robot.velocity_limit, dtype=float) * limits.velocity_scale
     alim = np.asarray(robot.acceleration_limit, dtype=float) * limits.acceleration_scale
     lower, upper = np.asarray(robot.lower), np.asarray(robot.upper)
@@ -241,7 +272,7 @@ def validate(
     # --- joint limits. Velocity / acceleration: what a 125 Hz servo executes (finite differences
     # of the samples), the stated qd / qdd, and the dense resampling.
     viol = np.zeros(len(tr.t), dtype=bool)
-    sample_of_dense = np.minimum(np.arange(len(d.t)) // d.factor, len(tr.t) - 1)
+    sample_of_dense = d.sample
 
     pos_excess = np.maximum(d.q - upper, lower - d.q).max(axis=1)
     m = pos_excess > _POS_TOL
@@ -278,11 +309,11 @@ def validate(
     if world is None:
         add("collision", True, math.nan, math.nan, "m", "no collision world given", skipped=True)
     else:
-        n_coll, min_clear, detail = _collisions(world, d, tr, robot)
+        n_coll, min_clear, detail = _collisions(world, d, robot, kin=kin)
         add("collision", n_coll == 0, min_clear, 0.0, "m", detail)
 
     # --- TCP path error
-    pos_err, axis_err, detail_p, detail_a = _path_errors(robot, tr, d, tool_path, reached)
+    pos_err, axis_err, detail_p, detail_a = _path_errors(robot, tr, d, tool_path, reached, kin=kin)
     add("position_error", pos_err <= limits.max_position_error, pos_err, limits.max_position_error, "m", detail_p)
     add("axis_error", axis_err <= limits.max_axis_error_deg, axis_err, limits.max_axis_error_deg, "deg", detail_a)
 
@@ -388,90 +419,104 @@ def pair_rates(robot, pair_names) -> np.ndarray:
     return out
 
 
-class _AxisRadii:
-    """Distances of the robot's collision elements from the joint axes at one configuration.
+def _rotation_step(R: np.ndarray) -> np.ndarray:
+    """(D-1,) ``sigma_max(R[k+1] - R[k])`` of a (3, 3, D) rotation stack: ``|dR|_F / sqrt(2)``."""
+    dR = np.diff(R, axis=2)
+    return np.sqrt(0.5 * np.einsum("ijd,ijd->d", dR, dR))
 
-    ``at(q)`` -> (E, nq): ``dist(origin of element e, axis of joint j) + radius of e``, a bound
-    on how far any point of e is from that axis at ``q`` [m]; 0 for joints not above e; inf for
-    joints whose axis is not a coordinate axis (those keep the static bound).
+
+def _point_step(p: np.ndarray) -> np.ndarray:
+    """(D-1,) ``|p[k+1] - p[k]|`` of a (3, D) stack."""
+    d = np.diff(p, axis=1)
+    return np.sqrt(np.einsum("id,id->d", d, d))
+
+
+def _relative(Ra: np.ndarray, pa: np.ndarray, Rb: np.ndarray, pb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of frame a in frame b, ``(Rb^T Ra, Rb^T (pa - pb))``, for (3, 3, D) / (3, D) stacks."""
+    d = pa - pb
+    R = np.stack([np.stack([Rb[0, i] * Ra[0, k] + Rb[1, i] * Ra[1, k] + Rb[2, i] * Ra[2, k] for k in range(3)])
+                  for i in range(3)])
+    p = np.stack([Rb[0, i] * d[0] + Rb[1, i] * d[1] + Rb[2, i] * d[2] for i in range(3)])
+    return R, p
+
+
+def _at(R: np.ndarray, p: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(3, D) the point ``c`` (3,) of a frame stack (R (3, 3, D), p (3, D))."""
+    return p + R[:, 0] * c[0] + R[:, 1] * c[1] + R[:, 2] * c[2]
+
+
+def pair_travel(robot, pair_names, q: np.ndarray, *, kin: BatchKinematics | None = None) -> np.ndarray:
+    """(P, D) cumulative bound on the decrease of each pair's distance from ``q[0]`` to ``q[k]``.
+
+    A point ``x = p + R l`` of an element (``|l| <= r``, its bounding radius about its origin)
+    moves between two configurations by at most ``|dp| + r * sigma_max(dR)``, with
+    ``sigma_max(R1 - R0) = |R1 - R0|_F / sqrt(2)`` for rotations (forward kinematics of every
+    sample; an element's rotation step is its joint's). Distance is 1-Lipschitz in the motion of
+    either body's points, so per step a robot-obstacle pair's distance drops by at most its
+    element's move; a self pair's by at most the smaller of the sum of both moves and the move
+    of the first element in the second's joint frame. Summing the steps bounds the drop from any
+    sample to any later one. Pairs whose element is unknown or unbounded use the joint-rate
+    bound of :func:`pair_rates` instead.
     """
+    kin = BatchKinematics(robot.model) if kin is None else kin
+    geoms = list(robot.collision_model.geometryObjects)
+    index = {g.name: e for e, g in enumerate(geoms)}
+    radius = np.array([_shape_radius(g.geometry) for g in geoms])
+    joint = [int(g.parentJoint) for g in geoms]
+    origin = [np.asarray(g.placement.translation, dtype=float) for g in geoms]
+    Rs, ps = kin.soa(q)
+    rot_step: dict[int, np.ndarray] = {}
+    move: dict[int, np.ndarray] = {}
+    rel: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    rel_move: dict[tuple[int, int], np.ndarray] = {}
 
-    def __init__(self, robot) -> None:
-        self.model = robot.model
-        self.data = self.model.createData()
-        self.geoms = list(robot.collision_model.geometryObjects)
-        self.index = {g.name: e for e, g in enumerate(self.geoms)}
-        model, nq = self.model, robot.nq
-        self.radius = np.array([_shape_radius(g.geometry) for g in self.geoms])
-        self.parent = np.array([int(g.parentJoint) for g in self.geoms])
-        self.offset = np.array([np.asarray(g.placement.translation, dtype=float) for g in self.geoms])
-        unit = {"X": 0, "Y": 1, "Z": 2}
-        self.joints, self.iq, self.axis = [], [], []
-        for j in range(1, model.njoints):
-            name = model.joints[j].shortname()
-            if model.joints[j].nq == 1 and name.startswith("JointModelR") and name[-1] in unit and "Unaligned" not in name:
-                self.joints.append(j)
-                self.iq.append(int(model.joints[j].idx_q))
-                self.axis.append(unit[name[-1]])
-        self.above = np.zeros((len(self.geoms), nq), dtype=bool)  # joint moves element
-        for e, k in enumerate(self.parent.tolist()):
-            while k > 0:
-                self.above[e, int(model.joints[k].idx_q)] = True
-                k = int(model.parents[k])
-        self.nq = nq
+    def world_move(e: int) -> np.ndarray:
+        if e not in move:
+            j = joint[e]
+            if j not in rot_step:
+                rot_step[j] = _rotation_step(Rs[j])
+            move[e] = _point_step(_at(Rs[j], ps[j], origin[e])) + radius[e] * rot_step[j]
+        return move[e]
 
-    def at(self, q: np.ndarray) -> np.ndarray:
-        pin.forwardKinematics(self.model, self.data, q)
-        oMi = self.data.oMi
-        rot = np.array([oMi[k].rotation for k in range(self.model.njoints)])
-        pos = np.array([oMi[k].translation for k in range(self.model.njoints)])
-        centre = np.einsum("eij,ej->ei", rot[self.parent], self.offset) + pos[self.parent]
-        out = np.full((len(self.geoms), self.nq), np.inf)
-        if self.joints:
-            o = pos[self.joints]  # (J, 3) origins, unit axes (J, 3)
-            a = rot[self.joints, :, self.axis]
-            rel = centre[:, None, :] - o[None]
-            along = np.einsum("ejk,jk->ej", rel, a)
-            out[:, self.iq] = np.sqrt(np.maximum(np.einsum("ejk,ejk->ej", rel, rel) - along**2, 0.0)) + self.radius[:, None]
-        return np.where(self.above, out, 0.0)
+    def relative_move(ea: int, eb: int) -> np.ndarray:
+        ja, jb = joint[ea], joint[eb]
+        if (ea, jb) not in rel_move:
+            if (ja, jb) not in rel:
+                Rr, pr = _relative(Rs[ja], ps[ja], Rs[jb], ps[jb])
+                rel[(ja, jb)] = (Rr, pr, _rotation_step(Rr))
+            Rr, pr, dr = rel[(ja, jb)]
+            rel_move[(ea, jb)] = _point_step(_at(Rr, pr, origin[ea])) + radius[ea] * dr
+        return rel_move[(ea, jb)]
 
-
-def _refined_due(cum_q: np.ndarray, i: int, lo: np.ndarray, slack: np.ndarray, w: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """A dense index k >= lo before which the configuration-dependent bound on the slack decrease
-    since sample i stays below ``slack``, for several pairs at once (``lo``: the static one).
-
-    Point speeds about joint j are ``|qd_j| rho_j`` with ``rho_j`` (the distance from j's axis)
-    growing by at most ``sum_{k > j} w_k |dq_k|`` (only deeper joints move the element relative
-    to j's axis), and never above the static ``w_j``: the decrease up to k is at most
-    ``sum_j dQ_j min(w_j, rho_j + sum_{k > j} w_k dQ_k)`` with dQ the accumulated |dq| since i.
-    Joint order along the chain is the q order (Pinocchio's depth-first numbering). The bound
-    is tried at ``_SEARCH_K`` candidates up to 4x the static step; the result is one past the
-    last candidate below ``slack`` (a lower bound on the first index where it is reached).
-    """
-    D = len(cum_q)
-    k = lo[:, None] + np.floor((lo - i)[:, None] * _SEARCH_STEPS[None, :]).astype(np.int64)
-    k = np.minimum(k, D - 1)
-    dq = cum_q[k] - cum_q[i]  # (n, K, nq)
-    prod = w[:, None, :] * dq
-    tail = np.cumsum(prod[:, :, ::-1], axis=2)[:, :, ::-1] - prod
-    drop = np.sum(dq * np.minimum(w[:, None, :], rho[:, None, :] + tail), axis=2)
-    below = drop < slack[:, None]  # monotone in k: True then False
-    last = np.where(below, k, lo[:, None] - 1).max(axis=1)
-    out = np.maximum(lo, last + 1)
-    return np.where(below[:, -1] & (k[:, -1] >= D - 1), D, out)
+    steps = np.empty((len(pair_names), max(len(q) - 1, 0)))
+    fallback = []
+    for p, name in enumerate(pair_names):
+        a, _, b = name.partition(":")
+        ea, eb = index.get(a), index.get(b)
+        if ea is None or not np.isfinite(radius[ea]) or (eb is not None and not np.isfinite(radius[eb])):
+            fallback.append(p)
+        elif eb is None:
+            steps[p] = world_move(ea)
+        else:
+            steps[p] = np.minimum(world_move(ea) + world_move(eb), relative_move(ea, eb))
+    if fallback:
+        w = 1.05 * pair_rates(robot, [pair_names[p] for p in fallback])
+        steps[fallback] = (np.abs(np.diff(q, axis=0)) @ w.T).T
+    return np.concatenate([np.zeros((len(pair_names), 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
-def _collisions(world, d: Dense, tr: Trajectory, robot) -> tuple[int, float, str]:
+def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -> tuple[int, float, str]:
     """Clearances along the dense samples by conservative advancement, pair by pair.
 
     Between dense samples i < k pair p's slack (distance - required) drops by at most
-    ``sum_j w[p, j] * sum |dq_j|`` over the dense steps (``pair_rates``), so after an evaluation
-    with slack s > 0 the pair is next evaluated at the first sample where that bound reaches s
-    (pushed further, for robot-obstacle pairs, by the configuration-dependent bound of
-    ``_refined_due``); a pair at or below its required distance (or NaN) is evaluated at the next
-    sample. Every dense sample with a negative slack is therefore evaluated: the count of
-    colliding samples is exact. Pairs due soon are evaluated along with the due ones (one
-    forward kinematics per call).
+    ``travel[p, k] - travel[p, i]`` (:func:`pair_travel`: how far the pair's robot points can
+    have moved, from forward kinematics of every dense sample), so after an evaluation with
+    slack s > 0 the pair is next evaluated at the first sample where that bound reaches s
+    (less FCL's own distance error, ``FCL_REL_TOL`` / ``FCL_ABS_TOL``); a pair at or below its
+    required distance (or NaN) is evaluated at the next sample. Every
+    dense sample with a negative slack is therefore evaluated: the count of colliding samples
+    is exact. Pairs due soon are evaluated along with the due ones (one forward kinematics per
+    call).
     """
     D = len(d.t)
     names = tuple(world.pair_names)
@@ -479,18 +524,10 @@ def _collisions(world, d: Dense, tr: Trajectory, robot) -> tuple[int, float, str
     if P == 0 or D == 0:
         return 0, math.inf, ""
     required = np.asarray(world.required, dtype=float)
-    # 1.05: dense chords are slightly shorter than the joint path between them
-    w = 1.05 * pair_rates(robot, names)
-    step = np.abs(np.diff(d.q, axis=0))
-    cum = np.ascontiguousarray(np.vstack([np.zeros((1, P)), np.cumsum(step @ w.T, axis=0)]).T)  # (P, D)
+    cum = np.ascontiguousarray(pair_travel(robot, names, d.q, kin=kin))  # (P, D)
     # all rows in one sorted array (row p shifted by p * span) for one searchsorted per call
     span = float(cum[:, -1].max()) + 1.0
     flat = (cum + span * np.arange(P)[:, None]).ravel()
-    cum_q = np.vstack([np.zeros((1, step.shape[1])), np.cumsum(step, axis=0)])  # (D, nq)
-    radii = _AxisRadii(robot)
-    # robot element of each robot-obstacle pair (-1: self pair or unknown), for the refined bound
-    elem = np.array([radii.index.get(n.partition(":")[0], -1) if n.partition(":")[2] not in radii.index else -1
-                     for n in names])
     due = np.zeros(P, dtype=np.int64)
     last = np.full(P, -1, dtype=np.int64)
     hit = np.zeros(D, dtype=bool)
@@ -513,16 +550,11 @@ def _collisions(world, d: Dense, tr: Trajectory, robot) -> tuple[int, float, str
             hit[i] = True
             for k in np.flatnonzero(neg).tolist():
                 worst_pair[names[idx[k]]] = min(worst_pair.get(names[idx[k]], np.inf), float(gap[k]))
-        clear = gap > 0  # NaN: not clear
-        target = cum[idx, i] + np.where(clear, np.minimum(gap, span), 0.0) + span * idx
+        usable = gap - (FCL_REL_TOL * np.abs(dist) + FCL_ABS_TOL)
+        clear = usable > 0  # NaN: not clear
+        target = cum[idx, i] + np.where(clear, np.minimum(usable, span), 0.0) + span * idx
         nxt = np.searchsorted(flat, target, side="left") - D * idx
-        nxt = np.where(clear, np.maximum(nxt, i + 1), i + 1)
-        ref = (gap > 0) & (nxt < D) & (elem[idx] >= 0)
-        if ref.any():  # the configuration-dependent bound, often 2x further for the nozzle
-            sel = idx[ref]
-            rho = 1.05 * radii.at(d.q[i])[elem[sel]]
-            nxt[ref] = _refined_due(cum_q, i, nxt[ref], gap[ref], w[sel], rho)
-        due[idx] = nxt
+        due[idx] = np.where(clear, np.maximum(nxt, i + 1), i + 1)
         last[idx] = i
     detail = ""
     if hit.any():
@@ -532,7 +564,8 @@ def _collisions(world, d: Dense, tr: Trajectory, robot) -> tuple[int, float, str
     return int(hit.sum()), min_dist, detail
 
 
-def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached) -> tuple[float, float, str, str]:
+def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin: BatchKinematics | None = None
+                 ) -> tuple[float, float, str, str]:
     wt = np.asarray(tr.waypoint_time, dtype=float)
     ok = np.isfinite(wt) if reached is None else (np.asarray(reached, dtype=bool) & np.isfinite(wt))
     target_p = tp.positions
@@ -542,7 +575,7 @@ def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached) -> tupl
     pos_wp = axis_wp = 0.0
     if ok.any():
         q_wp, _, _ = _interpolator(tr)(wt[ok])
-        poses = robot.fk_batch(q_wp)
+        poses = _tcp_poses(robot, q_wp, kin)
         e = np.linalg.norm(poses[:, :3, 3] - target_p[ok], axis=1)
         pos_wp = float(e.max())
         k = int(np.argmax(e))
@@ -554,10 +587,14 @@ def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached) -> tupl
     detail_sp = detail_ax = ""
     idx = np.flatnonzero(np.isfinite(wt))
     sp = np.asarray(tp.spray, dtype=bool)
-    segs = [(i, j) for i, j in zip(idx[:-1], idx[1:]) if sp[i + 1 : j + 1].all() and ok[i] and ok[j] and wt[j] > wt[i]]
-    if segs:
-        seg_a = np.array([s[0] for s in segs])
-        seg_b = np.array([s[1] for s in segs])
+    if len(idx) >= 2:
+        ia, ib = idx[:-1], idx[1:]
+        keep = (_span_count(sp, idx) == ib - ia) & ok[ia] & ok[ib] & (wt[ib] > wt[ia])
+        seg_a, seg_b = ia[keep], ib[keep]
+    else:
+        seg_a = seg_b = np.zeros(0, dtype=np.int64)
+    segs = seg_a
+    if len(segs):
         t0, t1 = wt[seg_a], wt[seg_b]
         k = np.searchsorted(t0, d.t, side="right") - 1
         kk = np.clip(k, 0, len(segs) - 1)
@@ -585,7 +622,7 @@ def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached) -> tupl
     spray_wp = ok & (sp | np.concatenate([sp[1:], [False]]))
     if spray_wp.any():
         q_wp, _, _ = _interpolator(tr)(wt[spray_wp])
-        poses = robot.fk_batch(q_wp)
+        poses = _tcp_poses(robot, q_wp, kin)
         ang = _angle_deg(poses[:, :3, 2], target_z[spray_wp])
         axis_wp = float(ang.max())
     pos_err = max(pos_wp, pos_sp)

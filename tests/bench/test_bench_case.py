@@ -18,7 +18,7 @@ def test_bench_case_flat_panel_in_a_worker():
         assert res["error"]
         return
     t = res["timings_s"]
-    stages = ("scan", "normals", "path", "collision_world", "ik", "timing", "validate", "paint")
+    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint")
     assert all(t[k]["n"] == 1 for k in (*stages, "total"))
     # the stages are timed one after another inside the total
     assert sum(t[k]["median"] for k in stages) <= t["total"]["median"] * 1.0001

@@ -96,3 +96,15 @@ def test_analyse_on_synthetic_rows():
     assert out["solve_fit_250_4000"]["slope"] == pytest.approx(1.0)
     assert out["memory_largest_scan"] == {"rays": 1_000_000, "peak_rss_mb": 1100.0, "voxel_size": None}
     assert out["memory_1m_default"] is None
+
+
+def test_solve_fit_counts_only_validated_sizes():
+    def row(n, t, validated):
+        return {"status": "ok", "waypoints": n, "validated": validated,
+                "times_s": {"solve": {"median": t}, "path": {"median": 1e-4 * n}}}
+
+    # a size whose trajectory failed validation is not "solved", whatever its time
+    wp = [row(250, 0.25, True), row(1000, 1.0, True), row(4000, 4.0, True), row(2000, 100.0, False)]
+    out = analyse({"cloud": {"rows": [], "voxel_size": None}, "waypoints": {"rows": wp}})
+    assert out["solve_fit_250_4000"]["n"] == 3
+    assert out["solve_fit_250_4000"]["slope"] == pytest.approx(1.0)

@@ -176,7 +176,10 @@ def test_unreachable_spray_off_via_point_is_left_out_not_raised(robot):
         solver.solve(sprayed)
 
 
-def test_registry(robot):
+def test_registry(robot, monkeypatch):
+    from paintopt.ik import base
+
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # registrations end with the test
     register_solver("test-dls", f"{__name__}:DLSSolver")
     with pytest.raises(IKError, match="unknown IK solver"):
         make_solver("nope", robot, IKSettings())

@@ -266,3 +266,20 @@ def test_flat_panel_rejects_hole_outside():
         FlatPanel(kind="flat_panel", size=(0.4, 0.3), holes=((0.19, 0.0, 0.05),))
     with pytest.raises(ValueError, match="overlap"):
         FlatPanel(kind="flat_panel", holes=((0.0, 0.0, 0.05), (0.06, 0.0, 0.05)))
+
+
+def test_weld_matches_numpy_unique_rows():
+    """weld against np.unique(axis=0) on vertices with exact and near (< tol) duplicates."""
+    from paintopt.scan.parts import weld
+
+    rng = np.random.default_rng(4)
+    base = rng.uniform(-1, 1, (300, 3))
+    v = np.vstack([base, base[:100], base[50:150] + 1e-12])
+    t = rng.integers(0, len(v), (600, 3))
+    wv, wt = weld(v, t)
+    key = np.round(v / 1e-9).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    ref_t = inv.reshape(-1)[t]
+    ok = (ref_t[:, 0] != ref_t[:, 1]) & (ref_t[:, 1] != ref_t[:, 2]) & (ref_t[:, 0] != ref_t[:, 2])
+    assert len(wv) <= 301  # a 1e-12 shift may cross a rounding boundary of the 1e-9 grid
+    assert np.array_equal(wv, v[first]) and np.array_equal(wt, ref_t[ok])

@@ -189,3 +189,60 @@ def test_speed_mode_cap_never_raises_and_stays_below(ur5, raster_paths):
     assert v[held].max() <= 2.0 and v[held].min() > 0.01
     vlim, alim = _limits(ur5, limits)
     assert np.all(np.abs(np.diff(tr.q, axis=0)) / tr.dt <= vlim * (1 + 1e-6))
+
+
+def test_dense_noisy_waypoints_time_like_sparse_ones(ur5, make_raster):
+    """The same strokes at 0.5 mm and 5 mm waypoint spacing, the dense joint path with IK-like
+    noise (2e-5 rad): the paint speed is held on both (FK finite differences), the durations
+    agree, and the dense trajectory still passes its targets."""
+    speed = 0.2
+    tp_s, jp_s = make_raster(ur5, spacing=0.005)
+    tp_d, jp_d = make_raster(ur5, spacing=0.0005)
+    rng = np.random.default_rng(0)
+    jp_d = dataclasses.replace(jp_d, q=jp_d.q + rng.normal(scale=2e-5, size=jp_d.q.shape))
+    out = {}
+    for name, tp, jp in (("sparse", tp_s, jp_s), ("dense", tp_d, jp_d)):
+        tr = time_parameterize(jp, tp, ur5, LimitSettings(), SpraySettings(paint_speed=speed))
+        p = ur5.fk_batch(tr.q)[:, :3, 3]
+        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
+        # sample intervals inside a run of held motions (dense waypoints are < 1 sample apart)
+        held = np.zeros(len(tr.t) - 1, dtype=bool)
+        from paintopt.timing.path import spray_runs
+
+        for a, b in spray_runs(tp.spray[1:]):
+            held |= (tr.t[:-1] >= tr.waypoint_time[a] - 1e-12) & (tr.t[1:] <= tr.waypoint_time[b] + 1e-12)
+        assert held.sum() > 50
+        assert np.all(np.abs(v[held] - speed) <= 0.015 * speed), (name, v[held].min(), v[held].max())
+        q_wp, _, _ = tr.spline(tr.waypoint_time)
+        err = np.linalg.norm(ur5.fk_batch(q_wp)[:, :3, 3] - tp.positions, axis=1)
+        # sprayed: the noise moves the TCP by ~2e-5 m; spray-off thinned waypoints next to a corner
+        # (the transitions) are passed within the interpolation error, well inside the validator's 1 mm
+        assert err[tp.spray].max() < 1e-4 and err.max() < 5e-4, name
+        out[name] = tr
+    assert len(tp_d) > 8 * len(tp_s)
+    assert out["dense"].duration == pytest.approx(out["sparse"].duration, rel=0.01)
+
+
+def test_lean_passes_match_toppra(ur5, raster_paths):
+    """The two TOPP-RA passes run on toppra's Seidel wrapper give toppra's own result, and both
+    fail on an infeasible band."""
+    import toppra.algorithm as ta
+
+    from paintopt.timing.algorithm import _parameterize, _Problem, _speed_band
+    from paintopt.timing.constraints import JointLimits, TcpSpeedBand
+    from paintopt.timing.path import build_joint_spline
+
+    tp, jp = raster_paths
+    path = build_joint_spline(jp.q, ur5.fk_batch(jp.q)[:, :3, 3], tp.spray)
+    prob = _Problem(path, ur5, JointLimits.from_robot(ur5, LimitSettings()), 0.0, 0.0)
+    on, pinned = _speed_band(path, prob.grid, 0.0)
+    for v_max, feasible in ((0.2, True), (50.0, False)):
+        band = TcpSpeedBand(prob.grid, prob.w, np.where(pinned, 0.99 * v_max, 0.0), np.where(on, v_max, np.inf))
+        cons = prob.limits.toppra_constraints() + [band]
+        _, sd_ref, _ = ta.TOPPRA(cons, path, gridpoints=prob.grid, solver_wrapper="seidel").compute_parameterization(0.0, 0.0)
+        sd = _parameterize(ta.TOPPRA(cons, path, gridpoints=prob.grid, solver_wrapper="seidel").solver_wrapper)
+        if feasible:
+            assert sd is not None and sd_ref is not None
+            assert np.allclose(sd, sd_ref, rtol=0, atol=1e-12) and sd.max() > 0.1
+        else:
+            assert sd is None and sd_ref is None

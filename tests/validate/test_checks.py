@@ -224,41 +224,37 @@ def test_pair_rates_bound_distance_changes(ur5):
     assert worst > 0.2  # the bound is not vacuous
 
 
-def test_refined_bound_holds_along_motions(ur5):
-    """The configuration-dependent clearance bound: FCL distance changes along straight joint
-    motions stay below it, and it is tighter than the static one somewhere."""
+@pytest.mark.parametrize("self_collision", [False, True])
+def test_pair_travel_bounds_distance_drops(ur5, self_collision):
+    """FCL distance drops from any sample to any later one along random joint motions stay
+    below the travel bound (self pairs too), and the bound is tighter than the joint-rate one."""
     from paintopt.collision.geometry import box_obstacle
     from paintopt.collision.world import CollisionWorld
-    from paintopt.validate.checks import _AxisRadii, _refined_due, pair_rates
+    from paintopt.validate.checks import FCL_ABS_TOL, FCL_REL_TOL, pair_rates, pair_travel
 
     pose = np.eye(4)
     pose[:3, 3] = ur5.fk(Q0)[:3, 3] + [0.0, 0.0, -0.2]
     obs = [box_obstacle("block", "other", size=np.array([0.3, 0.3, 0.05]), pose=pose)]
-    world = CollisionWorld(ur5, obs, settings=CollisionSettings(margin=0.01, self_collision=False), standoff=0.15)
+    world = CollisionWorld(ur5, obs, settings=CollisionSettings(margin=0.01, self_collision=self_collision),
+                           standoff=0.15)
     w = pair_rates(ur5, world.pair_names)
-    radii = _AxisRadii(ur5)
-    elem = np.array([radii.index[n.partition(":")[0]] for n in world.pair_names])
     rng = np.random.default_rng(5)
     gain = 0.0
-    for _ in range(12):
+    for _ in range(8):
         q0 = Q0 + rng.uniform(-0.8, 0.8, 6)
-        dq = rng.normal(size=6) * 0.05
-        qs = q0 + np.linspace(0.0, 1.0, 41)[:, None] * dq
+        # a curved motion: the bound must hold for non-straight paths too
+        s = np.linspace(0.0, 1.0, 41)[:, None]
+        qs = q0 + s * rng.normal(size=6) * 0.3 + np.sin(3 * s) * rng.normal(size=6) * 0.1
         g = np.array([world.distances(q).distance for q in qs])  # (41, P)
-        drop = g[0] - g.min(axis=0)  # largest decrease over the motion per pair
-        cum_q = np.vstack([np.zeros(6), np.cumsum(np.abs(np.diff(qs, axis=0)), axis=0)])
-        rho = radii.at(q0)[elem]
-        # the refined index for a slack of exactly the observed drop must not pass the motion's end
-        reach = _refined_due(cum_q, 0, np.ones(len(w), dtype=np.int64), np.maximum(drop, 1e-9), w, rho)
-        worst_k = np.array([int(np.argmin(g[:, p])) for p in range(len(w))])
-        assert np.all(reach <= np.maximum(worst_k, 1))
-        static = (np.abs(dq) @ w.T)
-        dQ = np.abs(dq)
-        prod = w * dQ
-        tail = np.cumsum(prod[:, ::-1], axis=1)[:, ::-1] - prod
-        refined = np.sum(dQ * np.minimum(w, rho + tail), axis=1)
-        assert np.all(drop <= refined + 1e-6) and np.all(refined <= static + 1e-12)
-        gain = max(gain, float(np.max(static / np.maximum(refined, 1e-12))))
+        cum = pair_travel(ur5, world.pair_names, qs)  # (P, 41)
+        assert cum.shape == (world.n_pairs, 41) and np.all(np.diff(cum, axis=1) >= 0)
+        # every (i, k > i): g[i] - g[k] <= cum[k] - cum[i] (+ FCL's distance error at i)
+        drop = g[:, None, :] - g[None, :, :]  # (i, k, P)
+        bound = (cum.T[None, :, :] - cum.T[:, None, :]) + FCL_REL_TOL * np.abs(g)[:, None, :] + FCL_ABS_TOL
+        later = np.triu(np.ones((41, 41), bool), 1)
+        assert np.all(drop[later] <= bound[later])
+        static = np.cumsum(np.abs(np.diff(qs, axis=0)) @ w.T, axis=0)[-1]
+        gain = max(gain, float(np.median(static / np.maximum(cum[:, -1], 1e-12))))
     assert gain > 1.3
 
 
@@ -295,3 +291,56 @@ def test_speed_share_reference_point(ur5):
     assert speed_share(tr, ur5, tp, paint_speed=v_tcp, tolerance=0.01, reference="tcp") == pytest.approx(1.0)
     assert speed_share(tr, ur5, tp, paint_speed=v_spot, tolerance=0.01, reference="surface") == pytest.approx(1.0)
     assert speed_share(tr, ur5, tp, paint_speed=v_tcp, tolerance=0.01, reference="surface") == 0.0
+
+
+def test_densify_spacing_brute_force(H, ur5):
+    """Every pair of dense neighbours is <= 1 mm TCP and <= 0.5 deg per joint apart (FK by
+    Pinocchio), the samples are among the dense ones, and slow stretches get fewer samples."""
+    from paintopt.validate.checks import DENSE_JOINT_STEP, DENSE_TCP_STEP, densify
+
+    f = H.Analytic(Q0, A, np.zeros(6), T)
+    tr, _ = H.make_trajectory(ur5, f)
+    d = densify(tr, ur5)
+    p = ur5.fk_batch(d.q)[:, :3, 3]
+    assert np.allclose(d.tcp, ur5.fk_batch(d.q), atol=1e-12)
+    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() <= DENSE_TCP_STEP
+    assert np.abs(np.diff(d.q, axis=0)).max() <= DENSE_JOINT_STEP
+    assert np.all(np.diff(d.t) > 0) and d.t[0] == tr.t[0] and d.t[-1] == tr.t[-1]
+    assert np.all(np.isin(tr.t, d.t))
+    assert np.all(d.t >= tr.t[d.sample]) and np.all(d.t[:-1] < tr.t[np.minimum(d.sample[:-1] + 1, len(tr.t) - 1)])
+    # the cosine profile is slow at both ends: fewer dense samples there than a uniform factor gives
+    assert len(d.t) < 0.8 * ((len(tr.t) - 1) * d.factor + 1)
+
+
+def test_spray_intervals_match_a_plain_loop():
+    """Spray intervals (vectorised) against a waypoint-by-waypoint loop, with left-out waypoints
+    (NaN times), leads and touching intervals."""
+    from paintopt.types import ToolPath, Trajectory
+    from paintopt.validate.checks import spray_intervals
+
+    rng = np.random.default_rng(2)
+    M = 400
+    wt = np.cumsum(rng.uniform(0.01, 0.1, M))
+    wt[rng.random(M) < 0.1] = np.nan
+    spray = rng.random(M) < 0.6
+    lead = rng.random(M) < 0.15
+    tp = ToolPath(poses=np.tile(np.eye(4), (M, 1, 1)), stroke=np.zeros(M, int), spray=spray,
+                  arc_length=np.arange(M, dtype=float), surface_point=np.full((M, 3), np.nan),
+                  surface_normal=np.full((M, 3), np.nan), standoff=0.15, lead=lead)
+    tr = Trajectory(t=np.zeros(1), q=np.zeros((1, 6)), qd=np.zeros((1, 6)), qdd=np.zeros((1, 6)),
+                    spray=np.zeros(1, bool), dt=0.008, waypoint_time=wt)
+    for on_part in (False, True):
+        on = spray & ~lead & ~np.concatenate([[False], lead[:-1]]) if on_part else spray
+        out, last = [], None
+        for k in range(M):
+            if not np.isfinite(wt[k]):
+                continue
+            if last is not None and on[last + 1 : k + 1].any() and wt[k] > wt[last]:
+                if out and wt[last] <= out[-1][1] + 1e-12:
+                    out[-1][1] = max(out[-1][1], wt[k])
+                else:
+                    out.append([wt[last], wt[k]])
+            last = k
+        got = spray_intervals(tr, tp, on_part=on_part)
+        assert got.shape == (len(out), 2) and len(out) > 5
+        assert np.allclose(got, np.array(out))
