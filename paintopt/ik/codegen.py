@@ -7,6 +7,10 @@ whole Gauss-Newton solve once compiled. So the function is C-generated
 covers the generated C source, so a different model or setting gives a new file), and called
 through ctypes with preallocated buffers (a few us). Without a compiler, or if compiling fails,
 :class:`FastFunction` falls back to the CasADi virtual machine (same numbers, slower).
+
+Building a large function and generating its C source just to hash it costs a few hundred ms;
+:meth:`FastFunction.cached` skips both when the caller can name everything the function depends
+on in a cheap ``key``: a small JSON file beside the library maps the key to it.
 """
 
 from __future__ import annotations
@@ -17,7 +21,9 @@ import logging
 import os
 import shutil
 import subprocess
+import json
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -93,11 +99,15 @@ class FastFunction:
     """
 
     def __init__(self, fn: ca.Function, *, jit: bool = True, compile_if_missing: bool = True) -> None:
-        self.fn = fn
+        self._fn: ca.Function | None = fn
+        self._build: Callable[[], ca.Function] | None = None
+        self.name = fn.name()
         self.n_in = fn.n_in()
         self.n_out = fn.n_out()
         self.in_sizes = [fn.sparsity_in(i).numel() for i in range(self.n_in)]
         self.out_shapes = [fn.sparsity_out(i).shape for i in range(self.n_out)]
+        #: work sizes of the generated C: sz_arg, sz_res, sz_iw, sz_w
+        self.work_sizes = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
         for i in range(self.n_in):
             if not fn.sparsity_in(i).is_dense():
                 raise ValueError(f"{fn.name()}: input {i} is not dense")
@@ -109,16 +119,72 @@ class FastFunction:
         if self.compiled:
             self._bind()
 
+    @classmethod
+    def cached(
+        cls,
+        key: str,
+        build: Callable[[], ca.Function],
+        *,
+        name: str,
+        jit: bool = True,
+        compile_if_missing: bool = True,
+    ) -> "FastFunction":
+        """Like ``FastFunction(build())``, but a library cached under ``key`` is loaded without
+        calling ``build``.
+
+        Args:
+            key: a digest of everything ``build``'s function depends on (inputs, settings, the
+                code that builds it); the same key must always mean the same function.
+            build: makes the function, called only on a cache miss (or for :attr:`fn`).
+            name: the function's name (its file names in the cache).
+        """
+        meta_file = cache_dir() / f"{name}_{key[:24]}.json"
+        if jit:
+            try:
+                meta = json.loads(meta_file.read_text())
+            except (OSError, ValueError):
+                meta = None
+            if meta and meta.get("key") == key and Path(meta.get("library", "")).is_file():
+                fast = cls.__new__(cls)
+                fast._fn, fast._build = None, build
+                fast.name, fast.n_in, fast.n_out = meta["name"], meta["n_in"], meta["n_out"]
+                fast.in_sizes = [int(n) for n in meta["in_sizes"]]
+                fast.out_shapes = [tuple(int(d) for d in s) for s in meta["out_shapes"]]
+                fast.work_sizes = tuple(int(n) for n in meta["work_sizes"])
+                fast.library, fast.compiled = Path(meta["library"]), True
+                fast._bind()
+                return fast
+        fast = cls(build(), jit=jit, compile_if_missing=compile_if_missing)
+        if fast.compiled:
+            meta = {"key": key, "name": fast.name, "n_in": fast.n_in, "n_out": fast.n_out,
+                    "in_sizes": fast.in_sizes, "out_shapes": [list(s) for s in fast.out_shapes],
+                    "work_sizes": list(fast.work_sizes), "library": str(fast.library)}
+            tmp = meta_file.with_suffix(f".{os.getpid()}.tmp")
+            try:
+                tmp.write_text(json.dumps(meta))
+                os.replace(tmp, meta_file)  # atomic: a concurrent reader sees the old file or the new
+            except OSError as exc:
+                log.debug("could not write %s: %s", meta_file, exc)
+        return fast
+
+    @property
+    def fn(self) -> ca.Function:
+        """The CasADi function (built on first use when loaded by :meth:`cached`)."""
+        if self._fn is None:
+            assert self._build is not None
+            self._fn = self._build()
+        return self._fn
+
     def _bind(self) -> None:
         lib = ctypes.CDLL(str(self.library))
         self._lib = lib  # keep it loaded
-        self._c = getattr(lib, self.fn.name())
+        self._c = getattr(lib, self.name)
         self._c.restype = ctypes.c_int
         self._in = [np.zeros(n) for n in self.in_sizes]
         self._out = [np.zeros(int(np.prod(s))) for s in self.out_shapes]
-        sz_arg, sz_res = self.fn.sz_arg(), self.fn.sz_res()
-        self._w = np.zeros(max(self.fn.sz_w(), 1))
-        self._iw = np.zeros(max(self.fn.sz_iw(), 1), dtype=np.int64)
+        sz_arg, sz_res, sz_iw, sz_w = self.work_sizes
+        self._w = np.zeros(max(sz_w, 1))
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._arg = (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in self._in] + [None] * (sz_arg - self.n_in)))
         self._res = (_P * sz_res)(*([r.ctypes.data_as(_P) for r in self._out] + [None] * (sz_res - self.n_out)))
         self._wp = self._w.ctypes.data_as(_P)
@@ -135,13 +201,15 @@ class FastFunction:
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         """Evaluate; every input flattened column-major; outputs as (rows, cols) arrays (copies)."""
         if not self.compiled:
-            outs = self.fn(*[np.asarray(a, dtype=float).reshape(-1, order="F") for a in args])
+            fn = self.fn
+            outs = fn(*[np.asarray(a, dtype=float).reshape(-1, order="F").reshape(fn.sparsity_in(i).shape, order="F")
+                        for i, a in enumerate(args)])
             outs = outs if isinstance(outs, (list, tuple)) else [outs]
             return [np.array(o).reshape(s, order="F") for o, s in zip(outs, self.out_shapes)]
         for buf, a in zip(self._in, args):
             buf[:] = np.asarray(a, dtype=float).reshape(-1, order="F")
         if self._c(self._arg, self._res, self._iwp, self._wp, 0) != 0:
-            raise RuntimeError(f"compiled {self.fn.name()} returned an error")
+            raise RuntimeError(f"compiled {self.name} returned an error")
         return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes)]
 
 
@@ -149,20 +217,20 @@ class BoundCall:
     """:meth:`FastFunction.bind`: the compiled function on fixed arrays; ``call()`` evaluates."""
 
     def __init__(self, fast: FastFunction, inputs: list[np.ndarray], outputs: list[np.ndarray]) -> None:
-        fn = fast.fn
+        name = fast.name
         if len(inputs) != fast.n_in or len(outputs) != fast.n_out:
-            raise ValueError(f"{fn.name()}: {fast.n_in} inputs and {fast.n_out} outputs expected")
+            raise ValueError(f"{name}: {fast.n_in} inputs and {fast.n_out} outputs expected")
         for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)]):
             if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != n:
-                raise ValueError(f"{fn.name()}: bound arrays must be float64, C-contiguous, of the right size")
+                raise ValueError(f"{name}: bound arrays must be float64, C-contiguous, of the right size")
         self._keep = (fast, list(inputs), list(outputs))
         lib = ctypes.CDLL(str(fast.library))
         self._lib = lib
-        self._c = getattr(lib, fn.name())
+        self._c = getattr(lib, name)
         self._c.restype = ctypes.c_int
-        sz_arg, sz_res = fn.sz_arg(), fn.sz_res()
-        self._w = np.zeros(max(fn.sz_w(), 1))
-        self._iw = np.zeros(max(fn.sz_iw(), 1), dtype=np.int64)
+        sz_arg, sz_res, sz_iw, sz_w = fast.work_sizes
+        self._w = np.zeros(max(sz_w, 1))
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._args = (
             (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [None] * (sz_arg - len(inputs)))),
             (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [None] * (sz_res - len(outputs)))),
@@ -170,7 +238,7 @@ class BoundCall:
             self._w.ctypes.data_as(_P),
             0,
         )
-        self._name = fn.name()
+        self._name = name
 
     def call(self) -> None:
         if self._c(*self._args) != 0:

@@ -43,9 +43,11 @@ no cheap bounding radius; with one, every pair is always queried.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -68,6 +70,19 @@ _FAR = 1.0e6
 #: compiled bound functions by structure (building one takes up to ~1 s); each screen binds its
 #: own buffers to it
 _COMPILED: dict[str, Any] = {}
+
+
+@functools.lru_cache(maxsize=1)
+def _builder_code_digest() -> str:
+    """The source of this module and of the symbolic kinematics, plus the CasADi version."""
+    import casadi as ca
+
+    from paintopt.robot import casadi_kinematics
+
+    h = hashlib.sha256(ca.__version__.encode())
+    for path in (Path(__file__), Path(casadi_kinematics.__file__)):
+        h.update(path.read_bytes())
+    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -240,7 +255,8 @@ class PairScreen:
 
             key = self._structure_key(robot)
             if key not in _COMPILED:
-                _COMPILED[key] = FastFunction(self._bound_function(robot))
+                _COMPILED[key] = FastFunction.cached(key, lambda: self._bound_function(robot),
+                                                     name="paintopt_pair_screen")
             # in place on this screen's arrays (the CasADi VM is slower than numpy here)
             self._q = np.zeros(self.model.nq)
             self._out_frames = np.zeros((len(keys), 12))  # column-major (12, K)
@@ -250,8 +266,10 @@ class PairScreen:
                                              [self._out_frames, self._out_bound, self._out_static])
 
     def _structure_key(self, robot: Any) -> str:
-        """Everything the compiled function depends on (not the scene's numbers, an input)."""
+        """Everything the compiled function depends on (not the scene's numbers, an input), and
+        the code that builds it."""
         h = hashlib.sha256(robot.casadi.fingerprint().encode())
+        h.update(_builder_code_digest().encode())
         h.update("|".join(self.names).encode())
         for a in (self._combo, self._frame_joint, self._moving_joint, self._centre, self._radius, self._axis,
                   self._axis_lever, self._elem_rot, self._elem_ext, self._pair_obstacle,
