@@ -37,9 +37,9 @@ def main() -> None:
 
     h = _helpers()
     robot = h.load_ur5()
-    print(f"{'strokes':>7} {'waypoints':>9} {'duration_s':>10} {'samples':>7} {'timing_ms':>9} {'validate_ms':>11}")
-    for n in a.strokes:
-        tp, jp = h.raster(robot, n_strokes=n, pitch=0.3 / max(n - 1, 1) if n > 1 else 0.06)
+
+    def timed(jp, tp):
+        """Time and validate ``a.repeat`` times: (trajectory, validation, best timing s, best validate s)."""
         best_t = best_v = float("inf")
         for _ in range(a.repeat):
             t0 = time.perf_counter()
@@ -49,6 +49,12 @@ def main() -> None:
             t2 = time.perf_counter()
             best_t, best_v = min(best_t, t1 - t0), min(best_v, t2 - t1)
         assert v.ok, v.failures
+        return tr, v, best_t, best_v
+
+    print(f"{'strokes':>7} {'waypoints':>9} {'duration_s':>10} {'samples':>7} {'timing_ms':>9} {'validate_ms':>11}")
+    for n in a.strokes:
+        tp, jp = h.raster(robot, n_strokes=n, pitch=0.3 / max(n - 1, 1) if n > 1 else 0.06)
+        tr, v, best_t, best_v = timed(jp, tp)
         print(f"{n:>7} {len(tp):>9} {tr.duration:>10.2f} {len(tr.t):>7} {1000 * best_t:>9.1f} {1000 * best_v:>11.1f}")
     if a.spacings:
         import dataclasses
@@ -60,15 +66,7 @@ def main() -> None:
             tp, jp = h.raster(robot, n_strokes=2, spacing=sp * 1e-3)
             rng = np.random.default_rng(0)
             jp = dataclasses.replace(jp, q=jp.q + rng.normal(scale=2e-5, size=jp.q.shape))
-            best_t = best_v = float("inf")
-            for _ in range(a.repeat):
-                t0 = time.perf_counter()
-                tr = time_parameterize(jp, tp, robot, LimitSettings(), SpraySettings())
-                t1 = time.perf_counter()
-                v = validate(tr, robot, tp, LimitSettings(), SpraySettings())
-                t2 = time.perf_counter()
-                best_t, best_v = min(best_t, t1 - t0), min(best_v, t2 - t1)
-            assert v.ok, v.failures
+            tr, v, best_t, best_v = timed(jp, tp)
             print(f"{sp:>10g} {len(tp):>9} {tr.duration:>10.2f} {1000 * best_t:>9.1f} {1000 * best_v:>11.1f}"
                   f" {v.speed_share:>6.3f} {1e3 * v.max_position_error:>7.3f}")
 
