@@ -7,9 +7,12 @@ from that figure and reported on its own line; "after raw" covers valid, to_worl
 planes, outliers, cluster and normals. Both wall and process-CPU time are printed: other jobs share
 this 2-core machine, so the wall time of one run is noisy; the median over repeats is the figure.
 
-Run: ``.venv/bin/python benchmarks/bench_scan.py [--repeats 7] [--all] [--sweep]``
-  --all    one run of every shipped problem (metrics table)
-  --sweep  normal-estimation settings on the default problem (how the defaults were chosen)
+Run: ``.venv/bin/python benchmarks/bench_scan.py [--repeats 7] [--all] [--sweep] [--memory]``
+  --all     one run of every shipped problem (metrics table)
+  --sweep   normal-estimation settings on the default problem (how the defaults were chosen)
+  --memory  peak RSS and stage times of a 250k / 1M-ray scan (the bench's cloud-sweep field of
+            view, no voxel filter; and 1M rays with the problem's voxel filter), each in a fresh
+            worker process (target: < 1.5 GB for 1M rays without the voxel filter)
 """
 
 from __future__ import annotations
@@ -119,18 +122,45 @@ def sweep() -> None:
             print(f"{vox:>6}{nn:>7}{rob:>7}{sm:>7}{ang:>6.0f}{len(pts):>8}{np.median(e):>8.2f}{np.percentile(e, 95):>7.2f}{1e3 * c:>8.0f}")
 
 
+def memory(sizes=(250_000, 1_000_000)) -> None:
+    from paintopt.bench.scaling import SWEEP_FOV_DEG
+    from paintopt.bench.worker import run_in_subprocess
+
+    problem_file = str(PROBLEMS / "default.yaml")
+    own_voxel = load_problem(problem_file).scan.voxel_size
+    cases = [(n, None, SWEEP_FOV_DEG) for n in sizes] + [(max(sizes), own_voxel, None)]
+    print("\nscan memory (default.yaml, fresh worker per case; times of one run after one warm-up)")
+    print(f"{'rays':>9}{'voxel':>7}{'points':>9}{'preprocess ms':>15}{'normals ms':>12}{'scan ms':>10}{'peak MB':>9}")
+    for n, vox, fov in cases:
+        r = run_in_subprocess("scan_size", {"problem_file": problem_file, "rays": n, "voxel_size": vox,
+                                            "fov_deg": fov, "repeats": 1, "plan_path": False}, timeout_s=1800)
+        if r["status"] != "ok":
+            print(f"{n:>9}{str(vox):>7}  failed: {r['error']}")
+            continue
+        t = {k: 1e3 * v["median"] for k, v in r["times_s"].items()}
+        print(f"{r['rays']:>9}{str(vox):>7}{r['cloud_points']:>9}{t['preprocess']:>15.0f}{t['normals']:>12.0f}"
+              f"{t['scan']:>10.0f}{r['peak_rss_mb']:>9.0f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--all", action="store_true", help="metrics of every shipped problem")
     ap.add_argument("--sweep", action="store_true", help="normal-estimation settings sweep")
+    ap.add_argument("--memory", action="store_true", help="peak memory of 250k / 1M-ray scans (fresh workers)")
+    ap.add_argument("--memory-only", action="store_true", help="only the --memory table")
     a = ap.parse_args()
+    if a.memory_only:
+        memory()
+        return
     timing(a.repeats)
     truth_split(a.repeats)
     if a.all:
         all_problems()
     if a.sweep:
         sweep()
+    if a.memory:
+        memory()
 
 
 if __name__ == "__main__":

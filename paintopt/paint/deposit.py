@@ -170,7 +170,8 @@ def simulate(
         footprint_scale: share of the pattern's across-stroke half-width that counts as the
             planned footprint (``1 - coverage.overlap`` for the strokes' own swaths).
         max_normal_angle_deg: a point faces the spray side if its normal is within this of the
-            mean reversed spray axis [deg].
+            mean reversed spray axis, and it is in a sample's footprint only if the spray from the
+            gun meets it within this of its normal (no grazing incidence) [deg].
         coverage_threshold: covered = thickness >= this x target.
     """
     tcp_poses = np.asarray(tcp_poses, dtype=float)
@@ -190,6 +191,7 @@ def simulate(
     depth = r_max if depth_tolerance is None else float(depth_tolerance)
     radius = math.hypot(depth, r_max * (standoff + depth) / standoff)
 
+    cos_incidence = math.cos(math.radians(max_normal_angle_deg))
     gun, rot, dt = substeps(tcp_poses, t, spray, standoff=standoff, max_step=max_step_fraction * eb)
     thickness = np.zeros(n)
     footprint = np.zeros(n, dtype=bool)
@@ -211,7 +213,8 @@ def simulate(
                 blk = pairs[b0 : b0 + _PAIR_BLOCK]
                 ii = blk["i"].astype(np.int64) + s0
                 jj = blk["j"].astype(np.int64)
-                ii, jj, rate, in_fp = _pair_rates(model, pts, nrm, gun, rot, ii, jj, standoff, ea, eb, footprint_scale)
+                ii, jj, rate, in_fp = _pair_rates(model, pts, nrm, gun, rot, ii, jj, standoff, ea, eb, footprint_scale,
+                                                  cos_incidence)
                 if shadow is not None:
                     test = (rate > 0) | in_fp
                     if test.any():
@@ -271,12 +274,14 @@ def _pair_rates(
     ea: float,
     eb: float,
     footprint_scale: float,
+    cos_incidence: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Film rate of candidate (sub-step ii, point jj) pairs, keeping only those inside the pattern's box.
 
     Same projection as :meth:`SprayModel.project`, written out so the cheap tests (in front of
     the gun, inside the pattern's bounding box) prune pairs before the normals and the rate.
-    Returns ``(ii, jj, rate, in_footprint)`` for the kept pairs.
+    Returns ``(ii, jj, rate, in_footprint)`` for the kept pairs; a pair is in the footprint only if
+    the spray meets the point at an incidence whose cosine exceeds ``cos_incidence``.
     """
     gp = pts[jj] - gun[ii]
     rg = rot[ii]
@@ -293,7 +298,9 @@ def _pair_rates(
     # simplifies to h^2 (-gn) / lz^3
     rate = model.plane_rate(u, w) * (h * h * np.maximum(-gn, 0.0) / lz**3)
     rate = np.where(facing, rate, 0.0)
-    in_fp = facing & ((u / (footprint_scale * ea)) ** 2 + (w / eb) ** 2 <= 1.0)
+    # cos(alpha) = -gn / |gp|: a wall the spray only grazes is not part of this sample's footprint
+    incident = -gn > cos_incidence * np.sqrt(np.einsum("ij,ij->i", gp, gp))
+    in_fp = facing & incident & ((u / (footprint_scale * ea)) ** 2 + (w / eb) ** 2 <= 1.0)
     return ii, jj, rate, in_fp
 
 def _bbox_area(points: np.ndarray) -> float:

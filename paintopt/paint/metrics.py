@@ -6,7 +6,9 @@ Definitions (all over the *paintable* surface, area-weighted by each point's are
   ``n . (-a_mean) > cos(max_normal_angle_deg)`` where ``a_mean`` is the time-weighted mean spray
   axis while spraying, and (2) it lies in the path's footprint: for at least one spraying time
   sample the ray gun->point meets the standoff plane inside the pattern ellipse scaled by
-  ``footprint_scale`` across the stroke, the point faces that gun and is not shadowed. Callers
+  ``footprint_scale`` across the stroke, meets the point within ``max_normal_angle_deg`` of its
+  normal (a wall the spray only grazes, e.g. a panel's side seen at 88 deg, is not in the
+  footprint) and the point is not shadowed. Callers
   that know better (e.g. the points the cloud saw) pass their own mask. For a raster from above
   this is the part's upper surface: on a drum lying on the table (problems/drum.yaml, rastered
   down its flanks) the wall within 85 deg of the top, 39 % of its area; its end caps (walls) and

@@ -7,7 +7,9 @@ for isotropic scatter). Plain PCA tilts normals next to edges (the neighbourhood
 so ``robust_iterations`` re-fit each plane with Tukey weights on the neighbours' plane distance.
 Smoothing then replaces each normal by the mean of the neighbours' normals that lie within
 ``smoothing_max_angle_deg`` of it, ``smoothing_iterations`` times: less noise, edges kept.
-Eigen-decompositions are closed form (3x3), so everything is vectorised over the cloud.
+Eigen-decompositions are closed form (3x3), so everything is vectorised, block by block of
+``chunk`` points (every step but smoothing is per point; smoothing gathers from the previous
+pass's normals), so the (rows, k, 3) neighbour arrays stay a few tens of MB at any cloud size.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from paintopt.problem import NormalSettings
+from paintopt.scan.preprocess import CHUNK_ROWS, blocks
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +77,24 @@ def _adjugate_times(C: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.stack([A00 * x + A01 * y + A02 * z, A01 * x + A11 * y + A12 * z, A02 * x + A12 * y + A22 * z], 1)
 
 
-def local_offsets(points: np.ndarray, nbr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def local_offsets(
+    points: np.ndarray, nbr: np.ndarray, *, rows: slice | None = None, padded: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Neighbour offsets from each point, (N, k, 3) float32 (0 in missing slots), and the
     (N, k) validity mask. Float32 halves the memory traffic; offsets are centimetres, so the
-    precision loss is ~1e-9 m."""
-    valid = nbr < len(points)
-    P = (np.vstack([points, points[:1]])[nbr] - points[:, None, :]).astype(np.float32)
+    precision loss is ~1e-9 m.
+
+    Args:
+        nbr: (N, k) neighbour indices into ``points`` (N = missing), or only the rows ``rows``.
+        rows: the points whose offsets are wanted (default all; ``nbr`` then holds just them).
+        padded: ``points`` with one extra row appended (any values), to skip re-stacking per block.
+    """
+    n = len(points)
+    if padded is None:
+        padded = np.vstack([points, points[:1]])
+    centre = points if rows is None else points[rows]
+    valid = nbr < n
+    P = (padded[nbr] - centre[:, None, :]).astype(np.float32)
     P[~valid] = 0.0
     return P, valid
 
@@ -92,9 +107,13 @@ def robust_refine(points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iter
     per-point MAD; the Tukey cut is 3 MADs (about 2 sigma for Gaussian noise).
     """
     P, valid = offsets if offsets is not None else local_offsets(points, nbr)
+    return _robust_refine(P, valid, normals, iterations)
+
+
+def _robust_refine(P: np.ndarray, valid: np.ndarray, normals: np.ndarray, iterations: int) -> np.ndarray:
     base = valid.astype(np.float32)
     cnt = valid.sum(axis=1)
-    rows = np.arange(len(points))
+    rows = np.arange(len(P))
     n = normals.copy()
     m = np.einsum("nki->ni", P) / np.maximum(cnt, 1)[:, None]
     for _ in range(iterations):
@@ -110,18 +129,24 @@ def robust_refine(points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iter
     return n
 
 
-def smooth_normals(normals: np.ndarray, nbr: np.ndarray, iterations: int, max_angle_deg: float = 180.0) -> np.ndarray:
+def smooth_normals(
+    normals: np.ndarray, nbr: np.ndarray, iterations: int, max_angle_deg: float = 180.0, *, chunk: int = CHUNK_ROWS
+) -> np.ndarray:
     """Average each normal with its neighbours' ``iterations`` times (orientation kept), using
-    only neighbours whose normal is within ``max_angle_deg`` of its own (edge-preserving)."""
+    only neighbours whose normal is within ``max_angle_deg`` of its own (edge-preserving).
+    Each pass reads the previous pass's normals, in blocks of ``chunk`` points."""
     n = normals
     cos_max = np.cos(np.radians(max_angle_deg))
     for _ in range(iterations):
         padded = np.vstack([n, np.zeros((1, 3))]).astype(np.float32)
-        nb = padded[nbr]
-        close = (np.einsum("nkj,nj->nk", nb, n.astype(np.float32)) >= cos_max).astype(np.float32)
-        s = np.einsum("nk,nkj->nj", close, nb).astype(np.float64)
-        norm = np.linalg.norm(s, axis=1, keepdims=True)
-        n = np.where(norm > 1e-12, s / np.maximum(norm, 1e-15), n)
+        out = np.empty(n.shape)
+        for sl in blocks(len(n), chunk):
+            nb = padded[nbr[sl]]
+            close = (np.einsum("nkj,nj->nk", nb, n[sl].astype(np.float32)) >= cos_max).astype(np.float32)
+            s = np.einsum("nk,nkj->nj", close, nb).astype(np.float64)
+            norm = np.linalg.norm(s, axis=1, keepdims=True)
+            out[sl] = np.where(norm > 1e-12, s / np.maximum(norm, 1e-15), n[sl])
+        n = out
     return n
 
 
@@ -132,6 +157,10 @@ def pca(points: np.ndarray, nbr: np.ndarray, *, offsets=None) -> tuple[np.ndarra
     largest column of adj(C - lambda0 I) (closed form; no batched eigh needed).
     """
     P, valid = offsets if offsets is not None else local_offsets(points, nbr)
+    return _pca(P, valid)
+
+
+def _pca(P: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     C, _ = _weighted_cov(P, valid.astype(np.float32))
     ev = sym3_eigvals(C)
     tot = ev.sum(axis=1)
@@ -149,7 +178,7 @@ def pca(points: np.ndarray, nbr: np.ndarray, *, offsets=None) -> tuple[np.ndarra
     )  # (N, 3 columns, 3)
     ln = np.linalg.norm(cols, axis=2)
     k = np.argmax(ln, axis=1)
-    r = np.arange(len(points))
+    r = np.arange(len(P))
     n = cols[r, k] / np.maximum(ln[r, k], 1e-300)[:, None]
     degenerate = ln[r, k] <= 1e-300  # fewer than 3 distinct neighbours: no plane
     n[degenerate] = (0.0, 0.0, 1.0)
@@ -157,7 +186,7 @@ def pca(points: np.ndarray, nbr: np.ndarray, *, offsets=None) -> tuple[np.ndarra
 
 
 def estimate_normals(
-    points: np.ndarray, settings: NormalSettings, *, sensor_origin: np.ndarray, knn=None
+    points: np.ndarray, settings: NormalSettings, *, sensor_origin: np.ndarray, knn=None, chunk: int = CHUNK_ROWS
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (N, 3) oriented toward the sensor and curvature (N,) in [0, 1/3].
 
@@ -171,16 +200,27 @@ def estimate_normals(
         sensor_origin: (3,) sensor position, world [m].
         knn: optional :class:`~paintopt.scan.preprocess.KNN` of these points with at least
             ``max_nn`` columns, to skip a second neighbour search.
+        chunk: points per block (bounds memory only: the result does not depend on it).
     """
+    n_pts = len(points)
     if knn is not None and knn.idx.shape[1] >= settings.max_nn:
-        nbr = np.where(knn.dist[:, : settings.max_nn] <= settings.radius, knn.idx[:, : settings.max_nn], len(points))
+        nbr = np.empty((n_pts, settings.max_nn), knn.idx.dtype)
+        for sl in blocks(n_pts, chunk):
+            nbr[sl] = np.where(knn.dist[sl, : settings.max_nn] <= settings.radius, knn.idx[sl, : settings.max_nn], n_pts)
     else:
         nbr = neighbours(points, settings.radius, settings.max_nn)
-    off = local_offsets(points, nbr)
-    normals, curvature = pca(points, nbr, offsets=off)
-    normals = orient_toward(normals, points, sensor_origin)
-    if settings.robust_iterations > 0:
-        normals = robust_refine(points, normals, nbr, settings.robust_iterations, offsets=off)
+    padded = np.vstack([points, points[:1]])
+    normals = np.empty((n_pts, 3))
+    curvature = np.empty(n_pts)
+    # PCA, orientation and the robust re-fit are per point: one block at a time, offsets shared
+    for sl in blocks(n_pts, chunk):
+        P, valid = local_offsets(points, nbr[sl], rows=sl, padded=padded)
+        nc, curvature[sl] = _pca(P, valid)
+        nc = orient_toward(nc, points[sl], sensor_origin)
+        if settings.robust_iterations > 0:
+            nc = _robust_refine(P, valid, nc, settings.robust_iterations)
+        normals[sl] = nc
+    del padded
     if settings.smoothing_iterations > 0:
-        normals = smooth_normals(normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg)
+        normals = smooth_normals(normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk)
     return orient_toward(normals, points, sensor_origin), curvature

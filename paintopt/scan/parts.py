@@ -27,6 +27,7 @@ from scipy.spatial import Delaunay
 
 from paintopt.exceptions import ProblemError, ScanError
 from paintopt.problem import BoxPart, Cylinder, FlatPanel, Hood, MeshPart, PartSpec, SinePanel
+from paintopt.scan.preprocess import CHUNK_ROWS, blocks
 from paintopt.types import Mesh
 
 log = logging.getLogger(__name__)
@@ -371,8 +372,12 @@ class Part(ABC):
         Exact (analytic up to ~1e-9 m) for procedural parts; for mesh parts, on the mesh.
         """
         p = np.atleast_2d(np.asarray(points, float))
-        q, n = self._local_closest(_transform(self._inv, p))
-        return _transform(self.pose, q), _rotate(self.pose, n)
+        q, n = np.empty_like(p), np.empty_like(p)
+        # in blocks: the height-field search holds (rows, 49) stencils, GBs for a 1M-point cloud
+        for sl in blocks(len(p), CHUNK_ROWS):
+            qc, nc = self._local_closest(_transform(self._inv, p[sl]))
+            q[sl], n[sl] = _transform(self.pose, qc), _rotate(self.pose, nc)
+        return q, n
 
     def sample_surface(
         self, spacing: float, *, rng: np.random.Generator, include_bottom: bool = False

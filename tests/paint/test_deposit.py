@@ -340,3 +340,24 @@ def test_planned_drum_is_painted_evenly_down_its_flanks():
     assert not res.paintable[wall & (top > 86.0)].any()
     assert res.paintable_area == pytest.approx(2 * math.radians(85.0) * r * length, rel=0.03)
     assert res.coverage >= 0.99 and res.cov <= 0.08, (res.coverage, res.cov)
+
+
+def test_a_wall_the_spray_only_grazes_is_not_paintable():
+    # the gun leans 8 deg toward +y, so the wall (normal -y) is within 85 deg of the mean spray
+    # axis, but the spray meets it at ~86 deg from its normal from every gun position
+    lean = math.radians(8.0)
+    T, t = _stroke(-0.03, 0.03, n=20)
+    c, s = math.cos(lean), math.sin(lean)
+    T[:, :3, :3] = np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]) @ T[0, :3, :3]
+    z = np.linspace(-0.001, -0.02, 10)
+    wall = np.c_[np.zeros(10), np.full(10, 0.01), z]
+    nrm = np.tile([0.0, -1.0, 0.0], (10, 1))
+    gp = wall[None, :, :] - T[:, None, :3, 3]
+    incidence = np.degrees(np.arccos(np.clip(-(gp @ nrm[0]) / np.linalg.norm(gp, axis=2), -1, 1)))
+    assert incidence.min() > 85.0 and nrm[0] @ -T[0, :3, 2] > math.cos(math.radians(85.0))
+    r = simulate(T, t, np.ones(len(t), bool), wall, nrm, SET, standoff=H, point_area=1e-6)
+    assert not r.paintable.any()
+    # allowed up to 89 deg, the same wall is in the footprint (incidence < 89 deg somewhere)
+    assert incidence.min() < 89.0
+    wide = simulate(T, t, np.ones(len(t), bool), wall, nrm, SET, standoff=H, point_area=1e-6, max_normal_angle_deg=89.0)
+    assert wide.paintable.any()

@@ -124,3 +124,57 @@ def test_degenerate_tiny_clouds_do_not_crash(n_pts):
     p = np.random.default_rng(6).normal(size=(n_pts, 3))
     n, c = nm.estimate_normals(p, NormalSettings(), sensor_origin=np.array([0, 0, 5.0]))
     assert n.shape == (n_pts, 3) and np.all(np.isfinite(n)) and np.all(np.isfinite(c))
+
+
+def _brute_pca(p, i, radius, max_nn):
+    """Normal and surface variation of point i from a full distance sort and numpy's eigh (float64)."""
+    d = np.linalg.norm(p - p[i], axis=1)
+    order = np.argsort(d, kind="stable")[:max_nn]
+    nb = p[order[d[order] <= radius]]
+    w, v = np.linalg.eigh(np.cov(nb.T, bias=True))
+    return v[:, 0], w[0] / w.sum()
+
+
+def test_blocked_pca_matches_brute_force_at_block_edges():
+    rng = np.random.default_rng(7)
+    p, _ = _edge_cloud(rng)
+    s = NormalSettings(robust_iterations=0, smoothing_iterations=0)
+    n, c = nm.estimate_normals(p, s, sensor_origin=np.array([0.0, -1.0, 1.0]), chunk=64)
+    for i in (0, 63, 64, 65, 127, 128, 4095, 6000, len(p) - 1):  # first/last rows of blocks
+        ref_n, ref_c = _brute_pca(p, i, s.radius, s.max_nn)
+        assert abs(abs(n[i] @ ref_n) - 1.0) < 1e-6  # float32 offsets: ~1e-7 relative
+        assert c[i] == pytest.approx(ref_c, abs=1e-6)
+
+
+@pytest.mark.parametrize("shared_knn", [False, True])
+def test_chunk_size_does_not_change_normals(shared_knn):
+    from paintopt.scan.preprocess import KNN
+
+    rng = np.random.default_rng(8)
+    p, _ = _edge_cloud(rng)
+    s = NormalSettings(robust_iterations=2, smoothing_iterations=2)
+    o = np.array([0.0, -1.0, 1.0])
+    knn = KNN.query(p, 30) if shared_knn else None
+    ref_n, ref_c = nm.estimate_normals(p, s, sensor_origin=o, knn=knn, chunk=len(p))  # one block
+    for chunk in (1000, 333, 7):
+        n, c = nm.estimate_normals(p, s, sensor_origin=o, knn=knn, chunk=chunk)
+        np.testing.assert_array_equal(n, ref_n)
+        np.testing.assert_array_equal(c, ref_c)
+
+
+def test_smoothing_blocks_read_the_previous_pass():
+    # independent reference: each pass averages the in-cone neighbour normals of the PREVIOUS pass
+    rng = np.random.default_rng(9)
+    n0 = rng.normal(size=(50, 3)) + [0, 0, 4.0]
+    n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
+    nbr = np.stack([rng.permutation(51)[:6] for _ in range(50)])  # 50 = empty slot
+    cos_max = np.cos(np.radians(30.0))
+    ref = n0.copy()
+    for _ in range(3):
+        prev = ref.copy()
+        for i in range(50):
+            nb = [prev[j] for j in nbr[i] if j < 50 and prev[j] @ prev[i] >= cos_max]
+            s = np.sum(nb, axis=0) if nb else np.zeros(3)
+            ref[i] = s / np.linalg.norm(s) if np.linalg.norm(s) > 1e-12 else prev[i]
+    for chunk in (50, 8, 1):
+        np.testing.assert_allclose(nm.smooth_normals(n0, nbr, 3, 30.0, chunk=chunk), ref, atol=1e-6)

@@ -283,3 +283,22 @@ def test_weld_matches_numpy_unique_rows():
     ok = (ref_t[:, 0] != ref_t[:, 1]) & (ref_t[:, 1] != ref_t[:, 2]) & (ref_t[:, 0] != ref_t[:, 2])
     assert len(wv) <= 301  # a 1e-12 shift may cross a rounding boundary of the 1e-9 grid
     assert np.array_equal(wv, v[first]) and np.array_equal(wt, ref_t[ok])
+
+
+def test_closest_in_blocks_equals_one_block(monkeypatch):
+    # Part.closest runs in blocks to bound memory; block edges must not change any row
+    import paintopt.scan.parts as parts_mod
+
+    spec = SinePanel(kind="sine_panel", pose=POSE, size=(0.4, 0.3), amplitude=0.03, frequency=15.0, thickness=0.05)
+    part = make_part(spec)
+    rng = np.random.default_rng(21)
+    p = POSE.matrix()[:3, 3] + rng.uniform(-0.25, 0.25, (3000, 3))
+    monkeypatch.setattr(parts_mod, "CHUNK_ROWS", 10**9)
+    q1, n1 = part.closest(p)
+    monkeypatch.setattr(parts_mod, "CHUNK_ROWS", 257)
+    q2, n2 = part.closest(p)
+    # the height-field Newton loop stops when every row in its block has converged: <= 1e-12 apart
+    np.testing.assert_allclose(q2, q1, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(n2, n1, rtol=0, atol=1e-12)
+    q3, n3 = part.closest(p[1234:1235])
+    np.testing.assert_allclose(q3[0], q1[1234], rtol=0, atol=1e-12)

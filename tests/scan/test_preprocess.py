@@ -167,3 +167,89 @@ def test_knn_subset_remaps():
         ours = set(sub.idx[i][sub.idx[i] < m].tolist())
         assert ours <= set(ref.idx[i].tolist()) | ours & set(range(m))
         assert ours.issubset(set(ref.idx[i].tolist()))
+
+
+def _brute_knn(p, k):
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    order = np.argsort(d, axis=1, kind="stable")[:, :k]
+    return np.take_along_axis(d, order, axis=1), order
+
+
+def test_knn_query_blocks_match_brute_force():
+    p = np.random.default_rng(12).uniform(0, 1, (300, 3))
+    ref_d, ref_i = _brute_knn(p, 9)
+    for chunk in (300, 64, 7):
+        knn = pp.KNN.query(p, 9, chunk=chunk)
+        assert knn.idx.dtype == np.int32
+        np.testing.assert_allclose(knn.dist, ref_d, atol=1e-12)
+        np.testing.assert_array_equal(knn.idx, ref_i)
+    small = pp.KNN.query(p[:4], 9, chunk=3)  # fewer points than k: empty slots hold N, inf
+    assert np.all(small.idx[:, 4:] == 4) and np.all(np.isinf(small.dist[:, 4:]))
+
+
+def test_knn_subset_blocks_equal_a_direct_remap():
+    rng = np.random.default_rng(13)
+    p = rng.uniform(0, 1, (250, 3))
+    knn = pp.KNN.query(p, 8)
+    keep = rng.uniform(size=250) > 0.4
+    new_of = {int(o): j for j, o in enumerate(np.flatnonzero(keep))}
+    m = len(new_of)
+    ref_i = np.array([[new_of.get(int(o), m) for o in knn.idx[r]] for r in np.flatnonzero(keep)])
+    ref_d = np.where(ref_i < m, knn.dist[keep], np.inf)
+    for chunk in (250, 16, 5):
+        sub = knn.subset(keep, chunk=chunk)
+        np.testing.assert_array_equal(sub.idx, ref_i)
+        np.testing.assert_array_equal(sub.dist, ref_d)
+
+
+def test_outlier_blocks_match_brute_force_rule():
+    rng = np.random.default_rng(14)
+    p = np.vstack([_grid(0, 0.2, 0, 0.2, 0.0, 0.01, rng), rng.uniform(-0.3, 0.5, (30, 3))])
+    s = OutlierRemoval(nb_neighbors=10, std_ratio=1.0)
+    d, _ = _brute_knn(p, 11)
+    mean_d = d[:, 1:].mean(axis=1)
+    ref = mean_d <= mean_d.mean() + 1.0 * mean_d.std(ddof=1)
+    knn = pp.KNN.query(p, 12)
+    for chunk in (len(p), 50, 3):
+        np.testing.assert_array_equal(pp.remove_statistical_outliers(p, s, knn=knn, chunk=chunk), ref)
+
+
+def _dbscan_knn_reference(knn, eps, min_points):
+    """Plain-Python DBSCAN on the kNN graph: clusters numbered by their lowest core point; a
+    border point joins the cluster of its farthest core neighbour within eps."""
+    n = len(knn.idx)
+    nbrs = [[int(j) for j, d in zip(knn.idx[i], knn.dist[i]) if j < n and d <= eps] for i in range(n)]
+    core = [len(v) >= min_points for v in nbrs]
+    adj = [set() for _ in range(n)]
+    for i in range(n):
+        for j in nbrs[i]:
+            if core[i] and core[j]:
+                adj[i].add(j)
+                adj[j].add(i)
+    labels = [-1] * n
+    c = 0
+    for i in range(n):
+        if core[i] and labels[i] < 0:
+            stack, labels[i] = [i], c
+            while stack:
+                for j in adj[stack.pop()]:
+                    if labels[j] < 0:
+                        labels[j] = c
+                        stack.append(j)
+            c += 1
+    for i in range(n):
+        if not core[i]:
+            cn = [j for j in nbrs[i] if core[j]]
+            if cn:
+                labels[i] = labels[cn[-1]]
+    return np.array(labels)
+
+
+def test_dbscan_knn_blocks_match_reference():
+    rng = np.random.default_rng(15)
+    p = np.vstack([_two_blobs(rng)[::4], rng.uniform(-0.05, 0.15, (60, 3))])
+    knn = pp.KNN.query(p, 12)
+    ref = _dbscan_knn_reference(knn, 0.008, 6)
+    assert len(set(ref[ref >= 0])) >= 2 and (ref < 0).any()  # clusters, border and noise all occur
+    for chunk in (len(p), 37, 4):
+        np.testing.assert_array_equal(pp.dbscan_knn(knn, 0.008, 6, chunk=chunk), ref)
