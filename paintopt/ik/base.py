@@ -456,8 +456,12 @@ class IKSolver(ABC):
         )
         if bad.size and not self.settings.allow_skip:
             first = int(bad[0])
+            on = sorted({int(k) for k in stroke[bad] if k >= 0})
+            where = f" (on strokes {', '.join(map(str, on))})" if on else ""
             raise NoSolutionFound(
-                f"{self.name} IK: {bad.size} of {m} waypoints failed; first: waypoint {first}: {reasons[first]}",
+                f"{self.name} IK: {bad.size} of {m} waypoints failed{where}; first: waypoint {first}: {reasons[first]}. "
+                "To paint the rest and report what is left out, set ik.allow_skip: true; to keep the "
+                "path off steep sides, lower coverage.max_surface_tilt",
                 waypoints=[int(b) for b in bad], reasons=[reasons[b] for b in bad], result=jp,
             )
         return jp
