@@ -261,6 +261,10 @@ class CoverageSettings(_Model):
     grid_resolution: Pos = 0.005
     projection: Literal["nearest", "raycast"] = "raycast"
     normal_smoothing_radius: Pos = 0.03
+    keep_roll: bool = Field(
+        default=True,
+        description="run strokes against the tool's x where that spares the wrist a half turn (symmetric pattern)",
+    )
     min_stroke_length: NonNeg = 0.01
     lead_out: NonNeg | None = Field(default=None, description="[m]; default lead_in")
     raster_plane: Literal["mean_normal", "pca", "world_z"] = Field(

@@ -82,7 +82,8 @@ class ToolPath:
 
     Attributes:
         poses: (M, 4, 4) target poses of the ``tcp`` frame in world; +z is the spray axis
-            (pointing at the surface), +x the direction of travel.
+            (pointing at the surface), +x along the stroke: with the travel, or against it on
+            strokes run the other way when ``coverage.keep_roll`` spares the wrist a half turn.
         stroke: (M,) stroke index, -1 for approach, transition and retreat waypoints.
         spray: (M,) True where the gun sprays while moving into this waypoint.
         arc_length: (M,) cumulative TCP path length [m] from the first waypoint.

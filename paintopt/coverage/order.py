@@ -103,6 +103,25 @@ class _Builder:
         self.lead.append(st.lead)
 
 
+def keep_roll(strokes: list[Stroke3D]) -> list[Stroke3D]:
+    """Turn a stroke's frames half a turn about the spray axis (x, y -> -x, -y) where that keeps
+    its roll closest to the previous stroke's end.
+
+    The spray pattern is symmetric about both its axes, so a stroke painted with x against the
+    travel deposits the same film; without this every snake turnaround would spin the wrist by
+    half a turn with the spray off (~2 s at a UR5 wrist's 3 rad/s^2).
+    """
+    out: list[Stroke3D] = []
+    for st in strokes:
+        if out and float(out[-1].rotation[-1][:, 0] @ st.rotation[0][:, 0]) < 0.0:
+            rot = st.rotation.copy()
+            rot[:, :, :2] *= -1.0
+            st = Stroke3D(surface_point=st.surface_point, surface_normal=st.surface_normal, rotation=rot,
+                          lead=st.lead, line=st.line)
+        out.append(st)
+    return out
+
+
 def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: float, meta: dict) -> ToolPath:
     """The full ToolPath from strokes already in spraying order (see the module docstring).
 

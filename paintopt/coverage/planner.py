@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame
-from paintopt.coverage.order import Stroke3D, assemble, snake_order, tool_frames
+from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
 from paintopt.coverage.raster import (
     Layout,
     Segment,
@@ -304,6 +304,8 @@ def plan(
         "cloud_spacing": d_nn,
         "projection": coverage.projection,
     }
+    if coverage.keep_roll:
+        strokes = keep_roll(strokes)
     tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, meta=meta)
     log.info(
         "coverage: %d strokes on %d lines at %.1f deg, %d waypoints, spacing %.3f m (%.1f ms)",

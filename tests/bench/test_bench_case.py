@@ -18,9 +18,10 @@ def test_bench_case_flat_panel_in_a_worker():
         assert res["error"]
         return
     t = res["timings_s"]
-    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint")
-    assert all(t[k]["n"] == 1 for k in (*stages, "total"))
-    # the stages are timed one after another inside the total
+    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate")
+    assert all(t[k]["n"] == 1 for k in (*stages, "paint", "total", "total_with_paint"))
+    # the stages are timed one after another inside the total; paint after it
     assert sum(t[k]["median"] for k in stages) <= t["total"]["median"] * 1.0001
+    assert t["total"]["median"] + t["paint"]["median"] <= t["total_with_paint"]["median"] * 1.0001
     q = res["quality"]
     assert q["reached"] <= q["waypoints"] and q["cloud_points"] > 0

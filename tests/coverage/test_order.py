@@ -46,7 +46,7 @@ def test_path_structure(cloud_of):
     assert np.allclose(tp.poses[:, 3], [0, 0, 0, 1])
     strokes = np.unique(tp.stroke[tp.stroke >= 0])
     assert list(strokes) == list(range(len(strokes)))
-    travel_dirs = []
+    travel_dirs, x_ends = [], []
     for k in strokes:
         idx = np.flatnonzero(tp.stroke == k)
         assert np.all(np.diff(idx) == 1)  # a stroke is contiguous
@@ -57,15 +57,20 @@ def test_path_structure(cloud_of):
         p = tp.surface_point[inner]
         d = p[2:] - p[:-2]
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        # x along the direction of travel over the surface (which is normal to the axis)
-        assert ((tp.poses[inner[1:-1], :3, 0] * d).sum(1) > 0.995).all()
+        # x along the stroke over the surface (which is normal to the axis), one sense per stroke
+        along = (tp.poses[inner[1:-1], :3, 0] * d).sum(1)
+        assert (np.abs(along) > 0.995).all() and (np.all(along > 0) or np.all(along < 0))
         travel_dirs.append(p[-1] - p[0])
+        x_ends.append(tp.poses[idx[[0, -1]], :3, 0])
         # orientation varies smoothly: neighbouring axes within a few degrees
         z = tp.axes[idx]
         assert np.degrees(np.arccos(np.clip((z[1:] * z[:-1]).sum(1), -1, 1))).max() < 6.0
-    # snake: consecutive strokes run in opposite directions
+    # snake: consecutive strokes run in opposite directions, the tool's x keeps its sense
+    # (keep_roll: no half turn of the wrist between strokes)
     for a, b in zip(travel_dirs[:-1], travel_dirs[1:]):
         assert a @ b < 0
+    for a, b in zip(x_ends[:-1], x_ends[1:]):
+        assert a[1] @ b[0] > 0.5
     # free waypoints: no spray, no surface point
     free = tp.stroke < 0
     assert not tp.spray[free].any()
@@ -135,3 +140,25 @@ def test_mid_transition_axis_bisects_the_two_strokes_axes(cloud_of):
         assert np.allclose(zm, bis, atol=1e-9)
         assert abs(zm[0]) < 0.05  # the drum's axis is world x: the mid axis stays across it
         assert abs(tp.poses[i, :3, 0] @ zm) < 1e-9
+
+
+def test_keep_roll_turns_reversed_strokes_half_a_turn(cloud_of):
+    cloud, _ = cloud_of("sine")
+    kept = plan(cloud, CoverageSettings(), SpraySettings())
+    plain = plan(cloud, CoverageSettings(keep_roll=False), SpraySettings())
+    assert len(kept) == len(plain)
+    np.testing.assert_allclose(kept.positions, plain.positions, atol=1e-12)
+    half = np.diag([-1.0, -1.0, 1.0])  # a half turn about the spray axis
+    flipped = 0
+    for k in np.unique(plain.stroke[plain.stroke >= 0]):
+        idx = np.flatnonzero(plain.stroke == k)
+        a, b = plain.poses[idx, :3, :3], kept.poses[idx, :3, :3]
+        # without keep_roll x runs with the travel on every stroke
+        inner = idx[~plain.lead[idx]]
+        d = np.diff(plain.surface_point[inner], axis=0)
+        assert np.all((plain.poses[inner[:-1], :3, 0] * d).sum(1) > 0)
+        same = np.allclose(a, b, atol=1e-12)
+        turned = np.allclose(a @ half, b, atol=1e-12)
+        assert same or turned
+        flipped += int(turned and not same)
+    assert flipped == len(np.unique(plain.stroke[plain.stroke >= 0])) // 2  # every other stroke of the snake

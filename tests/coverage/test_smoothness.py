@@ -75,13 +75,15 @@ def test_spray_on_strokes_are_smooth(name):
         # no kink in the TCP trace: its second difference is small next to the step
         d2p = np.linalg.norm(pos[2:] - 2 * pos[1:-1] + pos[:-2], axis=1)
         assert d2p.max() <= 1.5e-3, (name, idx[0], d2p)
-        # frames: orthonormal, right-handed, x along the spray spot's travel (made normal to z)
+        # frames: orthonormal, right-handed, x along the spray spot's travel (made normal to z),
+        # or against it on a whole stroke (keep_roll)
         r = tp.poses[idx, :3, :3]
         assert np.allclose(np.einsum("nji,njk->nik", r, r), np.eye(3), atol=1e-9)
         assert np.allclose(np.linalg.det(r), 1.0)
         travel = np.gradient(sp, axis=0)
         travel -= (travel * z).sum(axis=1, keepdims=True) * z
-        assert np.degrees(_angle(travel, x).max()) <= 3.0, (name, idx[0])
+        sense = np.sign(np.sum(travel * x))
+        assert np.degrees(_angle(travel, sense * x).max()) <= 3.0, (name, idx[0])
 
 
 def test_rate_limit_caps_the_turn():
