@@ -9,7 +9,9 @@ line (split at holes) follow each other along it. Between pieces of the same lin
 straight on over the hole with the spray off; between lines it lifts ``approach_distance`` back
 along the tool axis, crosses (through a mid waypoint raised a further half approach distance
 when the crossing is long, its spray axis the bisector of the two lines' and its roll half-way)
-and descends onto the next line's lead-in.
+and descends onto the next line's lead-in. With ``coverage.keep_roll`` (:func:`keep_roll`) a
+stroke run the other way keeps the previous stroke's tool x (against its travel), so the wrist
+does not turn half a revolution at each turnaround.
 
 Spray flag: ``spray[i]`` is True iff the gun sprays on the motion from waypoint ``i - 1`` to
 ``i``, i.e. iff waypoints ``i - 1`` and ``i`` belong to the same stroke. So a stroke's first
