@@ -198,15 +198,20 @@ def run(
     cloud = clock.time("scan_truth", lambda: add_truth_metrics(cloud, problem))
     paint_result = None
     if paint:
-        from paintopt.paint import paint_problem
+        from paintopt.paint import paint_problem, paint_surface
 
         report("paint", 0, 0)
-        paint_result = clock.time("paint", lambda: paint_problem(problem, trajectory, robot, cloud=cloud))
+        def simulate_paint():
+            surface = paint_surface(problem, cloud)
+            return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface)
+
+        surface, paint_result = clock.time("paint", simulate_paint)
     tuning = None
     if tune and paint_result is not None:
         report("tune", 0, 0)
         tuned = clock.time(
-            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result)
+            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result,
+                                             surface=surface)
         )
         tuning = tuned.summary
         if tuned.trajectory is not None:
@@ -294,22 +299,23 @@ def tune_paint_speed(
     cloud: Cloud,
     paint_result: Any,
     *,
+    surface: Any = None,
     tolerance: float = 0.01,
 ) -> SpeedTuned:
     """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.
 
     The path and the IK do not depend on the speed, so only timing, paint simulation and
     validation are repeated. A speed the limits cannot hold (TimingError) caps the tuning at the
-    fastest speed the timing stage reports feasible.
+    fastest speed the timing stage reports feasible. ``surface``: the paint surface
+    ``paint_result`` was simulated on (:func:`paintopt.paint.paint_surface`; sampled when None).
     """
     from paintopt.exceptions import TimingError
-    from paintopt.paint import paint_problem
-    from paintopt.paint.stage import paint_surface
+    from paintopt.paint import paint_problem, paint_surface
     from paintopt.paint.tuning import tune_speed
     from paintopt.timing import time_parameterize
     from paintopt.validate import validate
 
-    surface = paint_surface(problem, cloud)
+    surface = surface if surface is not None else paint_surface(problem, cloud)
     timed: dict[float, Trajectory] = {}
 
     def simulate_at(spray):

@@ -81,20 +81,17 @@ def stroke_flips(robot: Any, joint_path: Any, tool_path: Any) -> tuple[int, floa
 
     A flip is a change of the arm's configuration branch (shoulder, elbow, wrist; the
     definition of :func:`paintopt.ik.compare.configuration_branch`) between consecutive reached
-    waypoints of the same stroke.
+    waypoints of the same stroke (:func:`paintopt.ik.compare.count_flips`).
     """
-    from paintopt.ik.compare import configuration_branch
+    from paintopt.ik.compare import count_flips
 
     q, reached, stroke = joint_path.q, joint_path.reached, tool_path.stroke
-    data = robot.model.createData()
-    flips, step = 0, 0.0
+    _, _, flips, _ = count_flips(robot, q, reached, stroke)
+    step = 0.0
     for s in np.unique(stroke[stroke >= 0]):
         idx = np.flatnonzero((stroke == s) & reached)
-        if len(idx) < 2:
-            continue
-        br = np.array([configuration_branch(robot, q[i], data=data) for i in idx])
-        flips += int(np.sum(np.any(br[1:] != br[:-1], axis=1)))
-        step = max(step, float(np.abs(np.diff(q[idx], axis=0)).max()))
+        if len(idx) >= 2:
+            step = max(step, float(np.abs(np.diff(q[idx], axis=0)).max()))
     return flips, step
 
 
@@ -215,7 +212,7 @@ def bench_case(
         ``samples_s`` (raw per-run timings), ``quality``, ``rss_after_import_mb``.
     """
     from paintopt.bench.worker import rss_now_mb
-    from paintopt.pipeline import run
+    from paintopt.pipeline import preload, run
     from paintopt.problem import load_problem
 
     out: dict[str, Any] = {"problem_file": str(problem_file), "solver": solver, "repeats": repeats,
@@ -231,7 +228,7 @@ def bench_case(
         out["problem"] = problem.name
         if overrides:
             problem = override(problem, overrides)
-        _import_stages()
+        preload()  # every stage's libraries: the RSS taken next is their share, before any data
         out["rss_after_import_mb"] = rss_now_mb()
         samples: list[dict[str, float]] = []
         result = None
@@ -261,20 +258,6 @@ def _scan_only(problem: Any) -> dict[str, Any]:
         return {**scan_figures(scan(problem)), "scan_figures_from": "scan-only run after the pipeline failed"}
     except Exception as exc:  # the scan passed inside the pipeline; say so if it does not now
         return {"scan_figures_from": f"scan-only run failed: {exc}"}
-
-
-def _import_stages() -> None:
-    """Import every stage's package (the pipeline imports them lazily) so the RSS taken next
-    is the libraries' share, before any data."""
-    import paintopt.collision  # noqa: F401
-    import paintopt.coverage  # noqa: F401
-    import paintopt.ik.casadi_solver  # noqa: F401
-    import paintopt.ik.pinv  # noqa: F401
-    import paintopt.paint  # noqa: F401
-    import paintopt.robot  # noqa: F401
-    import paintopt.scan.pipeline  # noqa: F401
-    import paintopt.timing  # noqa: F401
-    import paintopt.validate  # noqa: F401
 
 
 def progress_intervals(marks: Sequence[tuple[str, float]], t_end: float) -> dict[str, float]:

@@ -77,6 +77,30 @@ def bvh_from_mesh(vertices: np.ndarray, triangles: np.ndarray) -> fcl.BVHModel:
     return model
 
 
+#: coal primitive shapes (exact bounding balls and extents; everything else is a mesh or unknown)
+PRIMITIVE_SHAPES = ("Box", "Sphere", "Cylinder", "Cone", "Capsule")
+
+
+def bounding_radius(shape: object) -> float:
+    """Radius [m] of a ball about the shape's origin that holds a coal collision shape: exact for
+    the primitives (a cone as its bounding cylinder), meshes by their local AABB, inf if unknown."""
+    kind = type(shape).__name__
+    if kind == "Sphere":
+        return float(shape.radius)
+    if kind == "Capsule":
+        return float(shape.radius) + float(shape.halfLength)
+    if kind in ("Cylinder", "Cone"):
+        return math.hypot(float(shape.radius), float(shape.halfLength))
+    if kind == "Box":
+        return float(np.linalg.norm(np.asarray(shape.halfSide, dtype=float)))
+    try:  # meshes and other shapes: the bounding sphere of their local AABB
+        g = shape.clone()
+        g.computeLocalAABB()
+        return float(np.linalg.norm(np.asarray(g.aabb_center, dtype=float))) + float(g.aabb_radius)
+    except Exception:  # noqa: BLE001 - an unknown shape gets the global bound
+        return math.inf
+
+
 def fcl_from_coal(shape: object, *, name: str = "") -> fcl.CollisionGeometry:
     """Convert a Pinocchio (coal) collision shape to the python-fcl equivalent.
 

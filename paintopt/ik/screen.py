@@ -53,6 +53,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from paintopt.collision.geometry import PRIMITIVE_SHAPES, bounding_radius
+
 log = logging.getLogger(__name__)
 
 #: pairs whose certified lower bound is below this are queried exactly [m]
@@ -121,20 +123,6 @@ def shape_extents(geometry: Any) -> np.ndarray:
     return out
 
 
-def bounding_radius(geometry: Any) -> float | None:
-    """Radius [m] of a ball about the shape's origin that contains a coal primitive, or None."""
-    name = type(geometry).__name__
-    if name == "Sphere":
-        return float(geometry.radius)
-    if name == "Capsule":
-        return float(geometry.radius + geometry.halfLength)
-    if name in ("Cylinder", "Cone"):
-        return float(np.hypot(geometry.radius, geometry.halfLength))
-    if name == "Box":
-        return float(np.linalg.norm(geometry.halfSide))
-    return None
-
-
 class PairScreen:
     """Per-pair reference frames and gaps, and the bound that certifies skipping a query.
 
@@ -156,7 +144,7 @@ class PairScreen:
         geoms = list(robot.collision_model.geometryObjects)
         elements = {g.name: i for i, g in enumerate(geoms)}
         radius = [bounding_radius(g.geometry) for g in geoms]
-        self.enabled = n > 0 and all(r is not None for r in radius)
+        self.enabled = n > 0 and all(type(g.geometry).__name__ in PRIMITIVE_SHAPES for g in geoms)
         if n and not self.enabled:
             log.debug("pair screening off: a collision element is not a primitive")
         joint = [int(g.parentJoint) for g in geoms]
@@ -185,7 +173,7 @@ class PairScreen:
                 frame = joint[ib]
             self._combo[p] = combos.setdefault((frame, joint[ia]), len(combos))
             self._centre[p] = centre[ia]
-            self._radius[p] = radius[ia] or 0.0
+            self._radius[p] = radius[ia]
             ext = shape_extents(geoms[ia].geometry)
             kind = type(geoms[ia].geometry).__name__
             if kind in ("Cylinder", "Capsule", "Cone", "Sphere"):

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
+from paintopt.collision.geometry import bounding_radius
 from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory, Validation, ValidationCheck
 from paintopt.validate.kinematics import BatchKinematics
@@ -350,25 +351,6 @@ def _result(checks, tr, n_dense, n_joint, n_coll, min_clear, share, pos_err, axi
     )
 
 
-def _shape_radius(geometry) -> float:
-    """Radius of a ball about the geometry's origin that holds it [m]; inf if unknown."""
-    kind = type(geometry).__name__
-    if kind == "Sphere":
-        return float(geometry.radius)
-    if kind == "Cylinder":
-        return math.hypot(float(geometry.radius), float(geometry.halfLength))
-    if kind == "Capsule":
-        return float(geometry.radius) + float(geometry.halfLength)
-    if kind == "Box":
-        return float(np.linalg.norm(np.asarray(geometry.halfSide, dtype=float)))
-    try:  # meshes and other shapes: the bounding sphere of their local AABB
-        g = geometry.clone()
-        g.computeLocalAABB()
-        return float(np.linalg.norm(np.asarray(g.aabb_center, dtype=float))) + float(g.aabb_radius)
-    except Exception:  # noqa: BLE001 - an unknown shape gets the global bound
-        return math.inf
-
-
 def pair_rates(robot, pair_names) -> np.ndarray:
     """(P, nq) bounds ``w[p, j]`` [m/rad] with ``|d g_p / dt| <= sum_j w[p, j] |qd_j|``.
 
@@ -396,7 +378,7 @@ def pair_rates(robot, pair_names) -> np.ndarray:
     def radii(g, stop: set[int]) -> np.ndarray:
         """Per-q-index distance bound of g's points from each joint axis on g's chain, below ``stop``."""
         w = np.zeros(nq)
-        r = float(np.linalg.norm(g.placement.translation)) + _shape_radius(g.geometry)
+        r = float(np.linalg.norm(g.placement.translation)) + bounding_radius(g.geometry)
         for j in chain(int(g.parentJoint)):
             if j in stop:
                 break
@@ -461,7 +443,7 @@ def pair_travel(robot, pair_names, q: np.ndarray, *, kin: BatchKinematics | None
     kin = BatchKinematics(robot.model) if kin is None else kin
     geoms = list(robot.collision_model.geometryObjects)
     index = {g.name: e for e, g in enumerate(geoms)}
-    radius = np.array([_shape_radius(g.geometry) for g in geoms])
+    radius = np.array([bounding_radius(g.geometry) for g in geoms])
     joint = [int(g.parentJoint) for g in geoms]
     origin = [np.asarray(g.placement.translation, dtype=float) for g in geoms]
     Rs, ps = kin.soa(q)

@@ -8,7 +8,8 @@ import pytest
 
 from paintopt.collision.geometry import box_obstacle, table_obstacle
 from paintopt.collision.world import CollisionWorld
-from paintopt.ik.screen import REFRESH, PairScreen, bounding_radius
+from paintopt.collision.geometry import bounding_radius
+from paintopt.ik.screen import REFRESH, PairScreen
 from paintopt.problem import CollisionSettings
 
 
