@@ -7,10 +7,13 @@ code 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from paintopt.exceptions import PaintoptError
 
@@ -19,6 +22,7 @@ log = logging.getLogger("paintopt")
 EXIT_OK = 0
 EXIT_FAILED = 1  # ran, but the result does not meet its checks
 EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3  # a bug in paintopt, not the input
 
 _COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str]] = {}
 
@@ -69,6 +73,8 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
     def run(a: argparse.Namespace) -> int:
         from paintopt.problem import load_problem
 
+        if not 1 <= a.samples <= 1_000_000:
+            raise PaintoptError(f"--samples: must be in [1, 1000000], got {a.samples}")
         problem = load_problem(a.problem)
         from paintopt.robot.workspace import workspace_verdict
 
@@ -82,13 +88,16 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
 @command("path", "scan the part and plan the coverage path: writes toolpath.json and toolpath.png")
 def _path_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+    p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
+    _force_arg(p)
 
     def run(a: argparse.Namespace) -> int:
         from paintopt.coverage.run import run_path
         from paintopt.problem import load_problem
 
-        s = run_path(load_problem(a.problem), out=a.out)
+        problem = load_problem(a.problem)
+        with _keyed_output_errors(a, problem):
+            s = run_path(problem, out=a.out, force=a.force)
         print(
             f"{s['strokes']} strokes, {s['waypoints']} waypoints, spray length {s['spray_length']:.3f} m "
             f"(total {s['total_length']:.3f} m, direction {s['direction_deg']:.1f} deg) -> {s['out']}"
@@ -129,13 +138,16 @@ def _spray_args(p: argparse.ArgumentParser) -> None:
 @command("scan", "run perception alone: write cloud.ply and scan_report.json, print a summary")
 def _scan_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+    p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
+    _force_arg(p)
 
     def run(a: argparse.Namespace) -> int:
         from paintopt.problem import load_problem
         from paintopt.scan.pipeline import run_scan
 
-        cloud, files, summary = run_scan(load_problem(a.problem), out=a.out)
+        problem = load_problem(a.problem)
+        with _keyed_output_errors(a, problem):
+            cloud, files, summary = run_scan(problem, out=a.out, force=a.force)
         print(summary)
         print(f"{len(cloud)} points -> {', '.join(str(f) for f in files)}")
         return 0
@@ -221,26 +233,28 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
 def _solve_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
     p.add_argument("--solver", choices=["casadi", "pinv"], default=None, help="IK solver (default ik.solver)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default outputs.dir)")
+    p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
     p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
     p.add_argument("--tune", action="store_true",
                    help="re-time at the paint speed that gives spray.target_thickness_um (re-simulated, re-validated)")
     p.add_argument("--no-playback", action="store_true", help="do not write playback.html")
     p.add_argument("--play", action="store_true", help="open the Meshcat playback after solving")
 
+    _force_arg(p)
+
     def run(a: argparse.Namespace) -> int:
         from paintopt.problem import load_problem
 
         problem = load_problem(a.problem)
-        from paintopt import pipeline
-
         if a.tune and a.no_paint:
-            print("paintopt solve: --tune needs the paint simulation (drop --no-paint)", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        with _StageProgress() as progress:
-            result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
-            progress("write", 0, 0)
-            out = pipeline.write_outputs(result, a.out, playback=False if a.no_playback else None)
+            raise PaintoptError("--tune needs the paint simulation (drop --no-paint)")
+        with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
+            from paintopt import pipeline
+
+            with _StageProgress() as progress:
+                result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
+                progress("write", 0, 0)
+                out = pipeline.write_outputs(result, playback=False if a.no_playback else None, target=target)
         _print_summary(result, out)
         if not result.ok:
             print(
@@ -256,6 +270,36 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
         return EXIT_OK
 
     p.set_defaults(run=run)
+
+
+def _force_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="replace a paintopt output folder even if it holds files paintopt did not write")
+
+
+def _out_key(a: argparse.Namespace, problem) -> str:
+    return "--out" if a.out is not None else f"{problem.source or a.problem}: outputs.dir"
+
+
+@contextlib.contextmanager
+def _keyed_output_errors(a: argparse.Namespace, problem):
+    """Re-raise an OutputDirError saying whether ``--out`` or ``outputs.dir`` named the folder."""
+    from paintopt.exceptions import OutputDirError
+
+    try:
+        yield
+    except OutputDirError as exc:
+        raise (exc if exc.key else exc.with_key(_out_key(a, problem))) from None
+
+
+def _output_dir(a: argparse.Namespace, problem, *, command: str):
+    """The checked output folder of ``solve`` (``--out`` or ``outputs.dir``), to enter before the
+    solve so that a folder it may not write fails at once."""
+    from paintopt.export.folder import OutputDir
+
+    with _keyed_output_errors(a, problem):
+        return OutputDir(a.out if a.out is not None else problem.outputs.dir, problem_file=problem.source,
+                         force=a.force, command=command)
 
 
 class _StageProgress:
@@ -358,6 +402,44 @@ def _setup_logging(verbose: bool, quiet: bool) -> None:
     logging.basicConfig(level=level, format="%(message)s", handlers=[handler], force=True)
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived: unwinds like Ctrl-C, so temporary output folders are removed."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signum)
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
+def _install_signal_handlers() -> dict[int, Any]:
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            old[sig] = signal.signal(sig, _on_signal)
+        except (ValueError, OSError):  # not the main thread
+            pass
+    return old
+
+
+def _quiet_libraries() -> None:
+    """Keep library chatter (numpy RuntimeWarnings, Open3D's and urdfdom's messages) off the
+    terminal: warnings go to the log at debug level, seen with ``-v``."""
+    logging.captureWarnings(True)
+    logging.getLogger("py.warnings").setLevel(logging.DEBUG if log.isEnabledFor(logging.DEBUG) else logging.ERROR)
+
+
+def _error_line(args: argparse.Namespace, exc: PaintoptError) -> str:
+    """One line: the command, the problem file (when the error does not name it already), the cause."""
+    text = " ".join(str(exc).split())  # one line, whatever the message held
+    problem = getattr(args, "problem", None)
+    if problem is not None and str(problem) not in text and str(Path(problem).resolve()) not in text:
+        text = f"{problem}: {text}"
+    return f"paintopt {args.command}: error: {text}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -365,14 +447,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_BAD_INPUT
     _setup_logging(args.verbose, args.quiet)
+    _quiet_libraries()
+    old_handlers = _install_signal_handlers()
     try:
         return int(args.run(args) or 0)
     except PaintoptError as exc:
-        print(f"paintopt {args.command}: error: {exc}", file=sys.stderr)
+        print(_error_line(args, exc), file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("paintopt: interrupted", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"paintopt: stopped by signal {signal.Signals(exc.signum).name}", file=sys.stderr)
+        return 128 + exc.signum
+    except RecursionError:
+        print(f"paintopt {args.command}: error: input nested too deeply", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        print(f"paintopt {args.command}: error: out of memory; reduce the problem's sizes", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # a bug: one line still, the traceback with -v
+        log.debug("internal error", exc_info=True)
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())
+        print(f"paintopt {args.command}: internal error: {text} (run with -v for the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+    finally:
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -102,3 +102,29 @@ class ValidationFailed(PaintoptError):
 
 class PaintError(PaintoptError):
     """The paint simulation got inconsistent input (array shapes, empty surface, bad settings)."""
+
+
+class OutputDirError(PaintoptError):
+    """An output folder may not be written: it holds files paintopt did not write, is a protected
+    folder (the working folder, the problem's folder, a parent of either, ``/``, ``$HOME``), is
+    being written by another process, or cannot be created.
+
+    Attributes:
+        path: the folder.
+        reason: why it may not be written.
+        key: where the folder came from (``--out``, ``outputs.dir``), set by the caller; "" if unknown.
+    """
+
+    def __init__(self, path: Path | str, reason: str, *, key: str = "") -> None:
+        self.path = Path(path) if str(path) else path
+        self.reason = reason
+        self.key = key
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        where = f"{self.key} {self.path}" if self.key else f"{self.path}"
+        return f"{where}: {self.reason}"
+
+    def with_key(self, key: str) -> "OutputDirError":
+        """The same error, saying which option or problem key named the folder."""
+        return OutputDirError(self.path, self.reason, key=key)

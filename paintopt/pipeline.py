@@ -105,6 +105,32 @@ def check_scene(problem: Problem, *, tolerance: float = 0.01) -> None:
         )
 
 
+def check_start(problem: Problem, robot: Any, world: Any) -> None:
+    """Refuse a robot whose start configuration (``robot.q_home``, where every motion begins and
+    every IK is seeded) already touches the table, the ground or the part: a base placed inside
+    the table, an upside-down base, a home pose through the part. Minutes of IK would end the same.
+
+    Raises:
+        ProblemError: naming ``robot.base_pose`` and the touching pairs.
+    """
+    if not problem.ik.collision.enabled:
+        return
+    d = world.distances(robot.q_home)
+    bad = np.flatnonzero(d.distance <= 0.0)
+    if not bad.size:
+        return
+    worst = bad[np.argsort(d.distance[bad])][:3]
+    pairs = ", ".join(f"{d.pairs[i]} {1e3 * d.distance[i]:.0f} mm" for i in worst)
+    pairs += " and more" if bad.size > 3 else ""
+    if all(d.pairs[i].endswith(":part") for i in bad):
+        raise ProblemError(problem.source or "<problem>", "scene.part.pose",
+                           f"the part reaches into the arm at robot.q_home ({pairs}): move the part away from "
+                           "the arm's home pose (or change robot.q_home)")
+    raise ProblemError(problem.source or "<problem>", "robot.base_pose",
+                       f"the arm at robot.q_home is in contact ({pairs}): place the base on the table top, "
+                       "upright (or change robot.q_home)")
+
+
 def preload() -> None:
     """Import the libraries the stages load lazily (Open3D ~1.5 s, parts of SciPy), so that
     ``timings_s`` measure compute, not imports."""
@@ -176,6 +202,7 @@ def run(
 
     report("ik", 0, len(tool_path))
     world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
+    check_start(problem, robot, world)
     # building the solver (pair-screen and fast-path functions, loading their compiled code) is timed apart
     ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
@@ -357,23 +384,45 @@ def tune_paint_speed(
     return SpeedTuned(summary, tuned, trajectory, validation, t.result)
 
 
-def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, playback: bool | None = None) -> Path:
+def write_outputs(
+    result: SolveResult,
+    out_dir: Path | str | None = None,
+    *,
+    playback: bool | None = None,
+    target: Any = None,
+    force: bool = False,
+) -> Path:
     """Write the output folder atomically; returns its path.
 
     Files: problem.yaml, cloud.ply, part.ply (known part), toolpath.json, trajectory.csv,
-    trajectory.json, program.script, report.json, plots/*.png, thickness.ply, playback.html.
+    trajectory.json, program.script, report.json, plots/*.png, thickness.ply, playback.html,
+    and the manifest ``.paintopt-output.json``.
+
+    Args:
+        out_dir: the folder (default ``outputs.dir``); ignored when ``target`` is given.
+        target: an entered :class:`~paintopt.export.folder.OutputDir` (checked and locked
+            before the solve, as the command line does); default one made here.
+        force: replace a paintopt output that holds files paintopt did not write.
+
+    Raises:
+        OutputDirError: the folder may not be written (never a folder paintopt did not write).
     """
+    import contextlib
     import shutil
 
     from paintopt.coverage import save_toolpath
-    from paintopt.export import atomic_output_dir, write_report
+    from paintopt.export import write_report
+    from paintopt.export.folder import OutputDir
     from paintopt.export.outputs import write_trajectory_files
     from paintopt.scan.pipeline import write_cloud_files
 
     problem = result.problem
-    out = Path(out_dir) if out_dir is not None else problem.outputs.dir
     playback = problem.outputs.playback if playback is None else playback
-    with atomic_output_dir(out) as tmp:
+    with contextlib.ExitStack() as stack:
+        if target is None:
+            out = Path(out_dir) if out_dir is not None else problem.outputs.dir
+            target = stack.enter_context(OutputDir(out, problem_file=problem.source, force=force, command="solve"))
+        tmp = stack.enter_context(target.write())
         if problem.source is not None:
             shutil.copyfile(problem.source, tmp / "problem.yaml")
         write_cloud_files(result.cloud, tmp)
@@ -396,7 +445,7 @@ def write_outputs(result: SolveResult, out_dir: Path | str | None = None, *, pla
                 result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
             )
         write_report(tmp / "report.json", result.report)
-    return Path(out).resolve()
+    return target.path
 
 
 def _plots(result: SolveResult, folder: Path) -> None:

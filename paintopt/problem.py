@@ -11,8 +11,11 @@ Units: lengths [m], angles [deg] unless a key says ``_rad``, times [s], speeds [
 from __future__ import annotations
 
 import math
+import os
+import re
+import types
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 import yaml
@@ -22,21 +25,72 @@ from paintopt.exceptions import ProblemError
 
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+#: Bounds that keep every value physical for a bench-top arm; sizes beyond them cannot be painted
+#: by a UR5 and would only ask for absurd time or memory.
+MAX_COORD = 100.0  # [m] any position
+MAX_LENGTH = 10.0  # [m] any part, table or tool length
+Coord = Annotated[float, Field(ge=-MAX_COORD, le=MAX_COORD)]
+Vec3 = tuple[Coord, Coord, Coord]
+Vec2 = tuple[Coord, Coord]
+Pos = Annotated[float, Field(gt=0, le=MAX_LENGTH)]
+NonNeg = Annotated[float, Field(ge=0, le=MAX_LENGTH)]
+Angle = Annotated[float, Field(ge=-3600, le=3600)]  # [deg]
+
+#: A problem's name: the default output folder's name, so a plain file name.
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]{0,63}$")
+
+#: Work limits checked at load (see :func:`estimate_work`).
+MAX_RAYS = 4_000_000
+MAX_STROKES = 2_000
+MAX_WAYPOINTS = 100_000
+MAX_GRID_CELLS = 16_000_000
+#: The widest region a UR5 on the table can paint [m] (twice its reach): the extent of a part not
+#: known before the scan.
+REACH_EXTENT = 2.0
+
+
+def _wants_number(ann: Any) -> bool:
+    """True if a field annotation takes a float or int (bool and Literal excluded)."""
+    if ann is bool:
+        return False
+    if ann in (float, int):
+        return True
+    origin = get_origin(ann)
+    if origin is Annotated:
+        return _wants_number(get_args(ann)[0])
+    if origin in (tuple, Union, types.UnionType):
+        return any(_wants_number(a) for a in get_args(ann) if a is not Ellipsis)
+    return False
+
+
+def _holds_bool(v: Any) -> bool:
+    if isinstance(v, bool):
+        return True
+    return isinstance(v, (list, tuple)) and any(_holds_bool(x) for x in v)
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    # NaN and inf are never a valid size, pose or setting
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers_are_not_booleans(cls, data: Any) -> Any:
+        # pydantic reads true as 1.0: a misplaced boolean would silently become a size
+        if isinstance(data, dict):
+            for name, f in cls.model_fields.items():
+                v = data.get(name)
+                if v is not None and _holds_bool(v) and _wants_number(f.annotation):
+                    shown = str(v).lower() if isinstance(v, bool) else repr(v)
+                    raise ValueError(f"{name}: must be a number, got {shown}")
+        return data
 
 
 class Pose(_Model):
     """A rigid placement: translation ``xyz`` [m] then fixed-axis roll-pitch-yaw ``rpy`` [deg]."""
 
     xyz: Vec3 = (0.0, 0.0, 0.0)
-    rpy: Vec3 = (0.0, 0.0, 0.0)
+    rpy: tuple[Angle, Angle, Angle] = (0.0, 0.0, 0.0)
 
     def matrix(self) -> np.ndarray:
         """4x4 homogeneous transform (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
@@ -65,7 +119,7 @@ class RobotSpec(_Model):
     base_pose: Pose = Pose(xyz=(0.0, 0.0, 0.3), rpy=(0.0, 0.0, 180.0))
     base_frame: str = "base"
     tcp_frame: str = "tcp"
-    q_home: tuple[float, ...] = Field(
+    q_home: tuple[Angle, ...] = Field(
         # tcp at about world (0.50, 0.00, 0.56), +z straight down, elbow up (see robots/ur5/README.md)
         default=(-12.5, -90.0, 95.0, -95.0, -90.0, -12.5),
         description="nominal (elbow-up, tool-down) configuration [deg], seed of every IK",
@@ -77,9 +131,9 @@ class RobotSpec(_Model):
 
 class Ground(_Model):
     enabled: bool = True
-    z: float = 0.0
+    z: Annotated[float, Field(ge=-MAX_LENGTH, le=MAX_LENGTH)] = 0.0
     thickness: Pos = 0.1  # modelled as a box below z (FCL Plane/Halfspace distance is unusable)
-    size: Pos = 6.0
+    size: Annotated[float, Field(gt=0, le=MAX_COORD)] = 6.0
 
 
 class Table(_Model):
@@ -88,7 +142,7 @@ class Table(_Model):
     center: Vec2 = (0.4, 0.0)
     size: tuple[Pos, Pos] = (1.1, 0.8)
     height: Pos = 0.3
-    yaw: float = 0.0
+    yaw: Angle = 0.0
 
 
 class _PartBase(_Model):
@@ -99,7 +153,7 @@ class FlatPanel(_PartBase):
     kind: Literal["flat_panel"]
     size: tuple[Pos, Pos] = (0.4, 0.3)
     thickness: Pos = 0.02
-    holes: tuple[tuple[float, float, Pos], ...] = Field(
+    holes: tuple[tuple[Coord, Coord, Pos], ...] = Field(
         default=(), description="circular through-holes (x, y, radius) in the panel frame [m]"
     )
 
@@ -119,7 +173,7 @@ class SinePanel(_PartBase):
     kind: Literal["sine_panel"]
     size: tuple[Pos, Pos] = (0.4, 0.3)
     amplitude: NonNeg = 0.03
-    frequency: Pos = Field(default=15.0, description="B in z = A sin(B x) [rad/m]")
+    frequency: Annotated[float, Field(gt=0, le=1000)] = Field(default=15.0, description="B in z = A sin(B x) [rad/m]")
     thickness: Pos = Field(default=0.05, description="material below the lowest crest point [m]")
 
 
@@ -145,7 +199,7 @@ class Hood(_PartBase):
 class MeshPart(_PartBase):
     kind: Literal["mesh"]
     file: Path
-    scale: Pos = 1.0
+    scale: Annotated[float, Field(gt=0, le=1e6)] = 1.0
     recenter: bool = Field(default=True, description="shift the scaled mesh to rest on z = 0, centred in x, y")
 
 
@@ -160,17 +214,30 @@ class Sensor(_Model):
     position: Vec3 = (0.55, -0.6, 1.1)
     look_at: Vec3 = (0.55, 0.0, 0.35)
     fov_deg: tuple[Annotated[float, Field(gt=0, le=360)], Annotated[float, Field(gt=0, le=180)]] = (60.0, 45.0)
-    resolution_deg: tuple[Pos, Pos] = (0.12, 0.12)
-    range: tuple[NonNeg, Pos] = (0.1, 5.0)
-    noise_std: NonNeg = Field(default=0.002, description="Gaussian range noise sigma [m]")
+    resolution_deg: tuple[Annotated[float, Field(gt=0, le=90)], Annotated[float, Field(gt=0, le=90)]] = (0.12, 0.12)
+    range: tuple[Annotated[float, Field(ge=0, le=MAX_COORD)], Annotated[float, Field(gt=0, le=MAX_COORD)]] = (0.1, 5.0)
+    noise_std: Annotated[float, Field(ge=0, le=1)] = Field(default=0.002, description="Gaussian range noise sigma [m]")
 
     @model_validator(mode="after")
     def _check(self) -> "Sensor":
         if self.range[0] >= self.range[1]:
             raise ValueError(f"range: min must be below max, got {list(self.range)}")
+        rays = self.rays()
+        if rays > MAX_RAYS:
+            raise ValueError(
+                f"resolution_deg: {list(self.resolution_deg)} over a field of view of {list(self.fov_deg)} deg casts "
+                f"{rays:,} rays (at most {MAX_RAYS:,}); use a coarser resolution or a narrower field of view"
+            )
         if np.linalg.norm(np.subtract(self.look_at, self.position)) < 1e-9:
             raise ValueError("look_at: must differ from position")
         return self
+
+
+    def rays(self) -> int:
+        """Rays one frame casts (as ``paintopt.scan.lidar.ray_grid`` lays them)."""
+        w = max(1, int(round(self.fov_deg[0] / self.resolution_deg[0])) + 1)
+        h = max(1, int(round(self.fov_deg[1] / self.resolution_deg[1])) + 1)
+        return w * h
 
 
 class Scene(_Model):
@@ -196,15 +263,15 @@ class CropBox(_Model):
 
 class OutlierRemoval(_Model):
     enabled: bool = True
-    nb_neighbors: Annotated[int, Field(ge=2)] = 20
-    std_ratio: Pos = 2.0
+    nb_neighbors: Annotated[int, Field(ge=2, le=200)] = 20
+    std_ratio: Annotated[float, Field(gt=0, le=100)] = 2.0
 
 
 class PlaneRemoval(_Model):
     enabled: bool = True
     distance_threshold: Pos = 0.005
-    ransac_n: Annotated[int, Field(ge=3)] = 3
-    iterations: Annotated[int, Field(ge=1)] = 500
+    ransac_n: Annotated[int, Field(ge=3, le=1000)] = 3
+    iterations: Annotated[int, Field(ge=1, le=100_000)] = 500
     max_planes: Annotated[int, Field(ge=1, le=5)] = 2
     min_inlier_ratio: Annotated[float, Field(gt=0, le=1)] = Field(
         default=0.1, description="a plane is removed only if it holds this share of the points"
@@ -213,17 +280,17 @@ class PlaneRemoval(_Model):
 
 class Clustering(_Model):
     enabled: bool = True
-    eps: Pos = 0.012
-    min_points: Annotated[int, Field(ge=1)] = 10
+    eps: Annotated[float, Field(gt=0, le=1)] = 0.012
+    min_points: Annotated[int, Field(ge=1, le=200)] = 10
 
 
 class ScanSettings(_Model):
     source: Literal["simulated", "file"] = "simulated"
     file: Path | None = None
     file_frame: Literal["sensor", "world"] = "sensor"
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     crop_box: CropBox | None = None
-    voxel_size: Pos | None = 0.005
+    voxel_size: Annotated[float, Field(gt=0, le=1)] | None = 0.005
     outlier_removal: OutlierRemoval = OutlierRemoval()
     plane_removal: PlaneRemoval = PlaneRemoval()
     cluster: Clustering = Clustering()
@@ -236,13 +303,13 @@ class ScanSettings(_Model):
 
 
 class NormalSettings(_Model):
-    radius: Pos = 0.02
-    max_nn: Annotated[int, Field(ge=3)] = 24
+    radius: Annotated[float, Field(gt=0, le=1)] = 0.02
+    max_nn: Annotated[int, Field(ge=3, le=200)] = 24
     orient: Literal["sensor"] = "sensor"
-    robust_iterations: Annotated[int, Field(ge=0)] = Field(
+    robust_iterations: Annotated[int, Field(ge=0, le=20)] = Field(
         default=1, description="Tukey-reweighted plane re-fits after PCA (edge-aware); 0 = plain PCA"
     )
-    smoothing_iterations: Annotated[int, Field(ge=0)] = 3
+    smoothing_iterations: Annotated[int, Field(ge=0, le=100)] = 3
     smoothing_max_angle_deg: Annotated[float, Field(gt=0, le=180)] = Field(
         default=15.0, description="smoothing averages only neighbour normals within this angle [deg]"
     )
@@ -253,7 +320,7 @@ class NormalSettings(_Model):
 
 class CoverageSettings(_Model):
     overlap: Annotated[float, Field(ge=0, lt=1)] = 0.39  # flattest film of the default double-beta pattern (see spray)
-    direction: Union[Literal["auto"], float] = Field(default="auto", description="raster angle [deg] or 'auto'")
+    direction: Union[Literal["auto"], Angle] = Field(default="auto", description="raster angle [deg] or 'auto'")
     point_spacing: Pos = 0.01
     standoff: Pos = 0.15
     lead_in: NonNeg = 0.03
@@ -285,7 +352,7 @@ class CoverageSettings(_Model):
     edge_zone: NonNeg = Field(
         default=0.01, description="[m] within this of a stroke's end on the part the scanned normals are distrusted"
     )
-    max_axis_turn_rate: Pos = Field(default=500.0, description="[deg/m] largest spray-axis turn per metre of travel")
+    max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=500.0, description="[deg/m] largest spray-axis turn per metre of travel")
 
 
 # ----------------------------------------------------------------------------- spray
@@ -302,12 +369,12 @@ class SpraySettings(_Model):
     width: Pos = Field(default=0.08, description="pattern width across the stroke at the standoff [m] (= 2a)")
     length: Pos = Field(default=0.04, description="pattern length along the stroke at the standoff [m] (= 2b)")
     model: Literal["beta", "gaussian"] = "beta"
-    beta1: Annotated[float, Field(ge=1)] = Field(default=2.0, description="double-beta exponent across the stroke")
-    beta2: Annotated[float, Field(ge=1)] = Field(default=1.5, description="double-beta exponent along the stroke")
-    film_rate: Pos = Field(default=330.0, description="Tmax, peak film rate at the standoff [um/s]")
+    beta1: Annotated[float, Field(ge=1, le=100)] = Field(default=2.0, description="double-beta exponent across the stroke")
+    beta2: Annotated[float, Field(ge=1, le=100)] = Field(default=1.5, description="double-beta exponent along the stroke")
+    film_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=330.0, description="Tmax, peak film rate at the standoff [um/s]")
     gaussian_sigma: Pos | None = Field(default=None, description="[m]; default width/4")
     paint_speed: Pos = Field(default=0.2, description="TCP speed while spraying [m/s]")
-    target_thickness_um: Pos = 50.0
+    target_thickness_um: Annotated[float, Field(gt=0, le=1e5)] = 50.0
     digital_output: Annotated[int, Field(ge=0, le=7)] = 0
 
 
@@ -319,31 +386,31 @@ class CollisionSettings(_Model):
     margin: NonNeg = Field(default=0.01, description="min clearance robot-environment [m]")
     nozzle_margin: NonNeg = Field(default=0.05, description="nozzle may come to standoff minus this [m]")
     self_collision: bool = Field(default=True, description="check robot links against non-adjacent links")
-    part_cell: Pos = Field(default=0.01, description="grid cell of the part solid rebuilt from the cloud [m]")
+    part_cell: Annotated[float, Field(ge=0.001, le=1)] = Field(default=0.01, description="grid cell of the part solid rebuilt from the cloud [m]")
 
 
 class IKWeights(_Model):
     """Cost weights; each maps to exactly one cost term of the CasADi solver."""
 
-    position: Pos = 1.0e4
-    axis: Pos = 1.0e3
-    roll: NonNeg = Field(
+    position: Annotated[float, Field(gt=0, le=1e12)] = 1.0e4
+    axis: Annotated[float, Field(gt=0, le=1e12)] = 1.0e3
+    roll: Annotated[float, Field(ge=0, le=1e12)] = Field(
         default=1.0e3, description="about the spray axis; used only when the roll is fixed (spray_axis_rotation: fixed)"
     )
-    previous: NonNeg = Field(default=1.0e-3, description="stay close to the previous waypoint")
-    nominal: NonNeg = Field(default=1.0e-5, description="stay close to robot.q_home")
-    smoothness: NonNeg = Field(default=1.0e-2, description="joint steps between waypoints (stroke mode)")
+    previous: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-3, description="stay close to the previous waypoint")
+    nominal: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-5, description="stay close to robot.q_home")
+    smoothness: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-2, description="joint steps between waypoints (stroke mode)")
 
 
 class IKSettings(_Model):
     solver: Literal["casadi", "pinv"] = "casadi"
     mode: Literal["waypoint", "stroke"] = "waypoint"
     position_tolerance: Pos = 1.0e-5
-    axis_tolerance_deg: Pos = 0.5
-    max_iterations: Annotated[int, Field(ge=1)] = 100
+    axis_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 0.5
+    max_iterations: Annotated[int, Field(ge=1, le=10_000)] = 100
     spray_axis_rotation: Literal["free", "fixed"] = "fixed"
-    n_starts: Annotated[int, Field(ge=1)] = 16
-    seed: int = 0
+    n_starts: Annotated[int, Field(ge=1, le=1000)] = 16
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     allow_skip: bool = False
     pinv_gain: Annotated[float, Field(gt=0, le=1)] = 0.5
     pinv_orientation: bool = True
@@ -352,7 +419,7 @@ class IKSettings(_Model):
     gn_steps: Annotated[int, Field(ge=1, le=500)] = Field(
         default=30, description="CasADi fast path: unrolled damped Gauss-Newton steps per call"
     )
-    restarts: Annotated[int, Field(ge=0)] = Field(
+    restarts: Annotated[int, Field(ge=0, le=1000)] = Field(
         default=0, description="CasADi fast path: random restarts per waypoint when it misses (0 = warm start only)"
     )
     jit: bool = Field(default=True, description="compile the CasADi fast path to C (cached under ~/.cache/paintopt)")
@@ -375,7 +442,7 @@ class LimitSettings(_Model):
         default=0.95, description="validation: share of spray-on length within speed_tolerance"
     )
     max_position_error: Pos = Field(default=0.001, description="validation: TCP off the target path [m]")
-    max_axis_error_deg: Pos = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
+    max_axis_error_deg: Annotated[float, Field(gt=0, le=180)] = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
     ramp_length: NonNeg = Field(
         default=0.0, description="[m] at each end of a spray-on run the TCP may be below the paint speed"
     )
@@ -418,11 +485,22 @@ class Problem(_Model):
             raise ValueError("scene.part: required when scan.source is 'simulated'")
         return self
 
+    @field_validator("name", mode="before")
+    @classmethod
+    def _name_is_text(cls, v: Any) -> Any:
+        if not isinstance(v, str):  # not even a number or !!binary bytes: it names a folder
+            raise ValueError(f"must be a plain name (text), got {type(v).__name__} {_fmt_value(v)}")
+        return v
+
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not v.strip():
-            raise ValueError("must not be empty")
+        if not NAME_PATTERN.match(v):
+            shown = v if len(v) <= 40 else v[:37] + "..."
+            raise ValueError(
+                f"must be a plain name of 1-64 letters, digits, '_', '.', '+' or '-', not starting with '.', "
+                f"'+' or '-' (it names the output folder), got {shown!r}"
+            )
         return v
 
 
@@ -525,6 +603,8 @@ def _error_message(err: dict[str, Any]) -> tuple[str, str]:
         )
     if typ == "union_tag_not_found":
         return key + ".kind", "required key is missing"
+    if typ == "finite_number":
+        return key, f"must be a finite number, got {_fmt_value(value)}"
     if typ == "literal_error":
         return key, f"must be one of {ctx.get('expected')}, got {_fmt_value(value)}"
     if typ == "value_error":
@@ -555,10 +635,16 @@ def _resolve_paths(raw: dict[str, Any], base: Path, path: Path) -> None:
             continue
         if not isinstance(val, str):
             raise ProblemError(path, ".".join(keys), f"must be a path string, got {_fmt_value(val)}")
+        if not val.strip() or "\x00" in val:
+            raise ProblemError(path, ".".join(keys), f"must be a path, got {_fmt_value(val)}")
         p = Path(val).expanduser()
         p = p if p.is_absolute() else (base / p)
+        try:
+            resolved = p.resolve()
+        except (RuntimeError, OSError) as exc:  # a symbolic-link loop
+            raise ProblemError(path, ".".join(keys), f"cannot resolve {p}: {exc}") from None
         parent = _get(raw, keys[:-1])
-        parent[keys[-1]] = str(p.resolve())
+        parent[keys[-1]] = str(resolved)
 
 
 def _check_files(problem: Problem, path: Path) -> None:
@@ -569,8 +655,20 @@ def _check_files(problem: Problem, path: Path) -> None:
         ("scan.file", problem.scan.file if problem.scan.source == "file" else None),
     ]
     for key, p in checks:
-        if p is not None and not Path(p).is_file():
+        if p is None:
+            continue
+        if Path(p).is_dir():
+            raise ProblemError(path, key, f"is a folder, not a file: {p}")
+        if not Path(p).is_file():
             raise ProblemError(path, key, f"file not found: {p}")
+        try:
+            size = Path(p).stat().st_size
+        except OSError as exc:
+            raise ProblemError(path, key, f"cannot read {p}: {exc.strerror or exc}") from None
+        if size > MAX_INPUT_FILE_BYTES:
+            raise ProblemError(path, key, f"{p} is {size:,} bytes (at most {MAX_INPUT_FILE_BYTES:,})")
+        if size == 0:
+            raise ProblemError(path, key, f"{p} is empty (0 bytes)")
     if len(problem.robot.q_home) != 6:
         raise ProblemError(path, "robot.q_home", f"must have 6 values, got {len(problem.robot.q_home)}")
 
@@ -604,7 +702,68 @@ def parse_problem(data: Any, *, path: Path | str = "<problem>", base_dir: Path |
         key, reason = _error_message(exc.errors()[0])
         raise ProblemError(path, key, reason) from None
     _check_files(problem, path)
+    check_work(problem, path)
     return problem
+
+
+#: Largest robot, mesh or scan file read [bytes]: a 10M-point binary cloud is 120 MB.
+MAX_INPUT_FILE_BYTES = 1_000_000_000
+
+
+def part_extent(problem: Problem) -> float:
+    """The widest extent [m] of the region to paint, known before the scan: the part's own size
+    for a procedural part, else the crop box or the arm's reach (:data:`REACH_EXTENT`)."""
+    part = problem.scene.part
+    ext = REACH_EXTENT
+    if isinstance(part, (FlatPanel, SinePanel, Hood)):
+        ext = max(part.size)
+    elif isinstance(part, BoxPart):
+        ext = max(part.size[0], part.size[1]) + part.size[2]
+    elif isinstance(part, Cylinder):
+        ext = max(part.length, math.pi * part.radius)
+    box = problem.scan.crop_box
+    if box is not None:
+        ext = min(ext, max(hi - lo for lo, hi in zip(box.min[:2], box.max[:2])))
+    return float(min(ext, REACH_EXTENT))
+
+
+def estimate_work(problem: Problem) -> dict[str, float]:
+    """Upper estimates of what a solve of ``problem`` will build: strokes, waypoints, footprint
+    grid cells, part height-map cells and lidar rays. Compared with the ``MAX_*`` limits at load."""
+    ext = part_extent(problem)
+    cov, spray = problem.coverage, problem.spray
+    spacing = spray.width * (1.0 - cov.overlap)
+    strokes = ext / spacing + 1
+    lead = cov.lead_in + (cov.lead_out if cov.lead_out is not None else cov.lead_in)
+    per_stroke = (ext + lead + 2 * cov.approach_distance) / cov.point_spacing + 4
+    return {
+        "extent_m": ext,
+        "strokes": strokes,
+        "waypoints": strokes * per_stroke,
+        "grid_cells": (ext / cov.grid_resolution + 1) ** 2,
+        "part_cells": (ext / problem.ik.collision.part_cell + 1) ** 2,
+        "rays": float(problem.scene.sensor.rays()) if problem.scan.source == "simulated" else 0.0,
+    }
+
+
+def check_work(problem: Problem, path: Path | str = "<problem>") -> None:
+    """Refuse a problem whose estimated work exceeds the documented limits, naming the key to change."""
+    w = estimate_work(problem)
+    ext = w["extent_m"]
+    cov = problem.coverage
+    checks = (
+        ("strokes", MAX_STROKES, "coverage.overlap",
+         f"{cov.overlap:g} with spray.width {problem.spray.width:g} m lays about {w['strokes']:,.0f} strokes"),
+        ("waypoints", MAX_WAYPOINTS, "coverage.point_spacing",
+         f"{cov.point_spacing:g} m asks for about {w['waypoints']:,.0f} waypoints"),
+        ("grid_cells", MAX_GRID_CELLS, "coverage.grid_resolution",
+         f"{cov.grid_resolution:g} m asks for about {w['grid_cells']:,.0f} footprint cells"),
+        ("part_cells", MAX_GRID_CELLS, "ik.collision.part_cell",
+         f"{problem.ik.collision.part_cell:g} m asks for about {w['part_cells']:,.0f} height-map cells"),
+    )
+    for name, limit, key, what in checks:
+        if w[name] > limit:
+            raise ProblemError(path, key, f"{what} over a {ext:.2f} m part (at most {limit:,})")
 
 
 def _deep_copy(d: Any) -> Any:
@@ -615,21 +774,164 @@ def _deep_copy(d: Any) -> Any:
     return d
 
 
+# Limits of a problem file: a painting problem is a few kilobytes; these refuse at once what
+# would otherwise take minutes or gigabytes (an alias bomb, a 50 MB list, 10,000-deep nesting).
+MAX_FILE_BYTES = 1_000_000
+MAX_DEPTH = 32
+MAX_NODES = 100_000  # scalars, lists and mappings once aliases are expanded
+
+try:  # libyaml when the wheel has it: fast, and bounded nesting of its own
+    _YAMLBase: Any = yaml.CSafeLoader
+except AttributeError:  # pragma: no cover
+    _YAMLBase = yaml.SafeLoader
+
+
+class _StrictLoader(_YAMLBase):  # type: ignore[misc, valid-type]
+    """Safe YAML with duplicate keys refused (no silent "last one wins")."""
+
+    def construct_mapping(self, node, deep=False):  # noqa: ANN001 - PyYAML's signature
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, "a key must be a plain value, not a list or mapping", key_node.start_mark
+                    ) from None
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first at line {seen[key].line + 1})", key_node.start_mark
+                    )
+                seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
+
+
+def _expanded_size(root: yaml.Node) -> int:
+    """Node count with every alias expanded (an alias is the same node object twice), refusing
+    cycles; iterative, so deep input cannot overflow the stack."""
+    memo: dict[int, int] = {}
+    on_path: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        nid = id(node)
+        if done:
+            on_path.discard(nid)
+            if isinstance(node, yaml.SequenceNode):
+                kids: list[yaml.Node] = list(node.value)
+            elif isinstance(node, yaml.MappingNode):
+                kids = [n for kv in node.value for n in kv]
+            else:
+                kids = []
+            memo[nid] = min(1 + sum(memo[id(k)] for k in kids), MAX_NODES + 1)
+            continue
+        if nid in memo:
+            continue
+        if nid in on_path:
+            raise ValueError(f"an alias refers to its own anchor (line {node.start_mark.line + 1})")
+        on_path.add(nid)
+        stack.append((node, True))
+        if isinstance(node, yaml.SequenceNode):
+            stack += [(k, False) for k in node.value if id(k) not in memo]
+        elif isinstance(node, yaml.MappingNode):
+            stack += [(k, False) for kv in node.value for k in kv if id(k) not in memo]
+    return memo[id(root)]
+
+
+def _reject_null_bytes(data: Any, path: Path, key: str = "") -> None:
+    stack = [(data, key)]
+    while stack:
+        d, k = stack.pop()
+        if isinstance(d, str) and "\x00" in d:
+            raise ProblemError(path, k, "a string holds a null byte")
+        if isinstance(d, dict):
+            for kk, v in d.items():
+                if isinstance(kk, str) and "\x00" in kk:
+                    raise ProblemError(path, k, "a key holds a null byte")
+                stack.append((v, f"{k}.{kk}" if k else str(kk)))
+        elif isinstance(d, list):
+            stack += [(v, f"{k}[{i}]") for i, v in enumerate(d)]
+
+
+def _yaml_error(path: Path, exc: yaml.YAMLError) -> ProblemError:
+    mark = getattr(exc, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+    what = " ".join(str(getattr(exc, "problem", None) or exc).split())
+    if "nesting depth" in what:
+        return ProblemError(path, "", f"nested more than {MAX_DEPTH} levels deep{where.replace(' at', ' (at')}"
+                            f"{')' if where else ''}")
+    return ProblemError(path, "", f"invalid YAML{where}: {what}")
+
+
+def read_yaml(path: Path | str) -> Any:
+    """Parse a problem file's YAML safely: at most :data:`MAX_FILE_BYTES`, nesting at most
+    :data:`MAX_DEPTH`, at most :data:`MAX_NODES` nodes with aliases expanded, no duplicate keys,
+    no null bytes, no tags beyond plain YAML. Raises ProblemError naming the file."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise ProblemError(path, "", "file not found") from None
+    except OSError as exc:  # a symlink loop, a name too long, no permission
+        raise ProblemError(path, "", f"cannot read: {exc.strerror or exc}") from None
+    if path.is_dir():
+        raise ProblemError(path, "", "is a folder, not a problem file")
+    if size > MAX_FILE_BYTES:
+        raise ProblemError(path, "", f"file is {size:,} bytes; a problem file may be at most {MAX_FILE_BYTES:,} bytes")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ProblemError(path, "", f"cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:  # a file that grew, or a pipe
+        raise ProblemError(path, "", f"file is over {MAX_FILE_BYTES:,} bytes")
+    if b"\x00" in raw:
+        line = raw[: raw.index(b"\x00")].count(b"\n") + 1
+        raise ProblemError(path, "", f"holds a null byte at line {line}; a problem file is text")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(path, "", f"is not UTF-8 text (byte {exc.start})") from None
+    loader = _StrictLoader(text)
+    try:
+        depth = 0
+        # the events first: refuse deep nesting before composing anything
+        for ev in yaml.parse(text, Loader=_YAMLBase):
+            if isinstance(ev, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise ProblemError(path, "", f"nested more than {MAX_DEPTH} levels deep "
+                                       f"(line {ev.start_mark.line + 1})")
+            elif isinstance(ev, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                depth -= 1
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        try:
+            n = _expanded_size(node)
+        except ValueError as exc:
+            raise ProblemError(path, "", str(exc)) from None
+        if n > MAX_NODES:
+            raise ProblemError(path, "", f"expands to more than {MAX_NODES:,} values (aliases included); "
+                               "a problem file is far smaller")
+        data = loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        raise _yaml_error(path, exc) from None
+    except RecursionError:
+        raise ProblemError(path, "", f"nested more than {MAX_DEPTH} levels deep") from None
+    finally:
+        loader.dispose()
+    _reject_null_bytes(data, path)
+    return data
+
+
 def load_problem(path: Path | str) -> Problem:
     """Read, validate and resolve a problem file. Raises ProblemError on any fault."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProblemError(path, "", "file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProblemError(path, "", f"cannot read: {exc}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ProblemError(path, "", f"invalid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    data = read_yaml(path)
     for k in (data or {}) if isinstance(data, dict) else ():
         if not isinstance(k, str):
             raise ProblemError(path, str(k), "keys must be strings")

@@ -7,6 +7,7 @@ its own.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -48,8 +49,15 @@ def run_bench(req: BenchRequest, console: Any) -> int:
 
     if req.repeats < 1 or req.warmup < 0:
         raise PaintoptError(f"bench: --repeats must be >= 1 and --warmup >= 0, got {req.repeats}, {req.warmup}")
+    from paintopt.export.folder import check_output_dir, record_files
+
+    writes = req.suite or req.scaling or req.compare
     out = Path(req.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if writes:  # never into a folder of the user's; --readme alone only reads the JSON files there
+        out = check_output_dir(req.out, merge=True)
+        out.mkdir(parents=True, exist_ok=True)
+        record_files(out, [], command="bench")
+    started = time.time()
     failed = 0
     repeats, warmup = (1, 0) if req.quick else (req.repeats, req.warmup)
     say = lambda s: console.print(f"[dim]bench:[/dim] {s}")  # noqa: E731
@@ -106,6 +114,10 @@ def run_bench(req: BenchRequest, console: Any) -> int:
             console.print(f"performance section written into {req.write_readme}")
         else:
             console.print(text, markup=False, highlight=False)
+    # the manifest lists what this run wrote, so a later run (or solve --out) knows them as paintopt's
+    if writes:
+        record_files(out, [p for p in out.rglob("*") if p.is_file() and p.stat().st_mtime >= started - 1],
+                     command="bench")
     return 1 if failed else 0
 
 

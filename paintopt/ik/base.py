@@ -68,6 +68,31 @@ FLIP_STEP = 0.5
 MAX_FLIP_REPAIRS = 3
 #: configurations whose FK and pair gaps are memoised (a stroke is solved, then checked)
 _MEMO_SIZE = 1024
+#: without ``allow_skip`` the path fails on any missed spray waypoint, so the loop stops after this
+#: many (each can cost the full multi-start search) instead of trying every one
+STOP_AFTER_FAILURES = 8
+
+
+def reach_bound(robot: Any) -> tuple[np.ndarray, float] | None:
+    """(origin, radius): no configuration puts the tcp farther than ``radius`` [m] from
+    ``origin`` (the first joint's origin in world): the sum of the lengths of every joint
+    placement after the first and of the tcp's placement (triangle inequality). None if a
+    prismatic joint makes the reach depend on its limits."""
+    model = robot.model
+    if not bool(np.all(revolute_mask(model))):
+        return None
+    fid = model.getFrameId(robot.tcp_frame)
+    frame = model.frames[fid]
+    chain = []
+    j = int(frame.parentJoint)
+    while j > 1:
+        chain.append(j)
+        j = int(model.parents[j])
+    if j != 1:
+        return None
+    radius = sum(float(np.linalg.norm(model.jointPlacements[k].translation)) for k in chain)
+    radius += float(np.linalg.norm(frame.placement.translation))
+    return np.asarray(model.jointPlacements[1].translation, dtype=float).copy(), radius
 
 
 @dataclass(frozen=True)
@@ -212,6 +237,7 @@ class IKSolver(ABC):
         self.revolute = revolute_mask(robot.model)
         self._fk_memo: dict[bytes, np.ndarray] = {}
         self._gaps_memo: dict[bytes, PairGaps] = {}
+        self._failure_budget: int | None = None
         self.screen = PairScreen(robot, self.world, jit=settings.jit) if self.world is not None else None
         if self.screen is not None and not settings.pair_screening:
             self.screen.enabled = False
@@ -274,12 +300,48 @@ class IKSolver(ABC):
         """
         out: list[IKResult] = []
         q = np.asarray(q_prev, dtype=float)
+        budget = getattr(self, "_failure_budget", None)
         for t in targets:
             r = self.solve_pose(t, q, axis_only=axis_only)
             out.append(r)
             if r.success:
                 q = r.q
+            elif budget is not None:
+                budget -= 1
+                if budget <= 0:  # the path fails anyway (see :meth:`solve`): stop early
+                    break
         return out
+
+    def _refuse_out_of_reach(self, tool_path: ToolPath, stroke: np.ndarray, needed: np.ndarray) -> None:
+        """Raise at once if a waypoint that must be reached lies beyond :func:`reach_bound`."""
+        bound = reach_bound(self.robot)
+        if bound is None:
+            return
+        origin, radius = bound
+        dist = np.linalg.norm(tool_path.poses[:, :3, 3] - origin, axis=1)
+        out = np.flatnonzero(needed & (dist > radius))
+        if not out.size:
+            return
+        far = int(out[np.argmax(dist[out])])
+        on = sorted({int(k) for k in stroke[out] if k >= 0})
+        where = f" (on strokes {', '.join(map(str, on))})" if on else ""
+        reasons = [f"out of reach: {dist[k]:.3f} m from the first joint, the arm reaches at most {radius:.3f} m"
+                   for k in out]
+        m = len(dist)
+        all_reasons = ["not tried: other waypoints are out of reach"] * m
+        for k, why in zip(out, reasons):
+            all_reasons[k] = why
+        nan = np.full(m, np.nan)
+        result = JointPath(q=np.tile(self.q_home, (m, 1)), status=np.full(m, STATUS_UNREACHED), position_error=nan,
+                           axis_error_deg=nan.copy(), solve_time=np.zeros(m), iterations=np.zeros(m, dtype=int),
+                           min_clearance=nan.copy(), solver=self.name, reasons=tuple(all_reasons))
+        raise NoSolutionFound(
+            f"{self.name} IK: {out.size} of {len(dist)} waypoints lie beyond the arm's reach{where}; farthest: "
+            f"waypoint {far}, {dist[far]:.3f} m from the first joint at {np.round(origin, 3).tolist()} "
+            f"(the arm reaches at most {radius:.3f} m). Move the part closer (scene.part.pose) or the robot "
+            "(robot.base_pose), or set ik.allow_skip: true to paint the rest",
+            waypoints=[int(k) for k in out], reasons=reasons, result=result,
+        )
 
     # ------------------------------------------------------------------ shared
 
@@ -412,29 +474,44 @@ class IKSolver(ABC):
             times[i], iters[i] = r.time_s, r.iterations
             methods[r.method or "?"] = methods.get(r.method or "?", 0) + 1
 
+        stroke = np.asarray(tool_path.stroke)
+        spray = np.asarray(tool_path.spray, dtype=bool)
+        sprays_after = np.append(spray[1:], False)
+        if not self.settings.allow_skip:
+            self._refuse_out_of_reach(tool_path, stroke, spray | sprays_after | (stroke >= 0))
         r0, c0 = self.solve_first(tool_path.poses[0], q_start)
         record(0, r0, c0)
         q_last = r0.q
         # segments: runs of equal stroke index after the first waypoint
         i = 1
-        stroke = np.asarray(tool_path.stroke)
+        stopped = False
         while i < m:
             j = i + 1
             while j < m and stroke[j] == stroke[i]:
                 j += 1
-            results = self.solve_segment(tool_path.poses[i:j], q_last)
-            if stroke[i] >= 0:
+            failed = int(np.sum((status[:i] != STATUS_OK) & (stroke[:i] >= 0)))
+            self._failure_budget = (STOP_AFTER_FAILURES - failed
+                                    if not self.settings.allow_skip and stroke[i] >= 0 else None)
+            try:
+                results = self.solve_segment(tool_path.poses[i:j], q_last)
+            finally:
+                self._failure_budget = None
+            if stroke[i] >= 0 and len(results) == j - i:
                 results = self.avoid_flips(tool_path.poses[i:j], results)
             for k, r in enumerate(results):
                 c = self.check(r.q, tool_path.poses[i + k])
                 record(i + k, r, c)
                 if c.status == STATUS_OK:
                     q_last = r.q
+            if len(results) < j - i or (not self.settings.allow_skip and int(
+                    np.sum((status[:j] != STATUS_OK) & (stroke[:j] >= 0))) >= STOP_AFTER_FAILURES):
+                for k in range(i + len(results), m):
+                    status[k], reasons[k] = STATUS_UNREACHED, "not tried: the solve stopped after earlier failures"
+                stopped = True
+                break
             i = j
         # A spray-off via point (approach, transition, retreat) that cannot be reached is left
         # out: the motion skips it, and the validator checks what the motion does instead.
-        spray = np.asarray(tool_path.spray, dtype=bool)
-        sprays_after = np.append(spray[1:], False)
         # With ik.allow_skip every bad waypoint is left out, and the feasibility report says
         # what surface that costs.
         for i in np.flatnonzero(status != STATUS_OK):
@@ -455,11 +532,14 @@ class IKSolver(ABC):
             f"; {skipped} unreachable spray-off via points left out" if skipped else "",
         )
         if bad.size and not self.settings.allow_skip:
-            first = int(bad[0])
-            on = sorted({int(k) for k in stroke[bad] if k >= 0})
+            tried = [int(b) for b in bad if not reasons[b].startswith("not tried")]
+            first = tried[0] if tried else int(bad[0])
+            on = sorted({int(k) for k in stroke[tried] if k >= 0})
             where = f" (on strokes {', '.join(map(str, on))})" if on else ""
+            count = (f"stopped after {len(tried)} failed waypoints (of {m})" if stopped
+                     else f"{bad.size} of {m} waypoints failed")
             raise NoSolutionFound(
-                f"{self.name} IK: {bad.size} of {m} waypoints failed{where}; first: waypoint {first}: {reasons[first]}. "
+                f"{self.name} IK: {count}{where}; first: waypoint {first}: {reasons[first]}. "
                 "To paint the rest and report what is left out, set ik.allow_skip: true; to keep the "
                 "path off steep sides, lower coverage.max_surface_tilt",
                 waypoints=[int(b) for b in bad], reasons=[reasons[b] for b in bad], result=jp,

@@ -29,6 +29,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from paintopt.exceptions import IKError
+
 log = logging.getLogger(__name__)
 
 _P = ctypes.POINTER(ctypes.c_double)
@@ -37,7 +39,14 @@ _P = ctypes.POINTER(ctypes.c_double)
 def cache_dir() -> Path:
     """Folder of compiled IK code: ``$PAINTOPT_CACHE/ik`` or ``~/.cache/paintopt/ik``."""
     root = os.environ.get("PAINTOPT_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "paintopt") / "ik"
+    if root:
+        base = Path(root).expanduser()
+        # a file on the way would only show up as a compiler error minutes later
+        for p in (base, base / "ik"):
+            if p.exists() and not p.is_dir():
+                raise IKError(f"PAINTOPT_CACHE={root}: {p} is not a folder; point it at a folder (or unset it)")
+        return base / "ik"
+    return Path.home() / ".cache" / "paintopt" / "ik"
 
 
 def find_compiler() -> str | None:
@@ -69,7 +78,12 @@ def compiled_library(fn: ca.Function, *, compile_if_missing: bool = True, flags:
     if cc is None:
         log.warning("no C compiler found: IK function %s runs in the CasADi VM (slower)", name)
         return None
-    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        log.warning("cannot create the IK code cache %s (%s): IK function %s runs in the CasADi VM (slower)",
+                    target.parent, exc.strerror or exc, name)
+        return None
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         c_file = Path(tmp, f"{name}.c")
         c_file.write_text(src)

@@ -453,15 +453,15 @@ def select_configs(labels: Sequence[str] | None) -> tuple[SolverConfig, ...]:
 
 def write_compare(report: CompareReport, out_dir: Path | str) -> list[Path]:
     """Write ``compare_ik.json``, ``compare_ik.csv``, ``compare_ik.md`` and ``compare_ik.png``."""
+    from paintopt.export.folder import atomic_output_dir
     from paintopt.viz.plot_compare_ik import plot_compare_ik
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    for name, text in (("compare_ik.json", to_json(report)), ("compare_ik.csv", to_csv(report)),
-                       ("compare_ik.md", to_markdown(report) + "\n")):
-        (out / name).write_text(text, encoding="utf-8")
-        files.append(out / name)
-    if report.rows:
-        files.append(plot_compare_ik(report, out / "compare_ik.png"))
-    return files
+    names = []
+    with atomic_output_dir(out_dir, merge=True, command="compare-ik") as tmp:
+        for name, text in (("compare_ik.json", to_json(report)), ("compare_ik.csv", to_csv(report)),
+                           ("compare_ik.md", to_markdown(report) + "\n")):
+            (tmp / name).write_text(text, encoding="utf-8")
+            names.append(name)
+        if report.rows:
+            names.append(plot_compare_ik(report, tmp / "compare_ik.png").name)
+    return [Path(out_dir) / n for n in names]

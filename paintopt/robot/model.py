@@ -38,8 +38,11 @@ def _load_urdf(urdf: Path) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryMo
         raise RobotModelError(f"URDF not found: {urdf}")
     # mesh files may be given relative to the URDF or as package:// URIs
     dirs = [str(urdf.parent), str(urdf.parent.parent), str(urdf.parent.parent.parent)]
+    from paintopt._stdio import native_stderr_to_log
+
     try:
-        model, collision, visual = pin.buildModelsFromUrdf(str(urdf), dirs)
+        with native_stderr_to_log("urdfdom"):
+            model, collision, visual = pin.buildModelsFromUrdf(str(urdf), dirs)
     except (ValueError, RuntimeError, OSError) as exc:
         raise RobotModelError(f"{urdf}: invalid URDF: {str(exc).strip()}") from None
     return model, collision, visual

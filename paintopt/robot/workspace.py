@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from paintopt.exceptions import PaintoptError
 from paintopt.robot.model import Robot
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -294,9 +295,22 @@ def workspace_verdict(
             ws,
             labels=names + tuple(n + "+standoff" for n in names),
         )
-    out_path = Path(out) if out is not None else Path(problem.outputs.dir) / "workspace.png"
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    plot_workspace(ws, out_path, table=problem.scene.table, part_corners=corners, check=check, title=problem.name)
+    def draw(path: Path) -> None:
+        plot_workspace(ws, path, table=problem.scene.table, part_corners=corners, check=check, title=problem.name)
+
+    if out is not None:  # a PNG file the user named
+        out_path = Path(out)
+        if out_path.is_dir():
+            raise PaintoptError(f"--out {out_path}: is a folder; give the PNG file to write")
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        draw(out_path)
+    else:  # into the problem's output folder, as a paintopt output
+        from paintopt.export.folder import atomic_output_dir
+
+        with atomic_output_dir(problem.outputs.dir, merge=True, problem_file=problem.source,
+                               command="workspace") as tmp:
+            draw(tmp / "workspace.png")
+        out_path = Path(problem.outputs.dir) / "workspace.png"
     reach = np.linalg.norm(ws.free_points - shoulder_point(robot), axis=1).max()
     log.info(
         "workspace: %d samples, %d tool-down, max TCP distance from the shoulder %.3f m; plot %s",

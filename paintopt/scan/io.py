@@ -16,6 +16,8 @@ from paintopt.exceptions import ScanError
 log = logging.getLogger(__name__)
 
 CLOUD_FORMATS = (".pcd", ".ply", ".xyz", ".npy")
+#: Most points one cloud file may hold (a 1M-ray frame is a tenth of it).
+MAX_POINTS = 10_000_000
 
 
 def load_cloud(path: Path | str) -> np.ndarray:
@@ -35,7 +37,7 @@ def load_cloud(path: Path | str) -> np.ndarray:
         raise ScanError(f"{path}: point-cloud file not found", stage="load")
     try:
         if ext == ".npy":
-            pts = np.load(path, allow_pickle=False)
+            pts = _load_npy(path)
         elif ext == ".xyz":
             pts = _load_xyz(path)
         else:
@@ -45,18 +47,32 @@ def load_cloud(path: Path | str) -> np.ndarray:
     except Exception as exc:  # numpy/open3d raise many kinds on a corrupt file
         raise ScanError(f"{path}: cannot read point cloud: {exc}", stage="load") from None
     pts = np.asarray(pts)
-    if not np.issubdtype(pts.dtype, np.number):
-        raise ScanError(f"{path}: point cloud must be numeric, got dtype {pts.dtype}", stage="load")
+    if not (np.issubdtype(pts.dtype, np.floating) or np.issubdtype(pts.dtype, np.integer)):
+        raise ScanError(f"{path}: point cloud must hold real numbers, got dtype {pts.dtype}", stage="load")
     if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
         raise ScanError(f"{path}: expected an (N, 3) or (H, W, 3) array of points, got shape {pts.shape}", stage="load")
     if pts.size == 0:
         raise ScanError(f"{path}: the file holds no points (empty cloud)", stage="load", n_points=0)
+    if pts.size // 3 > MAX_POINTS:
+        raise ScanError(f"{path}: {pts.size // 3:,} points (at most {MAX_POINTS:,})", stage="load")
     return pts.astype(float)
+
+
+def _load_npy(path: Path) -> np.ndarray:
+    # the header first: refuse a wrong dtype or an absurd size before reading the data
+    arr = np.load(path, allow_pickle=False, mmap_mode="r")
+    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise ScanError(f"{path}: point cloud must hold real numbers, got dtype {arr.dtype}", stage="load")
+    if arr.size // 3 > MAX_POINTS:
+        raise ScanError(f"{path}: {arr.size // 3:,} points (at most {MAX_POINTS:,})", stage="load")
+    return np.array(arr)
 
 
 def _load_xyz(path: Path) -> np.ndarray:
     import warnings
 
+    if path.stat().st_size > 40 * MAX_POINTS:
+        raise ScanError(f"{path}: text file too large for {MAX_POINTS:,} points", stage="load")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # an empty file warns; we raise our own error below
         data = np.loadtxt(path, comments="#", ndmin=2)
@@ -70,14 +86,24 @@ def _load_xyz(path: Path) -> np.ndarray:
 def _load_o3d(path: Path) -> np.ndarray:
     import open3d as o3d
 
-    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+    from paintopt._stdio import native_stderr_to_log
+
+    with native_stderr_to_log("open3d"), o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         pcd = o3d.io.read_point_cloud(str(path), remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pcd.points)
+    from paintopt.scan import integrity
+
+    size = path.stat().st_size
+    if len(pts) == 0 and size > 0 and _header_says_empty(path):
+        raise ScanError(f"{path}: an empty cloud (its header says 0 points)", stage="load", n_points=0)
+    # Open3D reads a file cut short without failing: compare with the header's own counts
+    if path.suffix.lower() == ".ply":
+        integrity.check_ply(path, n_vertices=len(pts))
+    else:
+        integrity.check_pcd(path, n_points=len(pts))
     if len(pts) == 0:
-        # open3d returns an empty cloud (with a warning) for unreadable files: tell them apart
-        size = path.stat().st_size
-        what = "an empty cloud" if size > 0 and _header_says_empty(path) else "no readable points"
-        raise ScanError(f"{path}: {what} (file unreadable, corrupt or empty, {size} bytes)", stage="load", n_points=0)
+        raise ScanError(f"{path}: no readable points (file unreadable, corrupt or empty, {size} bytes)", stage="load",
+                        n_points=0)
     return pts
 
 
@@ -113,11 +139,19 @@ def load_cloud_normals(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]
     """Points and normals (None if absent) of a PLY/PCD file, e.g. a ``cloud.ply`` we wrote."""
     import open3d as o3d
 
+    from paintopt._stdio import native_stderr_to_log
+    from paintopt.scan import integrity
+
     path = Path(path)
     if not path.is_file():
         raise ScanError(f"{path}: point-cloud file not found", stage="load")
-    pcd = o3d.io.read_point_cloud(str(path))
+    with native_stderr_to_log("open3d"), o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        pcd = o3d.io.read_point_cloud(str(path))
     pts = np.asarray(pcd.points)
     if len(pts) == 0:
         raise ScanError(f"{path}: no readable points", stage="load", n_points=0)
+    if path.suffix.lower() == ".ply":
+        integrity.check_ply(path, n_vertices=len(pts))
+    elif path.suffix.lower() == ".pcd":
+        integrity.check_pcd(path, n_points=len(pts))
     return pts.copy(), (np.asarray(pcd.normals).copy() if pcd.has_normals() else None)

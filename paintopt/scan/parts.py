@@ -590,6 +590,12 @@ def _cylinder(spec: Cylinder) -> ProceduralPart:
 # ----------------------------------------------------------------------------- mesh files
 
 
+#: Most triangles a mesh part may have.
+MAX_TRIANGLES = 5_000_000
+#: Smallest and largest extent [m] of a scaled mesh part.
+MIN_MESH_SIZE, MAX_MESH_SIZE = 0.005, 10.0
+
+
 def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of an STL, PLY or OBJ file. Raises ScanError if unusable."""
     import open3d as o3d
@@ -599,10 +605,28 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise ScanError(f"{path}: unsupported mesh format {path.suffix!r} (use .stl, .ply or .obj)", stage="part")
     if not path.is_file():
         raise ScanError(f"{path}: mesh file not found", stage="part")
-    m = o3d.io.read_triangle_mesh(str(path))
+    from paintopt.scan import integrity
+
+    from paintopt._stdio import native_stderr_to_log
+
+    with native_stderr_to_log("open3d"), o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        m = o3d.io.read_triangle_mesh(str(path))
     v, t = np.asarray(m.vertices, float), np.asarray(m.triangles, np.int64)
+    # Open3D reads a file cut short without failing (or reads nothing): check it against its own
+    # counts first, which says what is wrong more precisely than "no triangles"
+    ext = path.suffix.lower()
+    if ext == ".ply":
+        integrity.check_ply(path, n_vertices=len(v), n_faces=len(t), stage="part")
+    elif ext == ".stl":
+        integrity.check_stl(path, n_triangles=len(t))
+    else:
+        integrity.check_obj(path)
     if len(v) == 0 or len(t) == 0:
         raise ScanError(f"{path}: no triangles could be read from the mesh file", stage="part")
+    if len(t) > MAX_TRIANGLES:
+        raise ScanError(f"{path}: {len(t):,} triangles (at most {MAX_TRIANGLES:,}); decimate the mesh", stage="part")
+    if not (np.isfinite(v).all() and (t >= 0).all() and (t < len(v)).all()):
+        raise ScanError(f"{path}: the mesh holds non-finite vertices or bad face indices", stage="part")
     return v, t
 
 
@@ -615,8 +639,10 @@ class MeshFilePart(Part):
 
     kind = "mesh"
 
-    def __init__(self, pose: np.ndarray, vertices: np.ndarray, triangles: np.ndarray, *, scale: float = 1.0, recenter: bool = True):
+    def __init__(self, pose: np.ndarray, vertices: np.ndarray, triangles: np.ndarray, *, scale: float = 1.0,
+                 recenter: bool = True, name: str = "mesh part"):
         super().__init__(pose)
+        n_faces = len(triangles)
         v = np.asarray(vertices, float) * scale
         if recenter:
             lo, hi = v.min(axis=0), v.max(axis=0)
@@ -626,6 +652,9 @@ class MeshFilePart(Part):
         cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self._area = 0.5 * np.linalg.norm(cr, axis=1)
         ok = self._area > 1e-16
+        if not ok.any():
+            raise ScanError(f"{name}: all {n_faces:,} faces have zero area (at scale {scale:g}): nothing to paint",
+                            stage="part")
         self._t, self._area, cr = self._t[ok], self._area[ok], cr[ok]
         self._fn = _unit(cr)
         zmin = self._v[:, 2].min()
@@ -693,7 +722,11 @@ def _build_part(spec: PartSpec) -> Part:
     if spec.kind == "mesh":
         assert isinstance(spec, MeshPart)
         v, t = load_mesh_file(spec.file)
-        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter)
+        size = float((v.max(axis=0) - v.min(axis=0)).max()) * spec.scale
+        if not MIN_MESH_SIZE <= size <= MAX_MESH_SIZE:
+            raise ScanError(f"scene.part.scale: {spec.file} is {size:.4g} m across at scale {spec.scale:g}; "
+                            f"a part to paint is {MIN_MESH_SIZE:g}-{MAX_MESH_SIZE:g} m", stage="part")
+        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter, name=str(spec.file))
     elif spec.kind in builders:
         part = builders[spec.kind](spec)
     else:  # pragma: no cover - the schema rejects unknown kinds

@@ -231,12 +231,16 @@ def write_cloud_files(cloud: Cloud, folder: Path) -> list[Path]:
     return [folder / "cloud.ply", folder / "scan_report.json"]
 
 
-def write_outputs(cloud: Cloud, out_dir: Path) -> list[Path]:
-    """:func:`write_cloud_files` into ``out_dir`` atomically, keeping its other files."""
+def write_outputs(cloud: Cloud, out_dir: Path, *, problem_file: Path | None = None, force: bool = False) -> list[Path]:
+    """:func:`write_cloud_files` into ``out_dir`` atomically, keeping its other files.
+
+    Raises:
+        OutputDirError: ``out_dir`` holds files paintopt did not write, or is a protected folder.
+    """
     from paintopt.export.folder import atomic_output_dir
 
     out_dir = Path(out_dir)
-    with atomic_output_dir(out_dir, merge=True) as tmp:
+    with atomic_output_dir(out_dir, merge=True, force=force, problem_file=problem_file, command="scan") as tmp:
         names = [f.name for f in write_cloud_files(cloud, tmp)]
     return [out_dir / n for n in names]
 
@@ -249,8 +253,18 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def run_scan(problem: Problem, *, out: Path | None = None) -> tuple[Cloud, list[Path], str]:
-    """The ``paintopt scan`` command: scan, write outputs, return (cloud, files, summary text)."""
-    cloud = scan(problem)
-    files = write_outputs(cloud, out if out is not None else problem.outputs.dir)
-    return cloud, files, format_report(cloud.report)
+def run_scan(problem: Problem, *, out: Path | None = None, force: bool = False) -> tuple[Cloud, list[Path], str]:
+    """The ``paintopt scan`` command: check the output folder, scan, write outputs, return
+    (cloud, files, summary text).
+
+    Raises:
+        OutputDirError: before scanning, if the output folder may not be written.
+    """
+    from paintopt.export.folder import OutputDir
+
+    with OutputDir(out if out is not None else problem.outputs.dir, problem_file=problem.source, force=force,
+                   merge=True, command="scan") as target:
+        cloud = scan(problem)
+        with target.write() as tmp:
+            names = [f.name for f in write_cloud_files(cloud, tmp)]
+    return cloud, [target.path / n for n in names], format_report(cloud.report)

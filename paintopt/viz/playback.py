@@ -16,6 +16,7 @@ import html as _html
 import io
 import json
 import logging
+import math
 import signal
 import threading
 import time
@@ -261,23 +262,18 @@ def read_trajectory(path: Path) -> Trajectory:
 
 
 def read_cloud(path: Path, sensor_origin: np.ndarray) -> Cloud:
-    import open3d as o3d
+    from paintopt.scan.io import load_cloud_normals
 
-    pc = o3d.io.read_point_cloud(str(_need(path)))
-    pts = np.asarray(pc.points)
-    if len(pts) == 0:
-        raise PlaybackError(f"{path}: no points")
-    nrm = np.asarray(pc.normals) if pc.has_normals() else np.zeros_like(pts)
+    pts, nrm = load_cloud_normals(_need(path))  # ScanError naming the file if cut short
+    nrm = nrm if nrm is not None else np.zeros_like(pts)
     return Cloud(pts, nrm, np.zeros(len(pts)), np.asarray(sensor_origin, float), ScanReport(stages=()))
 
 
 def read_mesh(path: Path) -> Mesh:
-    import open3d as o3d
+    from paintopt.scan.parts import load_mesh_file
 
-    m = o3d.io.read_triangle_mesh(str(_need(path)))
-    if len(m.triangles) == 0:
-        raise PlaybackError(f"{path}: no triangles")
-    return Mesh(np.asarray(m.vertices), np.asarray(m.triangles))
+    v, t = load_mesh_file(_need(path))  # ScanError naming the file if cut short
+    return Mesh(v, t)
 
 
 THICKNESS_KEYS = ("thickness", "thickness_um")
@@ -287,10 +283,15 @@ def read_thickness(path: Path, target: float | None) -> FilmThickness:
     """``thickness.ply``: points with a per-vertex float property ``thickness`` [um]."""
     import open3d as o3d
 
-    pc = o3d.t.io.read_point_cloud(str(_need(path)))
+    from paintopt._stdio import native_stderr_to_log
+    from paintopt.scan import integrity
+
+    with native_stderr_to_log("open3d"):
+        pc = o3d.t.io.read_point_cloud(str(_need(path)))
     keys = [k for k in THICKNESS_KEYS if k in pc.point]
     if "positions" not in pc.point or not keys:
         raise PlaybackError(f"{path}: need vertex properties x, y, z and one of {', '.join(THICKNESS_KEYS)}")
+    integrity.check_ply(path, n_vertices=len(pc.point.positions))
     return FilmThickness(pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target)
 
 
@@ -378,8 +379,8 @@ def run_play(
 
     from paintopt.viz._server import start_server
 
-    if speed <= 0:
-        raise PlaybackError(f"--speed: must be > 0, got {speed}")
+    if not (math.isfinite(speed) and 0 < speed <= 1000):
+        raise PlaybackError(f"--speed: must be a number in (0, 1000], got {speed}")
     run = load_run(out_dir)
     proc, zmq_url, web_url = start_server(host)
     previous = _sigterm_as_interrupt()

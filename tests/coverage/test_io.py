@@ -70,12 +70,14 @@ def test_path_command_writes_outputs(cloud_of, tmp_path, monkeypatch, capsys):
     prob.write_text("name: t\nscene:\n  part: {kind: flat_panel, pose: {xyz: [0.55, 0.0, 0.3]}}\n")
     out = tmp_path / "out"
     assert main(["path", str(prob), "--out", str(out)]) == 0
-    assert sorted(f.name for f in out.iterdir()) == ["toolpath.json", "toolpath.png"]
+    assert sorted(f.name for f in out.iterdir()) == [".paintopt-output.json", "toolpath.json", "toolpath.png"]
     assert "strokes" in capsys.readouterr().out
-    # a second run into the existing folder replaces the files and leaves no temp folder
+    # a second run into the existing folder replaces the files, keeps others, leaves no temp folder
     (out / "other.txt").write_text("keep")
     assert main(["path", str(prob), "--out", str(out)]) == 0
-    assert sorted(f.name for f in out.iterdir()) == ["other.txt", "toolpath.json", "toolpath.png"]
+    assert sorted(f.name for f in out.iterdir()) == [".paintopt-output.json", "other.txt", "toolpath.json",
+                                                    "toolpath.png"]
+    assert (out / "other.txt").read_text() == "keep"
     assert sorted(f.name for f in tmp_path.iterdir()) == ["out", "p.yaml"]
     assert load_toolpath(out / "toolpath.json").meta["n_strokes"] >= 1
 

@@ -156,24 +156,24 @@ def test_atomic_dir_leaves_nothing_on_failure(tmp_path):
             (d / "trajectory.csv").write_text("half")
             raise RuntimeError("stage failed")
     assert not final.exists()
-    assert list((tmp_path / "out").iterdir()) == []
+    assert list(tmp_path.iterdir()) == []  # nor the parent folder it created
 
 
 def test_atomic_dir_replaces_only_on_success(tmp_path):
     final = tmp_path / "run"
-    final.mkdir()
-    (final / "old.txt").write_text("old")
+    with atomic_output_dir(final) as d:
+        (d / "old.txt").write_text("old")
     with pytest.raises(ValueError):
         with atomic_output_dir(final) as d:
             (d / "new.txt").write_text("new")
             raise ValueError
-    assert sorted(p.name for p in final.iterdir()) == ["old.txt"]
+    assert sorted(p.name for p in final.iterdir()) == [".paintopt-output.json", "old.txt"]
     with atomic_output_dir(final) as d:
         assert d.parent == final.parent and d != final
         (d / "new.txt").write_text("new")
         assert not (final / "new.txt").exists()  # nothing visible before success
-    assert sorted(p.name for p in final.iterdir()) == ["new.txt"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temp or backup left
+    assert sorted(p.name for p in final.iterdir()) == [".paintopt-output.json", "new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no temp, backup or lock left
     f = tmp_path / "afile"
     f.write_text("x")
     with pytest.raises(PaintoptError, match="not a folder"):

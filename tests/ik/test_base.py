@@ -151,6 +151,8 @@ def test_unreached_and_limit_classified_and_raised(robot):
         solver.solve(path)
     assert exc.value.waypoints == [1]
     assert exc.value.result.status[1] == STATUS_UNREACHED
+    # 3 m from the base is beyond any UR5 configuration: refused before solving
+    assert "beyond the arm's reach" in str(exc.value) and "out of reach" in exc.value.result.reasons[1]
     skip = DLSSolver(robot, settings=settings.model_copy(update={"allow_skip": True}))
     jp = skip.solve(path)
     assert list(jp.status) == [STATUS_OK, STATUS_SKIPPED] and "not reached" in jp.reasons[1]

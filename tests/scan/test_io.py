@@ -75,8 +75,8 @@ def test_missing_file(tmp_path):
         ("empty.xyz", "", "holds no points"),
         ("short.xyz", "1 2\n3 4\n", "need at least 3 columns"),
         ("bad.xyz", "1 2 x\n", "cannot read point cloud"),
-        ("bad.ply", "this is not a ply file\n", "no readable points"),
-        ("bad.pcd", "garbage", "no readable points"),
+        ("bad.ply", "this is not a ply file\n", "not a PLY file"),
+        ("bad.pcd", "garbage", "PCD header incomplete"),
         ("empty.ply", "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "empty cloud"),
     ],
 )

@@ -145,7 +145,7 @@ def test_nothing_in_crop_box():
 
 def test_unreadable_and_unsupported_files(tmp_path):
     (tmp_path / "bad.ply").write_text("not a ply")
-    with pytest.raises(ScanError, match="bad.ply: no readable points"):
+    with pytest.raises(ScanError, match="bad.ply: not a PLY file"):
         scan(_problem(scan={"source": "file", "file": "bad.ply"}, base_dir=tmp_path))
     (tmp_path / "scan.las").write_bytes(b"LASF")
     with pytest.raises(ScanError, match="unsupported point-cloud format '.las'"):

@@ -134,7 +134,7 @@ def test_reads_the_paint_lanes_thickness_ply(tmp_path):
 
 def test_play_cli_rejects_bad_speed(tmp_path, capsys):
     assert main(["play", str(tmp_path), "--no-open", "--speed", "0"]) == 2
-    assert "--speed: must be > 0" in capsys.readouterr().err
+    assert "--speed: must be a number in (0, 1000], got 0" in capsys.readouterr().err
 
 
 def test_relative_problem_files_resolve_via_report(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
