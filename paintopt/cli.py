@@ -22,7 +22,8 @@ log = logging.getLogger("paintopt")
 EXIT_OK = 0
 EXIT_FAILED = 1  # ran, but the result does not meet its checks
 EXIT_BAD_INPUT = 2
-EXIT_INTERNAL = 3  # a bug in paintopt, not the input
+EXIT_PARTIAL = 3  # a valid trajectory that paints less than coverage.min_coverage of the part
+EXIT_INTERNAL = 4  # a bug in paintopt, not the input
 
 _COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str]] = {}
 
@@ -263,11 +264,14 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
                 file=sys.stderr,
             )
             return EXIT_FAILED
+        partial = result.report.get("partial")
+        if partial:
+            print(f"paintopt solve: partial: {partial['reason']} (written with status partial)", file=sys.stderr)
         if a.play:
             from paintopt.viz import run_play
 
-            return int(run_play(out) or 0)
-        return EXIT_OK
+            run_play(out)
+        return EXIT_PARTIAL if partial else EXIT_OK
 
     p.set_defaults(run=run)
 

@@ -105,6 +105,39 @@ def check_scene(problem: Problem, *, tolerance: float = 0.01) -> None:
         )
 
 
+def check_tool_path(problem: Problem, tool_path: ToolPath, *, clearance: float = 0.0) -> None:
+    """Refuse a tool path with the TCP under the surface the part rests on (table top where the
+    TCP is over the table, else the ground): a pose no arm can take without going through it.
+
+    Raises:
+        CoverageError: naming the first such waypoint, its stroke and xyz.
+    """
+    from paintopt.exceptions import CoverageError
+
+    sc = problem.scene
+    if not (sc.table.enabled or sc.ground.enabled) or not len(tool_path):
+        return
+    p = tool_path.poses[:, :3, 3]
+    ground = sc.ground.z if sc.ground.enabled else -np.inf
+    yaw = np.radians(sc.table.yaw)
+    d = p[:, :2] - np.asarray(sc.table.center)
+    u = np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1]
+    v = -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]
+    half = np.asarray(sc.table.size) / 2
+    over = sc.table.enabled & (np.abs(u) <= half[0]) & (np.abs(v) <= half[1])
+    support = np.where(over, sc.table.height, ground)
+    bad = np.flatnonzero(p[:, 2] < support + clearance)
+    if bad.size:
+        i = int(bad[0])
+        k = int(tool_path.stroke[i])
+        where = f"stroke {k}" if k >= 0 else "a spray-off via point"
+        raise CoverageError(
+            f"coverage: {bad.size} waypoints put the TCP under the {'table top' if over[i] else 'ground'}; first: "
+            f"waypoint {i} ({where}) at {np.round(p[i], 3).tolist()}, {1e3 * (support[i] - p[i, 2]):.0f} mm below "
+            "it (a surface close to the table faces sideways or down: lower coverage.max_surface_tilt)"
+        )
+
+
 def check_start(problem: Problem, robot: Any, world: Any) -> None:
     """Refuse a robot whose start configuration (``robot.q_home``, where every motion begins and
     every IK is seeded) already touches the table, the ground or the part: a base placed inside
@@ -198,7 +231,10 @@ def run(
     clock.timings["normals"] = normals_s
 
     report("path", 0, 0)
-    tool_path = clock.time("path", lambda: plan(cloud, problem.coverage, problem.spray))
+    floor = problem.scene.table.height if problem.scene.table.enabled else (
+        problem.scene.ground.z if problem.scene.ground.enabled else None)
+    tool_path = clock.time("path", lambda: plan(cloud, problem.coverage, problem.spray, floor_z=floor))
+    check_tool_path(problem, tool_path)
 
     report("ik", 0, len(tool_path))
     world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
@@ -273,8 +309,9 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     jp, tp = result.joint_path, result.tool_path
     reached = jp.reached
     spray_on = tp.spray.astype(bool)
+    partial = partial_reason(result)
     rep: dict[str, Any] = {
-        "status": "ok" if result.validation.ok else "failed_validation",
+        "status": "failed_validation" if not result.validation.ok else "partial" if partial else "ok",
         "problem": result.problem.name,
         "problem_file": str(result.problem.source) if result.problem.source else None,
         "solver": result.solver,
@@ -293,11 +330,38 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         "validation": result.validation.to_dict() if hasattr(result.validation, "to_dict") else None,
         "timings_s": {k: round(v, 6) for k, v in result.timings_s.items()},
     }
+    if partial:
+        rep["partial"] = partial
     if result.paint is not None:
         rep["paint"] = result.paint.to_report_dict()
     if result.tuning is not None:
         rep["tuning"] = result.tuning
     return rep
+
+
+def partial_reason(result: SolveResult) -> dict[str, Any] | None:
+    """Why the result paints less than it should, or None: the faceable surface painted below
+    ``coverage.min_coverage`` (with the largest unpainted regions), or, without a paint
+    simulation, spray waypoints left out by the IK (``ik.allow_skip``)."""
+    tp, jp = result.tool_path, result.joint_path
+    left_out = int(((jp.status == STATUS_SKIPPED) & tp.spray.astype(bool)).sum())
+    minimum = result.problem.coverage.min_coverage
+    paint = result.paint
+    if paint is not None:
+        if paint.coverage >= minimum:
+            return None
+        regions = [r.to_dict() for r in paint.uncovered[:5]]
+        where = "; ".join(f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}" for r in regions[:3])
+        why = (f"{100 * paint.coverage:.1f} % of the faceable surface painted (below coverage.min_coverage "
+               f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted; largest: {where}")
+        if left_out:
+            why += f"; {left_out} spray waypoints were left out by the IK"
+        return {"reason": why, "coverage": paint.coverage, "min_coverage": minimum,
+                "unpainted_area_m2": paint.uncovered_area, "regions": regions, "spray_waypoints_left_out": left_out}
+    if left_out:
+        return {"reason": f"{left_out} of {int(tp.spray.sum())} spray waypoints were left out by the IK (no paint "
+                          "simulation to say how much surface that costs)", "spray_waypoints_left_out": left_out}
+    return None
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,6 @@ Units: lengths [m], angles [deg] unless a key says ``_rad``, times [s], speeds [
 from __future__ import annotations
 
 import math
-import os
 import re
 import types
 from pathlib import Path
@@ -200,7 +199,10 @@ class MeshPart(_PartBase):
     kind: Literal["mesh"]
     file: Path
     scale: Annotated[float, Field(gt=0, le=1e6)] = 1.0
-    recenter: bool = Field(default=True, description="shift the scaled mesh to rest on z = 0, centred in x, y")
+    recenter: bool = Field(
+        default=True,
+        description="after scale and pose.rpy, shift the mesh to rest on z = 0 centred in x, y (pose.xyz then places it)",
+    )
 
 
 PartSpec = Annotated[
@@ -282,12 +284,54 @@ class Clustering(_Model):
     enabled: bool = True
     eps: Annotated[float, Field(gt=0, le=1)] = 0.012
     min_points: Annotated[int, Field(ge=1, le=200)] = 10
+    keep: Literal["all", "largest"] = Field(
+        default="all", description="all: every cluster of at least min_share of the largest (a part in pieces, "
+        "several parts); largest: only the largest"
+    )
+    min_share: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.05, description="smaller clusters (share of the largest one's points) are clutter: dropped and reported"
+    )
+
+
+#: Axis conventions of a scan file, as rotations into the body frame of ``scan.transform``
+#: (x forward, y left, z up): ``optical`` is a camera's (x right, y down, z forward; Kinect, PCL,
+#: OpenCV), ``ros`` is ROS's body frame (identity).
+AXES = {
+    "ros": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "optical": ((0.0, 0.0, 1.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0)),
+}
+
+
+class ScanTransform(_Model):
+    """Where a scan file's points are in the world: ``p_world = T(xyz, rpy) A (scale p_file)``.
+
+    ``axes`` names the file's axis convention (``A``, see :data:`AXES`); ``xyz`` [m] and ``rpy``
+    [deg] place that body frame (the camera) in the world; ``scale`` converts the file's units to
+    metres (0.001 for millimetres). The sensor's position (for orienting normals) is ``xyz``.
+    """
+
+    xyz: Vec3 = (0.0, 0.0, 0.0)
+    rpy: tuple[Angle, Angle, Angle] = (0.0, 0.0, 0.0)
+    scale: Annotated[float, Field(gt=0, le=1e6)] = 1.0
+    axes: Literal["ros", "optical"] = "ros"
+
+    def matrix(self) -> np.ndarray:
+        """4x4 world <- file transform, scale included."""
+        out = Pose(xyz=self.xyz, rpy=self.rpy).matrix()
+        out[:3, :3] = out[:3, :3] @ np.asarray(AXES[self.axes]) * self.scale
+        return out
 
 
 class ScanSettings(_Model):
     source: Literal["simulated", "file"] = "simulated"
     file: Path | None = None
-    file_frame: Literal["sensor", "world"] = "sensor"
+    file_frame: Literal["sensor", "world"] | None = Field(
+        default=None, description="frame of the file's points: 'sensor' (scene.sensor's pose) or 'world'; "
+        "default 'sensor', or none with scan.transform"
+    )
+    transform: ScanTransform | None = Field(
+        default=None, description="the file's points into the world (replaces file_frame)"
+    )
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     crop_box: CropBox | None = None
     voxel_size: Annotated[float, Field(gt=0, le=1)] | None = 0.005
@@ -299,13 +343,18 @@ class ScanSettings(_Model):
     def _check(self) -> "ScanSettings":
         if self.source == "file" and self.file is None:
             raise ValueError("file: required when source is 'file'")
+        if self.transform is not None and self.file_frame is not None:
+            raise ValueError("file_frame: give either file_frame or transform, not both")
         return self
 
 
 class NormalSettings(_Model):
     radius: Annotated[float, Field(gt=0, le=1)] = 0.02
     max_nn: Annotated[int, Field(ge=3, le=200)] = 24
-    orient: Literal["sensor"] = "sensor"
+    orient: Literal["sensor", "outward"] = Field(
+        default="sensor", description="sensor: toward the scan's viewpoint (one view); outward: consistent signs "
+        "over the cloud, away from its centroid (several merged views, or an unknown origin)"
+    )
     robust_iterations: Annotated[int, Field(ge=0, le=20)] = Field(
         default=1, description="Tukey-reweighted plane re-fits after PCA (edge-aware); 0 = plain PCA"
     )
@@ -334,8 +383,9 @@ class CoverageSettings(_Model):
     )
     min_stroke_length: NonNeg = 0.01
     lead_out: NonNeg | None = Field(default=None, description="[m]; default lead_in")
-    raster_plane: Literal["mean_normal", "pca", "world_z"] = Field(
-        default="mean_normal", description="normal of the plane the raster is laid out in"
+    raster_plane: Literal["auto", "mean_normal", "pca", "world_z"] = Field(
+        default="auto", description="normal of the plane the raster is laid out in (auto: the mean normal, or "
+        "world +z for a 3-D body seen from one side)"
     )
     closing_radius: Pos | None = Field(
         default=None, description="[m] morphological closing of the footprint; default 2.5x the cloud spacing"
@@ -351,6 +401,12 @@ class CoverageSettings(_Model):
     )
     edge_zone: NonNeg = Field(
         default=0.01, description="[m] within this of a stroke's end on the part the scanned normals are distrusted"
+    )
+    allow_upward: bool = Field(
+        default=False, description="also paint surfaces that face down (the gun then sprays upward)"
+    )
+    min_coverage: Annotated[float, Field(ge=0, le=1)] = Field(
+        default=0.95, description="below this share of the faceable surface painted, the result is 'partial'"
     )
     max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=500.0, description="[deg/m] largest spray-axis turn per metre of travel")
 

@@ -75,6 +75,11 @@ def test_problem_solves_cleanly(problem_file, solved):
     assert report["min_clearance_mm"] > 0
     assert report["max_position_error_mm"] <= 1.0
     assert report["tcp_speed_within_5pct"] >= 0.95
+    # no more paint lands than the gun sprayed (the part, or the surface through a scan, shadows)
+    paint = report["paint"]
+    assert 0.0 < paint["deposited_volume_um_m2"] <= paint["emitted_volume_um_m2"]
+    assert paint["shadows"] is True
+    assert paint["coverage"] >= load_problem(problem_file).coverage.min_coverage
 
 
 @pytest.mark.parametrize("problem_file", PROBLEMS, ids=[p.stem for p in PROBLEMS])
@@ -171,6 +176,28 @@ def test_solve_unreachable_part_exits_2(tmp_path):
     assert res.returncode == 2, res.stderr
     assert "unreachable" in res.stderr or "not reached" in res.stderr
     assert not out.exists()
+
+
+def test_solve_that_paints_too_little_is_partial_with_exit_3(tmp_path):
+    """mesh_part paints 99.4 % of its faceable surface (the flange shadows the inner corner): with
+    coverage.min_coverage 1.0 the result is written, with status partial, the bare regions named."""
+    data = yaml.safe_load((ROOT / "problems" / "mesh_part.yaml").read_text())
+    data["scene"]["part"]["file"] = str(ROOT / "problems" / "parts" / "bracket.stl")
+    data.setdefault("coverage", {})["min_coverage"] = 1.0
+    problem = tmp_path / "p.yaml"
+    problem.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "paintopt.cli", "solve", str(problem), "--out", str(out),
+                          "--no-playback"], capture_output=True, text=True, cwd=tmp_path)
+    assert res.returncode == 3, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("paintopt solve: partial: 99.")
+    assert "cm² at [" in lines[0]
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "partial"
+    p = report["partial"]
+    assert p["coverage"] == report["paint"]["coverage"] < 1.0
+    assert p["regions"] and p["unpainted_area_m2"] == pytest.approx(report["paint"]["uncovered_area_m2"])
 
 
 # ----------------------------------------------------------------------------- --tune

@@ -3,7 +3,13 @@
 The raster plane is the plane the parallel strokes are laid out in before they are lifted onto the
 3D surface. Its normal is (``coverage.raster_plane``):
 
-- ``mean_normal`` (default): the mean of the cloud's outward normals, trimmed (normals more than
+- ``auto`` (default): ``mean_normal``, unless the cloud is a 3-D body (not a sheet: the
+  smallest principal variance is at least :data:`SHEET_PLANARITY` of the middle one) whose mean
+  normal leans more than :data:`MAX_VIEW_TILT_DEG` from world +z: then ``world_z``. The mean
+  normal of a body seen from one side points at the sensor (a carton seen from across the table:
+  79 deg), which would lay the strokes for the sensor's view instead of the part resting on the
+  table; a tilted sheet keeps its own plane.
+- ``mean_normal``: the mean of the cloud's outward normals, trimmed (normals more than
   60 deg from the running mean are left out, three times, so walls seen obliquely do not tilt it). Robust for any part seen
   from one side (a panel facing up gives world +z whatever the sensor's viewing angle; a drum
   lying down gives the direction the visible half faces).
@@ -26,6 +32,11 @@ from scipy import ndimage
 from paintopt.exceptions import CoverageError
 
 log = logging.getLogger(__name__)
+
+#: ``auto``: a cloud is a sheet if its smallest principal variance is below this share of the middle one
+SHEET_PLANARITY = 0.05
+#: ``auto``: a body's mean normal leaning more than this from +z [deg] is the sensor's view, not the part's
+MAX_VIEW_TILT_DEG = 20.0
 
 
 @dataclass(frozen=True)
@@ -59,8 +70,26 @@ class RasterFrame:
         return np.cos(angle) * self.e_u + np.sin(angle) * self.e_v
 
 
-def raster_frame(points: np.ndarray, normals: np.ndarray, mode: str = "mean_normal") -> RasterFrame:
+def resolve_raster_plane(points: np.ndarray, normals: np.ndarray, mode: str) -> str:
+    """The mode ``auto`` stands for on this cloud (other modes as they are)."""
+    if mode != "auto":
+        return mode
+    ev = np.linalg.eigvalsh(np.cov((points - points.mean(axis=0)).T))
+    sheet = ev[0] < SHEET_PLANARITY * max(ev[1], 1e-18)
+    try:
+        n = raster_frame(points, normals, "mean_normal").normal
+    except CoverageError:  # normals all round: no view to follow
+        return "world_z"
+    tilt = float(np.degrees(np.arccos(np.clip(n[2], -1.0, 1.0))))
+    chosen = "mean_normal" if sheet or tilt <= MAX_VIEW_TILT_DEG else "world_z"
+    log.debug("raster plane auto: %s (mean normal %.1f deg from +z, planarity %.3f)", chosen, tilt,
+              ev[0] / max(ev[1], 1e-18))
+    return chosen
+
+
+def raster_frame(points: np.ndarray, normals: np.ndarray, mode: str = "auto") -> RasterFrame:
     """The raster plane of a cloud (see the module docstring for ``mode``)."""
+    mode = resolve_raster_plane(points, normals, mode)
     origin = points.mean(axis=0)
     mean_n = normals.mean(axis=0)
     if mode == "world_z":

@@ -16,7 +16,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame
+from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame, resolve_raster_plane
 from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
 from paintopt.coverage.raster import (
     Layout,
@@ -37,6 +37,10 @@ from paintopt.types import Cloud, ToolPath
 log = logging.getLogger(__name__)
 
 MIN_POINTS = 50
+#: a surface whose normal points down by more than this [deg] is left out unless coverage.allow_upward
+UPWARD_TOLERANCE_DEG = 5.0
+#: the nozzle stays this far above the floor_z given to :func:`plan` [m]
+FLOOR_CLEARANCE = 0.02
 _POINT_SMOOTHING = 1.0  # smoothing length of the surface points along a stroke, in steps
 _POINT_SMOOTHING_MIN = 0.01  # [m] and at least this: a fine spacing must not pass scan noise on
 
@@ -218,8 +222,40 @@ def _lift_segments(
     return out
 
 
+def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[Stroke3D]:
+    """Each stroke cut to its longest run of samples whose TCP (``standoff`` back along the spray
+    axis) is at least ``z_min`` [m] high: the ends of strokes that curve down a body's side
+    toward the table."""
+    out = []
+    for st in strokes:
+        tcp_z = st.surface_point[:, 2] - standoff * st.rotation[:, 2, 2]
+        ok = tcp_z >= z_min
+        if ok.all():
+            out.append(st)
+            continue
+        if not ok.any():
+            log.info("coverage: stroke on line %d dropped: its nozzle would be under z = %.3f m", st.line, z_min)
+            continue
+        runs = np.flatnonzero(np.diff(np.r_[0, ok.astype(int), 0]))
+        starts, ends = runs[::2], runs[1::2]
+        k = int(np.argmax(ends - starts))
+        sl = slice(int(starts[k]), int(ends[k]))
+        if ends[k] - starts[k] < 2:
+            continue
+        log.info("coverage: stroke on line %d cut to samples %d-%d of %d (nozzle under z = %.3f m beyond)",
+                 st.line, sl.start, sl.stop, len(ok), z_min)
+        out.append(Stroke3D(surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
+                            rotation=st.rotation[sl], lead=st.lead[sl], line=st.line))
+    return out
+
+
 def plan(
-    cloud: Cloud, coverage: CoverageSettings, spray: SpraySettings, *, rng: np.random.Generator | None = None
+    cloud: Cloud,
+    coverage: CoverageSettings,
+    spray: SpraySettings,
+    *,
+    rng: np.random.Generator | None = None,
+    floor_z: float | None = None,
 ) -> ToolPath:
     """Raster coverage path over the scanned surface.
 
@@ -228,6 +264,9 @@ def plan(
         coverage: stroke layout settings (``problem.coverage``).
         spray: spray pattern settings; ``spray.width`` [m] sets the stroke spacing.
         rng: only for subsampling when estimating the cloud's point spacing (default seed 0).
+        floor_z: [m] the top of what the part rests on (table or ground): surface points whose
+            nozzle position (``standoff`` out along the normal) would be below it are left out of
+            the footprint (the side of a body close to the table).
 
     Returns:
         ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
@@ -241,12 +280,20 @@ def plan(
     rng = rng if rng is not None else np.random.default_rng(0)
     pts, nrm = _check_cloud(cloud)
     spacing = stroke_spacing(spray.width, coverage.overlap)
-    frame = raster_frame(pts, nrm, coverage.raster_plane)
+    plane_mode = resolve_raster_plane(pts, nrm, coverage.raster_plane)
+    frame = raster_frame(pts, nrm, plane_mode)
     facing = nrm @ frame.normal >= math.cos(math.radians(coverage.max_surface_tilt))
+    if not coverage.allow_upward:
+        # a surface facing down would have the gun spray upward, under the part: only if asked
+        facing &= nrm[:, 2] >= -math.sin(math.radians(UPWARD_TOLERANCE_DEG))
+    if floor_z is not None:
+        facing &= pts[:, 2] + coverage.standoff * nrm[:, 2] >= floor_z + FLOOR_CLEARANCE
     if facing.sum() < MIN_POINTS:
         raise CoverageError(
-            f"cloud too small: {facing.sum()} points face the raster plane within coverage.max_surface_tilt "
-            f"({coverage.max_surface_tilt:g} deg)"
+            f"cloud too small: {facing.sum()} of {len(pts)} points face the raster plane ({plane_mode}, normal "
+            f"{np.round(frame.normal, 2).tolist()}) within coverage.max_surface_tilt ({coverage.max_surface_tilt:g} deg)"
+            f"{'' if floor_z is None else ' with the nozzle above the table'}: the scan sees sides, not a surface "
+            "to paint from there"
         )
     if not facing.all():
         log.debug("coverage: %d wall points (tilt > %g deg) left out of the footprint", (~facing).sum(),
@@ -285,10 +332,15 @@ def plan(
     )
     ordered = snake_order(lay.segments)
     strokes = _lift_segments(ordered, lay, surf, fp, coverage)
+    if floor_z is not None:
+        strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
+        if not strokes:
+            raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
     a2, _ = axes(lay.angle)
     meta = {
         "raster_origin": frame.origin.tolist(),
         "raster_normal": frame.normal.tolist(),
+        "raster_plane": plane_mode,
         "raster_e_u": frame.e_u.tolist(),
         "direction_deg": math.degrees(lay.angle),
         "direction": (a2[0] * frame.e_u + a2[1] * frame.e_v).tolist(),

@@ -538,13 +538,28 @@ class IKSolver(ABC):
             where = f" (on strokes {', '.join(map(str, on))})" if on else ""
             count = (f"stopped after {len(tried)} failed waypoints (of {m})" if stopped
                      else f"{bad.size} of {m} waypoints failed")
+            xyz = np.round(tool_path.poses[first, :3, 3], 3).tolist()
+            k = int(stroke[first])
+            at = f"waypoint {first} ({f'stroke {k}' if k >= 0 else 'spray-off via point'}, tcp at {xyz})"
             raise NoSolutionFound(
-                f"{self.name} IK: {count}{where}; first: waypoint {first}: {reasons[first]}. "
-                "To paint the rest and report what is left out, set ik.allow_skip: true; to keep the "
-                "path off steep sides, lower coverage.max_surface_tilt",
+                f"{self.name} IK: {count}{where}; first: {at}: {reasons[first]}. {_remedy(tool_path, tried)}",
                 waypoints=[int(b) for b in bad], reasons=[reasons[b] for b in bad], result=jp,
             )
         return jp
+
+
+def _remedy(tool_path: ToolPath, failed: list[int]) -> str:
+    """The ways out that work whatever the cause, and lowering ``max_surface_tilt`` only where
+    the failed waypoints lie on steep surfaces (that is what it changes)."""
+    out = "To paint the rest and report what is left out, set ik.allow_skip: true"
+    normals = np.asarray(tool_path.surface_normal)[failed] if failed else np.zeros((0, 3))
+    ok = np.isfinite(normals).all(axis=1)
+    if ok.any():
+        tilt = np.degrees(np.arccos(np.clip(normals[ok, 2], -1.0, 1.0)))
+        if np.median(tilt) > 45.0:
+            out += (f"; they lie on surfaces tilted {np.median(tilt):.0f} deg (median): a lower "
+                    "coverage.max_surface_tilt leaves such sides out of the path")
+    return out
 
 
 # ----------------------------------------------------------------------------- registry

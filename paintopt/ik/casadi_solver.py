@@ -509,7 +509,7 @@ class CasadiIK(IKSolver):
                             time_s=time.perf_counter() - t0, message="fast path", rotation_error_deg=rot,
                             method="gn")
         ok = False
-        message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm"
+        message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
         method = "gn"
         if reached:
             q_nlp, status, its = self.run_nlp(target[None], q, q_seed, roll_fixed=roll_fixed)
@@ -549,6 +549,13 @@ class CasadiIK(IKSolver):
         ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
         return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
                         time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
+
+    def _worst_pair(self, q: np.ndarray) -> str:
+        """`` (PAIR)``: the pair furthest inside its required clearance at ``q`` ("" without a world)."""
+        if self.screen is None or not len(self.screen.names):
+            return ""
+        d = self.pair_gaps(q)
+        return f" ({d.pairs[int(np.argmin(d.gap))]})"
 
     def _escalate(self, target: np.ndarray, q_ref: np.ndarray, *, roll_fixed: bool, axis_only: bool) -> tuple[np.ndarray | None, str, int]:
         """Fast path from random seeds; NLP from the reached but colliding ones; the clear

@@ -232,13 +232,13 @@ def simulate(
         area = estimate_point_area(pts, total_area=total)
     else:
         area = np.broadcast_to(np.asarray(point_area, dtype=float), (n,)).copy()
+    if len(dt):
+        mean_axis = (rot[:, :, 2] * dt[:, None]).sum(axis=0)
+        mean_axis /= max(np.linalg.norm(mean_axis), 1e-12)
+        faces = nrm @ (-mean_axis) > math.cos(math.radians(max_normal_angle_deg))
+    else:
+        faces = np.zeros(n, dtype=bool)
     if paintable is None:
-        if len(dt):
-            mean_axis = (rot[:, :, 2] * dt[:, None]).sum(axis=0)
-            mean_axis /= max(np.linalg.norm(mean_axis), 1e-12)
-            faces = nrm @ (-mean_axis) > math.cos(math.radians(max_normal_angle_deg))
-        else:
-            faces = np.zeros(n, dtype=bool)
         paintable_mask = faces & footprint
     else:
         paintable_mask = np.asarray(paintable, dtype=bool)
@@ -258,6 +258,7 @@ def simulate(
         model=type(model).__name__,
         coverage_threshold=coverage_threshold,
         extra={"footprint_scale": footprint_scale, "shadows": use_shadows},
+        faceable=faces if paintable is None else None,
     )
 
 

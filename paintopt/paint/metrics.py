@@ -1,8 +1,14 @@
 """Film-quality metrics of a paint simulation, the :class:`PaintResult` record and its writers.
 
-Definitions (all over the *paintable* surface, area-weighted by each point's area):
+Definitions (area-weighted by each point's area):
 
-- **paintable**: a point is paintable when (1) its normal faces the spray side,
+- **faceable**: a point the spray could face: its normal is within ``max_normal_angle_deg`` of the
+  reversed mean spray axis, ``n . (-a_mean) > cos(max_normal_angle_deg)``, wherever it is on the
+  surface (the face resting on the table is never sampled). This is what a user means by "the
+  part": a steep flank the strokes left out, a region the path never reached, a corner in the
+  shadow of a flange all count, painted or not.
+- **coverage**: share of the faceable area with thickness >= ``coverage_threshold`` x target.
+- **paintable** (the planned footprint): a point is paintable when (1) its normal faces the spray side,
   ``n . (-a_mean) > cos(max_normal_angle_deg)`` where ``a_mean`` is the time-weighted mean spray
   axis while spraying, and (2) it lies in the path's footprint: for at least one spraying time
   sample the ray gun->point meets the standoff plane inside the pattern ellipse scaled by
@@ -13,12 +19,16 @@ Definitions (all over the *paintable* surface, area-weighted by each point's are
   this is the part's upper surface: on a drum lying on the table (problems/drum.yaml, rastered
   down its flanks) the wall within 85 deg of the top, 39 % of its area; its end caps (walls) and
   underside (facing the table) are not paintable from above.
-- **coverage**: share of the paintable area with thickness >= ``coverage_threshold`` x target.
-- **mean / std / cov / min / max** of the thickness over the paintable area; ``cov = std / mean``.
+- **footprint coverage**: share of the paintable area at or above the threshold: how well the
+  strokes cover what they were laid over.
+- **mean / std / cov / min / max** of the thickness over the paintable area; ``cov = std / mean``
+  (the film's uniformity where the path meant to paint).
 - **overspray**: ``1 - deposited / emitted`` where ``emitted`` = the model's closed-form total flux
   x spray-on time and ``deposited`` = sum of thickness x area over *all* surface points.
-- **uncovered regions**: paintable points below the coverage threshold, clustered by
+- **uncovered regions**: faceable points below the coverage threshold, clustered by
   connectivity (neighbours closer than ``link_factor`` x the median point spacing).
+- deposited paint never exceeds emitted paint (with shadows on; a surface cannot catch paint that
+  another surface in front of it caught): ``overspray >= 0``.
 """
 
 from __future__ import annotations
@@ -69,10 +79,12 @@ class PaintResult:
         points: (N, 3) surface points [m];  normals: (N, 3) unit normals.
         thickness_um: (N,) film thickness [um].
         area: (N,) surface area each point stands for [m^2].
-        paintable: (N,) points the metrics are taken over (see the module docstring).
+        paintable: (N,) the planned footprint: the film statistics are taken over it.
+        faceable: (N,) points the spray could face: ``coverage`` is taken over it.
         target_thickness_um: the film wanted [um].
         coverage_threshold: share of the target that counts as covered.
-        coverage: share of paintable area at or above threshold x target.
+        coverage: share of the faceable area at or above threshold x target.
+        footprint_coverage: share of the paintable area at or above threshold x target.
         mean_thickness_um, std_um, cov, min_um, max_um: film statistics over the paintable area.
         emitted_volume: paint sprayed [um m^2] (1 um m^2 = 1 cm^3 of wet film).
         deposited_volume: paint landed on the surface points [um m^2].
@@ -92,6 +104,8 @@ class PaintResult:
     target_thickness_um: float
     coverage_threshold: float
     coverage: float
+    footprint_coverage: float
+    faceable: np.ndarray
     mean_thickness_um: float
     std_um: float
     cov: float
@@ -110,6 +124,15 @@ class PaintResult:
     def paintable_area(self) -> float:
         return float(self.area[self.paintable].sum())
 
+    @property
+    def faceable_area(self) -> float:
+        return float(self.area[self.faceable].sum())
+
+    @property
+    def uncovered_area(self) -> float:
+        """Faceable area below the coverage threshold [m^2]."""
+        return float(sum(r.area for r in self.uncovered))
+
     def to_report_dict(self, *, max_regions: int = 20) -> dict[str, Any]:
         """The ``paint`` section of report.json."""
         return {
@@ -117,6 +140,9 @@ class PaintResult:
             "target_thickness_um": self.target_thickness_um,
             "coverage_threshold": self.coverage_threshold,
             "coverage": self.coverage,
+            "footprint_coverage": self.footprint_coverage,
+            "faceable_area_m2": self.faceable_area,
+            "uncovered_area_m2": self.uncovered_area,
             "mean_thickness_um": self.mean_thickness_um,
             "std_um": self.std_um,
             "cov": self.cov,
@@ -128,6 +154,7 @@ class PaintResult:
             "paintable_area_m2": self.paintable_area,
             "surface_points": int(len(self.points)),
             "paintable_points": int(self.paintable.sum()),
+            "faceable_points": int(self.faceable.sum()),
             "spray_time_s": self.spray_time_s,
             "time_samples": self.n_samples,
             "uncovered_regions": [r.to_dict() for r in self.uncovered[:max_regions]],
@@ -197,19 +224,25 @@ def compute_metrics(
     coverage_threshold: float = 0.5,
     link_factor: float = 2.5,
     extra: dict[str, Any] | None = None,
+    faceable: np.ndarray | None = None,
 ) -> PaintResult:
-    """Assemble a :class:`PaintResult` from a thickness field (see the module docstring for definitions)."""
+    """Assemble a :class:`PaintResult` from a thickness field (see the module docstring for
+    definitions). ``faceable`` defaults to ``paintable`` (a caller that knows only one set)."""
     paintable = np.asarray(paintable, dtype=bool)
+    faceable = paintable | np.asarray(faceable, dtype=bool) if faceable is not None else paintable
     th = thickness_um[paintable]
     w = area[paintable]
     mean, std, tmin, tmax = weighted_stats(th, w)
     limit = coverage_threshold * target_thickness_um
-    covered = th >= limit
-    coverage = float(w[covered].sum() / w.sum()) if w.sum() > 0 else 0.0
+
+    def covered_share(mask: np.ndarray) -> float:
+        wm = area[mask]
+        return float(wm[thickness_um[mask] >= limit].sum() / wm.sum()) if wm.sum() > 0 else 0.0
+
     deposited = float((thickness_um * area).sum())
     overspray = float(1.0 - deposited / emitted_volume) if emitted_volume > 0 else 0.0
-    link = link_factor * median_spacing(points[paintable]) if paintable.sum() > 1 else 0.0
-    regions = uncovered_regions(points, area, thickness_um, paintable & (thickness_um < limit), link=max(link, 1e-9))
+    link = link_factor * median_spacing(points[faceable]) if faceable.sum() > 1 else 0.0
+    regions = uncovered_regions(points, area, thickness_um, faceable & (thickness_um < limit), link=max(link, 1e-9))
     return PaintResult(
         points=points,
         normals=normals,
@@ -218,7 +251,9 @@ def compute_metrics(
         paintable=paintable,
         target_thickness_um=float(target_thickness_um),
         coverage_threshold=float(coverage_threshold),
-        coverage=coverage,
+        coverage=covered_share(faceable),
+        footprint_coverage=covered_share(paintable),
+        faceable=faceable,
         mean_thickness_um=mean,
         std_um=std,
         cov=float(std / mean) if mean and mean > 0 else float("nan"),

@@ -25,8 +25,11 @@ class PaintSurface:
     Attributes:
         points: (N, 3) [m];  normals: (N, 3) outward unit normals.
         area: (N,) area each point stands for [m^2].
-        mesh: the part mesh (shadowing), None for a real scan of an unknown part.
+        mesh: the occluder: the part mesh, or for a real scan of an unknown part a surface
+            reconstructed through the cloud (:func:`~paintopt.scan.reconstruct.ball_pivoting_mesh`).
         source: ``"part"`` (true geometry) or ``"cloud"`` (the scanned cloud).
+        shadow_tolerance: [m] a mesh hit this close before a point does not shadow it (the
+            reconstructed surface runs through noisy points, so it is the cloud's spacing).
     """
 
     points: np.ndarray
@@ -34,6 +37,7 @@ class PaintSurface:
     area: np.ndarray
     mesh: Mesh | None
     source: str
+    shadow_tolerance: float = 1.0e-3
 
 
 def paint_surface(problem: Problem, cloud: Cloud | None = None, *, spacing: float = 0.004,
@@ -41,7 +45,9 @@ def paint_surface(problem: Problem, cloud: Cloud | None = None, *, spacing: floa
     """Surface samples to paint: the true part (uniform by area, ``spacing`` [m]) when known, else the cloud.
 
     The face resting on the table is left out (never sprayed). With the true part each point
-    stands for ``part.area() / N``; with a cloud the area comes from the local point density.
+    stands for ``part.area() / N``; with a cloud the area comes from the local point density, and
+    a surface reconstructed through the cloud shadows the spray (paint does not pass through
+    the scanned surface onto what lies behind it).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     if problem.scene.part is not None:
@@ -54,7 +60,13 @@ def paint_surface(problem: Problem, cloud: Cloud | None = None, *, spacing: floa
         return PaintSurface(pts, nrm, np.full(len(pts), part.area() / len(pts)), part.mesh(), "part")
     if cloud is None or len(cloud) == 0:
         raise PaintError("paint: the part is unknown (real scan) and no cloud was given")
-    return PaintSurface(cloud.points, cloud.normals, estimate_point_area(cloud.points), None, "cloud")
+    from paintopt.paint.metrics import median_spacing
+    from paintopt.scan.reconstruct import ball_pivoting_mesh
+
+    spacing = max(median_spacing(cloud.points), 1e-4)
+    mesh = ball_pivoting_mesh(cloud.points, cloud.normals, spacing=spacing)
+    return PaintSurface(cloud.points, cloud.normals, estimate_point_area(cloud.points),
+                        mesh if len(mesh.triangles) else None, "cloud", shadow_tolerance=2.0 * spacing)
 
 
 def paint_problem(
@@ -83,6 +95,7 @@ def paint_problem(
         standoff=problem.coverage.standoff,
         mesh=surface.mesh if use_shadows else None,
         shadows=use_shadows,
+        shadow_tolerance=surface.shadow_tolerance,
         point_area=surface.area,
         **kwargs,
     )

@@ -221,6 +221,40 @@ def estimate_normals(
             nc = _robust_refine(P, valid, nc, settings.robust_iterations)
         normals[sl] = nc
     del padded
+    if settings.orient == "outward":
+        # a cloud of several views (or of unknown origin): signs made consistent first, so the
+        # smoothing below averages like with like
+        normals = orient_outward(points, normals, k=min(settings.max_nn, 16))
     if settings.smoothing_iterations > 0:
         normals = smooth_normals(normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk)
+    if settings.orient == "outward":
+        return orient_outward(points, normals, k=min(settings.max_nn, 16)), curvature
     return orient_toward(normals, points, sensor_origin), curvature
+
+
+def orient_outward(points: np.ndarray, normals: np.ndarray, *, k: int = 16) -> np.ndarray:
+    """Normals with consistent signs (Open3D's consistent tangent-plane orientation: a minimum
+    spanning tree over the k-neighbour graph), then the one global sign that points them away
+    from the cloud's centroid on balance (outward for a closed or convex-ish body), upward where
+    that balance is unclear (a sheet: its centroid lies in it)."""
+    import open3d as o3d
+
+    from paintopt._stdio import native_stderr_to_log
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=float)))
+    pcd.normals = o3d.utility.Vector3dVector(np.asarray(normals, dtype=float))
+    d = np.asarray(points, dtype=float) - np.mean(points, axis=0)
+    try:
+        if len(points) > k + 1:
+            with native_stderr_to_log("open3d"):
+                pcd.orient_normals_consistent_tangent_plane(k)
+    except RuntimeError as exc:  # Qhull refuses degenerate input (e.g. points exactly on a sphere)
+        log.warning("normals: consistent orientation failed (%s); each normal points away from the centroid",
+                    str(exc).splitlines()[0][:80])
+        n = np.asarray(normals, dtype=float)
+        return np.where(np.sum(n * d, axis=1, keepdims=True) < 0, -n, n)
+    out = np.asarray(pcd.normals, dtype=float).copy()
+    balance = float(np.sum(out * d))
+    if abs(balance) < 0.05 * float(np.sum(np.linalg.norm(d, axis=1))):
+        balance = float(np.sum(out[:, 2]))  # a sheet: its centroid is in it; face up
+    return out if balance >= 0 else -out

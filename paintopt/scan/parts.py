@@ -631,7 +631,7 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 class MeshFilePart(Part):
-    """A part from a triangle-mesh file: scaled, optionally re-centred, then posed.
+    """A part from a triangle-mesh file: scaled, rotated, optionally re-centred, then placed.
 
     Closest points and normals are on the mesh (face normals; outward if the file's triangles are
     counter-clockwise seen from outside, as STL requires).
@@ -645,8 +645,13 @@ class MeshFilePart(Part):
         n_faces = len(triangles)
         v = np.asarray(vertices, float) * scale
         if recenter:
-            lo, hi = v.min(axis=0), v.max(axis=0)
-            v = v - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+            # centred in x, y and resting on z = 0 once rotated: pose.xyz is then where the part's
+            # footprint centre stands, whatever pose.rpy turns it to
+            rot = np.asarray(pose, float)[:3, :3]
+            vr = v @ rot.T
+            lo, hi = vr.min(axis=0), vr.max(axis=0)
+            shift = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+            v = v - shift @ rot
         self._v, self._t = weld(v, np.asarray(triangles, np.int64))
         tri = self._v[self._t]
         cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])

@@ -67,7 +67,15 @@ def acquire(problem: Problem, *, rng: np.random.Generator, scene: RaycastScene |
     s = problem.scan
     if s.source == "file":
         pts = scan_io.load_cloud(s.file)
-        return RawScan(points=pts, frame=s.file_frame, pose=sensor_pose(problem.scene.sensor))
+        if s.transform is not None:
+            # the transform's origin is the camera: normals are oriented toward it
+            T = s.transform.matrix()
+            pose = np.eye(4)
+            pose[:3, 3] = T[:3, 3]
+            flat = pts.reshape(-1, 3)
+            world = (flat @ T[:3, :3].T + T[:3, 3]).reshape(pts.shape)
+            return RawScan(points=world, frame="world", pose=pose)
+        return RawScan(points=pts, frame=s.file_frame or "sensor", pose=sensor_pose(problem.scene.sensor))
     if scene is None:
         scene = RaycastScene(scene_meshes(problem))
     frame = simulate(problem.scene.sensor, {}, rng=rng, scene=scene)
@@ -133,10 +141,18 @@ def preprocess(
         if len(p) == 0:
             raise _empty("outliers", "statistical outlier removal left no points", n0)
     if s.cluster.enabled:
-        mask, n_clusters = pp.largest_cluster(p, s.cluster, knn=knn)
+        mask, clusters, noise = pp.part_clusters(p, s.cluster, knn=knn)
         p, knn = p[mask], knn.subset(mask)
         stages.mark("cluster", len(p))
-        extra["n_clusters"] = n_clusters
+        extra["n_clusters"] = len(clusters)
+        extra["clusters_kept"] = sum(c.kept for c in clusters)
+        extra["clusters"] = [c.to_dict() for c in clusters[:20]]
+        extra["cluster_noise_points"] = noise
+        dropped = [c for c in clusters if not c.kept]
+        if dropped:
+            log.warning("scan: kept %d of %d clusters (%d points); dropped %d as clutter (%d points; largest %d at %s)",
+                        len(clusters) - len(dropped), len(clusters), len(p), len(dropped),
+                        sum(c.points for c in dropped), dropped[0].points, [round(v, 3) for v in dropped[0].centroid])
     if len(p) < 3:
         raise ScanError(f"only {len(p)} points left after preprocessing: too few to estimate normals", stage="normals", n_points=len(p))
     return p, extra, knn

@@ -334,10 +334,57 @@ def dbscan_knn(knn: KNN, eps: float, min_points: int, *, chunk: int = CHUNK_ROWS
     return labels
 
 
+@dataclass(frozen=True)
+class ClusterInfo:
+    """One DBSCAN cluster: its size, where it is, whether it was kept as part of the part."""
+
+    points: int
+    centroid: tuple[float, float, float]
+    extent: tuple[float, float, float]
+    kept: bool
+
+    def to_dict(self) -> dict:
+        return {"points": self.points, "centroid": [round(v, 4) for v in self.centroid],
+                "extent": [round(v, 4) for v in self.extent], "kept": self.kept}
+
+
+def part_clusters(
+    points: np.ndarray, settings: Clustering, *, knn: KNN | None = None
+) -> tuple[np.ndarray, list[ClusterInfo], int]:
+    """Mask of the clusters that make the part, every cluster described, and the noise count.
+
+    ``settings.keep``: ``all`` keeps every DBSCAN cluster holding at least ``settings.min_share``
+    of the largest one's points (a part seen in pieces, several parts in one scan); smaller ones
+    are clutter and are dropped, and said so. ``largest`` keeps only the largest.
+    """
+    labels = _cluster_labels(points, settings, knn)
+    good = labels >= 0
+    counts = np.bincount(labels[good])
+    largest = int(np.argmax(counts))
+    keep_ids = ({largest} if settings.keep == "largest"
+                else {int(c) for c in np.flatnonzero(counts >= settings.min_share * counts[largest])})
+    infos = []
+    for c in np.argsort(-counts):
+        sel = points[labels == c]
+        infos.append(ClusterInfo(points=int(counts[c]), centroid=tuple(float(v) for v in sel.mean(axis=0)),
+                                 extent=tuple(float(v) for v in np.ptp(sel, axis=0)), kept=int(c) in keep_ids))
+    mask = np.isin(labels, sorted(keep_ids))
+    return mask, infos, int((~good).sum())
+
+
 def largest_cluster(points: np.ndarray, settings: Clustering, *, knn: KNN | None = None) -> tuple[np.ndarray, int]:
     """Mask of the largest DBSCAN cluster and the number of clusters found."""
     if len(points) == 0:
         return np.zeros(0, bool), 0
+    labels = _cluster_labels(points, settings, knn)
+    counts = np.bincount(labels[labels >= 0])
+    return labels == int(np.argmax(counts)), int(len(counts))
+
+
+def _cluster_labels(points: np.ndarray, settings: Clustering, knn: KNN | None) -> np.ndarray:
+    """DBSCAN labels (-1 = noise); ScanError if there is no cluster at all."""
+    if len(points) == 0:
+        raise ScanError("clustering: no points", stage="cluster", n_points=0)
     if knn is not None and knn.idx.shape[1] >= settings.min_points:
         labels = dbscan_knn(knn, settings.eps, settings.min_points)
     else:
@@ -350,5 +397,4 @@ def largest_cluster(points: np.ndarray, settings: Clustering, *, knn: KNN | None
             stage="cluster",
             n_points=len(points),
         )
-    counts = np.bincount(labels[good])
-    return labels == int(np.argmax(counts)), int(len(counts))
+    return labels

@@ -110,6 +110,13 @@ def format_report(report: ScanReport) -> str:
     extra = report.extra
     if "preprocess_time_s" in extra:
         lines.append(f"{'(after raw)':<12}{'':>10}{1e3 * extra['preprocess_time_s']:>12.1f}")
+    if "clusters" in extra:
+        kept = [c for c in extra["clusters"] if c["kept"]]
+        lines.append(f"clusters: {extra['n_clusters']} found, {extra.get('clusters_kept', len(kept))} kept as the part"
+                     f" ({extra.get('cluster_noise_points', 0)} noise points dropped)")
+        for c in extra["clusters"][:8]:
+            what = "kept" if c["kept"] else "dropped (clutter)"
+            lines.append(f"  {c['points']:>7d} points at {c['centroid']}, extent {c['extent']} m: {what}")
     if report.normal_error_deg is not None:
         ne = report.normal_error_deg
         lines.append(f"normal error [deg]: median {ne['median']:.2f}  p95 {ne['p95']:.2f}  max {ne['max']:.1f}")

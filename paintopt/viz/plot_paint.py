@@ -15,7 +15,7 @@ log = logging.getLogger(__name__)
 
 
 def plot_thickness(result: PaintResult, path: Path | str, *, title: str | None = None, vmax: float | None = None) -> Path:
-    """Top view (world x-y) of the paintable points coloured by film thickness, plus a histogram.
+    """Top view (world x-y) of the faceable points coloured by film thickness, plus a histogram.
 
     Args:
         result: the paint simulation.
@@ -26,7 +26,8 @@ def plot_thickness(result: PaintResult, path: Path | str, *, title: str | None =
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     vmax = 2.0 * result.target_thickness_um if vmax is None else vmax
-    sel = result.paintable if result.paintable.any() else np.ones(len(result.points), dtype=bool)
+    # every point the spray could face, so what the path left out shows (red rings, area labels)
+    sel = result.faceable if result.faceable.any() else np.ones(len(result.points), dtype=bool)
     p, th = result.points[sel], result.thickness_um[sel]
     order = np.argsort(p[:, 2])  # draw the highest points last: a top view
     fig = Figure(figsize=(11, 4.8), constrained_layout=True)
@@ -51,7 +52,7 @@ def plot_thickness(result: PaintResult, path: Path | str, *, title: str | None =
     axh.axvline(limit, color="red", linestyle="--", label="coverage threshold")
     axh.axvline(result.mean_thickness_um, color="blue", linestyle=":", label="mean")
     axh.set_xlabel("film thickness [um]")
-    axh.set_ylabel("share of paintable area [%]")
+    axh.set_ylabel("share of faceable area [%]")
     axh.legend(fontsize=8)
     fig.suptitle(
         title

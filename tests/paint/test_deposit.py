@@ -228,7 +228,10 @@ def test_paintable_is_the_facing_footprint():
     assert not r.paintable[len(top):].any()  # the wall is parallel to the spray axis
     narrow = simulate(T, t, np.ones(len(t), bool), pts, nrm, SET, standoff=H, point_area=1.6e-5, footprint_scale=0.5)
     np.testing.assert_array_equal(narrow.paintable[: len(top)][clear], (ay < 0.5 * a)[clear])
-    assert narrow.coverage == pytest.approx(1.0) and r.coverage < 1.0
+    assert narrow.footprint_coverage == pytest.approx(1.0) and r.footprint_coverage < 1.0
+    # coverage is over every point facing the spray, whatever the footprint: the same for both
+    assert r.faceable[: len(top)].all() and not r.faceable[len(top):].any()
+    assert narrow.coverage == pytest.approx(r.coverage) and r.coverage < 1.0
 
 
 def _cylinder_stroke(phi: float, *, r: float, v: float = 0.2, half: float = 0.25, n: int = 200):

@@ -49,6 +49,28 @@ def test_metrics_vs_direct_computation():
     json.dumps(r.to_report_dict())
 
 
+def test_coverage_is_over_the_faceable_surface_not_only_the_footprint():
+    """A path that painted its footprint fully but left half the faceable surface bare reports
+    coverage 0.5 (and footprint coverage 1.0), with the bare half as the uncovered region."""
+    g = np.arange(0.0, 0.2, 0.005)
+    X, Y = np.meshgrid(g, g)
+    pts = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    left = pts[:, 0] < 0.1
+    th = np.where(left, 50.0, 0.0)
+    area = np.full(len(pts), 2.5e-5)
+    r = compute_metrics(points=pts, normals=nrm, thickness_um=th, area=area, paintable=left,
+                        faceable=np.ones(len(pts), bool), target_thickness_um=50.0, emitted_volume=1.0,
+                        spray_time_s=1.0, n_samples=1, model="test")
+    assert r.footprint_coverage == pytest.approx(1.0)
+    assert r.coverage == pytest.approx(area[left].sum() / area.sum())
+    assert r.cov == pytest.approx(0.0)  # film statistics stay over the footprint
+    assert len(r.uncovered) == 1 and r.uncovered_area == pytest.approx(area[~left].sum())
+    np.testing.assert_allclose(r.uncovered[0].centroid[:2], [0.1475, 0.0975], atol=1e-9)
+    rep = r.to_report_dict()
+    assert rep["coverage"] == r.coverage and rep["footprint_coverage"] == 1.0
+
+
 def test_thickness_ply_roundtrip(tmp_path, raster, grid):
     s = SpraySettings()
     T, t, spray = raster(0.1, 0.06, z0=0.0, standoff=0.15, spacing=0.05, speed=0.2, lead=0.03)

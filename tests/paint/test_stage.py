@@ -65,3 +65,33 @@ def test_paint_problem_and_outputs(robot, tmp_path):
     assert all(f.exists() for f in files) and (tmp_path / "plots" / "thickness.png").exists()
     d = res.to_report_dict()
     assert set(["coverage", "mean_thickness_um", "cov", "overspray", "uncovered_regions"]) <= set(d)
+
+
+def test_scanned_cloud_shadows_what_lies_behind_it(robot):
+    """Two stacked sheets of scanned points (an analytic occluder: the upper one hides the lower
+    one from a gun above): with the surface reconstructed through the cloud the hidden sheet gets
+    no paint and no more paint lands than was sprayed; without it, it would get as much as the top."""
+    from paintopt.types import Cloud, ScanReport
+
+    traj = _sweep(robot)
+    poses = robot.fk_batch(traj.q)
+    mid = poses[len(poses) // 2]
+    spot = mid[:3, 3] + 0.15 * mid[:3, 2]
+    s = np.arange(-0.12, 0.1201, 0.004)
+    X, Y = np.meshgrid(s, s)
+    top = np.column_stack([X.ravel() + spot[0], Y.ravel() + spot[1], np.full(X.size, spot[2])])
+    low = top - [0.0, 0.0, 0.04]
+    pts = np.vstack([top, low])
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    cloud = Cloud(pts, nrm, np.zeros(len(pts)), np.array([0.4, 0.0, 1.2]), ScanReport(stages=()))
+    prob = parse_problem({"name": "t", "scene": {"part": None, "sensor": {"look_at": [0.4, 0.0, 0.3]}},
+                          "scan": {"source": "file", "file": __file__}})
+    surface = paint_surface(prob, cloud)
+    assert surface.source == "cloud" and surface.mesh is not None and len(surface.mesh.triangles) > 100
+    shadowed = paint_problem(prob, traj, robot, surface=surface)
+    through = paint_problem(prob, traj, robot, surface=surface, shadows=False)
+    hidden = slice(len(top), None)
+    assert through.thickness_um[hidden].max() > 0.5 * through.thickness_um[: len(top)].max()
+    assert shadowed.thickness_um[hidden].max() < 1e-6
+    assert shadowed.deposited_volume <= shadowed.emitted_volume
+    assert through.deposited_volume > shadowed.deposited_volume

@@ -326,7 +326,8 @@ CASES: list[Case] = [
          max_s=LATE_S),
     Case("base-upside-down", patch({"robot": {"base_pose": {"xyz": [0, 0, 0.3], "rpy": [180, 0, 180]}}}),
          ("robot.base_pose", "contact"), max_s=LATE_S),
-    Case("tall-column", patch({"scene": {"part": {"size": [0.1, 0.1, 1.2]}, "sensor": {"look_at": [0.42, 0, 0.9]}},
+    Case("tall-column", patch({"scene": {"part": {"size": [0.1, 0.1, 1.2]},
+                                         "sensor": {"position": [0.42, -0.5, 2.2], "look_at": [0.42, 0, 1.4]}},
                                "scan": {"crop_box": {"min": [0.2, -0.3, 0.28], "max": [0.7, 0.3, 1.6]}}}),
          ("scene.part.pose",), max_s=LATE_S),
     Case("part-out-of-reach", patch({

@@ -1,0 +1,61 @@
+"""The real-part suite (problems/real/): public scans and meshes nobody here made, read from
+../shared/data/, solved with default planner settings. Whatever each ends with, it must be
+honest: ``ok`` only with the faceable surface painted to ``coverage.min_coverage`` and no more
+paint landed than sprayed; ``partial`` with the unpainted regions named; a refusal as one line
+naming the file and the cause; never a traceback; within a bounded time."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data"
+REAL = sorted((ROOT / "problems" / "real").glob("*.yaml"))
+MAX_S = 90.0
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not SHARED.is_dir(), reason=f"{SHARED} is absent: the real-part suite reads the public "
+                       "scans and meshes from ../shared/data, which a clone of the repository does not have"),
+]
+
+
+def test_the_suite_has_a_problem_per_shared_file():
+    used = {f.name for p in REAL for f in SHARED.iterdir() if f.name in p.read_text()}
+    assert used == {f.name for f in SHARED.iterdir() if f.suffix != ".md"}
+
+
+@pytest.mark.parametrize("problem", REAL, ids=[p.stem for p in REAL])
+def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "paintopt.cli", "solve", str(problem), "--out", str(out),
+                          "--no-playback"], capture_output=True, text=True, cwd=ROOT, timeout=MAX_S + 60)
+    seconds = time.perf_counter() - t0
+    assert "Traceback" not in res.stdout + res.stderr, res.stderr[-3000:]
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert seconds < MAX_S, f"{seconds:.0f} s"
+    if res.returncode == 2:  # refused with the reason: nothing written
+        assert len(lines) == 1 and problem.name in lines[0], res.stderr
+        assert not out.exists()
+        return
+    assert res.returncode in (0, 1, 3), res.stderr
+    report = json.loads((out / "report.json").read_text())
+    paint = report["paint"]
+    assert paint["deposited_volume_um_m2"] <= paint["emitted_volume_um_m2"]
+    if res.returncode == 0:
+        from paintopt.problem import load_problem
+
+        assert report["status"] == "ok"
+        assert paint["coverage"] >= load_problem(problem).coverage.min_coverage
+    elif res.returncode == 3:
+        assert report["status"] == "partial" and report["partial"]["regions"]
+        assert len(lines) == 1 and lines[0].startswith("paintopt solve: partial: ")
+    else:
+        assert report["status"] == "failed_validation"
