@@ -81,10 +81,13 @@ class TimingError(PaintoptError):
 
     Attributes:
         result: diagnostic data (e.g. the speed that can be reached).
+        slow_waypoints: tool-path waypoints near which the strokes cannot hold the paint speed
+            (empty when the limit is not on the strokes themselves).
     """
 
-    def __init__(self, message: str, *, result: Any = None) -> None:
+    def __init__(self, message: str, *, result: Any = None, slow_waypoints: list[int] | None = None) -> None:
         self.result = result
+        self.slow_waypoints = list(slow_waypoints or [])
         super().__init__(message)
 
 

@@ -53,6 +53,9 @@ class SolveResult:
     report: dict[str, Any] = field(default_factory=dict)
     #: what ``run(tune=True)`` changed (see :func:`tune_paint_speed`); None without tuning
     tuning: dict[str, Any] | None = None
+    #: strokes sprayed off because the limits cannot follow them at the paint speed
+    #: (``limits.slow_strokes: leave_out``), each ``{"stroke", "waypoints", "reason"}``
+    strokes_left_out: tuple[dict[str, Any], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -246,8 +249,8 @@ def run(
     feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
 
     report("timing", 0, 0)
-    trajectory = clock.time(
-        "timing", lambda: time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
+    tool_path, trajectory, left_out = clock.time(
+        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path)
     )
     report("validate", 0, 0)
     validation = clock.time(
@@ -283,6 +286,7 @@ def run(
     meshes = scene_meshes(problem)
 
     result = SolveResult(
+        strokes_left_out=tuple(left_out),
         problem=problem,
         solver=solver_name,
         robot=robot,
@@ -302,6 +306,53 @@ def run(
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))
     return result
+
+
+#: rounds of leaving slow strokes out before the timing stage gives up
+MAX_LEAVE_OUT_ROUNDS = 8
+
+
+def time_leaving_out_slow_strokes(
+    problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath
+) -> tuple[ToolPath, Trajectory, list[dict[str, Any]]]:
+    """TOPP-RA; where the strokes cannot hold the paint speed and ``limits.slow_strokes`` is
+    ``leave_out``, the strokes near the binding waypoints are sprayed off (the arm still follows
+    them: the IK checked those configurations) and the path is timed again.
+
+    Returns:
+        the tool path as timed (spray flags of left-out strokes off), the trajectory, and one
+        record per left-out stroke.
+
+    Raises:
+        TimingError: ``slow_strokes: fail``, a limit that is not on the strokes (the spray-off
+            motion around them), or no stroke left to paint.
+    """
+    from dataclasses import replace
+
+    from paintopt.exceptions import TimingError
+    from paintopt.timing import time_parameterize
+
+    left_out: list[dict[str, Any]] = []
+    for _ in range(MAX_LEAVE_OUT_ROUNDS):
+        try:
+            trajectory = time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
+            return tool_path, trajectory, left_out
+        except TimingError as exc:
+            strokes = sorted({int(tool_path.stroke[w]) for w in exc.slow_waypoints if tool_path.stroke[w] >= 0})
+            if problem.limits.slow_strokes != "leave_out" or not strokes:
+                raise
+            spray = np.asarray(tool_path.spray, dtype=bool).copy()
+            reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
+            for k in strokes:
+                on = tool_path.stroke == k
+                left_out.append({"stroke": k, "waypoints": int(on.sum()), "reason": reason})
+                spray[on] = False
+            if not spray.any():
+                raise TimingError(f"no stroke can be painted at spray.paint_speed {problem.spray.paint_speed:g} m/s "
+                                  f"(all {len(left_out)} left out): {exc}", result=exc.result) from None
+            log.warning("timing: strokes %s left out (spray off): %s", strokes, reason)
+            tool_path = replace(tool_path, spray=spray)
+    raise TimingError(f"timing: still infeasible after leaving out {len(left_out)} strokes")
 
 
 def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, Any]:
@@ -332,6 +383,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     }
     if partial:
         rep["partial"] = partial
+    if result.strokes_left_out:
+        rep["strokes_left_out"] = list(result.strokes_left_out)
     if result.paint is not None:
         rep["paint"] = result.paint.to_report_dict()
     if result.tuning is not None:
@@ -347,6 +400,9 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     left_out = int(((jp.status == STATUS_SKIPPED) & tp.spray.astype(bool)).sum())
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
+    strokes = [s["stroke"] for s in result.strokes_left_out]
+    slow = (f"; strokes {', '.join(map(str, strokes))} were left out: {result.strokes_left_out[0]['reason']}"
+            if strokes else "")
     if paint is not None:
         if paint.coverage >= minimum:
             return None
@@ -356,11 +412,15 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
                f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted; largest: {where}")
         if left_out:
             why += f"; {left_out} spray waypoints were left out by the IK"
+        why += slow
         return {"reason": why, "coverage": paint.coverage, "min_coverage": minimum,
-                "unpainted_area_m2": paint.uncovered_area, "regions": regions, "spray_waypoints_left_out": left_out}
-    if left_out:
-        return {"reason": f"{left_out} of {int(tp.spray.sum())} spray waypoints were left out by the IK (no paint "
-                          "simulation to say how much surface that costs)", "spray_waypoints_left_out": left_out}
+                "unpainted_area_m2": paint.uncovered_area, "regions": regions, "spray_waypoints_left_out": left_out,
+                "strokes_left_out": strokes}
+    if left_out or strokes:
+        why = (f"{left_out} of {int(tp.spray.sum())} spray waypoints were left out by the IK" if left_out
+               else f"{len(strokes)} strokes were left out")
+        return {"reason": why + " (no paint simulation to say how much surface that costs)" + slow,
+                "spray_waypoints_left_out": left_out, "strokes_left_out": strokes}
     return None
 
 

@@ -467,7 +467,10 @@ class IKSettings(_Model):
     spray_axis_rotation: Literal["free", "fixed"] = "fixed"
     n_starts: Annotated[int, Field(ge=1, le=1000)] = 16
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
-    allow_skip: bool = False
+    allow_skip: bool = Field(
+        default=False, description="leave out the waypoints the IK cannot reach and report them (the result is then "
+        "partial if it paints too little); false: any such spray waypoint fails the solve, naming it"
+    )
     pinv_gain: Annotated[float, Field(gt=0, le=1)] = 0.5
     pinv_orientation: bool = True
     weights: IKWeights = IKWeights()
@@ -501,6 +504,11 @@ class LimitSettings(_Model):
     max_axis_error_deg: Annotated[float, Field(gt=0, le=180)] = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
     ramp_length: NonNeg = Field(
         default=0.0, description="[m] at each end of a spray-on run the TCP may be below the paint speed"
+    )
+    slow_strokes: Literal["leave_out", "fail"] = Field(
+        default="leave_out",
+        description="a stroke the joint limits cannot follow at the paint speed: left out (the arm still follows it, "
+        "spray off; the result is partial) or the solve fails",
     )
     speed_mode: Literal["hold", "cap"] = Field(
         default="hold",

@@ -59,3 +59,33 @@ def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
         assert len(lines) == 1 and lines[0].startswith("paintopt solve: partial: ")
     else:
         assert report["status"] == "failed_validation"
+
+
+def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
+    """rocker_arm.yaml: some strokes cannot be held at the paint speed. They are sprayed off (the
+    arm still follows them), named, and what they leave unpainted makes the result partial;
+    with limits.slow_strokes: fail the same problem is refused with the fastest feasible speed."""
+    import numpy as np
+
+    from paintopt import pipeline
+    from paintopt.exceptions import TimingError
+    from paintopt.problem import load_problem
+
+    problem = load_problem(ROOT / "problems" / "real" / "rocker_arm.yaml")
+    result = pipeline.run(problem, paint=True)
+    left = [s["stroke"] for s in result.strokes_left_out]
+    assert left and all("cannot be held at 0.2 m/s" in s["reason"] for s in result.strokes_left_out)
+    tp = result.tool_path
+    assert not tp.spray[np.isin(tp.stroke, left)].any()
+    assert tp.spray[~np.isin(tp.stroke, left) & (tp.stroke >= 0)].any()
+    # the spray is off while the arm follows a left-out stroke (checked on the timed trajectory)
+    wt = result.trajectory.waypoint_time
+    k = left[0]
+    t0, t1 = np.nanmin(wt[tp.stroke == k]), np.nanmax(wt[tp.stroke == k])
+    inside = (result.trajectory.t > t0 + 0.05) & (result.trajectory.t < t1 - 0.05)
+    assert inside.any() and not result.trajectory.spray[inside].any()
+    assert result.ok and result.report["status"] == "partial"
+    assert result.report["strokes_left_out"] and "were left out" in result.report["partial"]["reason"]
+    strict = problem.model_copy(update={"limits": problem.limits.model_copy(update={"slow_strokes": "fail"})})
+    with pytest.raises(TimingError, match="fastest feasible paint speed"):
+        pipeline.run(strict, paint=False)

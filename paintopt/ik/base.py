@@ -71,6 +71,10 @@ _MEMO_SIZE = 1024
 #: without ``allow_skip`` the path fails on any missed spray waypoint, so the loop stops after this
 #: many (each can cost the full multi-start search) instead of trying every one
 STOP_AFTER_FAILURES = 8
+#: after this many failed waypoints in a row within a segment, the next ones get the cheap
+#: search only (:attr:`IKSolver.cheap`): the run is most likely out of reach or blocked, and the
+#: full search (NLPs with collision constraints) costs seconds per waypoint
+CHEAP_AFTER_FAILURES = 2
 
 
 def reach_bound(robot: Any) -> tuple[np.ndarray, float] | None:
@@ -238,6 +242,8 @@ class IKSolver(ABC):
         self._fk_memo: dict[bytes, np.ndarray] = {}
         self._gaps_memo: dict[bytes, PairGaps] = {}
         self._failure_budget: int | None = None
+        #: set by the path loop after repeated failures: solvers may skip their costly stages
+        self.cheap = False
         self.screen = PairScreen(robot, self.world, jit=settings.jit) if self.world is not None else None
         if self.screen is not None and not settings.pair_screening:
             self.screen.enabled = False
@@ -301,26 +307,36 @@ class IKSolver(ABC):
         out: list[IKResult] = []
         q = np.asarray(q_prev, dtype=float)
         budget = getattr(self, "_failure_budget", None)
-        for t in targets:
-            r = self.solve_pose(t, q, axis_only=axis_only)
-            out.append(r)
-            if r.success:
-                q = r.q
-            elif budget is not None:
-                budget -= 1
-                if budget <= 0:  # the path fails anyway (see :meth:`solve`): stop early
-                    break
+        misses = 0
+        try:
+            for t in targets:
+                self.cheap = misses >= CHEAP_AFTER_FAILURES
+                r = self.solve_pose(t, q, axis_only=axis_only)
+                out.append(r)
+                if r.success:
+                    q = r.q
+                    misses = 0
+                    continue
+                misses += 1
+                if budget is not None:
+                    budget -= 1
+                    if budget <= 0:  # the path fails anyway (see :meth:`solve`): stop early
+                        break
+        finally:
+            self.cheap = False
         return out
 
-    def _refuse_out_of_reach(self, tool_path: ToolPath, stroke: np.ndarray, needed: np.ndarray) -> None:
-        """Raise at once if a waypoint that must be reached lies beyond :func:`reach_bound`."""
+    def _refuse_out_of_reach(self, tool_path: ToolPath, stroke: np.ndarray, needed: np.ndarray, *,
+                             only_if_all: bool = False) -> None:
+        """Raise at once if a waypoint that must be reached (``only_if_all``: every one of them)
+        lies beyond :func:`reach_bound`."""
         bound = reach_bound(self.robot)
         if bound is None:
             return
         origin, radius = bound
         dist = np.linalg.norm(tool_path.poses[:, :3, 3] - origin, axis=1)
         out = np.flatnonzero(needed & (dist > radius))
-        if not out.size:
+        if not out.size or (only_if_all and out.size < int(needed.sum())):
             return
         far = int(out[np.argmax(dist[out])])
         on = sorted({int(k) for k in stroke[out] if k >= 0})
@@ -477,8 +493,9 @@ class IKSolver(ABC):
         stroke = np.asarray(tool_path.stroke)
         spray = np.asarray(tool_path.spray, dtype=bool)
         sprays_after = np.append(spray[1:], False)
-        if not self.settings.allow_skip:
-            self._refuse_out_of_reach(tool_path, stroke, spray | sprays_after | (stroke >= 0))
+        # without allow_skip any waypoint out of reach fails the path; with it, only all of them
+        self._refuse_out_of_reach(tool_path, stroke, spray | sprays_after | (stroke >= 0),
+                                  only_if_all=self.settings.allow_skip)
         r0, c0 = self.solve_first(tool_path.poses[0], q_start)
         record(0, r0, c0)
         q_last = r0.q
@@ -526,6 +543,14 @@ class IKSolver(ABC):
         )
         bad = np.flatnonzero((jp.status != STATUS_OK) & (jp.status != STATUS_SKIPPED))
         skipped = int((jp.status == STATUS_SKIPPED).sum())
+        if self.settings.allow_skip and spray.any() and not (spray & (jp.status == STATUS_OK)).any():
+            first = int(np.flatnonzero(spray)[0])
+            raise NoSolutionFound(
+                f"{self.name} IK: none of the {int(spray.sum())} spray waypoints can be reached; first: waypoint "
+                f"{first} (tcp at {np.round(tool_path.poses[first, :3, 3], 3).tolist()}): {reasons[first]}",
+                waypoints=[int(i) for i in np.flatnonzero(spray)], reasons=[reasons[i] for i in np.flatnonzero(spray)],
+                result=jp,
+            )
         log.info(
             "%s IK: %d/%d waypoints ok in %.3f s (median %.3f ms/waypoint; stages %s)%s",
             self.name, m - bad.size - skipped, m, time.perf_counter() - t0, 1e3 * float(np.median(times)), methods,

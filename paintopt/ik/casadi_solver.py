@@ -511,6 +511,18 @@ class CasadiIK(IKSolver):
         ok = False
         message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
         method = "gn"
+        if self.cheap:  # after repeated misses: restarts through the fast path only, no NLP
+            found, how, its = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only, nlp=False)
+            iterations += its
+            if found is not None:
+                q, method, ok = wrap_near(found, q_seed, self.lower, self.upper, self.revolute), how, True
+                message = f"{message}; solved from another start ({how})"
+            else:
+                message = f"{message}; no clear solution from {self.settings.n_starts} other starts (quick search " \
+                          "after the waypoints before it failed)"
+            ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
+            return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
+                            time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
         if reached:
             q_nlp, status, its = self.run_nlp(target[None], q, q_seed, roll_fixed=roll_fixed)
             iterations += its
@@ -557,9 +569,10 @@ class CasadiIK(IKSolver):
         d = self.pair_gaps(q)
         return f" ({d.pairs[int(np.argmin(d.gap))]})"
 
-    def _escalate(self, target: np.ndarray, q_ref: np.ndarray, *, roll_fixed: bool, axis_only: bool) -> tuple[np.ndarray | None, str, int]:
-        """Fast path from random seeds; NLP from the reached but colliding ones; the clear
-        solution nearest ``q_ref`` wins. Returns (q or None, method, iterations)."""
+    def _escalate(self, target: np.ndarray, q_ref: np.ndarray, *, roll_fixed: bool, axis_only: bool,
+                  nlp: bool = True) -> tuple[np.ndarray | None, str, int]:
+        """Fast path from random seeds; NLP from the reached but colliding ones (``nlp``); the
+        clear solution nearest ``q_ref`` wins. Returns (q or None, method, iterations)."""
         gn = self._gn_fast(roll_fixed)
         params = _pack(target, q_ref, self.q_home)
         clear: list[np.ndarray] = []
@@ -577,7 +590,7 @@ class CasadiIK(IKSolver):
             clear = [wrap_near(q, q_ref, self.lower, self.upper, self.revolute) for q in clear]
             return min(clear, key=lambda q: float(np.sum((q - q_ref) ** 2))), "gn-restart", its
         # least-violating first; a few NLPs at most (each costs many FCL queries)
-        for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:
+        for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3 if nlp else 0]:
             q_nlp, _, n = self.run_nlp(target[None], q0, q_ref, roll_fixed=roll_fixed)
             its += n
             if self._finish(q_nlp[0], target, axis_only)[0]:

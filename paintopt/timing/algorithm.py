@@ -300,6 +300,32 @@ class _Problem:
         np.maximum.at(ra, iv, ra_pt)
         return float(rv.max()), float(ra.max()), (rv > 1.0) | (ra > 1.0)
 
+    def _stroke_speeds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per pinned gridpoint: the fastest constant speed the limits allow, the binding joint and
+        kind (0 velocity, 1 acceleration), and the spline waypoint the gridpoint lies after."""
+        on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
+        if not pinned.any():
+            empty = np.zeros(0)
+            return empty, empty.astype(int), empty.astype(int), empty.astype(int)
+        s = self.grid[pinned]
+        h = 1e-6 * max(float(self.path.ss[-1]), 1e-3)
+        sp = np.minimum(s + h, self.path.ss[-1])
+        sm = np.maximum(s - h, self.path.ss[0])
+        wp = tcp_rate(self.robot, self.path(sp), self.path(sp, 1), offset=self.offset)
+        wm = tcp_rate(self.robot, self.path(sm), self.path(sm, 1), offset=self.offset)
+        dw = (wp - wm) / (sp - sm)
+        v, joint, kind = max_constant_speed(
+            self.q1[pinned], self.q2[pinned], self.w[pinned], dw, self.limits.velocity, self.limits.acceleration,
+        )
+        where = np.searchsorted(self.path.ss, s, side="right") - 1
+        return v, joint, kind, where
+
+    def slow_waypoints(self, speed: float) -> np.ndarray:
+        """Indices (into the timed joint path's waypoints) near which the strokes cannot hold ``speed``."""
+        v, _, _, where = self._stroke_speeds()
+        slow = np.unique(where[v < speed])
+        return np.asarray(self.path.keep, dtype=int)[np.clip(slow, 0, len(self.path.keep) - 1)]
+
     def speed_limit(self) -> tuple[float, str, str]:
         """Fastest constant stroke speed the joint limits allow (analytic, strokes only)."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
@@ -470,7 +496,9 @@ def time_parameterize(
     speed = float(spray.paint_speed)
     solved = _solve_refined(prob, speed)
     if solved is None:
-        raise _infeasible(prob, speed, limits)
+        err = _infeasible(prob, speed, limits)
+        err.slow_waypoints = [int(i) for i in idx[prob.slow_waypoints(speed)]]
+        raise err
     profile, vf, af = solved
     if not prob.hold:
         v_stroke, where, note = prob.speed_limit()

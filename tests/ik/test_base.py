@@ -226,3 +226,33 @@ def test_a_flip_inside_a_stroke_is_moved_to_its_start(robot):
     no_repair = type("NoRepair", (BranchSolver,), {"avoid_flips": lambda self, t, r: r})
     jp0 = no_repair(robot, settings=settings).solve(path)
     assert np.abs(jp0.q[6] - jp0.q[5]).max() > 0.5
+
+
+def test_repeated_failures_get_the_cheap_search_and_stop_after_eight(robot):
+    """Waypoints out of reach in a row: from the third on the solver is told ``cheap``; without
+    allow_skip the loop stops after STOP_AFTER_FAILURES of them instead of trying every one."""
+    from paintopt.ik.base import CHEAP_AFTER_FAILURES, STOP_AFTER_FAILURES
+
+    class Recording(DLSSolver):
+        def solve_pose(self, target, q_seed, *, axis_only=None):
+            self.calls.append(self.cheap)
+            return super().solve_pose(target, q_seed, axis_only=axis_only)
+
+    ok = np.vstack([Q_HOME + 0.01 * k for k in range(3)])
+    path = _path(robot, np.vstack([ok, np.tile(Q_HOME, (20, 1))]))
+    poses = path.poses.copy()
+    # 1.05 m out at the first joint's height, tool down: inside the links' total length (1.15 m),
+    # out of this orientation's reach
+    poses[3:, :3, 3] = [1.05, 0.0, 0.089]
+    path = ToolPath(poses, path.stroke, path.spray, path.arc_length, path.surface_point, path.surface_normal,
+                    path.standoff)
+    settings = IKSettings(n_starts=1, spray_axis_rotation="fixed", collision={"enabled": False})
+    s = Recording(robot, settings=settings)
+    s.calls = []
+    with pytest.raises(NoSolutionFound, match=f"stopped after {STOP_AFTER_FAILURES} failed waypoints"):
+        s.solve(path)
+    later = s.calls[1:]  # after the first waypoint's multi-start
+    fails = later[2:]
+    assert fails[:CHEAP_AFTER_FAILURES] == [False] * CHEAP_AFTER_FAILURES
+    assert all(fails[CHEAP_AFTER_FAILURES:]) and len(fails) == STOP_AFTER_FAILURES
+    assert s.cheap is False  # reset after the segment
