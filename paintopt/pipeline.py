@@ -215,7 +215,6 @@ def run(
     from paintopt.ik.feasibility import check_feasibility
     from paintopt.robot import load_robot
     from paintopt.scan import add_truth_metrics, scan, scene_meshes
-    from paintopt.timing import time_parameterize
     from paintopt.validate import trajectory_report, validate
 
     report = progress or _no_progress

@@ -302,7 +302,8 @@ class _Problem:
 
     def _stroke_speeds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per pinned gridpoint: the fastest constant speed the limits allow, the binding joint and
-        kind (0 velocity, 1 acceleration), and the spline waypoint the gridpoint lies after."""
+        kind (0 velocity, 1 acceleration), and the spline waypoint the gridpoint lies after;
+        w'(s) by central differences inside the path (one-sided at its ends)."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
         if not pinned.any():
             empty = np.zeros(0)
@@ -328,23 +329,11 @@ class _Problem:
 
     def speed_limit(self) -> tuple[float, str, str]:
         """Fastest constant stroke speed the joint limits allow (analytic, strokes only)."""
-        on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
-        if not pinned.any():
+        v, joint, kind, where_wp = self._stroke_speeds()
+        if not len(v):
             return math.inf, "", ""
-        # w'(s) by central differences inside the path (one-sided at its ends)
-        s = self.grid[pinned]
-        h = 1e-6 * max(float(self.path.ss[-1]), 1e-3)
-        sp = np.minimum(s + h, self.path.ss[-1])
-        sm = np.maximum(s - h, self.path.ss[0])
-        wp = tcp_rate(self.robot, self.path(sp), self.path(sp, 1), offset=self.offset)
-        wm = tcp_rate(self.robot, self.path(sm), self.path(sm, 1), offset=self.offset)
-        dw = (wp - wm) / (sp - sm)
-        v, joint, kind = max_constant_speed(
-            self.q1[pinned], self.q2[pinned], self.w[pinned], dw, self.limits.velocity, self.limits.acceleration,
-        )
         k = int(np.argmin(v))
-        s_at = self.grid[pinned][k]
-        wp = int(np.searchsorted(self.path.ss, s_at, side="right") - 1)
+        wp = int(where_wp[k])
         what = "velocity" if kind[k] == 0 else "acceleration"
         where = f"joint {int(joint[k]) + 1} {what} near waypoint {int(self.path.keep[wp])}"
         return float(v[k]), where, self._zigzag(int(joint[k]), wp)
