@@ -133,4 +133,9 @@ def load_toolpath(path: Path | str) -> ToolPath:
         d = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise CoverageError(f"{path}: cannot read toolpath: {exc}") from None
-    return toolpath_from_json(d)
+    try:
+        return toolpath_from_json(d)
+    except CoverageError as exc:  # name the file, not only what is wrong in it
+        raise CoverageError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CoverageError(f"{path}: malformed toolpath: {type(exc).__name__}: {exc}") from None

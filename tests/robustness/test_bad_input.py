@@ -192,6 +192,29 @@ def _out_is_file(sb: Sandbox) -> list[str]:
     return ["solve", str(sb.problem()), "--no-playback", "--out", str(sb.work / "mine" / "notes.txt")]
 
 
+def _cut_output(sb: Sandbox, name: str) -> list[str]:
+    """An output folder whose ``name`` was cut to a third (a copy that stopped half-way)."""
+    from paintopt.scan.io import save_cloud
+
+    out = sb.data / "run"
+    out.mkdir()
+    from paintopt.coverage import save_toolpath
+    from paintopt.types import ToolPath
+
+    sb.problem(where=out)
+    pts = np.random.default_rng(0).uniform(0, 0.1, (3000, 3)) + [0.4, 0.0, 0.3]
+    save_cloud(out / "cloud.ply", pts, np.tile([0.0, 0.0, 1.0], (3000, 1)))
+    t = np.arange(50) * 0.008
+    (out / "trajectory.json").write_text(json.dumps({"t": t.tolist(), "q": [[0.0] * 6] * 50, "spray": [0] * 50}))
+    m = 4
+    save_toolpath(ToolPath(poses=np.tile(np.eye(4), (m, 1, 1)), stroke=np.zeros(m, int), spray=np.ones(m, bool),
+                           arc_length=np.zeros(m), surface_point=np.zeros((m, 3)), surface_normal=np.zeros((m, 3)),
+                           standoff=0.15), out / "toolpath.json")
+    data = (out / name).read_bytes()
+    (out / name).write_bytes(data[: len(data) // 3])
+    return ["play", str(out), "--no-open"]
+
+
 def _alias_bomb() -> str:
     lines = ["a: &a [x, x, x, x, x, x, x, x, x]"]
     for i in range(1, 9):
@@ -318,6 +341,9 @@ CASES: list[Case] = [
     Case("play-speed-nan", lambda sb: ["play", str(sb.work / "mine"), "--no-open", "--speed", "nan"], ("--speed",),
          names_file="--speed"),
     Case("play-not-an-output", lambda sb: ["play", str(sb.work / "mine"), "--no-open"], ("mine",), names_file="mine"),
+    Case("play-cut-cloud", lambda sb: _cut_output(sb, "cloud.ply"), ("cloud.ply",), names_file="cloud.ply"),
+    Case("play-cut-trajectory", lambda sb: _cut_output(sb, "trajectory.json"), ("trajectory.json",),
+         names_file="trajectory.json"),
     Case("cache-is-file", lambda sb: ((sb.data / "cachefile").write_text("x"), solve(sb))[1], ("PAINTOPT_CACHE",),
          max_s=LATE_S, names_file="cachefile"),
     Case("compare-ik-negative", lambda sb: ["compare-ik", "--n", "-1"], ("--n",), names_file="--n"),
