@@ -486,7 +486,13 @@ def time_parameterize(
     solved = _solve_refined(prob, speed)
     if solved is None:
         err = _infeasible(prob, speed, limits)
-        err.slow_waypoints = [int(i) for i in idx[prob.slow_waypoints(speed)]]
+        slow = [int(i) for i in idx[prob.slow_waypoints(speed)]]
+        if slow:
+            w = slow[0]
+            strokes = sorted({int(tool_path.stroke[i]) for i in slow if tool_path.stroke[i] >= 0})
+            xyz = np.round(tool_path.poses[w, :3, 3], 3).tolist()
+            err = TimingError(f"{err} (too fast near waypoints on strokes {', '.join(map(str, strokes)) or 'none'}; "
+                              f"first: waypoint {w}, tcp at {xyz})", result=err.result, slow_waypoints=slow)
         raise err
     profile, vf, af = solved
     if not prob.hold:
