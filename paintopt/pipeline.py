@@ -217,7 +217,7 @@ def run(
     from paintopt.scan import add_truth_metrics, scan, scene_meshes
     from paintopt.validate import trajectory_report, validate
 
-    report = progress or _no_progress
+    say = progress or _no_progress
     solver_name = solver or problem.ik.solver
     clock = _Clock()
     preload()
@@ -225,33 +225,33 @@ def run(
 
     check_scene(problem)
     robot = load_robot(problem.robot)
-    report("scan", 0, 0)
+    say("scan", 0, 0)
     # truth metrics (the cloud against the known part) judge the scan, they do not plan: timed apart
     cloud = clock.time("scan", lambda: scan(problem, rng=rng, truth=False))
     normals_s = sum(s.time_s for s in cloud.report.stages if s.name.startswith("normal"))
     clock.timings["scan"] -= normals_s
     clock.timings["normals"] = normals_s
 
-    report("path", 0, 0)
+    say("path", 0, 0)
     floor = problem.scene.table.height if problem.scene.table.enabled else (
         problem.scene.ground.z if problem.scene.ground.enabled else None)
     tool_path = clock.time("path", lambda: plan(cloud, problem.coverage, problem.spray, floor_z=floor))
     check_tool_path(problem, tool_path)
 
-    report("ik", 0, len(tool_path))
+    say("ik", 0, len(tool_path))
     world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
     check_start(problem, robot, world)
     # building the solver (pair-screen and fast-path functions, loading their compiled code) is timed apart
     ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
-    report("ik", len(tool_path), len(tool_path))
+    say("ik", len(tool_path), len(tool_path))
     feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
 
-    report("timing", 0, 0)
+    say("timing", 0, 0)
     tool_path, trajectory, left_out = clock.time(
         "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path)
     )
-    report("validate", 0, 0)
+    say("validate", 0, 0)
     validation = clock.time(
         "validate",
         lambda: validate(
@@ -265,7 +265,7 @@ def run(
     if paint:
         from paintopt.paint import paint_problem, paint_surface
 
-        report("paint", 0, 0)
+        say("paint", 0, 0)
         def simulate_paint():
             surface = paint_surface(problem, cloud)
             return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface)
@@ -273,7 +273,7 @@ def run(
         surface, paint_result = clock.time("paint", simulate_paint)
     tuning = None
     if tune and paint_result is not None:
-        report("tune", 0, 0)
+        say("tune", 0, 0)
         tuned = clock.time(
             "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result,
                                              surface=surface)

@@ -21,8 +21,17 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from paintopt.exceptions import ProblemError
+from paintopt.resources import DEFAULT_LIMITS, DEFAULT_URDF
 
+#: The folder above the package: the repository root in a checkout (its problems/ are the
+#: default suite); in an installed wheel nothing of the checkout is there (see paintopt.resources).
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _shipped(relative: str) -> Path:
+    from paintopt.resources import robots_dir
+
+    return robots_dir() / relative
 
 #: Bounds that keep every value physical for a bench-top arm; sizes beyond them cannot be painted
 #: by a UR5 and would only ask for absurd time or memory.
@@ -112,8 +121,8 @@ class Pose(_Model):
 
 
 class RobotSpec(_Model):
-    urdf: Path = Field(default=Path("robots/ur5/ur5_spray.urdf"), description="URDF of the arm")
-    limits: Path = Field(default=Path("robots/ur5/limits.yaml"), description="velocity/acceleration limits")
+    urdf: Path = Field(default_factory=lambda: _shipped(DEFAULT_URDF), description="URDF of the arm")
+    limits: Path = Field(default_factory=lambda: _shipped(DEFAULT_LIMITS), description="velocity/acceleration limits")
     # on the table top (Table.height), turned so that shoulder_pan = 0 reaches toward world +x
     base_pose: Pose = Pose(xyz=(0.0, 0.0, 0.3), rpy=(0.0, 0.0, 180.0))
     base_frame: str = "base"
@@ -712,12 +721,15 @@ def _resolve_paths(raw: dict[str, Any], base: Path, path: Path) -> None:
 
 
 def _check_files(problem: Problem, path: Path) -> None:
-    checks = [
-        ("robot.urdf", problem.robot.urdf),
-        ("robot.limits", problem.robot.limits),
-        ("scene.part.file", getattr(problem.scene.part, "file", None)),
-        ("scan.file", problem.scan.file if problem.scan.source == "file" else None),
-    ]
+    def value(keys: tuple[str, ...]) -> Any:
+        node: Any = problem
+        for k in keys:
+            node = getattr(node, k, None)
+        return node
+
+    checks = [(".".join(keys), value(keys)) for keys in _REQUIRED_FILES]
+    if problem.scan.source != "file":  # a scan file named but not used is not required to exist
+        checks = [(k, p) for k, p in checks if k != "scan.file"]
     for key, p in checks:
         if p is None:
             continue
@@ -750,11 +762,11 @@ def parse_problem(data: Any, *, path: Path | str = "<problem>", base_dir: Path |
         raise ProblemError(path, "", f"must hold a mapping of keys, got {type(data).__name__}")
     raw = _deep_copy(data)
     base = base_dir if base_dir is not None else path.resolve().parent
-    # default robot files live in the repository's robots/
+    # default robot files ship with the package (paintopt.robots)
     robot = raw.setdefault("robot", {}) if isinstance(raw.get("robot", {}), dict) else raw["robot"]
     if isinstance(robot, dict):
-        for key, default in (("urdf", "robots/ur5/ur5_spray.urdf"), ("limits", "robots/ur5/limits.yaml")):
-            robot.setdefault(key, str(PACKAGE_ROOT / default))
+        for key, default in (("urdf", DEFAULT_URDF), ("limits", DEFAULT_LIMITS)):
+            robot.setdefault(key, str(_shipped(default)))
     _resolve_paths(raw, base, path)
     outputs = raw.setdefault("outputs", {}) if isinstance(raw.get("outputs", {}), dict) else None
     if outputs is not None and "dir" not in outputs and isinstance(raw.get("name"), str):
@@ -763,8 +775,15 @@ def parse_problem(data: Any, *, path: Path | str = "<problem>", base_dir: Path |
     try:
         problem = Problem.model_validate(raw)
     except ValidationError as exc:
-        key, reason = _error_message(exc.errors()[0])
-        raise ProblemError(path, key, reason) from None
+        # every fault at once (one per key: a union reports each of its branches), on one line
+        found: dict[str, str] = {}
+        for err in exc.errors():
+            k, r = _error_message(err)
+            found.setdefault(k, r)
+        (key, reason), *rest = found.items()
+        more = "".join(f"; {k}: {r}" for k, r in rest[:9])
+        more += f"; and {len(rest) - 9} more" if len(rest) > 9 else ""
+        raise ProblemError(path, key, reason + more) from None
     _check_files(problem, path)
     check_work(problem, path)
     return problem

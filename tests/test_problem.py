@@ -177,3 +177,11 @@ def test_every_key_is_documented():
 
     walk(Problem, "")
     assert not missing, f"undocumented keys: {missing}"
+
+
+def test_every_fault_is_reported_at_once(tmp_path):
+    """A file with three faults names all three, on one line, the first one first."""
+    msg = _error(tmp_path, {"coverage": {"overlap": 1.5, "standof": 0.1}, "spray": {"width": "wide"}})
+    assert "\n" not in msg
+    assert "coverage.overlap: must be in [0, 1), got 1.5" in msg
+    assert "coverage.standof: unknown key" in msg and "spray.width: input should be a valid number" in msg

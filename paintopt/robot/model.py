@@ -327,11 +327,16 @@ class Robot:
 def load_robot(spec: "RobotSpec") -> Robot:
     """The Robot of a problem's ``robot`` section (q_home there is in [deg])."""
     from paintopt.problem import PACKAGE_ROOT
+    from paintopt.resources import robots_dir
 
     def resolve(path: Path) -> Path:
-        # a RobotSpec built in code keeps the repository-relative defaults
+        # a relative "robots/..." path names a shipped robot file, else the checkout's
         path = Path(path)
-        return path if path.is_absolute() or path.exists() else PACKAGE_ROOT / path
+        if path.is_absolute() or path.exists():
+            return path
+        if path.parts and path.parts[0] == "robots" and (robots_dir().joinpath(*path.parts[1:])).exists():
+            return robots_dir().joinpath(*path.parts[1:])
+        return PACKAGE_ROOT / path
 
     return Robot.from_urdf(
         resolve(spec.urdf),

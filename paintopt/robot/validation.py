@@ -132,9 +132,9 @@ def fk_check_table(urdf: Path | str | None = None) -> tuple["Table", bool]:
     """The FK validation table (CLI ``paintopt fk`` prints it) and whether every check passes."""
     from rich.table import Table
 
-    from paintopt.problem import PACKAGE_ROOT
+    from paintopt.resources import DEFAULT_URDF, robot_file
 
-    path = Path(urdf) if urdf is not None else PACKAGE_ROOT / "robots" / "ur5" / "ur5_spray.urdf"
+    path = Path(urdf) if urdf is not None else robot_file(DEFAULT_URDF)
     robot = Robot.from_urdf(path)
     rows = fk_reference_table(robot)
     table = Table(title=f"FK base -> tool0 of {path.name} (tolerance {TOLERANCE:g})")

@@ -1,7 +1,7 @@
 """Time parameterization: TOPP-RA over the whole joint path with a paint-speed band on strokes.
 
-The paint speed is measured at the spray spot (``limits.speed_reference: surface``, default: the
-point ``standoff`` ahead of the nozzle on the spray axis) or at the TCP (``tcp``).
+The paint speed is measured at the TCP (``limits.speed_reference: tcp``, the default) or at the
+spray spot (``surface``: the point ``standoff`` ahead of the nozzle on the spray axis).
 
 Rule at spray on/off switches (matched velocity, no stop): the path is C1 across every switch
 (see ``path.py``), so the TCP may cross it at speed. The paint speed ``spray.paint_speed`` is

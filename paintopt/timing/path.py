@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 
+from paintopt._arrays import span_count
 from paintopt.exceptions import TimingError
 
 log = logging.getLogger(__name__)
@@ -49,12 +50,6 @@ def spray_runs(interval_spray: np.ndarray) -> list[tuple[int, int]]:
     starts = np.flatnonzero(d == 1)
     ends = np.flatnonzero(d == -1)
     return [(int(a), int(b)) for a, b in zip(starts, ends)]
-
-
-def span_count(flags: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """For consecutive kept indices ``(i, j)`` of ``idx``: how many of ``flags[i+1 .. j]`` are set."""
-    c = np.concatenate([[0], np.cumsum(np.asarray(flags, dtype=np.int64))])  # c[k] = sum(flags[:k])
-    return c[idx[1:] + 1] - c[idx[:-1] + 1]
 
 
 @dataclass(frozen=True)

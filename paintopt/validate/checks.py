@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
+from paintopt._arrays import span_count
 from paintopt.collision.geometry import bounding_radius
 from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory, Validation, ValidationCheck
@@ -119,7 +120,7 @@ def spray_intervals(traj: Trajectory, tool_path: ToolPath, *, on_part: bool = Fa
     if len(idx) < 2:
         return np.zeros((0, 2))
     a, b = idx[:-1], idx[1:]
-    sprayed = (_span_count(on, idx) > 0) & (wt[b] > wt[a])
+    sprayed = (span_count(on, idx) > 0) & (wt[b] > wt[a])
     if not sprayed.any():
         return np.zeros((0, 2))
     t0, t1 = wt[a][sprayed], wt[b][sprayed]
@@ -130,12 +131,6 @@ def spray_intervals(traj: Trajectory, tool_path: ToolPath, *, on_part: bool = Fa
     ends = np.full(int(group[-1]) + 1, -np.inf)
     np.maximum.at(ends, group, t1)
     return np.stack([t0[start], ends], axis=1)
-
-
-def _span_count(flags: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """For consecutive indices ``(i, j)`` of ``idx``: how many of ``flags[i+1 .. j]`` are set."""
-    c = np.concatenate([[0], np.cumsum(np.asarray(flags, dtype=np.int64))])
-    return c[idx[1:] + 1] - c[idx[:-1] + 1]
 
 
 def _inside(t: np.ndarray, iv: np.ndarray) -> np.ndarray:
@@ -571,7 +566,7 @@ def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin:
     sp = np.asarray(tp.spray, dtype=bool)
     if len(idx) >= 2:
         ia, ib = idx[:-1], idx[1:]
-        keep = (_span_count(sp, idx) == ib - ia) & ok[ia] & ok[ib] & (wt[ib] > wt[ia])
+        keep = (span_count(sp, idx) == ib - ia) & ok[ia] & ok[ib] & (wt[ib] > wt[ia])
         seg_a, seg_b = ia[keep], ib[keep]
     else:
         seg_a = seg_b = np.zeros(0, dtype=np.int64)

@@ -82,6 +82,7 @@ def test_sphere_above_box_distance_witness_gradient(h: float) -> None:
         np.testing.assert_allclose(d.p_robot[0], c - (0, 0, r), atol=5e-3)
         np.testing.assert_allclose(d.p_obstacle[0], [c[0], c[1], 0.0], atol=5e-3)
     g, dg = w.constraint(q)
+    assert g[0] == pytest.approx(d.distance[0] - w.required[0], abs=1e-12)
     np.testing.assert_allclose(dg[0], [1.0, 0.0, 0.0, 0.0], atol=5e-3)
 
 
@@ -270,7 +271,9 @@ def test_scene_obstacles_match_scene_meshes(default_problem) -> None:
     from paintopt.scan import scene_meshes
 
     meshes = scene_meshes(default_problem)
-    for o in scene_obstacles(default_problem):
+    obstacles = scene_obstacles(default_problem)
+    assert {"ground", "table"} <= {o.name for o in obstacles}
+    for o in obstacles:
         if o.name in ("ground", "table"):
             lo, hi = meshes[o.name].vertices.min(0), meshes[o.name].vertices.max(0)
             if o.name == "ground":  # same top and footprint, but thicker (see scene_obstacles)

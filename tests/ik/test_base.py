@@ -183,6 +183,7 @@ def test_registry(robot, monkeypatch):
 
     monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # registrations end with the test
     register_solver("test-dls", f"{__name__}:DLSSolver")
+    assert type(make_solver("test-dls", robot, IKSettings())).__name__ == "DLSSolver"
     with pytest.raises(IKError, match="unknown IK solver"):
         make_solver("nope", robot, IKSettings())
     with pytest.raises(IKError, match="not available"):

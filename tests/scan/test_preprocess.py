@@ -165,7 +165,6 @@ def test_knn_subset_remaps():
     m = int(keep.sum())
     for i in range(0, m, 17):
         ours = set(sub.idx[i][sub.idx[i] < m].tolist())
-        assert ours <= set(ref.idx[i].tolist()) | ours & set(range(m))
         assert ours.issubset(set(ref.idx[i].tolist()))
 
 
