@@ -745,8 +745,6 @@ def _check_files(problem: Problem, path: Path) -> None:
             raise ProblemError(path, key, f"{p} is {size:,} bytes (at most {MAX_INPUT_FILE_BYTES:,})")
         if size == 0:
             raise ProblemError(path, key, f"{p} is empty (0 bytes)")
-    if len(problem.robot.q_home) != 6:
-        raise ProblemError(path, "robot.q_home", f"must have 6 values, got {len(problem.robot.q_home)}")
 
 
 def parse_problem(data: Any, *, path: Path | str = "<problem>", base_dir: Path | None = None) -> Problem:

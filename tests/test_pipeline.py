@@ -20,6 +20,8 @@ from paintopt import pipeline
 from paintopt.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
+# every test here solves whole problems end to end
+pytestmark = pytest.mark.slow
 PROBLEMS = sorted((ROOT / "problems").glob("*.yaml"))
 EXPECTED_FILES = (
     "problem.yaml", "cloud.ply", "toolpath.json", "trajectory.csv", "trajectory.json", "program.script",

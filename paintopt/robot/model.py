@@ -229,7 +229,9 @@ class Robot:
             q_home = np.clip(np.zeros(model.nq), lower, upper)
         q_home = np.asarray(q_home, dtype=float)
         if q_home.shape != (model.nq,):
-            raise RobotModelError(f"q_home must have {model.nq} values, got {q_home.size}")
+            # any serial arm: one value per joint of the URDF, checked once the model is known
+            raise RobotModelError(f"robot.q_home: must have {model.nq} values (one per joint of {urdf}), "
+                                  f"got {q_home.size}")
         if np.any(q_home < lower - 1e-9) or np.any(q_home > upper + 1e-9):
             raise RobotModelError(f"q_home {np.round(q_home, 4).tolist()} [rad] lies outside the joint limits")
         return cls(

@@ -217,3 +217,14 @@ def test_collision_model_has_primitives_for_every_link(arm):
     nozzle = [g for g in arm.collision_model.geometryObjects if arm.model.frames[g.parentFrame].name == "nozzle"]
     assert len(nozzle) == 1
     assert len(arm.visual_model.geometryObjects) == len(arm.collision_model.geometryObjects)
+
+
+def test_q_home_length_follows_the_model_not_a_fixed_six(tmp_path):
+    """A problem's q_home is checked against the arm's joint count once the URDF is read."""
+    from paintopt.exceptions import RobotModelError
+    from paintopt.problem import parse_problem
+    from paintopt.robot.model import load_robot
+
+    p = parse_problem({"name": "t", "scene": {"part": {"kind": "box"}}, "robot": {"q_home": [0.0] * 5}})
+    with pytest.raises(RobotModelError, match=r"robot.q_home: must have 6 values \(one per joint of .*ur5_spray.urdf\), got 5"):
+        load_robot(p.robot)

@@ -15,6 +15,9 @@ import pytest
 
 from .conftest import ROOT, Sandbox, snapshot  # noqa: TID252 - the sandbox lives beside the cases
 
+# each case is a whole paintopt process
+pytestmark = pytest.mark.slow
+
 LOAD_S = 30.0  # a refusal at load: imports and a YAML parse
 LATE_S = 90.0  # a refusal after the scan or at the IK's start
 MAX_MB = 1500.0

@@ -17,6 +17,7 @@ from paintopt.viz.playback import write_playback_html
 
 pytestmark = [
     pytest.mark.browser,
+    pytest.mark.slow,
     pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (scripts/setup.sh --browser installs it)"),
 ]
 
