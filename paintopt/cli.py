@@ -25,6 +25,10 @@ EXIT_BAD_INPUT = 2
 EXIT_PARTIAL = 3  # a valid trajectory that paints less than coverage.min_coverage of the part
 EXIT_INTERNAL = 4  # a bug in paintopt, not the input
 
+#: the folder above the package (a checkout's root: its problems/ are the default suite); kept here
+#: so that building the parser imports nothing heavy (paintopt --help stays instant)
+_CHECKOUT = Path(__file__).resolve().parent.parent
+
 _COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], str]] = {}
 
 
@@ -158,9 +162,7 @@ def _scan_args(p: argparse.ArgumentParser) -> None:
 
 @command("compare-ik", "compare the IK solvers on every problem and on a random reachable-pose set")
 def _compare_ik_args(p: argparse.ArgumentParser) -> None:
-    from paintopt.problem import PACKAGE_ROOT
-
-    p.add_argument("--problems", type=Path, default=PACKAGE_ROOT / "problems", help="folder of problem YAMLs")
+    p.add_argument("--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs")
     p.add_argument("--n", type=int, default=1000, help="random-pose targets (10000 = full protocol, 0 = none)")
     p.add_argument("--out", type=Path, default=Path("out") / "compare_ik", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of the random-pose set")
@@ -191,9 +193,7 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
 
 @command("bench", "time every problem x IK solver through the pipeline; scaling sweeps, IK comparison, README figures")
 def _bench_args(p: argparse.ArgumentParser) -> None:
-    from paintopt.problem import PACKAGE_ROOT
-
-    p.add_argument("--problems", type=Path, default=PACKAGE_ROOT / "problems", help="folder of problem YAMLs (or one file)")
+    p.add_argument("--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs (or one file)")
     p.add_argument("--solvers", default="casadi,pinv", help="comma list of IK solvers")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per case")
     p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
