@@ -46,6 +46,13 @@ def _cases(bench: dict | None, *, problem: str | None = None, solver: str | None
             if (problem is None or c.get("problem") == problem) and (solver is None or c.get("solver") == solver)]
 
 
+def _result_status(q: dict[str, Any]) -> str:
+    """The status cell of a case that ran to the end: ok, partial (paints too little) or failed validation."""
+    if not q.get("validation_ok", True) or q.get("result_status") == "failed_validation":
+        return "**failed validation**"
+    return "partial" if q.get("result_status") == "partial" else "ok"
+
+
 def _ok(x: Any) -> bool:
     return x is not None and not (isinstance(x, float) and not math.isfinite(x))
 
@@ -254,7 +261,7 @@ def _suite_md(bench: dict) -> list[str]:
         if _ok(tot.get("min")):
             cells[-1] += f" ({1e3 * tot['min']:.0f}-{1e3 * tot['max']:.0f})"
         lines.append(
-            f"| {c['problem']} | {c['solver']} | {'ok' if q.get('validation_ok', True) else '**failed validation**'} | "
+            f"| {c['problem']} | {c['solver']} | {_result_status(q)} | "
             + " | ".join(cells)
             + f" | {_fmt(c.get('peak_rss_mb'), '.0f')} | {reached}"
             f" | {_fmt(q.get('ik_max_position_error_mm'), '.4f')} | {_fmt(q.get('ik_max_axis_error_deg'), '.2f')}"

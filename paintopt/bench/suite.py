@@ -127,6 +127,7 @@ def quality_figures(result: Any) -> dict[str, Any]:
     reached = jp.reached
     ik_ms = 1e3 * np.asarray(jp.solve_time, float)
     q: dict[str, Any] = {
+        "result_status": result.report.get("status", "ok"),  # ok | partial | failed_validation
         "waypoints": int(len(tp)),
         "reached": int(reached.sum()),
         "spray_waypoints": int(np.sum(tp.spray)),

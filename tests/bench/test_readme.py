@@ -131,3 +131,12 @@ def test_path_targets_prefer_compare_rows():
     assert v["paint paths: every waypoint reached (success 100 %)"].status == NOT_MET
     flips = v["paint paths: no configuration flips within a stroke"]
     assert flips.status == NOT_MET and "1 flips within strokes" in flips.value  # drum's 2 on transitions are allowed
+
+
+def test_a_case_that_paints_too_little_shows_as_partial():
+    from paintopt.bench.readme import _result_status
+
+    assert _result_status({"result_status": "partial", "validation_ok": True}) == "partial"
+    assert _result_status({"result_status": "ok", "validation_ok": True}) == "ok"
+    assert _result_status({"result_status": "failed_validation", "validation_ok": False}) == "**failed validation**"
+    assert _result_status({}) == "ok"  # bench files written before the status was recorded
