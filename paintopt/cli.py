@@ -351,7 +351,8 @@ def _print_summary(result, out: Path) -> None:
         ("collisions", fmt(r.get("collisions"))),
         ("min clearance", fmt(r.get("min_clearance_mm"), " mm")),
         ("duration", fmt(r.get("duration_s"), " s")),
-        ("spray length within 5 % of paint speed", pct(r.get("tcp_speed_within_5pct"))),
+        (f"spray length within {100 * result.problem.limits.speed_tolerance:g} % of paint speed",
+         pct(r.get("tcp_speed_within_tolerance"))),
     ]
     paint = r.get("paint")
     if paint:

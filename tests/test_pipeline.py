@@ -29,7 +29,7 @@ EXPECTED_FILES = (
 )
 REPORT_KEYS = (
     "problem", "solver", "waypoints", "reached", "max_position_error_mm", "max_axis_error_deg",
-    "joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_5pct",
+    "joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_tolerance",
 )
 TIMING_KEYS = ("scan", "normals", "path", "ik", "timing", "validate", "total")
 
@@ -76,7 +76,8 @@ def test_problem_solves_cleanly(problem_file, solved):
     assert report["collisions"] == 0
     assert report["min_clearance_mm"] > 0
     assert report["max_position_error_mm"] <= 1.0
-    assert report["tcp_speed_within_5pct"] >= 0.95
+    assert report["tcp_speed_within_tolerance"] >= 0.95
+    assert report["tcp_speed_within_5pct"] == report["tcp_speed_within_tolerance"]  # the old name, one release
     # no more paint lands than the gun sprayed (the part, or the surface through a scan, shadows)
     paint = report["paint"]
     assert 0.0 < paint["deposited_volume_um_m2"] <= paint["emitted_volume_um_m2"]

@@ -178,7 +178,7 @@ def test_collision_is_caught(H, ur5):
     far = validate(tr, ur5, tp, settings, SpraySettings(), world=_world(ur5, (3.0, 3.0, 0.0), (0.1, 0.1, 0.1)))
     assert far.ok and far.collisions == 0 and far.min_clearance > 1.0
     rep = trajectory_report(tr, far)
-    for key in ("joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_5pct",
+    for key in ("joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_tolerance", "tcp_speed_within_5pct",
                 "max_position_error_mm", "max_axis_error_deg"):
         assert key in rep
     assert rep["duration_s"] == pytest.approx(T) and rep["min_clearance_mm"] > 1000
