@@ -399,7 +399,6 @@ class OutputDir:
         merge: bool = False,
         command: str | None = None,
     ) -> None:
-        self.requested = out
         self.problem_file = problem_file
         self.force = force
         self.merge = merge

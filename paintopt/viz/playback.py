@@ -318,7 +318,6 @@ def _load_run_problem(out: Path) -> Any:
 
 def load_run(out_dir: Path | str) -> PlaybackData:
     """Read an output folder of ``paintopt solve`` (see the module docstring for the files)."""
-    from paintopt.problem import load_problem
     from paintopt.robot.model import load_robot
     from paintopt.scan import scene_meshes
 
