@@ -115,27 +115,22 @@ def check_tool_path(problem: Problem, tool_path: ToolPath, *, clearance: float =
     Raises:
         CoverageError: naming the first such waypoint, its stroke and xyz.
     """
+    from paintopt.collision.world import support_height
     from paintopt.exceptions import CoverageError
 
     sc = problem.scene
     if not (sc.table.enabled or sc.ground.enabled) or not len(tool_path):
         return
     p = tool_path.poses[:, :3, 3]
-    ground = sc.ground.z if sc.ground.enabled else -np.inf
-    yaw = np.radians(sc.table.yaw)
-    d = p[:, :2] - np.asarray(sc.table.center)
-    u = np.cos(yaw) * d[:, 0] + np.sin(yaw) * d[:, 1]
-    v = -np.sin(yaw) * d[:, 0] + np.cos(yaw) * d[:, 1]
-    half = np.asarray(sc.table.size) / 2
-    over = sc.table.enabled & (np.abs(u) <= half[0]) & (np.abs(v) <= half[1])
-    support = np.where(over, sc.table.height, ground)
+    support = support_height(problem, floor_z=-np.inf)(p[:, :2])
     bad = np.flatnonzero(p[:, 2] < support + clearance)
     if bad.size:
         i = int(bad[0])
         k = int(tool_path.stroke[i])
         where = f"stroke {k}" if k >= 0 else "a spray-off via point"
+        under = "table top" if sc.table.enabled and support[i] == sc.table.height else "ground"
         raise CoverageError(
-            f"coverage: {bad.size} waypoints put the TCP under the {'table top' if over[i] else 'ground'}; first: "
+            f"coverage: {bad.size} waypoints put the TCP under the {under}; first: "
             f"waypoint {i} ({where}) at {np.round(p[i], 3).tolist()}, {1e3 * (support[i] - p[i, 2]):.0f} mm below "
             "it (a surface close to the table faces sideways or down: lower coverage.max_surface_tilt)"
         )

@@ -438,7 +438,7 @@ class CollisionWorld:
 # ----------------------------------------------------------------------------- scene
 
 
-def _support_fn(problem: Any, floor_z: float) -> Any:
+def support_height(problem: Any, floor_z: float) -> Any:
     """``support_z(xy)``: table top where ``xy`` is over the table, else the ground, else ``floor_z``."""
     sc = problem.scene
     ground_z = sc.ground.z if sc.ground.enabled else float(floor_z)
@@ -462,7 +462,7 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
     if len(points) == 0:
         raise PaintoptError("collision world: no part points (empty cloud), no part to build")
     settings = problem.ik.collision
-    support = _support_fn(problem, floor_z=float(np.min(points[:, 2])))
+    support = support_height(problem, floor_z=float(np.min(points[:, 2])))
     grid = height_grid(points, cell=settings.part_cell, support_z=support)
     # convex pieces as tight as the height map itself resolves the surface
     obstacle = heightmap_obstacle("part", "part", grid, tolerance=0.5 * settings.part_cell)

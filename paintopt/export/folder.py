@@ -473,8 +473,7 @@ class OutputDir:
                 src, dst = tmp / f, final / f
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(src, dst)
-            os.replace(tmp / MARKER, final / MARKER)
-            _normalise_modes_files(final, [*written, MARKER])
+            os.replace(tmp / MARKER, final / MARKER)  # modes were set in tmp: os.replace keeps them
             shutil.rmtree(tmp, ignore_errors=True)
             log.info("wrote into %s", final)
             return
@@ -495,14 +494,6 @@ class OutputDir:
         if backup is not None:
             shutil.rmtree(backup, ignore_errors=True)
         log.info("wrote %s", final)
-
-
-def _normalise_modes_files(folder: Path, files: Iterable[str]) -> None:
-    mask = _umask()
-    for f in files:
-        p = folder / f
-        if p.is_file() and not p.is_symlink():
-            os.chmod(p, 0o666 & ~mask)
 
 
 @contextmanager

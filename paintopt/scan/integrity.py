@@ -160,6 +160,15 @@ def check_pcd(path: Path, *, n_points: int, stage: str = "load") -> None:
         raise _bad(path, f"file truncated or corrupt: its header says {want:,} points, {n_points:,} could be read", stage)
 
 
+def check_cloud(path: Path, *, n_points: int, stage: str = "load") -> None:
+    """A PLY or PCD cloud whose reader returned ``n_points`` points is whole (other formats: no check)."""
+    ext = path.suffix.lower()
+    if ext == ".ply":
+        check_ply(path, n_vertices=n_points, stage=stage)
+    elif ext == ".pcd":
+        check_pcd(path, n_points=n_points, stage=stage)
+
+
 def check_stl(path: Path, *, n_triangles: int, stage: str = "part") -> None:
     """An STL file whose reader returned ``n_triangles`` triangles is whole."""
     size = path.stat().st_size

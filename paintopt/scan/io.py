@@ -97,10 +97,7 @@ def _load_o3d(path: Path) -> np.ndarray:
     if len(pts) == 0 and size > 0 and _header_says_empty(path):
         raise ScanError(f"{path}: an empty cloud (its header says 0 points)", stage="load", n_points=0)
     # Open3D reads a file cut short without failing: compare with the header's own counts
-    if path.suffix.lower() == ".ply":
-        integrity.check_ply(path, n_vertices=len(pts))
-    else:
-        integrity.check_pcd(path, n_points=len(pts))
+    integrity.check_cloud(path, n_points=len(pts))
     if len(pts) == 0:
         raise ScanError(f"{path}: no readable points (file unreadable, corrupt or empty, {size} bytes)", stage="load",
                         n_points=0)
@@ -150,8 +147,5 @@ def load_cloud_normals(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]
     pts = np.asarray(pcd.points)
     if len(pts) == 0:
         raise ScanError(f"{path}: no readable points", stage="load", n_points=0)
-    if path.suffix.lower() == ".ply":
-        integrity.check_ply(path, n_vertices=len(pts))
-    elif path.suffix.lower() == ".pcd":
-        integrity.check_pcd(path, n_points=len(pts))
+    integrity.check_cloud(path, n_points=len(pts))
     return pts.copy(), (np.asarray(pcd.normals).copy() if pcd.has_normals() else None)
