@@ -205,7 +205,7 @@ def run(
     and ``report["status"] == "failed_validation"``: written, never as a success.
     """
     from paintopt.collision import CollisionWorld
-    from paintopt.coverage import plan
+    from paintopt.coverage import plan_for_problem
     from paintopt.ik import make_solver
     from paintopt.ik.feasibility import check_feasibility
     from paintopt.robot import load_robot
@@ -228,9 +228,7 @@ def run(
     clock.timings["normals"] = normals_s
 
     say("path", 0, 0)
-    floor = problem.scene.table.height if problem.scene.table.enabled else (
-        problem.scene.ground.z if problem.scene.ground.enabled else None)
-    tool_path = clock.time("path", lambda: plan(cloud, problem.coverage, problem.spray, floor_z=floor))
+    tool_path = clock.time("path", lambda: plan_for_problem(cloud, problem))
     check_tool_path(problem, tool_path)
 
     say("ik", 0, len(tool_path))

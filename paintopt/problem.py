@@ -451,7 +451,7 @@ class CollisionSettings(_Model):
     margin: NonNeg = Field(default=0.01, description="min clearance robot-environment [m]")
     nozzle_margin: NonNeg = Field(default=0.05, description="nozzle may come to standoff minus this [m]")
     self_collision: bool = Field(default=True, description="check robot links against non-adjacent links")
-    part_cell: Annotated[float, Field(ge=0.001, le=1)] = Field(default=0.01, description="grid cell of the part solid rebuilt from the cloud [m]")
+    part_cell: Annotated[float, Field(ge=0.001, le=1)] = Field(default=0.01, description="resolution of the part solid rebuilt from the cloud (its grid cell is half of it) [m]")
 
 
 class IKWeights(_Model):
@@ -822,7 +822,7 @@ def estimate_work(problem: Problem) -> dict[str, float]:
         "strokes": strokes,
         "waypoints": strokes * per_stroke,
         "grid_cells": (ext / cov.grid_resolution + 1) ** 2,
-        "part_cells": (ext / problem.ik.collision.part_cell + 1) ** 2,
+        "part_cells": (2.0 * ext / problem.ik.collision.part_cell + 1) ** 2,
         "rays": float(problem.scene.sensor.rays()) if problem.scan.source == "simulated" else 0.0,
     }
 

@@ -131,7 +131,7 @@ def measure_scan_size(
         fov_deg: the sensor's field of view [deg]; None keeps the problem's.
     """
     from paintopt.bench.worker import rss_now_mb
-    from paintopt.coverage import plan
+    from paintopt.coverage import plan_for_problem
     from paintopt.problem import load_problem
     from paintopt.scan import scan
 
@@ -160,7 +160,7 @@ def measure_scan_size(
         }
         if plan_path:
             t1 = time.perf_counter()
-            tp = plan(cloud, problem.coverage, problem.spray)
+            tp = plan_for_problem(cloud, problem)
             row["path"] = time.perf_counter() - t1
             row["waypoints"] = len(tp)
         if i >= warmup:
@@ -187,7 +187,7 @@ def measure_waypoint_size(
     """The path .. paint stages of one problem at one ``coverage.point_spacing`` [m]."""
     from paintopt.bench.worker import rss_now_mb
     from paintopt.collision import CollisionWorld
-    from paintopt.coverage import plan
+    from paintopt.coverage import plan_for_problem
     from paintopt.exceptions import TimingError
     from paintopt.ik import make_solver
     from paintopt.problem import load_problem
@@ -215,7 +215,7 @@ def measure_waypoint_size(
             row[name] = time.perf_counter() - t0
             return out
 
-        tool_path = timed("path", lambda: plan(cloud, problem.coverage, problem.spray))
+        tool_path = timed("path", lambda: plan_for_problem(cloud, problem))
         world = timed("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
         ik = make_solver(solver, robot, problem.ik, world=world)
         ik.solve_pose(tool_path.poses[0], robot.q_home)  # load / build the solver outside the timing
@@ -265,7 +265,7 @@ def calibrate_spacing(problem_file: str, targets: Sequence[int]) -> tuple[list[f
     The count is ``a + b / spacing`` (strokes and approach points fixed, points along strokes
     inversely proportional to the spacing); a and b are fitted from spacings 10 mm and 2.5 mm.
     """
-    from paintopt.coverage import plan
+    from paintopt.coverage import plan_for_problem
     from paintopt.problem import load_problem
     from paintopt.scan import scan
 
@@ -274,7 +274,7 @@ def calibrate_spacing(problem_file: str, targets: Sequence[int]) -> tuple[list[f
     counts = {}
     for sp in (0.01, 0.0025):
         p = override(problem, {"coverage": {"point_spacing": sp}})
-        counts[sp] = len(plan(cloud, p.coverage, p.spray))
+        counts[sp] = len(plan_for_problem(cloud, p))
     b = (counts[0.0025] - counts[0.01]) / (1 / 0.0025 - 1 / 0.01)
     a = counts[0.01] - b / 0.01
     spacings = [float(b / max(n - a, 1.0)) if b > 0 else 0.01 for n in targets]

@@ -182,15 +182,14 @@ def mesh_obstacle(name: str, role: ObstacleRole, mesh: Mesh) -> Obstacle:
 
 @dataclass(frozen=True)
 class HeightGrid:
-    """A 2.5-D height map of a part: occupied xy cells, each a column from ``base`` up to ``top``.
+    """A 2.5-D height map of a part: occupied xy cells, each a flat-topped column.
 
     Attributes:
         origin: (2,) xy of the grid's corner (0, 0) [m].
         cell: cell size [m].
         occupied: (nx, ny) cells that hold the part.
-        top: (nx + 1, ny + 1) corner heights of the top surface [m] (-inf where unused): the
-            maximum over the occupied cells around the corner, so it lies on or above every point.
-        base: (nx + 1, ny + 1) corner heights of the column bottoms [m] (+inf where unused).
+        top: (nx, ny) column tops [m]: the highest point in the cell (-inf where unused).
+        base: (nx, ny) column bottoms [m]: the supporting surface (+inf where unused).
     """
 
     origin: np.ndarray
@@ -200,12 +199,10 @@ class HeightGrid:
     base: np.ndarray
 
     def mesh(self, cells: tuple[slice, slice] | None = None, *, bottom: bool = True) -> Mesh:
-        """The solid of the occupied cells (optionally a window ``cells`` of them) as a mesh.
-
-        Walls stand on every cell edge whose neighbour is empty or outside the window, so each
-        window's mesh is closed by itself (``bottom=True``) or open only at the bottom. Faces are
-        counter-clockwise seen from outside.
-        """
+        """The boundary of the union of the occupied columns (optionally a window ``cells`` of
+        them) as triangles, counter-clockwise seen from outside: tops, bottoms (``bottom``) and
+        the parts of the walls no neighbouring column covers. The surface is closed, though
+        faces meet along partial edges (vertices are not shared between faces)."""
         sx, sy = cells if cells is not None else (slice(None), slice(None))
         occ = np.zeros_like(self.occupied)
         occ[sx, sy] = self.occupied[sx, sy]
@@ -221,10 +218,11 @@ def height_grid(
 ) -> HeightGrid:
     """Conservative 2.5-D height map of a surface point cloud.
 
-    Each xy cell of size ``cell`` [m] that holds points becomes a column from the supporting
-    surface up to its highest point (so a lying cylinder's underside is filled: conservative).
-    Gaps of up to ``close_gaps`` cells (occlusion shadows, sparse sampling, small holes) are
-    closed morphologically and take the height of their highest neighbour.
+    Each xy cell of size ``cell`` [m] that holds points becomes a flat-topped column from the
+    supporting surface up to its highest point (so a lying cylinder's underside is filled:
+    conservative), and no higher. Gaps of up to ``close_gaps`` cells (occlusion shadows, sparse
+    sampling, small holes) are closed morphologically and take the height of their highest
+    neighbour.
 
     Args:
         points: (N, 3) surface points in world [m].
@@ -256,46 +254,61 @@ def height_grid(
     centers = origin + (np.argwhere(occ) + 0.5) * cell
     base = np.full((nx, ny), np.inf)
     base[occ] = np.minimum(np.asarray(support_z(centers), dtype=float), height[occ] - 1e-3)
-    # corner (i, j) touches cells (i-1..i, j-1..j)
-    hpad = np.pad(np.where(occ, height, -np.inf), 1, constant_values=-np.inf)
-    bpad = np.pad(np.where(occ, base, np.inf), 1, constant_values=np.inf)
-    top = np.maximum.reduce([hpad[:-1, :-1], hpad[1:, :-1], hpad[:-1, 1:], hpad[1:, 1:]])
-    bot = np.minimum.reduce([bpad[:-1, :-1], bpad[1:, :-1], bpad[:-1, 1:], bpad[1:, 1:]])
-    return HeightGrid(origin=origin, cell=float(cell), occupied=occ, top=top, base=bot)
+    top = np.where(occ, height, -np.inf)
+    return HeightGrid(origin=origin, cell=float(cell), occupied=occ, top=top, base=base)
+
+
+def _quads(p0: np.ndarray, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Quads p0, p0 + u, p0 + u + v, p0 + v (normal u x v) as vertices and two triangles each."""
+    k = len(p0)
+    verts = np.stack([p0, p0 + u, p0 + u + v, p0 + v], axis=1).reshape(-1, 3)
+    base = 4 * np.arange(k)[:, None]
+    tris = np.concatenate([base + (0, 1, 2), base + (0, 2, 3)], axis=1).reshape(-1, 3)
+    return verts, tris
 
 
 def _columns_mesh(occ: np.ndarray, top: np.ndarray, base: np.ndarray, origin: np.ndarray, cell: float,
                   *, bottom: bool) -> Mesh:
-    nx, ny = occ.shape
     oi, oj = np.nonzero(occ)
-    used = np.zeros((nx + 1, ny + 1), dtype=bool)
-    for di in (0, 1):
-        for dj in (0, 1):
-            used[oi + di, oj + dj] = True
-    ci, cj = np.nonzero(used)
-    vid = -np.ones((nx + 1, ny + 1), dtype=np.int64)
-    vid[ci, cj] = np.arange(len(ci))
-    nv = len(ci)
-    xy = origin + np.stack([ci, cj], axis=1) * cell
-    verts = np.vstack([np.column_stack([xy, top[ci, cj]]), np.column_stack([xy, base[ci, cj]])])
-    t00, t10, t11, t01 = vid[oi, oj], vid[oi + 1, oj], vid[oi + 1, oj + 1], vid[oi, oj + 1]
-    tris = [np.stack([t00, t10, t11], 1), np.stack([t00, t11, t01], 1)]  # top, normal +z
+    t, b = top[oi, oj], base[oi, oj]
+    x0, y0 = origin[0] + oi * cell, origin[1] + oj * cell
+    zeros = np.zeros(len(oi))
+    ex, ey = np.array([cell, 0.0, 0.0]), np.array([0.0, cell, 0.0])
+    p0s, us, vs = [np.column_stack([x0, y0, t])], [np.tile(ex, (len(oi), 1))], [np.tile(ey, (len(oi), 1))]
     if bottom:
-        tris += [np.stack([t00, t11, t10], 1) + nv, np.stack([t00, t01, t11], 1) + nv]
+        p0s.append(np.column_stack([x0, y0, b]))
+        us.append(np.tile(ey, (len(oi), 1)))
+        vs.append(np.tile(ex, (len(oi), 1)))
     occ_pad = np.pad(occ, 1, constant_values=False)
-    # walls on cell edges whose neighbour is empty; (a, b) ordered so the quad faces outward
-    sides = (
-        (occ_pad[:-2, 1:-1], t01, t00),  # -x neighbour empty: edge x = i
-        (occ_pad[2:, 1:-1], t10, t11),  # +x: edge x = i + 1
-        (occ_pad[1:-1, :-2], t00, t10),  # -y: edge y = j
-        (occ_pad[1:-1, 2:], t11, t01),  # +y: edge y = j + 1
+    top_pad = np.pad(top, 1, constant_values=-np.inf)
+    base_pad = np.pad(base, 1, constant_values=np.inf)
+    # (neighbour offset, wall origin offset in cells, in-wall direction): u x v points outward
+    walls = (
+        ((-1, 0), (0, 0), "-x"),
+        ((1, 0), (1, 0), "+x"),
+        ((0, -1), (0, 0), "-y"),
+        ((0, 1), (0, 1), "+y"),
     )
-    for nb_occ, a, b in sides:
-        m = ~nb_occ[oi, oj]
-        a, b = a[m], b[m]
-        tris.append(np.stack([a, a + nv, b + nv], 1))
-        tris.append(np.stack([a, b + nv, b], 1))
-    return Mesh(vertices=verts, triangles=np.vstack(tris).astype(np.int64))
+    for (di, dj), (ox, oy), side in walls:
+        n_occ = occ_pad[oi + 1 + di, oj + 1 + dj]
+        nt = np.where(n_occ, top_pad[oi + 1 + di, oj + 1 + dj], np.inf)  # empty: covers nothing
+        nb = np.where(n_occ, base_pad[oi + 1 + di, oj + 1 + dj], np.inf)
+        # uncovered parts of [b, t]: below the neighbour's base and above its top
+        lo_z0, lo_z1 = b, np.minimum(t, nb)
+        hi_z0, hi_z1 = np.where(n_occ, np.maximum(b, nt), np.inf), t
+        for z0, z1 in ((lo_z0, lo_z1), (hi_z0, hi_z1)):
+            m = z1 > z0 + 1e-12
+            if not m.any():
+                continue
+            p0 = np.column_stack([x0[m] + ox * cell, y0[m] + oy * cell, z0[m]])
+            h = np.column_stack([zeros[m], zeros[m], (z1 - z0)[m]])
+            along = np.tile(ey if side in ("-x", "+x") else ex, (int(m.sum()), 1))
+            u, v = (along, h) if side in ("+x", "-y") else (h, along)
+            p0s.append(p0)
+            us.append(u)
+            vs.append(v)
+    verts, tris = _quads(np.vstack(p0s), np.vstack(us), np.vstack(vs))
+    return Mesh(vertices=verts, triangles=tris.astype(np.int64))
 
 
 def heightmap_obstacle(name: str, role: ObstacleRole, grid: "HeightGrid", *, tolerance: float) -> Obstacle:
@@ -315,7 +328,7 @@ def heightmap_mesh(
     """Closed, conservative solid from a surface point cloud (see :func:`height_grid`).
 
     Returns:
-        A watertight mesh, faces counter-clockwise seen from outside.
+        The boundary of the columns, faces counter-clockwise seen from outside.
     """
     return height_grid(points, cell=cell, support_z=support_z, close_gaps=close_gaps).mesh()
 
@@ -332,17 +345,23 @@ class ConvexPieces:
         geometries: one ``fcl.Convex`` per piece, in world coordinates (identity pose).
         lower, upper: (K, 3) axis-aligned bounds of each piece [m].
         mesh: the solid the pieces cover, as one mesh (for plots, export and tests).
+        hulls: each piece's hull vertices, (V_k, 3) [m] (python-fcl does not give them back).
+        overfill: how far [m] the pieces reach beyond that solid, at most (see
+            :func:`convex_pieces`).
     """
 
     geometries: tuple[fcl.Convex, ...]
     lower: np.ndarray
     upper: np.ndarray
     mesh: Mesh
+    hulls: tuple[np.ndarray, ...] = ()
+    overfill: float = 0.0
 
 
-def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Convex hull of (N, 3) points: (V, 3) hull vertices and (F, 3) outward triangles."""
-    hull = ConvexHull(np.asarray(points, dtype=float))
+def convex_hull(points: np.ndarray | ConvexHull) -> tuple[np.ndarray, np.ndarray]:
+    """Convex hull of (N, 3) points (or a ready hull): (V, 3) hull vertices and (F, 3) outward
+    triangles."""
+    hull = points if isinstance(points, ConvexHull) else ConvexHull(np.asarray(points, dtype=float))
     verts = hull.points[hull.vertices]
     remap = -np.ones(len(hull.points), dtype=np.int64)
     remap[hull.vertices] = np.arange(len(hull.vertices))
@@ -358,35 +377,61 @@ def fcl_convex(vertices: np.ndarray, triangles: np.ndarray) -> fcl.Convex:
     return fcl.Convex(np.ascontiguousarray(vertices, dtype=float), len(triangles), faces)
 
 
-def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice], near: np.ndarray) -> float:
-    """How far [m] the hull rises above the height-map solid over the window's cell centres.
+# where the pieces' overfill is sampled in each cell, in cells: corners (just inside), edge
+# midpoints and centre; a hull's top is piecewise linear between cell corners, so its rise above a
+# flat column top peaks on the cell's outline
+_SUB = np.array([1e-6, 0.5, 1.0 - 1e-6])
 
-    Empty cells count with their solid top at the window's lowest base, except those next to an
-    occupied cell (``near``): the outline is only known to a cell anyway.
-    """
+
+def _window_vertices(grid: HeightGrid, win: tuple[slice, slice]) -> np.ndarray:
+    """The corners of the window's columns that can be hull vertices: per grid corner, the
+    highest top and the lowest base of the occupied cells around it."""
+    occ = grid.occupied[win]
+    oi, oj = np.nonzero(occ)
+    t, b = grid.top[win][oi, oj], grid.base[win][oi, oj]
+    top = np.full((occ.shape[0] + 1, occ.shape[1] + 1), -np.inf)
+    bot = np.full_like(top, np.inf)
+    for di in (0, 1):
+        for dj in (0, 1):
+            np.maximum.at(top, (oi + di, oj + dj), t)
+            np.minimum.at(bot, (oi + di, oj + dj), b)
+    ci, cj = np.nonzero(np.isfinite(top))
+    xy = grid.origin + np.stack([ci + win[0].start, cj + win[1].start], axis=1) * grid.cell
+    return np.vstack([np.column_stack([xy, top[ci, cj]]), np.column_stack([xy, bot[ci, cj]])])
+
+
+def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice], outside: np.ndarray,
+                   *, centres_only: bool = False) -> float:
+    """How far [m] the hull reaches beyond the height-map solid in the window: above an occupied
+    column's top, or horizontally beyond the outline into empty cells (``outside``: distance [m]
+    of each sample of the half-cell lattice to the nearest occupied cell). ``centres_only``: a
+    quick lower bound from the cell centres."""
     i0, i1, j0, j1 = win[0].start, win[0].stop, win[1].start, win[1].stop
     ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()
-    xy = grid.origin + (np.stack([ii, jj], axis=1) + 0.5) * grid.cell
-    occ = grid.occupied[ii, jj]
-    # top of the solid at a cell centre: the mean of one diagonal of its two top triangles
-    solid = np.where(occ, 0.5 * (grid.top[ii, jj] + grid.top[ii + 1, jj + 1]), np.nan)
-    floor = np.min(grid.base[i0:i1 + 1, j0:j1 + 1])
-    solid = np.where(occ, solid, np.where(near[ii, jj], np.inf, floor))
+    si, sj = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+    si, sj = si.ravel(), sj.ravel()
+    if centres_only:
+        si, sj = np.array([1]), np.array([1])
+    ns = len(si)
+    ci, cj = np.repeat(ii, ns), np.repeat(jj, ns)
+    ki, kj = np.tile(si, len(ii)), np.tile(sj, len(ii))
+    xy = grid.origin + np.stack([ci + _SUB[ki], cj + _SUB[kj]], axis=1) * grid.cell
+    occ = grid.occupied[ci, cj]
     eq = hull.equations  # n . p + d <= 0 inside, n outward unit
     nz = eq[:, 2]
     side = np.abs(nz) < 1e-9
     inside = np.ones(len(xy), dtype=bool)
     if side.any():
-        # strictly inside: a cell centre on a diagonal hull edge is a corner artefact, not a fill
-        inside &= np.all(xy @ eq[side, :2].T + eq[side, 3] < -1e-6, axis=1)
+        inside &= np.all(xy @ eq[side, :2].T + eq[side, 3] < -1e-9, axis=1)
     up, down = nz > 1e-9, nz < -1e-9
     top = np.min(-(xy @ eq[up, :2].T + eq[up, 3]) / nz[up], axis=1)
     bottom = np.max(-(xy @ eq[down, :2].T + eq[down, 3]) / nz[down], axis=1) if down.any() else -np.inf
-    inside &= top > bottom + 1e-6
+    inside &= top > bottom + 1e-9
     if not inside.any():
         return 0.0
-    return float(np.max(top[inside] - solid[inside]))
+    rise = np.where(occ, top - grid.top[ci, cj], outside[2 * ci + ki, 2 * cj + kj])
+    return float(np.max(rise[inside]))
 
 
 def _trim(occ: np.ndarray, win: tuple[slice, slice]) -> tuple[slice, slice] | None:
@@ -397,45 +442,58 @@ def _trim(occ: np.ndarray, win: tuple[slice, slice]) -> tuple[slice, slice] | No
     return (slice(win[0].start + xs[0], win[0].start + xs[-1] + 1), slice(win[1].start + ys[0], win[1].start + ys[-1] + 1))
 
 
-def convex_pieces(grid: HeightGrid, *, tolerance: float, min_cells: int = 2, max_pieces: int = 512) -> ConvexPieces:
+def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096) -> ConvexPieces:
     """Cover a height-map solid with convex hulls of xy windows, split until each is tight.
 
-    Starting from the whole grid, a window's convex hull is kept if it rises at most
-    ``tolerance`` [m] above the solid at every cell centre it covers (one cell beyond the outline
-    is free, the outline being known to a cell only; flat panels, boxes, lying
-    cylinders and domes are one piece); otherwise the window is halved along its longer side.
-    Windows of ``min_cells`` cells or fewer per side are kept as they are. The pieces contain the
-    solid: conservative by at most ``tolerance`` where split down far enough.
+    Starting from the whole grid, a window's convex hull is kept if it reaches at most
+    ``tolerance`` [m] beyond the solid: above a column's top, or sideways past the outline (flat
+    panels, boxes, lying cylinders and domes are one piece); otherwise the window is halved along
+    its longer side. A single cell is its own column, exact. The pieces contain the solid.
+    Past ``max_pieces`` (a safeguard) windows are kept as they are; the overfill reached is
+    logged and kept in :attr:`ConvexPieces.overfill`.
     """
-    n0 = grid.occupied.shape
-    near = ndimage.binary_dilation(grid.occupied, structure=np.ones((3, 3), bool))
-    stack = [_trim(grid.occupied, (slice(0, n0[0]), slice(0, n0[1])))]
-    geoms, lo, hi = [], [], []
+    occ = grid.occupied
+    n0 = occ.shape
+    # half-cell lattice: point (a, b) is at origin + (a, b) cell / 2; on an occupied cell's square: 0
+    lattice = np.zeros((2 * n0[0] + 1, 2 * n0[1] + 1), dtype=bool)
+    oi, oj = np.nonzero(occ)
+    for da in range(3):
+        for db in range(3):
+            lattice[2 * oi + da, 2 * oj + db] = True
+    outside = ndimage.distance_transform_edt(~lattice) * (0.5 * grid.cell)
+    stack = [_trim(occ, (slice(0, n0[0]), slice(0, n0[1])))]
+    geoms, lo, hi, hulls = [], [], [], []
     worst = 0.0
     while stack:
         win = stack.pop()
         if win is None:
             continue
-        m = grid.mesh(win)
-        hull = ConvexHull(m.vertices)
         nx, ny = win[0].stop - win[0].start, win[1].stop - win[1].start
-        small = max(nx, ny) <= min_cells
-        over = 0.0 if small and len(geoms) + len(stack) >= max_pieces else _hull_overfill(hull, grid, win, near)
-        if over > tolerance and not small and len(geoms) + len(stack) < max_pieces:
+        verts = _window_vertices(grid, win)
+        single = nx == 1 and ny == 1
+        capped = len(geoms) + len(stack) >= max_pieces
+        hull = ConvexHull(verts)
+        over = 0.0
+        if not single:
+            over = _hull_overfill(hull, grid, win, outside, centres_only=True)
+            if over <= tolerance:
+                over = _hull_overfill(hull, grid, win, outside)
+        if over > tolerance and not single and not capped:
             if nx >= ny:
                 mid = win[0].start + nx // 2
                 halves = ((slice(win[0].start, mid), win[1]), (slice(mid, win[0].stop), win[1]))
             else:
                 mid = win[1].start + ny // 2
                 halves = ((win[0], slice(win[1].start, mid)), (win[0], slice(mid, win[1].stop)))
-            stack.extend(_trim(grid.occupied, h) for h in halves)
+            stack.extend(_trim(occ, h) for h in halves)
             continue
         worst = max(worst, over)
-        v, t = convex_hull(m.vertices)
+        v, t = convex_hull(hull)
         geoms.append(fcl_convex(v, t))
+        hulls.append(v)
         lo.append(v.min(axis=0))
         hi.append(v.max(axis=0))
     if worst > tolerance:
-        log.info("convex pieces: %d pieces, up to %.1f mm above the solid (tolerance %.1f mm)",
-                 len(geoms), 1e3 * worst, 1e3 * tolerance)
-    return ConvexPieces(tuple(geoms), np.array(lo), np.array(hi), grid.mesh())
+        log.warning("convex pieces: capped at %d pieces, up to %.1f mm beyond the solid (tolerance %.1f mm)",
+                    len(geoms), 1e3 * worst, 1e3 * tolerance)
+    return ConvexPieces(tuple(geoms), np.array(lo), np.array(hi), grid.mesh(), hulls=tuple(hulls), overfill=worst)

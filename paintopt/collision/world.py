@@ -463,12 +463,13 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
         raise PaintoptError("collision world: no part points (empty cloud), no part to build")
     settings = problem.ik.collision
     support = support_height(problem, floor_z=float(np.min(points[:, 2])))
-    grid = height_grid(points, cell=settings.part_cell, support_z=support)
-    # convex pieces as tight as the height map itself resolves the surface
+    # columns of half a part_cell reach at most that far past the surface sideways (a cell's
+    # diagonal at the top); pieces add up to another half: within part_cell in all
+    grid = height_grid(points, cell=0.5 * settings.part_cell, support_z=support)
     obstacle = heightmap_obstacle("part", "part", grid, tolerance=0.5 * settings.part_cell)
     log.info("collision part from %d points: %d cells in %d pieces, %d triangles (cell %.1f mm)",
              len(points), int(grid.occupied.sum()), len(obstacle.pieces.geometries),
-             len(obstacle.mesh.triangles), 1e3 * settings.part_cell)
+             len(obstacle.mesh.triangles), 1e3 * grid.cell)
     return obstacle
 
 

@@ -21,7 +21,7 @@ every later waypoint of the stroke, through the end of its lead-out, has ``spray
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
@@ -40,6 +40,8 @@ class Stroke3D:
         rotation: (n, 3, 3) tcp orientations (columns x, y, z).
         lead: (n,) True for lead-in/out points.
         line: raster line index.
+        lift_before: lift off before this stroke even when the previous one is on the same line
+            (the gap between them is not free to cross at the standoff).
     """
 
     surface_point: np.ndarray
@@ -47,6 +49,7 @@ class Stroke3D:
     rotation: np.ndarray
     lead: np.ndarray
     line: int
+    lift_before: bool = False
 
 
 def snake_order(segments: tuple[Segment, ...]) -> list[tuple[Segment, bool]]:
@@ -118,8 +121,7 @@ def keep_roll(strokes: list[Stroke3D]) -> list[Stroke3D]:
         if out and float(out[-1].rotation[-1][:, 0] @ st.rotation[0][:, 0]) < 0.0:
             rot = st.rotation.copy()
             rot[:, :, :2] *= -1.0
-            st = Stroke3D(surface_point=st.surface_point, surface_normal=st.surface_normal, rotation=rot,
-                          lead=st.lead, line=st.line)
+            st = replace(st, rotation=rot)
         out.append(st)
     return out
 
@@ -144,7 +146,7 @@ def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: flo
     for k, st in enumerate(strokes):
         if k > 0:
             prev = strokes[k - 1]
-            if prev.line != st.line and d > 0:
+            if (prev.line != st.line or st.lift_before) and d > 0:
                 pa, ra = tcp(prev, -1)
                 pb, rb = tcp(st, 0)
                 lift, down = pa - d * ra[:, 2], pb - d * rb[:, 2]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -31,7 +32,7 @@ from paintopt.coverage.raster import (
 from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points, trace_tangents
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
-from paintopt.problem import CoverageSettings, SpraySettings
+from paintopt.problem import CoverageSettings, Problem, SpraySettings
 from paintopt.types import Cloud, ToolPath
 
 log = logging.getLogger(__name__)
@@ -244,9 +245,44 @@ def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[
             continue
         log.info("coverage: stroke on line %d cut to samples %d-%d of %d (nozzle under z = %.3f m beyond)",
                  st.line, sl.start, sl.stop, len(ok), z_min)
-        out.append(Stroke3D(surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                            rotation=st.rotation[sl], lead=st.lead[sl], line=st.line))
+        out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
+                           rotation=st.rotation[sl], lead=st.lead[sl]))
     return out
+
+
+def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clearance: float,
+                standoff: float) -> tuple[list[Stroke3D], list[dict]]:
+    """Each stroke cut where its TCP would come closer than ``clearance`` [m] to a scanned point
+    (a concave corner or a neighbouring wall in front of the nozzle): the runs that stay clear
+    become strokes of their own, lifted off between them. Returns the strokes and one record per
+    cut (line, samples left out, xyz of the closest approach)."""
+    out: list[Stroke3D] = []
+    cuts: list[dict] = []
+    for st in strokes:
+        tcp = st.surface_point + standoff * st.surface_normal
+        d, j = tree.query(tcp)
+        ok = d >= clearance
+        if ok.all():
+            out.append(st)
+            continue
+        worst = int(np.argmin(d))
+        cuts.append({"line": int(st.line), "samples": int((~ok & ~st.lead).sum()), "leads": int((~ok & st.lead).sum()),
+                     "tcp": np.round(tcp[worst], 4).tolist(), "nearest_point": np.round(points[j[worst]], 4).tolist(),
+                     "distance": float(d[worst])})
+        runs = np.flatnonzero(np.diff(np.r_[0, ok.astype(int), 0]))
+        first = True
+        for a, b in zip(runs[::2].tolist(), runs[1::2].tolist()):
+            if b - a < 2 or st.lead[a:b].all():
+                continue
+            sl = slice(a, b)
+            out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
+                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first))
+            first = False
+    if cuts:
+        log.info("coverage: %d strokes cut where the nozzle would come within %.0f mm of the surface "
+                 "(%d spray samples, %d lead samples left out)", len(cuts), 1e3 * clearance,
+                 sum(c["samples"] for c in cuts), sum(c["leads"] for c in cuts))
+    return out, cuts
 
 
 def plan(
@@ -256,6 +292,7 @@ def plan(
     *,
     rng: np.random.Generator | None = None,
     floor_z: float | None = None,
+    tcp_clearance: float | None = None,
 ) -> ToolPath:
     """Raster coverage path over the scanned surface.
 
@@ -267,6 +304,9 @@ def plan(
         floor_z: [m] the top of what the part rests on (table or ground): surface points whose
             nozzle position (``standoff`` out along the normal) would be below it are left out of
             the footprint (the side of a body close to the table).
+        tcp_clearance: [m] the TCP keeps at least this distance from every scanned point; strokes
+            are cut where it would not (``meta["clearance_cuts"]`` says where). See
+            :func:`plan_for_problem` for the value a solve uses.
 
     Returns:
         ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
@@ -336,6 +376,15 @@ def plan(
         strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
         if not strokes:
             raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
+    cuts: list[dict] = []
+    if tcp_clearance is not None:
+        strokes, cuts = _keep_clear(strokes, tree3, pts, tcp_clearance, coverage.standoff)
+        if not strokes:
+            raise CoverageError(
+                f"every stroke would bring the nozzle within {1e3 * tcp_clearance:.0f} mm of the surface "
+                f"(first at {cuts[0]['tcp']}, {1e3 * cuts[0]['distance']:.0f} mm from the point "
+                f"{cuts[0]['nearest_point']}): the part has no surface open to the nozzle at coverage.standoff"
+            )
     a2, _ = axes(lay.angle)
     meta = {
         "raster_origin": frame.origin.tolist(),
@@ -355,6 +404,7 @@ def plan(
         "closing_radius": closing,
         "cloud_spacing": d_nn,
         "projection": coverage.projection,
+        "clearance_cuts": cuts,
     }
     if coverage.keep_roll:
         strokes = keep_roll(strokes)
@@ -364,3 +414,17 @@ def plan(
         len(strokes), meta["n_lines"], meta["direction_deg"], len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
     )
     return tp
+
+
+def plan_for_problem(cloud: Cloud, problem: Problem) -> ToolPath:
+    """:func:`plan` with what the rest of a solve needs of the path: nozzles above the table or
+    ground, and (with collisions checked) TCPs clear of the part by the nozzle's required
+    distance (``coverage.standoff - ik.collision.nozzle_margin``) plus ``ik.collision.part_cell``,
+    how far the collision solid may reach beyond the scanned surface."""
+    sc = problem.scene
+    floor = sc.table.height if sc.table.enabled else (sc.ground.z if sc.ground.enabled else None)
+    col = problem.ik.collision
+    clearance = None
+    if col.enabled:
+        clearance = max(problem.coverage.standoff - col.nozzle_margin, 0.0) + col.part_cell
+    return plan(cloud, problem.coverage, problem.spray, floor_z=floor, tcp_clearance=clearance)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from paintopt.coverage.io import save_toolpath, summarize
-from paintopt.coverage.planner import plan
+from paintopt.coverage.planner import plan_for_problem
 from paintopt.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ def run_path(problem: Problem, *, out: Path | None = None, plot: bool = True, fo
     with OutputDir(out if out is not None else problem.outputs.dir, problem_file=problem.source, force=force,
                    merge=True, command="path") as target:
         cloud = scan(problem)
-        tp = plan(cloud, problem.coverage, problem.spray)
+        tp = plan_for_problem(cloud, problem)
         with target.write() as tmp:
             files = [save_toolpath(tp, tmp / "toolpath.json")]
             if plot:

@@ -341,7 +341,7 @@ def compare_ik(
         make: the solver factory (``make_solver``); tests may pass their own.
     """
     from paintopt.collision.world import CollisionWorld
-    from paintopt.coverage import plan
+    from paintopt.coverage import plan_for_problem
     from paintopt.ik.random_poses import random_pose_set
     from paintopt.robot.model import load_robot
     from paintopt.scan import scan
@@ -353,7 +353,7 @@ def compare_ik(
         try:
             robot = load_robot(problem.robot)
             cloud = scan(problem)
-            tool_path = plan(cloud, problem.coverage, problem.spray)
+            tool_path = plan_for_problem(cloud, problem)
         except PaintoptError as exc:  # a broken problem must not sink the whole comparison
             notes.append(f"problem {problem.name!r} skipped: {exc}")
             log.warning("compare-ik: problem %s skipped: %s", problem.name, exc)

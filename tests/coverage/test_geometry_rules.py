@@ -89,3 +89,55 @@ def test_surfaces_facing_down_are_left_out_unless_asked(rng):
     assert spray_axis_z.max() < np.sin(np.radians(10.0))  # never more than a little upward
     up = plan(cloud, cov.model_copy(update={"allow_upward": True}), SpraySettings())
     assert len(up) >= len(tp)
+
+
+def _panel_with_a_rib(rng):
+    """A 0.4 x 0.3 panel at z = 0.3 with a rib across it (2 cm wide, 10 cm high, along y at
+    x = 0.55): top of panel, top and both sides of the rib, 4 mm apart."""
+    u, v = np.meshgrid(np.arange(0.35, 0.75, 0.004), np.arange(-0.15, 0.15, 0.004), indexing="ij")
+    u, v = u.ravel(), v.ravel()
+    off = np.abs(u - 0.55) > 0.01
+    panel = np.column_stack([u[off], v[off], np.full(off.sum(), 0.3)])
+    yy, zz = np.meshgrid(np.arange(-0.15, 0.15, 0.004), np.arange(0.3, 0.4, 0.004), indexing="ij")
+    yy, zz = yy.ravel(), zz.ravel()
+    xs, ys = np.meshgrid(np.arange(0.54, 0.5601, 0.004), np.arange(-0.15, 0.15, 0.004), indexing="ij")
+    parts = [
+        (panel, np.tile([0.0, 0.0, 1.0], (len(panel), 1))),
+        (np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.4)]), np.tile([0.0, 0.0, 1.0], (xs.size, 1))),
+        (np.column_stack([np.full(yy.size, 0.54), yy, zz]), np.tile([-1.0, 0.0, 0.0], (yy.size, 1))),
+        (np.column_stack([np.full(yy.size, 0.56), yy, zz]), np.tile([1.0, 0.0, 0.0], (yy.size, 1))),
+    ]
+    return make_cloud(np.vstack([p for p, _ in parts]), np.vstack([n for _, n in parts]), rng=rng)
+
+
+def _rib_distance(p: np.ndarray) -> np.ndarray:
+    """Exact distance [m] to the panel's top plane and the rib (a box), whichever is nearer."""
+    c, h = np.array([0.55, 0.0, 0.35]), np.array([0.01, 0.15, 0.05])
+    box = np.linalg.norm(np.maximum(np.abs(p - c) - h, 0.0), axis=1)
+    return np.minimum(box, p[:, 2] - 0.3)
+
+
+def test_strokes_are_cut_where_the_nozzle_would_come_too_close_to_the_part(rng):
+    """Strokes across a rib: at the standoff over the panel the nozzle would pass within a few cm
+    of the rib's top. With ``tcp_clearance`` every sprayed TCP keeps it (checked against the exact
+    geometry, not the cloud), the clear runs become strokes lifted apart, and the cuts are listed."""
+    cloud = _panel_with_a_rib(rng)
+    cov = CoverageSettings()
+    spray = SpraySettings()
+    free = plan(cloud, cov, spray)
+    assert (_rib_distance(free.poses[free.spray, :3, 3]) < 0.09).any()  # the problem is real
+    clearance = 0.11
+    tp = plan(cloud, cov, spray, tcp_clearance=clearance)
+    tcp = tp.poses[:, :3, 3]
+    on = tp.stroke >= 0
+    assert _rib_distance(tcp[on]).min() >= clearance - 0.003  # the cloud's 1 mm noise, 4 mm spacing
+    cuts = tp.meta["clearance_cuts"]
+    assert cuts and all(c["distance"] < clearance for c in cuts)
+    assert tp.meta["n_strokes"] > free.meta["n_strokes"]
+    # between two pieces of one raster line the TCP lifts off the surface (a spray-off via point
+    # above both ends), never straight through the cut at the standoff
+    ks = np.unique(tp.stroke[on])
+    for a, b in zip(ks[:-1], ks[1:]):
+        end, start = np.flatnonzero(tp.stroke == a)[-1], np.flatnonzero(tp.stroke == b)[0]
+        between = tcp[end + 1:start]
+        assert len(between) >= 2 and not tp.spray[end + 1:start + 1].any()
