@@ -208,6 +208,7 @@ def run(
     from paintopt.coverage import plan_for_problem
     from paintopt.ik import make_solver
     from paintopt.ik.feasibility import check_feasibility
+    from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped
     from paintopt.robot import load_robot
     from paintopt.scan import add_truth_metrics, scan, scene_meshes
     from paintopt.validate import trajectory_report, validate
@@ -238,11 +239,17 @@ def run(
     ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
     say("ik", len(tool_path), len(tool_path))
+    say("transitions", 0, 0)
+    tool_path, joint_path, transitions = clock.time(
+        "transitions", lambda: plan_transitions(tool_path, joint_path, robot, world if problem.ik.collision.enabled else None)
+    )
     feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
+    tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
 
     say("timing", 0, 0)
-    tool_path, trajectory, left_out = clock.time(
-        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path)
+    tool_path, joint_path, trajectory, left_out = clock.time(
+        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path,
+                                                        world if problem.ik.collision.enabled else None)
     )
     say("validate", 0, 0)
     validation = clock.time(
@@ -294,6 +301,7 @@ def run(
         tuning=tuning,
     )
     full = build_report(result, trajectory_report(trajectory, validation))
+    full["transitions"] = transitions.as_dict()
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))
@@ -305,15 +313,17 @@ MAX_LEAVE_OUT_ROUNDS = 8
 
 
 def time_leaving_out_slow_strokes(
-    problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath
-) -> tuple[ToolPath, Trajectory, list[dict[str, Any]]]:
+    problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath, world: Any = None,
+) -> tuple[ToolPath, JointPath, Trajectory, list[dict[str, Any]]]:
     """TOPP-RA; where the strokes cannot hold the paint speed and ``limits.slow_strokes`` is
-    ``leave_out``, the strokes near the binding waypoints are sprayed off (the arm still follows
-    them: the IK checked those configurations) and the path is timed again.
+    ``leave_out``, the strokes near the binding waypoints are left out: their waypoints are
+    skipped (the arm does not follow a stroke it does not paint), the moves around them are
+    checked and re-planned (:func:`paintopt.ik.transitions.plan_transitions`) and the path is
+    timed again.
 
     Returns:
-        the tool path as timed (spray flags of left-out strokes off), the trajectory, and one
-        record per left-out stroke.
+        the tool path and joint path as timed (spray flags of left-out strokes off, their
+        waypoints skipped), the trajectory, and one record per left-out stroke.
 
     Raises:
         TimingError: ``slow_strokes: fail``, a limit that is not on the strokes (the spray-off
@@ -322,28 +332,37 @@ def time_leaving_out_slow_strokes(
     from dataclasses import replace
 
     from paintopt.exceptions import TimingError
+    from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped
     from paintopt.timing import time_parameterize
 
     left_out: list[dict[str, Any]] = []
     for _ in range(MAX_LEAVE_OUT_ROUNDS):
         try:
             trajectory = time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
-            return tool_path, trajectory, left_out
+            return tool_path, joint_path, trajectory, left_out
         except TimingError as exc:
             strokes = sorted({int(tool_path.stroke[w]) for w in exc.slow_waypoints if tool_path.stroke[w] >= 0})
             if problem.limits.slow_strokes != "leave_out" or not strokes:
                 raise
             spray = np.asarray(tool_path.spray, dtype=bool).copy()
+            status = np.asarray(joint_path.status).copy()
+            reasons = list(joint_path.reasons or [""] * len(joint_path))
             reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
             for k in strokes:
                 on = tool_path.stroke == k
                 left_out.append({"stroke": k, "waypoints": int(on.sum()), "reason": reason})
                 spray[on] = False
+                status[on] = STATUS_SKIPPED
+                for w in np.flatnonzero(on).tolist():
+                    reasons[w] = f"stroke {k} left out: {reason}"
             if not spray.any():
                 raise TimingError(f"no stroke can be painted at spray.paint_speed {problem.spray.paint_speed:g} m/s "
                                   f"(all {len(left_out)} left out): {exc}", result=exc.result) from None
-            log.warning("timing: strokes %s left out (spray off): %s", strokes, reason)
+            log.warning("timing: strokes %s left out (spray off, not followed): %s", strokes, reason)
             tool_path = replace(tool_path, spray=spray)
+            joint_path = replace(joint_path, status=status, reasons=tuple(reasons))
+            tool_path, joint_path, _ = plan_transitions(tool_path, joint_path, robot, world)
+            tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
     raise TimingError(f"timing: still infeasible after leaving out {len(left_out)} strokes")
 
 

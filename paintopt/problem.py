@@ -477,7 +477,7 @@ class IKSettings(_Model):
     n_starts: Annotated[int, Field(ge=1, le=1000)] = 16
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     allow_skip: bool = Field(
-        default=False, description="leave out the waypoints the IK cannot reach and report them (the result is then "
+        default=True, description="leave out the waypoints the IK cannot reach and report them (the result is then "
         "partial if it paints too little); false: any such spray waypoint fails the solve, naming it"
     )
     pinv_gain: Annotated[float, Field(gt=0, le=1)] = 0.5

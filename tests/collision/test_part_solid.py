@@ -64,8 +64,6 @@ def test_part_solid_of_a_sphere_stays_within_part_cell_of_it() -> None:
     """The solid paintopt builds from a sphere's surface points against the sphere itself: within
     ``part_cell`` everywhere and within half of it on 95 % of its surface (overhang fill aside:
     the sphere's 2.5-D hull is what the height map can know from above)."""
-    from types import SimpleNamespace
-
     from paintopt.collision.world import part_obstacle
     from paintopt.problem import load_problem
 

@@ -134,7 +134,7 @@ def test_first_waypoint_prefers_elbow_up_and_centred(robot):
 
 
 def test_unreached_and_limit_classified_and_raised(robot):
-    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False})
+    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False}, allow_skip=False)
     solver = DLSSolver(robot, settings=settings)
     far = np.eye(4)
     far[:3, 3] = [3.0, 0.0, 0.5]
@@ -160,7 +160,7 @@ def test_unreached_and_limit_classified_and_raised(robot):
 
 def test_unreachable_spray_off_via_point_is_left_out_not_raised(robot):
     """A transition waypoint (stroke -1, spray off on both sides) out of reach is skipped."""
-    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False})
+    settings = IKSettings(n_starts=2, spray_axis_rotation="fixed", collision={"enabled": False}, allow_skip=False)
     solver = DLSSolver(robot, settings=settings)
     base = _path(robot, np.vstack([Q_HOME, Q_HOME, Q_HOME]), stroke=[0, -1, 1])
     far = np.eye(4)
@@ -247,7 +247,7 @@ def test_repeated_failures_get_the_cheap_search_and_stop_after_eight(robot):
     poses[3:, :3, 3] = [1.05, 0.0, 0.089]
     path = ToolPath(poses, path.stroke, path.spray, path.arc_length, path.surface_point, path.surface_normal,
                     path.standoff)
-    settings = IKSettings(n_starts=1, spray_axis_rotation="fixed", collision={"enabled": False})
+    settings = IKSettings(n_starts=1, spray_axis_rotation="fixed", collision={"enabled": False}, allow_skip=False)
     s = Recording(robot, settings=settings)
     s.calls = []
     with pytest.raises(NoSolutionFound, match=f"stopped after {STOP_AFTER_FAILURES} failed waypoints"):

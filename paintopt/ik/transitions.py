@@ -1,0 +1,272 @@
+"""Spray-off motions checked and re-planned in joint space, between IK and timing.
+
+The timing stage joins consecutive usable waypoints by a spline; between strokes, and across
+waypoints the IK had to skip, that is a joint-space move nobody aimed. Here every such move is
+checked against the collision world (the straight joint-space line, sampled finely); one that
+comes closer than the required clearance is re-planned with a bidirectional RRT in joint space
+(RRT-Connect), shortened, and inserted as spray-off via waypoints, so a valid output never
+swings the arm through the part between two strokes. Skipped spray waypoints end the spray
+before them and start it again after them: a gap is never bridged with the gun on.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from paintopt.exceptions import NoSolutionFound
+from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
+
+log = logging.getLogger(__name__)
+
+#: [rad] largest joint step between collision checks along a straight joint-space move
+CHECK_STEP = 0.03
+#: [rad] RRT extension step
+RRT_STEP = 0.25
+#: RRT nodes per tree before giving up on a move
+RRT_MAX_NODES = 1500
+#: [rad] spacing of the via waypoints laid along a re-planned move (the spline then follows it)
+VIA_STEP = 0.15
+#: [rad] a checked straight move longer than this gets vias along it too
+LONG_MOVE = 3 * VIA_STEP
+
+
+@dataclass(frozen=True)
+class TransitionReport:
+    """What the transition stage did.
+
+    Attributes:
+        checked: spray-off moves checked.
+        replanned: per re-planned move: waypoints (from, to), vias inserted, clearance [m] of the
+            straight move that was refused, and the pair that was too close.
+        spray_gaps: waypoints whose spray was switched off because a neighbour was skipped.
+    """
+
+    checked: int
+    replanned: tuple[dict[str, Any], ...]
+    spray_gaps: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"checked": self.checked, "replanned": list(self.replanned), "spray_gaps": self.spray_gaps}
+
+
+def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tuple[ToolPath, int]:
+    """Spray off into and out of every skipped waypoint: the stroke ends before the gap and starts
+    again after it. Returns the tool path and how many spray flags were switched off."""
+    skipped = np.flatnonzero(np.asarray(joint_path.status) == STATUS_SKIPPED)
+    if not skipped.size:
+        return tool_path, 0
+    spray = np.asarray(tool_path.spray, dtype=bool).copy()
+    before = int(spray.sum())
+    spray[skipped] = False
+    nxt = skipped + 1
+    spray[nxt[nxt < len(spray)]] = False
+    return replace(tool_path, spray=spray), before - int(spray.sum())
+
+
+class _Checker:
+    """Clearance along joint-space segments, the endpoints' own clearance as the floor."""
+
+    def __init__(self, world: Any, lower: np.ndarray, upper: np.ndarray) -> None:
+        self.world = world
+        self.lower, self.upper = lower, upper
+        self.calls = 0
+
+    def clearance(self, q: np.ndarray) -> float:
+        self.calls += 1
+        return self.world.min_clearance(q)
+
+    def segment_ok(self, qa: np.ndarray, qb: np.ndarray, floor: float) -> bool:
+        n = max(int(np.ceil(np.max(np.abs(qb - qa)) / CHECK_STEP)), 1)
+        for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+            if self.clearance(qa + t * (qb - qa)) < floor:
+                return False
+        return True
+
+    def worst_on_segment(self, qa: np.ndarray, qb: np.ndarray) -> float:
+        n = max(int(np.ceil(np.max(np.abs(qb - qa)) / CHECK_STEP)), 1)
+        return min(self.clearance(qa + t * (qb - qa)) for t in np.linspace(0.0, 1.0, n + 1))
+
+
+def _rrt_connect(chk: _Checker, qa: np.ndarray, qb: np.ndarray, floor: float,
+                 rng: np.random.Generator) -> list[np.ndarray] | None:
+    """A joint-space path qa .. qb whose segments keep ``floor`` clearance, or None."""
+    trees = [[qa], [qb]]
+    parents: list[list[int]] = [[-1], [-1]]
+
+    def extend(k: int, target: np.ndarray) -> tuple[int, bool]:
+        if len(trees[k]) >= RRT_MAX_NODES:
+            return -1, False
+        nodes = np.asarray(trees[k])
+        i = int(np.argmin(np.max(np.abs(nodes - target), axis=1)))
+        q = nodes[i]
+        d = target - q
+        step = np.max(np.abs(d))
+        reached = step <= RRT_STEP
+        q_new = target if reached else q + d * (RRT_STEP / step)
+        if not chk.segment_ok(q, q_new, floor):
+            return -1, False
+        trees[k].append(q_new)
+        parents[k].append(i)
+        return len(trees[k]) - 1, reached
+
+    def branch(k: int, i: int) -> list[np.ndarray]:
+        out = []
+        while i >= 0:
+            out.append(trees[k][i])
+            i = parents[k][i]
+        return out
+
+    for it in range(2 * RRT_MAX_NODES):
+        a = it % 2
+        sample = rng.uniform(chk.lower, chk.upper) if rng.random() > 0.1 else trees[1 - a][0]
+        i, _ = extend(a, sample)
+        if i < 0:
+            continue
+        # connect the other tree toward the new node as far as it goes
+        target = trees[a][i]
+        while True:
+            j, reached = extend(1 - a, target)
+            if j < 0:
+                break
+            if reached:
+                pa, pb = branch(a, i), branch(1 - a, j)
+                path = pa[::-1] + pb[1:] if a == 0 else pb[::-1] + pa[1:]
+                return path
+        if max(len(trees[0]), len(trees[1])) >= RRT_MAX_NODES:
+            break
+    return None
+
+
+def _shortcut(chk: _Checker, path: list[np.ndarray], floor: float, rng: np.random.Generator,
+              rounds: int = 60) -> list[np.ndarray]:
+    path = list(path)
+    for _ in range(rounds):
+        if len(path) <= 2:
+            break
+        i, j = sorted(rng.choice(len(path), size=2, replace=False).tolist())
+        if j - i < 2:
+            continue
+        if chk.segment_ok(path[i], path[j], floor):
+            path = path[:i + 1] + path[j:]
+    return path
+
+
+def _densify(path: list[np.ndarray]) -> np.ndarray:
+    """The interior points of ``path`` plus points every ``VIA_STEP`` along its segments."""
+    out = []
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(int(np.ceil(np.max(np.abs(b - a)) / VIA_STEP)), 1)
+        out.extend(a + t * (b - a) for t in np.linspace(0.0, 1.0, n + 1)[1:])
+    return np.asarray(out[:-1])  # the last one is the move's end waypoint itself
+
+
+def plan_transitions(
+    tool_path: ToolPath,
+    joint_path: JointPath,
+    robot: Any,
+    world: Any,
+    *,
+    rng: np.random.Generator | None = None,
+) -> tuple[ToolPath, JointPath, TransitionReport]:
+    """Check every spray-off move between consecutive usable waypoints (counting moves across
+    skipped waypoints as spray-off: :func:`spray_off_around_skipped` makes them so, after the
+    feasibility report has seen the original flags); re-plan the ones that collide.
+
+    Args:
+        tool_path, joint_path: the IK's input and output (same length).
+        robot: the robot (``fk``, joint limits).
+        world: the :class:`~paintopt.collision.CollisionWorld`, or None (nothing to check).
+        rng: for the RRT's samples; default ``default_rng(0)``.
+
+    Returns:
+        the tool path and joint path with via waypoints inserted (stroke -1, spray off), and the
+        report.
+
+    Raises:
+        NoSolutionFound: a move collides and no collision-free route was found; names the
+            waypoints, their xyz and the pair that was too close.
+    """
+    gapped, gaps = spray_off_around_skipped(tool_path, joint_path)
+    if world is None or len(tool_path) < 2:
+        return tool_path, joint_path, TransitionReport(0, (), gaps)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    model = robot.model
+    chk = _Checker(world, np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float))
+    q = np.asarray(joint_path.q, dtype=float)
+    usable = np.flatnonzero(np.all(np.isfinite(q), axis=1) & (np.asarray(joint_path.status) != STATUS_SKIPPED))
+    spray = np.asarray(gapped.spray, dtype=bool)
+    inserts: list[tuple[int, np.ndarray]] = []
+    replanned: list[dict[str, Any]] = []
+    checked = 0
+    for a, b in zip(usable[:-1].tolist(), usable[1:].tolist()):
+        if spray[a + 1:b + 1].any():
+            continue  # painting: the IK placed every waypoint of it
+        checked += 1
+        qa, qb = q[a], q[b]
+        floor = min(0.0, chk.clearance(qa), chk.clearance(qb)) - 1e-4
+        if chk.segment_ok(qa, qb, floor):
+            if np.max(np.abs(qb - qa)) > LONG_MOVE:
+                # the spline through the two ends alone may bow away from the line just checked
+                inserts.append((b, _densify([qa, qb])))
+            continue
+        worst = chk.worst_on_segment(qa, qb)
+        path = _rrt_connect(chk, qa, qb, floor, rng)
+        if path is None:
+            pa, pb = np.round(tool_path.poses[a, :3, 3], 3).tolist(), np.round(tool_path.poses[b, :3, 3], 3).tolist()
+            raise NoSolutionFound(
+                f"transitions: the spray-off move from waypoint {a} (tcp at {pa}) to waypoint {b} (tcp at {pb}) "
+                f"comes {1e3 * -worst:.1f} mm inside the required clearance and no collision-free joint-space route "
+                f"was found ({RRT_MAX_NODES} RRT nodes per tree)", waypoints=[a, b], result=joint_path)
+        vias = _densify(_shortcut(chk, path, floor, rng))
+        if len(vias):
+            inserts.append((b, vias))
+        replanned.append({"from": a, "to": b, "vias": int(len(vias)), "straight_clearance_m": float(worst)})
+    if replanned:
+        log.info("transitions: %d of %d spray-off moves re-planned around collisions (%d vias, %d clearance checks)",
+                 len(replanned), checked, sum(r["vias"] for r in replanned), chk.calls)
+    tool_path, joint_path = _insert(tool_path, joint_path, inserts, robot, world)
+    return tool_path, joint_path, TransitionReport(checked, tuple(replanned), gaps)
+
+
+def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int, np.ndarray]], robot: Any,
+            world: Any) -> tuple[ToolPath, JointPath]:
+    """Via waypoints (configurations ``vias``) before waypoint ``b``, for each (b, vias)."""
+    if not inserts:
+        return tool_path, joint_path
+    order = np.arange(len(tool_path), dtype=float)
+    keys = [order]
+    rows_q = []
+    for b, vias in inserts:
+        keys.append(b - 1.0 + np.linspace(0.0, 1.0, len(vias) + 2)[1:-1])
+        rows_q.append(vias)
+    key = np.concatenate(keys)
+    perm = np.argsort(key, kind="stable")
+    new_q = np.vstack(rows_q)
+    k = len(new_q)
+    poses = np.asarray([robot.fk(qq) for qq in new_q])
+
+    def cat(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(old), new])[perm]
+
+    nan3 = np.full((k, 3), np.nan)
+    pos = cat(tool_path.poses, poses)[:, :3, 3]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    lead = None if tool_path.lead is None else cat(tool_path.lead, np.zeros(k, bool))
+    tp = replace(tool_path, poses=cat(tool_path.poses, poses), stroke=cat(tool_path.stroke, np.full(k, -1)),
+                 spray=cat(tool_path.spray, np.zeros(k, bool)), arc_length=arc,
+                 surface_point=cat(tool_path.surface_point, nan3), surface_normal=cat(tool_path.surface_normal, nan3),
+                 lead=lead)
+    clear = np.array([world.min_clearance(qq) for qq in new_q])
+    reasons = tuple(np.concatenate([np.asarray(joint_path.reasons or [""] * len(joint_path), dtype=object),
+                                    np.full(k, "", dtype=object)])[perm].tolist())
+    jp = replace(joint_path, q=cat(joint_path.q, new_q), status=cat(joint_path.status, np.full(k, STATUS_OK)),
+                 position_error=cat(joint_path.position_error, np.zeros(k)),
+                 axis_error_deg=cat(joint_path.axis_error_deg, np.zeros(k)),
+                 solve_time=cat(joint_path.solve_time, np.zeros(k)),
+                 iterations=cat(joint_path.iterations, np.zeros(k, dtype=np.asarray(joint_path.iterations).dtype)),
+                 min_clearance=cat(joint_path.min_clearance, clear), reasons=reasons)
+    return tp, jp

@@ -1,0 +1,99 @@
+"""Spray-off moves between strokes: checked in joint space, re-planned around obstacles, never
+bridged with the spray on across skipped waypoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from paintopt.collision.geometry import box_obstacle
+from paintopt.collision.world import CollisionWorld
+from paintopt.exceptions import NoSolutionFound
+from paintopt.ik.transitions import CHECK_STEP, plan_transitions, spray_off_around_skipped
+from paintopt.problem import CollisionSettings
+from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
+
+
+def _paths(robot, qs, stroke, spray, status=None):
+    qs = np.asarray(qs, dtype=float)
+    m = len(qs)
+    tp = ToolPath(poses=robot.fk_batch(qs), stroke=np.asarray(stroke), spray=np.asarray(spray, bool),
+                  arc_length=np.zeros(m), surface_point=np.full((m, 3), np.nan),
+                  surface_normal=np.full((m, 3), np.nan), standoff=0.15, lead=np.zeros(m, bool))
+    st = np.array(status if status is not None else [STATUS_OK] * m)
+    jp = JointPath(q=qs, status=st, position_error=np.zeros(m), axis_error_deg=np.zeros(m), solve_time=np.zeros(m),
+                   iterations=np.zeros(m, int), min_clearance=np.full(m, np.nan), solver="test", reasons=("",) * m)
+    return tp, jp
+
+
+def _sweep(robot):
+    """The arm stretched out sideways, swung by the first joint from -y to +y: a post in front of
+    the base stands in the straight joint-space move's way."""
+    qa = robot.q_home.copy()
+    qa[0], qa[1], qa[2] = -1.2, -0.6, 0.6
+    qb = qa.copy()
+    qb[0] = 1.2
+    pose = np.eye(4)
+    tcp_mid = robot.fk(0.5 * (qa + qb))[:3, 3]
+    pose[:3, 3] = [tcp_mid[0], tcp_mid[1], tcp_mid[2] - 0.25]
+    post = box_obstacle("post", "other", size=np.array([0.12, 0.12, 0.5]), pose=pose)
+    world = CollisionWorld(robot, [post], settings=CollisionSettings(self_collision=False), standoff=0.15)
+    return qa, qb, world
+
+
+def test_a_move_through_an_obstacle_is_replanned_around_it(ur5):
+    robot = ur5
+    qa, qb, world = _sweep(robot)
+    assert world.min_clearance(qa) > 0 and world.min_clearance(qb) > 0
+    line = [world.min_clearance(qa + t * (qb - qa)) for t in np.linspace(0, 1, 101)]
+    assert min(line) < 0  # the straight move hits the post
+    tp, jp = _paths(robot, [qa, qb], stroke=[0, 1], spray=[False, False])
+    tp2, jp2, rep = plan_transitions(tp, jp, robot, world, rng=np.random.default_rng(0))
+    assert len(rep.replanned) == 1 and rep.replanned[0]["straight_clearance_m"] < 0
+    assert len(tp2) == len(jp2) > 2
+    np.testing.assert_allclose(jp2.q[0], qa) and np.testing.assert_allclose(jp2.q[-1], qb)
+    vias = slice(1, len(tp2) - 1)
+    assert (tp2.stroke[vias] == -1).all() and not tp2.spray.any()
+    # the vias' target poses are where the arm is there (FK, computed apart)
+    np.testing.assert_allclose(tp2.poses[vias], robot.fk_batch(jp2.q[vias]), atol=1e-12)
+    # the polyline through them clears the post, checked 6x finer than the planner did
+    for a, b in zip(jp2.q[:-1], jp2.q[1:]):
+        n = int(np.ceil(np.max(np.abs(b - a)) / (CHECK_STEP / 6))) + 1
+        assert min(world.min_clearance(a + t * (b - a)) for t in np.linspace(0, 1, n)) >= -1e-4
+
+
+def test_a_clear_move_is_left_alone_and_a_painted_one_is_not_touched(ur5):
+    robot = ur5
+    qa, qb, world = _sweep(robot)
+    qc = qa.copy()
+    qc[0] += 0.3  # short and clear
+    tp, jp = _paths(robot, [qa, qc], stroke=[-1, 0], spray=[False, False])
+    tp2, jp2, rep = plan_transitions(tp, jp, robot, world)
+    assert rep.checked == 1 and not rep.replanned and len(tp2) == 2
+    # a sprayed move is the IK's business, even through the post
+    tp, jp = _paths(robot, [qa, qb], stroke=[0, 0], spray=[False, True])
+    assert plan_transitions(tp, jp, robot, world)[2].checked == 0
+
+
+def test_no_route_raises_naming_the_waypoints(ur5):
+    robot = ur5
+    qa, qb, world = _sweep(robot)
+    import paintopt.ik.transitions as tr
+
+    tp, jp = _paths(robot, [qa, qb], stroke=[0, 1], spray=[False, False])
+    old = tr.RRT_MAX_NODES
+    tr.RRT_MAX_NODES = 2
+    try:
+        with pytest.raises(NoSolutionFound, match="waypoint 0 .* waypoint 1"):
+            plan_transitions(tp, jp, robot, world)
+    finally:
+        tr.RRT_MAX_NODES = old
+
+
+def test_skipped_spray_waypoints_switch_the_spray_off_around_them(ur5):
+    robot = ur5
+    q = np.tile(robot.q_home, (5, 1)) + 0.01 * np.arange(5)[:, None]
+    tp, jp = _paths(robot, q, stroke=[0] * 5, spray=[False, True, True, True, True],
+                    status=[STATUS_OK, STATUS_OK, STATUS_SKIPPED, STATUS_OK, STATUS_OK])
+    tp2, n = spray_off_around_skipped(tp, jp)
+    assert n == 2 and tp2.spray.tolist() == [False, True, False, False, True]
