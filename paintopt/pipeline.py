@@ -240,16 +240,16 @@ def run(
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
     say("ik", len(tool_path), len(tool_path))
     say("transitions", 0, 0)
+    motion_world = world if problem.ik.collision.enabled else None
     tool_path, joint_path, transitions = clock.time(
-        "transitions", lambda: plan_transitions(tool_path, joint_path, robot, world if problem.ik.collision.enabled else None)
+        "transitions", lambda: plan_transitions(tool_path, joint_path, robot, motion_world)
     )
     feasibility = check_feasibility(tool_path, joint_path, allow_skip=problem.ik.allow_skip)
     tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
 
     say("timing", 0, 0)
     tool_path, joint_path, trajectory, left_out = clock.time(
-        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path,
-                                                        world if problem.ik.collision.enabled else None)
+        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path, motion_world)
     )
     say("validate", 0, 0)
     validation = clock.time(

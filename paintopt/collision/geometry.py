@@ -282,28 +282,27 @@ def _columns_mesh(occ: np.ndarray, top: np.ndarray, base: np.ndarray, origin: np
     occ_pad = np.pad(occ, 1, constant_values=False)
     top_pad = np.pad(top, 1, constant_values=-np.inf)
     base_pad = np.pad(base, 1, constant_values=np.inf)
-    # (neighbour offset, wall origin offset in cells, in-wall direction): u x v points outward
+    # (neighbour offset, wall origin offset in cells, direction along the wall, whether u is that
+    # direction and v the height): u x v points outward
     walls = (
-        ((-1, 0), (0, 0), "-x"),
-        ((1, 0), (1, 0), "+x"),
-        ((0, -1), (0, 0), "-y"),
-        ((0, 1), (0, 1), "+y"),
+        ((-1, 0), (0, 0), ey, False),
+        ((1, 0), (1, 0), ey, True),
+        ((0, -1), (0, 0), ex, True),
+        ((0, 1), (0, 1), ex, False),
     )
-    for (di, dj), (ox, oy), side in walls:
+    for (di, dj), (ox, oy), along_dir, along_first in walls:
         n_occ = occ_pad[oi + 1 + di, oj + 1 + dj]
         nt = np.where(n_occ, top_pad[oi + 1 + di, oj + 1 + dj], np.inf)  # empty: covers nothing
         nb = np.where(n_occ, base_pad[oi + 1 + di, oj + 1 + dj], np.inf)
         # uncovered parts of [b, t]: below the neighbour's base and above its top
-        lo_z0, lo_z1 = b, np.minimum(t, nb)
-        hi_z0, hi_z1 = np.where(n_occ, np.maximum(b, nt), np.inf), t
-        for z0, z1 in ((lo_z0, lo_z1), (hi_z0, hi_z1)):
+        for z0, z1 in ((b, np.minimum(t, nb)), (np.maximum(b, nt), t)):
             m = z1 > z0 + 1e-12
             if not m.any():
                 continue
             p0 = np.column_stack([x0[m] + ox * cell, y0[m] + oy * cell, z0[m]])
             h = np.column_stack([zeros[m], zeros[m], (z1 - z0)[m]])
-            along = np.tile(ey if side in ("-x", "+x") else ex, (int(m.sum()), 1))
-            u, v = (along, h) if side in ("+x", "-y") else (h, along)
+            along = np.tile(along_dir, (int(m.sum()), 1))
+            u, v = (along, h) if along_first else (h, along)
             p0s.append(p0)
             us.append(u)
             vs.append(v)

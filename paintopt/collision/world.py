@@ -424,6 +424,31 @@ class CollisionWorld:
             return float("inf")
         return float(np.min(self.distances(q).clearance))
 
+    def is_clear(self, q: np.ndarray, *, slack: float = 0.0) -> bool:
+        """``min_clearance(q) >= -slack`` [m], found faster: a pair (or a convex piece) whose
+        bounding-box distance already keeps the clearance is never queried, and the first pair
+        short of it ends the check (for motion checks, which need the verdict, not the figure)."""
+        if not self._pairs:
+            return True
+        self._place(q, jacobians=False)
+        need = self.required - slack
+        pieced = self._all[self._pieced]
+        bounds = self._piece_bounds(pieced) if len(pieced) else {}
+        req = self._req
+        for i, p in enumerate(self._pairs):
+            oa = self._elem_obj[p.a]
+            if p.pieced:
+                objs = self._piece_obj[p.b]
+                # overlapping boxes (bound 0) may hide a penetration deeper than a negative need
+                for j in np.flatnonzero((bounds[i] < need[i]) | (bounds[i] <= 0.0)).tolist():
+                    if fcl.distance(oa, objs[j], req, fcl.DistanceResult()) < need[i]:
+                        return False
+                continue
+            ob = self._elem_obj[p.b] if p.self_pair else self._obs_obj[p.b]
+            if fcl.distance(oa, ob, req, fcl.DistanceResult()) < need[i]:
+                return False
+        return True
+
     def colliding(self, q: np.ndarray, *, with_margin: bool = True) -> list[str]:
         """Names of the pairs closer than required (``with_margin``) or in contact (distance <= 0)."""
         d = self.distances(q)

@@ -17,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial import cKDTree
 
+from paintopt._arrays import true_runs
 from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame, resolve_raster_plane
 from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
 from paintopt.coverage.raster import (
@@ -237,11 +238,9 @@ def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[
         if not ok.any():
             log.info("coverage: stroke on line %d dropped: its nozzle would be under z = %.3f m", st.line, z_min)
             continue
-        runs = np.flatnonzero(np.diff(np.r_[0, ok.astype(int), 0]))
-        starts, ends = runs[::2], runs[1::2]
-        k = int(np.argmax(ends - starts))
-        sl = slice(int(starts[k]), int(ends[k]))
-        if ends[k] - starts[k] < 2:
+        a, b = max(true_runs(ok), key=lambda r: r[1] - r[0])
+        sl = slice(a, b)
+        if b - a < 2:
             continue
         log.info("coverage: stroke on line %d cut to samples %d-%d of %d (nozzle under z = %.3f m beyond)",
                  st.line, sl.start, sl.stop, len(ok), z_min)
@@ -269,9 +268,8 @@ def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clea
         cuts.append({"line": int(st.line), "samples": int((~ok & ~st.lead).sum()), "leads": int((~ok & st.lead).sum()),
                      "tcp": np.round(tcp[worst], 4).tolist(), "nearest_point": np.round(points[j[worst]], 4).tolist(),
                      "distance": float(d[worst])})
-        runs = np.flatnonzero(np.diff(np.r_[0, ok.astype(int), 0]))
         first = True
-        for a, b in zip(runs[::2].tolist(), runs[1::2].tolist()):
+        for a, b in true_runs(ok):
             if b - a < 2 or st.lead[a:b].all():
                 continue
             sl = slice(a, b)

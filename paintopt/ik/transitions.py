@@ -79,10 +79,16 @@ class _Checker:
         self.calls += 1
         return self.world.min_clearance(q)
 
+    def shortfall(self, q: np.ndarray) -> float:
+        """``min(0, clearance(q))`` [m], exact only where q is short of clearance (rare)."""
+        self.calls += 1
+        return 0.0 if self.world.is_clear(q) else min(0.0, self.clearance(q))
+
     def segment_ok(self, qa: np.ndarray, qb: np.ndarray, floor: float) -> bool:
         n = max(int(np.ceil(np.max(np.abs(qb - qa)) / CHECK_STEP)), 1)
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
-            if self.clearance(qa + t * (qb - qa)) < floor:
+            self.calls += 1
+            if not self.world.is_clear(qa + t * (qb - qa), slack=-floor):
                 return False
         return True
 
@@ -207,7 +213,7 @@ def plan_transitions(
             continue  # painting: the IK placed every waypoint of it
         checked += 1
         qa, qb = q[a], q[b]
-        floor = min(0.0, chk.clearance(qa), chk.clearance(qb)) - 1e-4
+        floor = min(chk.shortfall(qa), chk.shortfall(qb)) - 1e-4
         if chk.segment_ok(qa, qb, floor):
             if np.max(np.abs(qb - qa)) > LONG_MOVE:
                 # the spline through the two ends alone may bow away from the line just checked

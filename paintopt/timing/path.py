@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 
-from paintopt._arrays import span_count
+from paintopt._arrays import span_count, true_runs
 from paintopt.exceptions import TimingError
 
 log = logging.getLogger(__name__)
@@ -45,11 +45,7 @@ def spray_runs(interval_spray: np.ndarray) -> list[tuple[int, int]]:
     Interval k joins waypoints k and k+1, so a run of intervals ``a .. b-1`` spans waypoints
     ``a .. b``.
     """
-    x = np.concatenate([[False], np.asarray(interval_spray, dtype=bool), [False]]).astype(np.int8)
-    d = np.diff(x)
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1)
-    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+    return true_runs(interval_spray)
 
 
 @dataclass(frozen=True)

@@ -346,3 +346,15 @@ def test_part_branch_and_bound_equals_brute_force(ur5, default_problem) -> None:
             o = fcl.CollisionObject(shape, fcl.Transform(m.rotation, m.translation))
             brute = min(fcl.distance(o, pc, req, fcl.DistanceResult()) for pc in pieces)
             assert d.distance[k] == pytest.approx(brute, abs=1e-9), name
+
+
+def test_is_clear_agrees_with_min_clearance(ur5, default_problem) -> None:
+    """The quick verdict against the full figure, on configurations near and in contact, at
+    slacks on both sides of each configuration's own clearance."""
+    w = CollisionWorld.from_problem(ur5, default_problem, _sampled_cloud(default_problem))
+    rng = np.random.default_rng(12)
+    for _ in range(40):
+        q = ur5.q_home + rng.normal(0.0, 0.6, ur5.nq)
+        c = w.min_clearance(q)
+        for slack in (-c - 1e-4, -c + 1e-4, 0.0, 0.005):
+            assert w.is_clear(q, slack=slack) is bool(c >= -slack), (c, slack)
