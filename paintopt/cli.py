@@ -344,7 +344,7 @@ def _print_summary(result, out: Path) -> None:
 
     rows = [
         ("waypoints reached", f"{r['reached']} / {r['waypoints']}"
-         + (f" ({r['skipped']} spray-off via points left out)" if r.get("skipped") else "")),
+         + (f" ({r['skipped']} left out)" if r.get("skipped") else "")),
         ("max position error", fmt(r.get("max_position_error_mm"), " mm")),
         ("max axis error", fmt(r.get("max_axis_error_deg"), " deg")),
         ("joint-limit violations", fmt(r.get("joint_limit_violations"))),

@@ -345,7 +345,8 @@ def time_leaving_out_slow_strokes(
             if problem.limits.slow_strokes != "leave_out" or not strokes:
                 raise
             spray = np.asarray(tool_path.spray, dtype=bool).copy()
-            status = np.asarray(joint_path.status).copy()
+            # wide enough for every status: an all-"ok" array is 2 characters wide
+            status = np.asarray(joint_path.status).astype("U16")
             reasons = list(joint_path.reasons or [""] * len(joint_path))
             reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
             for k in strokes:
@@ -407,8 +408,9 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     """Why the result paints less than it should, or None: the faceable surface painted below
     ``coverage.min_coverage`` (with the largest unpainted regions), or, without a paint
     simulation, spray waypoints left out by the IK (``ik.allow_skip``)."""
-    tp, jp = result.tool_path, result.joint_path
-    left_out = int(((jp.status == STATUS_SKIPPED) & tp.spray.astype(bool)).sum())
+    tp = result.tool_path
+    # the feasibility report saw the spray flags before the spray was switched off around skips
+    left_out = len(result.feasibility.spray_problems) if result.feasibility is not None else 0
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
     strokes = [s["stroke"] for s in result.strokes_left_out]

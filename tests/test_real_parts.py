@@ -62,9 +62,10 @@ def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
 
 
 def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
-    """rocker_arm.yaml: some strokes cannot be held at the paint speed. They are sprayed off (the
-    arm still follows them), named, and what they leave unpainted makes the result partial;
-    with limits.slow_strokes: fail the same problem is refused with the fastest feasible speed."""
+    """rocker_arm.yaml: some strokes cannot be held at the paint speed. They are left out (spray
+    off, their waypoints skipped: the arm goes around them, it does not follow them), named, and
+    what they leave unpainted makes the result partial; with limits.slow_strokes: fail the same
+    problem is refused with the fastest feasible speed."""
     import numpy as np
 
     from paintopt import pipeline
@@ -78,14 +79,37 @@ def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
     tp = result.tool_path
     assert not tp.spray[np.isin(tp.stroke, left)].any()
     assert tp.spray[~np.isin(tp.stroke, left) & (tp.stroke >= 0)].any()
-    # the spray is off while the arm follows a left-out stroke (checked on the timed trajectory)
+    # a left-out stroke is not followed: its waypoints are skipped and untimed, and the spray is
+    # off on the timed trajectory from the waypoint before it to the one after it
     wt = result.trajectory.waypoint_time
     k = left[0]
-    t0, t1 = np.nanmin(wt[tp.stroke == k]), np.nanmax(wt[tp.stroke == k])
-    inside = (result.trajectory.t > t0 + 0.05) & (result.trajectory.t < t1 - 0.05)
+    on = np.flatnonzero(tp.stroke == k)
+    assert (result.joint_path.status[on] == "skipped").all() and np.isnan(wt[on]).all()
+    before, after = np.nanmax(wt[:on[0]]), np.nanmin(wt[on[-1] + 1:])
+    inside = (result.trajectory.t > before) & (result.trajectory.t < after)
     assert inside.any() and not result.trajectory.spray[inside].any()
     assert result.ok and result.report["status"] == "partial"
     assert result.report["strokes_left_out"] and "were left out" in result.report["partial"]["reason"]
     strict = problem.model_copy(update={"limits": problem.limits.model_copy(update={"slow_strokes": "fail"})})
     with pytest.raises(TimingError, match="fastest feasible paint speed"):
         pipeline.run(strict, paint=False)
+
+
+def test_waypoints_the_ik_left_out_make_the_result_partial_without_a_paint_simulation():
+    """kinect_scene.yaml: part of the scene is out of the tool-down reach. The IK leaves those
+    spray waypoints out and the spray goes off around them; with no paint simulation to measure
+    the loss, the result must still say partial and count them (from what the IK was asked)."""
+    import numpy as np
+
+    from paintopt import pipeline
+    from paintopt.problem import load_problem
+    from paintopt.types import STATUS_SKIPPED
+
+    result = pipeline.run(load_problem(ROOT / "problems" / "real" / "kinect_scene.yaml"), paint=False)
+    skipped_spray = [p for p in result.feasibility.problems if p.spray and p.status == STATUS_SKIPPED]
+    assert skipped_spray
+    assert not result.tool_path.spray[[p.index for p in skipped_spray]].any()  # never sprayed across
+    assert result.report["status"] == "partial"
+    assert result.report["partial"]["spray_waypoints_left_out"] == len(skipped_spray)
+    assert f"{len(skipped_spray)} of " in result.report["partial"]["reason"]
+    assert np.all(result.joint_path.status[[p.index for p in skipped_spray]] == STATUS_SKIPPED)
