@@ -311,10 +311,12 @@ def _columns_mesh(occ: np.ndarray, top: np.ndarray, base: np.ndarray, origin: np
 
 
 def heightmap_obstacle(name: str, role: ObstacleRole, grid: "HeightGrid", *, tolerance: float) -> Obstacle:
-    """A height-map solid as an obstacle made of convex pieces (see :func:`convex_pieces`)."""
+    """A height-map solid as an obstacle made of convex pieces (see :func:`convex_pieces`); its
+    ``geometry`` is the hull of all of them (conservative; the world queries the pieces), since a
+    BVH of the column mesh costs more to build than the pieces themselves."""
     pieces = convex_pieces(grid, tolerance=tolerance)
-    return Obstacle(name=name, role=role, geometry=bvh_from_mesh(pieces.mesh.vertices, pieces.mesh.triangles),
-                    pose=np.eye(4), mesh=pieces.mesh, pieces=pieces)
+    v, t = convex_hull(np.vstack(pieces.hulls))
+    return Obstacle(name=name, role=role, geometry=fcl_convex(v, t), pose=np.eye(4), mesh=pieces.mesh, pieces=pieces)
 
 
 def heightmap_mesh(
@@ -400,7 +402,7 @@ def _window_vertices(grid: HeightGrid, win: tuple[slice, slice]) -> np.ndarray:
 
 
 def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice], outside: np.ndarray,
-                   *, centres_only: bool = False) -> float:
+                   ref_top: np.ndarray, *, centres_only: bool = False) -> float:
     """How far [m] the hull reaches beyond the height-map solid in the window: above an occupied
     column's top, or horizontally beyond the outline into empty cells (``outside``: distance [m]
     of each sample of the half-cell lattice to the nearest occupied cell). ``centres_only``: a
@@ -429,7 +431,7 @@ def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice],
     inside &= top > bottom + 1e-9
     if not inside.any():
         return 0.0
-    rise = np.where(occ, top - grid.top[ci, cj], outside[2 * ci + ki, 2 * cj + kj])
+    rise = np.where(occ, top - ref_top[ci, cj], outside[2 * ci + ki, 2 * cj + kj])
     return float(np.max(rise[inside]))
 
 
@@ -445,7 +447,8 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096)
     """Cover a height-map solid with convex hulls of xy windows, split until each is tight.
 
     Starting from the whole grid, a window's convex hull is kept if it reaches at most
-    ``tolerance`` [m] beyond the solid: above a column's top, or sideways past the outline (flat
+    ``tolerance`` [m] beyond the solid: above a column's top (the highest of its 3 x 3
+    neighbourhood, at most ``tolerance`` above its own), or sideways past the outline (flat
     panels, boxes, lying cylinders and domes are one piece); otherwise the window is halved along
     its longer side. A single cell is its own column, exact. The pieces contain the solid.
     Past ``max_pieces`` (a safeguard) windows are kept as they are; the overfill reached is
@@ -460,6 +463,10 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096)
         for db in range(3):
             lattice[2 * oi + da, 2 * oj + db] = True
     outside = ndimage.distance_transform_edt(~lattice) * (0.5 * grid.cell)
+    # a cell's top is its highest point, so scan noise makes neighbouring tops differ by a few mm
+    # where the surface is smooth: measured against the top alone, hulls would split down to
+    # single cells; up to half the tolerance of that difference is forgiven
+    ref_top = np.minimum(ndimage.maximum_filter(grid.top, size=3, mode="nearest"), grid.top + tolerance)
     stack = [_trim(occ, (slice(0, n0[0]), slice(0, n0[1])))]
     geoms, lo, hi, hulls = [], [], [], []
     worst = 0.0
@@ -474,9 +481,9 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096)
         hull = ConvexHull(verts)
         over = 0.0
         if not single:
-            over = _hull_overfill(hull, grid, win, outside, centres_only=True)
+            over = _hull_overfill(hull, grid, win, outside, ref_top, centres_only=True)
             if over <= tolerance:
-                over = _hull_overfill(hull, grid, win, outside)
+                over = _hull_overfill(hull, grid, win, outside, ref_top)
         if over > tolerance and not single and not capped:
             if nx >= ny:
                 mid = win[0].start + nx // 2
