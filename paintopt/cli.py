@@ -354,6 +354,12 @@ def _print_summary(result, out: Path) -> None:
         (f"spray length within {100 * result.problem.limits.speed_tolerance:g} % of paint speed",
          pct(r.get("tcp_speed_within_tolerance"))),
     ]
+    slowed = r.get("slowed_strokes") or []
+    if slowed:
+        worst = min(slowed, key=lambda x: x["min_speed_m_s"])
+        rows.append(("strokes slowed (flow turned down)" if result.trajectory.flow is not None else "strokes slowed",
+                     f"{len(slowed)}; slowest stroke {worst['stroke']} at {worst['min_speed_m_s']:.3g} m/s "
+                     f"({worst['cause']})"))
     paint = r.get("paint")
     if paint:
         rows += [

@@ -310,6 +310,8 @@ def run(
 
 #: rounds of leaving slow strokes out before the timing stage gives up
 MAX_LEAVE_OUT_ROUNDS = 8
+#: rounds of tightening timed spray-off moves that bow into the clearance
+MAX_TIGHTEN_ROUNDS = 3
 
 
 def time_leaving_out_slow_strokes(
@@ -332,13 +334,19 @@ def time_leaving_out_slow_strokes(
     from dataclasses import replace
 
     from paintopt.exceptions import TimingError
-    from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped
+    from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped, tighten_spray_off_moves
     from paintopt.timing import time_parameterize
 
     left_out: list[dict[str, Any]] = []
-    for _ in range(MAX_LEAVE_OUT_ROUNDS):
+    tightened = 0
+    for _ in range(MAX_LEAVE_OUT_ROUNDS + MAX_TIGHTEN_ROUNDS):
         try:
             trajectory = time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
+            if tightened < MAX_TIGHTEN_ROUNDS:
+                tool_path, joint_path, n = tighten_spray_off_moves(tool_path, joint_path, trajectory, robot, world)
+                if n:
+                    tightened += 1
+                    continue
             return tool_path, joint_path, trajectory, left_out
         except TimingError as exc:
             strokes = sorted({int(tool_path.stroke[w]) for w in exc.slow_waypoints if tool_path.stroke[w] >= 0})
@@ -397,6 +405,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         rep["partial"] = partial
     if result.strokes_left_out:
         rep["strokes_left_out"] = list(result.strokes_left_out)
+    if result.trajectory.slowed:
+        rep["slowed_strokes"] = list(result.trajectory.slowed)
     if result.paint is not None:
         rep["paint"] = result.paint.to_report_dict()
     if result.tuning is not None:
@@ -414,7 +424,8 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
     strokes = [s["stroke"] for s in result.strokes_left_out]
-    slow = (f"; strokes {', '.join(map(str, strokes))} were left out: {result.strokes_left_out[0]['reason']}"
+    slow = (f"; {'stroke' if len(strokes) == 1 else 'strokes'} {', '.join(map(str, strokes))} "
+            f"{'was' if len(strokes) == 1 else 'were'} left out: {result.strokes_left_out[0]['reason']}"
             if strokes else "")
     if paint is not None:
         if paint.coverage >= minimum:

@@ -439,6 +439,17 @@ class SpraySettings(_Model):
     film_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=330.0, description="Tmax, peak film rate at the standoff [um/s]")
     gaussian_sigma: Pos | None = Field(default=None, description="[m]; default width/4")
     paint_speed: Pos = Field(default=0.2, description="TCP speed while spraying [m/s]")
+    flow: Literal["track_speed", "constant"] = Field(
+        default="track_speed",
+        description="track_speed: where the joint limits force the gun below paint_speed, its flow drops in proportion "
+        "(film stays on target); constant: full flow, so a stroke that cannot hold paint_speed is left out or fails",
+    )
+    min_flow: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.1, description="lowest flow the gun can meter, as a fraction of full flow (track_speed)"
+    )
+    analog_output: Annotated[int, Field(ge=0, le=1)] = Field(
+        default=0, description="UR standard analog output that sets the flow (track_speed), 0..1 = 0..full flow"
+    )
     target_thickness_um: Annotated[float, Field(gt=0, le=1e5)] = 50.0
     digital_output: Annotated[int, Field(ge=0, le=7)] = 0
 

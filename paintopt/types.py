@@ -196,6 +196,10 @@ class Trajectory:
         waypoint_time: (M,) time at which each ToolPath / JointPath waypoint is passed [s].
         spline: callable ``spline(t) -> (q, qd, qdd)`` for arrays of times, to resample densely
             (None when the trajectory was read back from a file).
+        flow: (K,) gun flow as a fraction of full flow at each sample, sample-and-hold like
+            ``spray`` (0 where the spray is off); None = full flow wherever the spray is on.
+        slowed: one record per stroke the limits slowed below the paint speed (``spray.flow:
+            track_speed`` turns the flow down with it): stroke, slowest speed, flow, cause.
     """
 
     t: np.ndarray
@@ -206,10 +210,18 @@ class Trajectory:
     dt: float
     waypoint_time: np.ndarray
     spline: Any = None
+    flow: np.ndarray | None = None
+    slowed: tuple[dict[str, Any], ...] = ()
 
     @property
     def duration(self) -> float:
         return float(self.t[-1]) if len(self.t) else 0.0
+
+    @property
+    def flow_fraction(self) -> np.ndarray:
+        """(K,) flow per sample in [0, 1]: ``flow`` where given, else 1 where the spray is on."""
+        on = np.asarray(self.spray, dtype=bool)
+        return on.astype(float) if self.flow is None else np.where(on, np.asarray(self.flow, dtype=float), 0.0)
 
 
 @dataclass(frozen=True)

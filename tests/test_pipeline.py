@@ -153,9 +153,10 @@ def _solve_cli(tmp_path: Path, patch: dict) -> tuple[subprocess.CompletedProcess
         ({"scene": {"part": {"pose": {"xyz": [0.42, 0.0, 0.45]}}}}, "scene.part.pose: the part is off the table"),
         ({"scene": {"part": {"pose": {"xyz": [1.2, 0.0, 0.3]}}}}, "scene.part.pose: the part is off the table"),
         ({"scene": {"sensor": {"look_at": [0.42, 3.0, 1.4]}}}, "sensor"),
-        ({"spray": {"paint_speed": 3.0}}, "spray.paint_speed 3 m/s is impossible"),
+        ({"spray": {"paint_speed": 3.0, "flow": "constant"}}, "spray.paint_speed 3 m/s is impossible"),
+        ({"spray": {"paint_speed": 3.0, "min_flow": 0.5}}, "no stroke can be painted at spray.paint_speed 3 m/s"),
     ],
-    ids=["floating", "off-the-edge", "sensor-sees-nothing", "impossible-speed"],
+    ids=["floating", "off-the-edge", "sensor-sees-nothing", "impossible-speed", "impossible-even-at-min-flow"],
 )
 def test_solve_bad_input_exits_2_and_writes_nothing(tmp_path, patch, message):
     res, out = _solve_cli(tmp_path, patch)
@@ -242,8 +243,9 @@ def test_tune_rescales_the_speed_to_the_target_film(box_problem):
 
 
 def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
+    # at full flow (tracking the speed, the flow would be turned down to thin the film instead)
     problem = box_problem.model_copy(
-        update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": 10.0})}
+        update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": 10.0, "flow": "constant"})}
     )
     result = pipeline.run(problem, tune=True)
     t = result.report["tuning"]

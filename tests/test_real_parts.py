@@ -65,7 +65,8 @@ def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
     """rocker_arm.yaml: some strokes cannot be held at the paint speed. They are left out (spray
     off, their waypoints skipped: the arm goes around them, it does not follow them), named, and
     what they leave unpainted makes the result partial; with limits.slow_strokes: fail the same
-    problem is refused with the fastest feasible speed."""
+    problem is refused with the fastest feasible speed. (At full flow: by default the flow is turned
+    down on them instead, ``spray.flow: track_speed``.)"""
     import numpy as np
 
     from paintopt import pipeline
@@ -73,6 +74,8 @@ def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
     from paintopt.problem import load_problem
 
     problem = load_problem(ROOT / "problems" / "real" / "rocker_arm.yaml")
+    # at full flow throughout (with the default flow tracking they are slowed instead)
+    problem = problem.model_copy(update={"spray": problem.spray.model_copy(update={"flow": "constant"})})
     result = pipeline.run(problem, paint=True)
     left = [s["stroke"] for s in result.strokes_left_out]
     assert left and all("cannot be held at 0.2 m/s" in s["reason"] for s in result.strokes_left_out)
@@ -89,7 +92,7 @@ def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
     inside = (result.trajectory.t > before) & (result.trajectory.t < after)
     assert inside.any() and not result.trajectory.spray[inside].any()
     assert result.ok and result.report["status"] == "partial"
-    assert result.report["strokes_left_out"] and "were left out" in result.report["partial"]["reason"]
+    assert result.report["strokes_left_out"] and " left out: " in result.report["partial"]["reason"]
     strict = problem.model_copy(update={"limits": problem.limits.model_copy(update={"slow_strokes": "fail"})})
     with pytest.raises(TimingError, match="fastest feasible paint speed"):
         pipeline.run(strict, paint=False)

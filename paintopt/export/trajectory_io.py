@@ -31,13 +31,19 @@ def _names(n: int, joint_names) -> list[str]:
 
 
 def write_trajectory_csv(path: Path | str, trajectory: Trajectory) -> Path:
-    """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample)."""
+    """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample), plus ``flow`` (fraction of full
+    flow) when the trajectory has one."""
     path = Path(path)
     tr = trajectory
     n = tr.q.shape[1]
     header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["spray"]
-    data = np.column_stack([tr.t, tr.q, tr.qd, np.asarray(tr.spray, dtype=int)])
+    cols = [tr.t, tr.q, tr.qd, np.asarray(tr.spray, dtype=int)]
     fmt = ["%.6f"] + ["%.9f"] * (2 * n) + ["%d"]
+    if tr.flow is not None:
+        header.append("flow")
+        cols.append(tr.flow_fraction)
+        fmt.append("%.5f")
+    data = np.column_stack(cols)
     with path.open("w", encoding="utf-8", newline="") as fh:
         fh.write(",".join(header) + "\n")
         np.savetxt(fh, data, fmt=fmt, delimiter=",")
@@ -53,13 +59,16 @@ def read_trajectory_csv(path: Path | str) -> Trajectory:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except (OSError, StopIteration, ValueError) as exc:
         raise PaintoptError(f"{path}: cannot read trajectory CSV: {exc}") from None
-    n = (len(header) - 2) // 2
-    if header[0] != "t" or header[-1] != "spray" or len(header) != 2 * n + 2 or data.shape[1] != len(header):
-        raise PaintoptError(f"{path}: header must be t,q1..qn,qd1..qdn,spray, got {','.join(header)}")
+    has_flow = bool(header) and header[-1] == "flow"
+    cols = header[:-1] if has_flow else header
+    n = (len(cols) - 2) // 2
+    if cols[0] != "t" or cols[-1] != "spray" or len(cols) != 2 * n + 2 or data.shape[1] != len(header):
+        raise PaintoptError(f"{path}: header must be t,q1..qn,qd1..qdn,spray[,flow], got {','.join(header)}")
     t, q, qd = data[:, 0], data[:, 1 : 1 + n], data[:, 1 + n : 1 + 2 * n]
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     qdd = np.gradient(qd, t, axis=0) if len(t) > 2 else np.zeros_like(qd)
-    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=data[:, -1] > 0.5, dt=dt, waypoint_time=np.zeros(0))
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=data[:, 1 + 2 * n] > 0.5, dt=dt, waypoint_time=np.zeros(0),
+                      flow=data[:, -1].copy() if has_flow else None)
 
 
 def trajectory_to_dict(trajectory: Trajectory, joint_names=None) -> dict[str, Any]:
@@ -77,6 +86,7 @@ def trajectory_to_dict(trajectory: Trajectory, joint_names=None) -> dict[str, An
         "qdd": tr.qdd.tolist(),
         "spray": [bool(s) for s in tr.spray],
         "waypoint_time": wt,
+        **({"flow": tr.flow_fraction.tolist()} if tr.flow is not None else {}),
     }
 
 
@@ -105,10 +115,13 @@ def read_trajectory_json(path: Path | str) -> tuple[Trajectory, list[str]]:
         qdd = np.asarray(d["qdd"], dtype=float).reshape(q.shape)
         spray = np.asarray(d["spray"], dtype=bool).reshape(len(t))
         wt = np.array([np.nan if x is None else x for x in d["waypoint_time"]], dtype=float)
+        flow = np.asarray(d["flow"], dtype=float).reshape(len(t)) if d.get("flow") is not None else None
         dt = float(d["dt"])
         names = [str(n) for n in d["joint_names"]]
     except (KeyError, ValueError, TypeError) as exc:
         raise PaintoptError(f"{path}: malformed trajectory JSON: {exc!r}") from None
     if len(names) != q.shape[1]:
         raise PaintoptError(f"{path}: {len(names)} joint names for {q.shape[1]} joints")
-    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=spray, dt=dt, waypoint_time=wt), names
+    if flow is not None and not np.all((flow >= 0) & (flow <= 1)):
+        raise PaintoptError(f"{path}: flow: fractions must lie in [0, 1]")
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, spray=spray, dt=dt, waypoint_time=wt, flow=flow), names

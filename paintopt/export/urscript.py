@@ -12,7 +12,9 @@ Modes (``outputs.urscript``):
   ``servoj(q, 0, 0, dt, 0.1, 300)`` per sample at the trajectory's dt (0.008 s = 125 Hz), which
   replays the timed trajectory exactly; the spray valve is switched with
   ``set_standard_digital_out(N, True/False)`` just before the first sample of each on/off
-  stretch.
+  stretch; with a flow that tracks the speed (``spray.flow: track_speed``) the flow is set with
+  ``set_standard_analog_out(spray.analog_output, f)`` (0..1 = none..full flow) whenever it
+  changes by more than 1 % of full flow.
 * ``movel``: ``movej`` to the first waypoint, then one ``movel`` per waypoint at the interval's
   mean TCP speed from the timed trajectory (the paint speed on strokes), blending where the spray
   does not switch. The controller then does its own timing; use it for teach-pendant review.
@@ -58,6 +60,8 @@ def _header(name: str, robot, spray: SpraySettings, trajectory: Trajectory, mode
         "  # parameters: same zero, sign and order); poses relative to the controller's base frame",
         f"  # spray gun valve on standard digital output {spray.digital_output}",
     ]
+    if trajectory.flow is not None:
+        lines.append(f"  # gun flow on standard analog output {spray.analog_output} (0..1 = none..full flow)")
     if tcp_off is not None:
         flange_tcp = np.linalg.inv(tcp_off) @ robot.fk_base(trajectory.q[0])
         lines.append(f"  set_tcp({_pose(flange_tcp)})")
@@ -74,8 +78,13 @@ def urscript_servoj(trajectory: Trajectory, spray: SpraySettings, *, robot=None,
     lines = _header(name, robot, spray, tr, "servoj")
     lines.append(f"  movej({_vec(tr.q[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
+    flow = tr.flow_fraction if tr.flow is not None else None
+    a_out, f_set = spray.analog_output, -1.0
     for k in range(len(tr.t)):
         s = bool(tr.spray[k])
+        if flow is not None and s and abs(flow[k] - f_set) > 0.01:
+            f_set = round(float(flow[k]), 3)
+            lines.append(f"  set_standard_analog_out({a_out}, {f_set:.3f})")
         if s != on:
             lines.append(f"  set_standard_digital_out({n}, {'True' if s else 'False'})")
             on = s
@@ -104,6 +113,7 @@ def urscript_movel(
     lines = _header(name, robot, spray, tr, "movel")
     lines.append(f"  movej({_vec(q_wp[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
+    f_set = -1.0
     for j in range(1, len(idx)):
         a, b = idx[j - 1], idx[j]
         s = bool(sp[a + 1 : b + 1].any())
@@ -112,6 +122,14 @@ def urscript_movel(
             on = s
         chord = float(np.linalg.norm(poses[j, :3, 3] - poses[j - 1, :3, 3]))
         v = spray.paint_speed if s else max(chord / max(wt[b] - wt[a], 1e-6), 0.01)
+        if s and tr.flow is not None:
+            # a slowed stroke: its own speed, the flow turned down with it
+            v = min(spray.paint_speed, max(chord / max(wt[b] - wt[a], 1e-6), 1e-3))
+            ks = (tr.t >= wt[a]) & (tr.t < wt[b])
+            f = float(np.mean(tr.flow_fraction[ks])) if ks.any() else 1.0
+            if abs(f - f_set) > 0.01:
+                f_set = round(f, 3)
+                lines.append(f"  set_standard_analog_out({spray.analog_output}, {f_set:.3f})")
         nxt = bool(sp[b + 1 : idx[j + 1] + 1].any()) if j + 1 < len(idx) else s
         r = MOVEL_BLEND if (nxt == s and j + 1 < len(idx)) else 0.0
         r = min(r, 0.4 * chord)

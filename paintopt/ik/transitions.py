@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from paintopt.exceptions import NoSolutionFound
+from paintopt.ik.base import FLIP_STEP
 from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
 
 log = logging.getLogger(__name__)
@@ -55,15 +56,32 @@ class TransitionReport:
 
 def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tuple[ToolPath, int]:
     """Spray off into and out of every skipped waypoint: the stroke ends before the gap and starts
-    again after it. Returns the tool path and how many spray flags were switched off."""
-    skipped = np.flatnonzero(np.asarray(joint_path.status) == STATUS_SKIPPED)
-    if not skipped.size:
-        return tool_path, 0
+    again after it; likewise across a configuration flip left inside a stroke (a joint step above
+    :data:`paintopt.ik.base.FLIP_STEP`) and into a waypoint whose previous usable one belongs to
+    another stroke or is a via. Returns the tool path and how many spray flags were switched off."""
+    is_skipped = np.asarray(joint_path.status) == STATUS_SKIPPED
+    q = np.asarray(joint_path.q, dtype=float)
     spray = np.asarray(tool_path.spray, dtype=bool).copy()
     before = int(spray.sum())
-    spray[skipped] = False
-    nxt = skipped + 1
-    spray[nxt[nxt < len(spray)]] = False
+    spray[is_skipped] = False
+    # the move into a waypoint is sprayed only from the previous usable waypoint of the same
+    # stroke with nothing skipped between (a via inserted after a gap does not carry the spray)
+    used = np.flatnonzero(~is_skipped)
+    stroke = np.asarray(tool_path.stroke)
+    if len(used) > 1:
+        a, b = used[:-1], used[1:]
+        cut = (b - a > 1) | (stroke[a] != stroke[b]) | (stroke[b] < 0)
+        # a configuration flip the IK left inside a stroke breaks it too: that move is planned
+        # as a spray-off transition, never painted as a joint-space swing
+        with np.errstate(invalid="ignore"):
+            flip = spray[b] & (np.max(np.abs(q[b] - q[a]), axis=1) > FLIP_STEP)
+        if flip.any():
+            log.info("spray off across %d configuration flips inside strokes (waypoints %s): the arm turns "
+                        "over there and the move is planned as a transition", int(flip.sum()),
+                        ", ".join(map(str, b[flip][:5].tolist())))
+        spray[b[cut | flip]] = False
+    if len(used):
+        spray[used[0]] = False
     return replace(tool_path, spray=spray), before - int(spray.sum())
 
 
@@ -276,3 +294,57 @@ def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int,
                  iterations=cat(joint_path.iterations, np.zeros(k, dtype=np.asarray(joint_path.iterations).dtype)),
                  min_clearance=cat(joint_path.min_clearance, clear), reasons=reasons)
     return tp, jp
+
+
+#: [s] spacing of the trajectory samples checked by :func:`tighten_spray_off_moves`
+TIGHTEN_DT = 0.016
+
+
+def tighten_spray_off_moves(
+    tool_path: ToolPath, joint_path: JointPath, trajectory: Any, robot: Any, world: Any,
+) -> tuple[ToolPath, JointPath, int]:
+    """Check the *timed* spray-off motion, not only the straight joint moves
+    :func:`plan_transitions` checked: the spline joins a stroke's end tangent to the next move and
+    may bow off the checked line (past a stroke whose lead-out was left out, into the part). Where
+    a spray-off sample is short of the clearance its two ends have, points on the checked straight
+    move are inserted as vias, so the re-timed spline keeps to it.
+
+    Returns:
+        the tool path and joint path with the vias, and how many moves were tightened (0: the
+        timed motion is clear and nothing changed).
+    """
+    if world is None or trajectory.spline is None:
+        return tool_path, joint_path, 0
+    wt = np.asarray(trajectory.waypoint_time, dtype=float)
+    used = np.flatnonzero(np.isfinite(wt))
+    if len(used) < 2:
+        return tool_path, joint_path, 0
+    q_wp = np.asarray(joint_path.q, dtype=float)
+    t = np.arange(0.0, trajectory.duration, TIGHTEN_DT)
+    spray = np.asarray(trajectory.spray, dtype=bool)[np.clip(np.round(t / trajectory.dt).astype(int), 0,
+                                                                len(trajectory.t) - 1)]
+    seg = np.clip(np.searchsorted(wt[used], t, side="right") - 1, 0, len(used) - 2)
+    q_t = trajectory.spline(t)[0]
+    floors: dict[int, float] = {}
+    bad: set[int] = set()
+    for k in np.flatnonzero(~spray):
+        g = int(seg[k])
+        if g in bad:
+            continue
+        if g not in floors:
+            a, b = used[g], used[g + 1]
+            floors[g] = min(0.0, world.min_clearance(q_wp[a]), world.min_clearance(q_wp[b])) - 1e-4
+        if not world.is_clear(q_t[k], slack=-floors[g]):
+            bad.add(g)
+    if not bad:
+        return tool_path, joint_path, 0
+    inserts = []
+    for g in sorted(bad):
+        a, b = used[g], used[g + 1]
+        qa, qb = q_wp[a], q_wp[b]
+        n = max(int(np.ceil(np.max(np.abs(qb - qa)) / (0.25 * VIA_STEP))), 4)
+        inserts.append((b, qa + np.linspace(0.0, 1.0, n + 1)[1:-1, None] * (qb - qa)))
+    log.info("transitions: %d timed spray-off moves bowed off their checked line into the clearance; "
+             "tightened with vias (waypoints %s)", len(bad), ", ".join(f"{used[g]}-{used[g + 1]}" for g in sorted(bad)[:5]))
+    tp, jp = _insert(tool_path, joint_path, inserts, robot, world)
+    return tp, jp, len(bad)

@@ -41,6 +41,8 @@ def _check_inputs(tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, point
     k = tcp_poses.shape[0]
     if t.shape != (k,) or spray.shape != (k,):
         raise PaintError(f"t and spray must have shape ({k},) like tcp_poses, got {t.shape} and {spray.shape}")
+    if not np.all((spray >= 0) & (spray <= 1)):
+        raise PaintError("spray: flow fractions must lie in [0, 1] (NaN is not a flow)")
     if k >= 2 and np.any(np.diff(t) < 0):
         raise PaintError("t: sample times must not decrease")
     if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
@@ -62,11 +64,13 @@ def substeps(
     """Midpoint sub-samples of the spraying intervals: ``(gun (S,3), rotation (S,3,3), dt (S,))``.
 
     Args:
-        tcp_poses: (K, 4, 4) world poses of the tcp; t: (K,) [s]; spray: (K,) sample-and-hold flags.
+        tcp_poses: (K, 4, 4) world poses of the tcp; t: (K,) [s]; spray: (K,) sample-and-hold
+            flags, or flow fractions in [0, 1] (each sub-step's ``dt`` is then scaled by its flow).
         standoff: [m], to turn rotation into pattern motion.
         max_step: largest pattern motion per sub-step [m].
     """
-    on = np.flatnonzero(spray[:-1].astype(bool) & (np.diff(t) > 0)) if len(t) >= 2 else np.zeros(0, int)
+    flow = np.asarray(spray, dtype=float)
+    on = np.flatnonzero((flow[:-1] > 0) & (np.diff(t) > 0)) if len(t) >= 2 else np.zeros(0, int)
     if on.size == 0:
         return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0)
     p0, p1 = tcp_poses[on, :3, 3], tcp_poses[on + 1, :3, 3]
@@ -81,7 +85,7 @@ def substeps(
     frac = (np.arange(seg.size) - first + 0.5) / m[seg]
     gun = p0[seg] + frac[:, None] * (p1 - p0)[seg]
     rot = (r0[seg] * Rotation.from_rotvec(frac[:, None] * rel[seg])).as_matrix()
-    dt = (t[on + 1] - t[on])[seg] / m[seg]
+    dt = ((t[on + 1] - t[on]) * flow[on])[seg] / m[seg]  # full-flow-equivalent time
     return gun, rot, dt
 
 
@@ -151,7 +155,9 @@ def simulate(
     Args:
         tcp_poses: (K, 4, 4) world poses of the tcp (z = spray axis, x = travel).
         t: (K,) sample times [s], non-decreasing.
-        spray: (K,) spray on at each sample (holds until the next sample).
+        spray: (K,) spray on at each sample (holds until the next sample), or the flow as a
+            fraction of full flow in [0, 1] (film and emitted paint scale with it; the metrics'
+            spray time is then full-flow-equivalent).
         surface_points: (N, 3) [m];  surface_normals: (N, 3) unit outward normals.
         settings: the spray settings (model, pattern, film rate, target).
         standoff: ``h``, distance of the plane the pattern is defined on [m].
@@ -176,7 +182,7 @@ def simulate(
     """
     tcp_poses = np.asarray(tcp_poses, dtype=float)
     t = np.asarray(t, dtype=float)
-    spray = np.asarray(spray, dtype=bool)
+    spray = np.asarray(spray, dtype=float)
     pts = np.asarray(surface_points, dtype=float)
     nrm = np.asarray(surface_normals, dtype=float)
     _check_inputs(tcp_poses, t, spray, pts, nrm)
@@ -350,7 +356,8 @@ def simulate_toolpath(
 
 
 def trajectory_tcp_poses(trajectory: Trajectory, robot: Any, *, times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """TCP world poses by forward kinematics along a trajectory: ``(poses (K,4,4), t (K,), spray (K,))``.
+    """TCP world poses by forward kinematics along a trajectory: ``(poses (K,4,4), t (K,), flow (K,))``,
+    flow = ``trajectory.flow_fraction`` (1 / 0 for spray on / off at full flow).
 
     Args:
         trajectory: the timed joint trajectory.
@@ -359,14 +366,14 @@ def trajectory_tcp_poses(trajectory: Trajectory, robot: Any, *, times: np.ndarra
             or before each time); default the trajectory's own samples.
     """
     if times is None:
-        q, t, spray = trajectory.q, np.asarray(trajectory.t, dtype=float), np.asarray(trajectory.spray, dtype=bool)
+        q, t, spray = trajectory.q, np.asarray(trajectory.t, dtype=float), trajectory.flow_fraction
     else:
         if trajectory.spline is None:
             raise PaintError("times: resampling needs trajectory.spline (None for a trajectory read from file)")
         t = np.asarray(times, dtype=float)
         q = trajectory.spline(t)[0]
         k = np.clip(np.searchsorted(trajectory.t, t, side="right") - 1, 0, len(trajectory.t) - 1)
-        spray = np.asarray(trajectory.spray, dtype=bool)[k]
+        spray = trajectory.flow_fraction[k]
     data = robot.create_data()
     if hasattr(robot, "fk_batch"):
         poses = robot.fk_batch(np.asarray(q), data=data)

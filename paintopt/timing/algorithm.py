@@ -237,10 +237,15 @@ class _Problem:
     """Everything fixed across the TOPP-RA solves of one path."""
 
     def __init__(
-        self, path: JointSpline, robot, joint_limits: JointLimits, ramp_length: float, offset: float, *, hold: bool = True
+        self, path: JointSpline, robot, joint_limits: JointLimits, ramp_length: float, offset: float, *,
+        hold: bool = True, min_ratio: float = 1.0,
     ) -> None:
         self.path = path
         self.hold = hold
+        # stroke speed wanted, as a share of the paint speed: 1 at constant flow; spray.min_flow when
+        # the flow tracks the speed (below it the film would grow)
+        self.min_ratio = min_ratio
+        self.band_lo = (1.0 - _BAND) if min_ratio >= 1.0 else min_ratio
         self.limits = joint_limits
         self.robot, self.offset = robot, offset
         self.what = "spray-spot speed" if offset else "TCP speed"
@@ -267,7 +272,7 @@ class _Problem:
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
         """sd at the gridpoints, or None when TOPP-RA finds the problem infeasible."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
-        v_lo = np.where(pinned & self.hold, speed * (1.0 - _BAND), 0.0)
+        v_lo = np.where(pinned & self.hold, speed * self.band_lo, 0.0)
         v_hi = np.where(on, speed, np.inf)
         constraints = self.limits.toppra_constraints(vel_factor=vel_factor, acc_factor=acc_factor)
         constraints.append(TcpSpeedBand(self.grid, self.w, v_lo, v_hi))
@@ -326,6 +331,32 @@ class _Problem:
         v, _, _, where = self._stroke_speeds()
         slow = np.unique(where[v < speed])
         return np.asarray(self.path.keep, dtype=int)[np.clip(slow, 0, len(self.path.keep) - 1)]
+
+    def unheld_waypoints(self, speed: float) -> np.ndarray:
+        """Indices (as :meth:`slow_waypoints`) where no timing can keep the strokes at
+        ``min_ratio x speed`` or faster, the stroke ends included: TOPP-RA without the lower bound
+        gives the fastest feasible speed at every gridpoint (its profile is the pointwise largest),
+        so the held gridpoints where even it falls below are the ones that bind."""
+        hold, self.hold = self.hold, False
+        try:
+            solved = _solve_refined(self, speed)
+        finally:
+            self.hold = hold
+        if solved is None:
+            return np.zeros(0, dtype=int)
+        _, pinned = _speed_band(self.path, self.grid, self.ramp_length)
+        v = self.w * solved[0].sd
+        bad = pinned & (v < self.band_lo * speed * (1.0 - 1e-3))
+        self.unheld_note = ""
+        if bad.any():
+            v_c, joint, kind, _ = self._stroke_speeds()
+            i = int(np.argmin(np.where(bad[pinned], v_c, np.inf)))
+            self.unheld_note = (
+                f"the fastest timing drops to {float(np.min(v[bad])):.3g} m/s there; at constant speed the limits allow "
+                f"{float(v_c[i]):.3g} m/s ({'velocity' if kind[i] == 0 else 'acceleration'} of joint {int(joint[i]) + 1})"
+            )
+        where = np.unique(np.searchsorted(self.path.ss, self.grid[bad], side="right") - 1)
+        return np.asarray(self.path.keep, dtype=int)[np.clip(where, 0, len(self.path.keep) - 1)]
 
     def speed_limit(self) -> tuple[float, str, str]:
         """Fastest constant stroke speed the joint limits allow (analytic, strokes only)."""
@@ -386,7 +417,7 @@ def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float
 
 def _max_feasible_speed(prob: _Problem, speed: float) -> float:
     """Bisection on the paint speed for which the whole (refined) problem is feasible."""
-    hi = min(speed, prob.speed_limit()[0] * 1.001)
+    hi = min(speed, prob.speed_limit()[0] / prob.min_ratio * 1.001)
     lo = 0.0
     if _solve_refined(prob, hi) is not None:
         return hi
@@ -405,7 +436,9 @@ def _infeasible(prob: _Problem, speed: float, limits: LimitSettings) -> TimingEr
     v_stroke, where, note = prob.speed_limit()
     v_max = _max_feasible_speed(prob, speed)
     scales = f"limits.velocity_scale={limits.velocity_scale:g}, limits.acceleration_scale={limits.acceleration_scale:g}"
-    if v_stroke < speed:
+    if prob.min_ratio < 1.0:
+        scales += f"; even with the flow turned down to spray.min_flow {prob.min_ratio:g}, i.e. {prob.min_ratio * speed:.4g} m/s"
+    if v_stroke < prob.min_ratio * speed:
         msg = (
             f"spray.paint_speed {speed:.4g} m/s is impossible under the joint limits ({scales}): "
             f"the strokes allow at most {v_stroke:.4g} m/s at constant {prob.what} ({where} binds); "
@@ -481,31 +514,49 @@ def time_parameterize(
     ramp = float(limits.ramp_length if ramp_length is None else ramp_length)
     # paint speed at the spray spot (standoff ahead along the spray axis) or at the TCP
     offset = float(tool_path.standoff) if limits.speed_reference == "surface" else 0.0
-    prob = _Problem(path, robot, jl, ramp, offset, hold=limits.speed_mode == "hold")
+    track = spray.flow == "track_speed"
+    prob = _Problem(path, robot, jl, ramp, offset, hold=limits.speed_mode == "hold",
+                    min_ratio=float(spray.min_flow) if track else 1.0)
     speed = float(spray.paint_speed)
     solved = _solve_refined(prob, speed)
     if solved is None:
         err = _infeasible(prob, speed, limits)
-        slow = [int(i) for i in idx[prob.slow_waypoints(speed)]]
+        slow = [int(i) for i in idx[prob.slow_waypoints(speed * prob.min_ratio)]]
+        note = ""
+        if not slow and prob.hold:  # not on the strokes at constant speed: where the ends bind
+            slow = [int(i) for i in idx[prob.unheld_waypoints(speed)]]
+            note = prob.unheld_note
         if slow:
             w = slow[0]
             strokes = sorted({int(tool_path.stroke[i]) for i in slow if tool_path.stroke[i] >= 0})
             xyz = np.round(tool_path.poses[w, :3, 3], 3).tolist()
-            err = TimingError(f"{err} (too fast near waypoints on strokes {', '.join(map(str, strokes)) or 'none'}; "
+            floor = speed * prob.min_ratio
+            if note:  # the localised cause replaces the generic stroke-ends message and its remedy
+                head = (f"spray.paint_speed {speed:.4g} m/s: the strokes cannot be kept at {floor:.4g} m/s or faster "
+                        f"under the joint limits ({note}); fastest feasible paint speed: {err.result:.4g} m/s")
+            else:
+                head = str(err)
+            err = TimingError(f"{head} (too fast near waypoints on strokes {', '.join(map(str, strokes)) or 'none'}; "
                               f"first: waypoint {w}, tcp at {xyz})", result=err.result, slow_waypoints=slow)
         raise err
     profile, vf, af = solved
-    if not prob.hold:
+    if not prob.hold and not track:
         v_stroke, where, note = prob.speed_limit()
         if v_stroke < speed:
             log.warning("limits.speed_mode cap: the strokes drop to %.4g m/s of %.4g m/s (%s binds)%s",
                         v_stroke, speed, where, note)
+    slowed = _slowed_strokes(prob, profile, speed, idx, tool_path)
 
     timed = TimedPath(path, profile)
     k = int(math.ceil(profile.duration / dt - 1e-9)) + 1
     t = np.arange(k) * dt
     qs, qd, qdd = timed(t)
     spray_s = timed.spray(t)
+    flow = _tracking_flow(robot, qs, spray_s, dt, speed, offset, float(spray.min_flow)) if track else None
+    if slowed:
+        log.info("timing: %d strokes slowed below %.3g m/s%s: %s", len(slowed), speed,
+                 ", the flow turned down with them" if track else "",
+                 "; ".join(f"stroke {r['stroke']} to {r['min_speed_m_s']:.3g} m/s ({r['cause']})" for r in slowed[:4]))
 
     # waypoint times: every usable waypoint (kept, thinned out or merged) at its own s
     wt = np.full(len(tool_path), np.nan)
@@ -514,4 +565,51 @@ def time_parameterize(
         "timed %d waypoints: %.2f s, %d samples at %.0f Hz, %d spray runs at %.3f m/s (limit factors v %.4f, a %.4f)",
         len(idx), profile.duration, k, 1.0 / dt, len(path.runs), speed, vf, af,
     )
-    return Trajectory(t=t, q=qs, qd=qd, qdd=qdd, spray=spray_s, dt=float(dt), waypoint_time=wt, spline=timed)
+    return Trajectory(t=t, q=qs, qd=qd, qdd=qdd, spray=spray_s, dt=float(dt), waypoint_time=wt, spline=timed,
+                      flow=flow, slowed=tuple(slowed))
+
+
+def _tracking_flow(robot, q: np.ndarray, spray: np.ndarray, dt: float, speed: float, offset: float,
+                   min_flow: float) -> np.ndarray:
+    """(K,) flow fraction per sample, sample-and-hold on ``[t_k, t_k+1)``: the mean speed of the
+    paint-speed reference point (TCP, or ``offset`` [m] ahead on the spray axis) over the interval
+    divided by ``speed`` [m/s], clipped to ``[min_flow, 1]``; 0 where the spray is off. Film per
+    area ~ flow / speed, so it stays at its paint-speed value wherever the clip does not bind."""
+    T = robot.fk_batch(q)
+    p = T[:, :3, 3] + offset * T[:, :3, 2]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
+    v = np.concatenate([v, v[-1:]]) if len(v) else np.zeros(len(q))
+    return np.where(np.asarray(spray, dtype=bool), np.clip(v / speed, min_flow, 1.0), 0.0)
+
+
+def _slowed_strokes(prob: _Problem, profile: SProfile, speed: float, idx: np.ndarray,
+                    tool_path: ToolPath) -> list[dict]:
+    """One record per stroke whose held (on-part) motion runs below the paint speed band:
+    the slowest speed, the flow that keeps the film there, the share of its held gridpoints that
+    are slow and the cause: the binding joint limit at constant speed, or the spray-off motion
+    next to the stroke (too short to reach the paint speed before it)."""
+    _, pinned = _speed_band(prob.path, prob.grid, prob.ramp_length)
+    if not pinned.any():
+        return []
+    v = prob.w[pinned] * profile.sd[pinned]
+    slow = v < speed * (1.0 - _BAND) * 0.999  # not TOPP-RA's round-off at the band's edge
+    if not slow.any():
+        return []
+    v_c, joint, kind, where = prob._stroke_speeds()
+    keep = np.asarray(prob.path.keep, dtype=int)
+    wp = idx[keep[np.clip(where, 0, len(keep) - 1)]]
+    stroke = np.asarray(tool_path.stroke)[wp]
+    out = []
+    for k in np.unique(stroke[slow]):
+        mine = stroke == k
+        i = np.flatnonzero(mine)[np.argmin(np.where(slow[mine], v[mine], np.inf))]
+        if v_c[i] < speed * (1.0 - _BAND):
+            cause = f"joint {int(joint[i]) + 1} {'velocity' if kind[i] == 0 else 'acceleration'} near waypoint {int(wp[i])}"
+        else:
+            cause = f"speeding up into / braking out of the stroke near waypoint {int(wp[i])}"
+        out.append({
+            "stroke": int(k), "waypoint": int(wp[i]), "min_speed_m_s": round(float(v[i]), 5),
+            "min_flow": round(float(min(max(v[i] / speed, prob.min_ratio), 1.0)), 4),
+            "slowed_share": round(float(slow[mine].mean()), 4), "cause": cause,
+        })
+    return out

@@ -152,7 +152,8 @@ def speed_share(
     reference: str = "surface",
     dense: Dense | None = None,
 ) -> float:
-    """Share of the spray-on TCP path length painted within ``+-tolerance`` of ``paint_speed``.
+    """Share of the spray-on TCP path length painted within ``+-tolerance`` of ``paint_speed``
+    (with ``trajectory.flow``: the speed divided by the flow, which sets the film the same way).
 
     Spray-on = the time intervals between waypoints the tool path sprays into (from
     ``trajectory.waypoint_time``), without the lead-in / lead-out motions (off the part) when
@@ -176,6 +177,11 @@ def speed_share(
     h = np.diff(d.t)
     speed = step / np.maximum(h, 1e-15)
     mid = 0.5 * (d.t[1:] + d.t[:-1])
+    if trajectory.flow is not None:
+        # film ~ flow / speed: the speed per unit flow is what must match the paint speed
+        k = np.clip(np.searchsorted(trajectory.t, mid, side="right") - 1, 0, len(trajectory.t) - 1)
+        f = np.asarray(trajectory.flow, dtype=float)[k]
+        speed = np.where(f > 0, speed / np.maximum(f, 1e-12), speed)
     on = _inside(mid, spray_intervals(trajectory, tool_path, on_part=True))
     total = step[on].sum()
     if total <= 0:
@@ -324,6 +330,13 @@ def validate(
     add("spray_flags", not wrong.any(), float(wrong.sum()), 0.0, "samples",
         "" if not wrong.any() else f"spray flag differs from the tool path away from a switch: {_fmt_idx(wrong, tr.t)}")
 
+    if tr.flow is not None:
+        f = np.asarray(tr.flow, dtype=float)
+        on_s = np.asarray(tr.spray, dtype=bool)
+        bad_f = ~np.isfinite(f) | (f < 0) | (f > 1 + 1e-9) | (on_s & (f < spray.min_flow - 1e-9)) | (~on_s & (f != 0))
+        add("flow", not bad_f.any(), float(bad_f.sum()), 0.0, "samples",
+            "" if not bad_f.any() else
+            f"flow outside [spray.min_flow {spray.min_flow:g}, 1] while spraying or not 0 while off: {_fmt_idx(bad_f, tr.t)}")
     share = speed_share(tr, robot, tool_path, paint_speed=spray.paint_speed, tolerance=limits.speed_tolerance,
                         reference=limits.speed_reference, dense=d)
     if math.isnan(share):
@@ -331,7 +344,8 @@ def validate(
     else:
         add("tcp_speed", share >= limits.min_speed_share, share, limits.min_speed_share, "share",
             "" if share >= limits.min_speed_share else
-            f"only {100 * share:.1f} % of the spray-on length is within +-{100 * limits.speed_tolerance:g} % of {spray.paint_speed:g} m/s")
+            f"only {100 * share:.1f} % of the spray-on length is within +-{100 * limits.speed_tolerance:g} % of {spray.paint_speed:g} m/s"
+            + (" (speed / flow)" if tr.flow is not None else ""))
     return _result(checks, tr, len(d.t), n_joint_viol, n_coll, min_clear, share, pos_err, axis_err)
 
 

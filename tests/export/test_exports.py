@@ -194,3 +194,26 @@ def test_write_trajectory_files(tmp_path, traj, ur5):
     _, names = read_trajectory_json(files["trajectory.json"])
     assert names == ur5.joint_names
     assert files["program.script"].read_text().count("servoj(") == len(traj.t)
+
+
+def test_flow_round_trips_and_drives_the_analog_output(tmp_path, traj, ur5):
+    import dataclasses
+
+    flow = np.where(traj.spray, np.linspace(0.2, 1.0, len(traj.t)), 0.0)
+    tr = dataclasses.replace(traj, flow=flow)
+    p = write_trajectory_csv(tmp_path / "trajectory.csv", tr)
+    assert p.read_text().splitlines()[0].endswith(",spray,flow")
+    back = read_trajectory_csv(p)
+    np.testing.assert_allclose(back.flow, flow, atol=1e-5)
+    assert np.array_equal(back.spray, tr.spray)
+    back_j, _ = read_trajectory_json(write_trajectory_json(tmp_path / "trajectory.json", tr))
+    np.testing.assert_array_equal(back_j.flow, flow)
+    assert read_trajectory_csv(write_trajectory_csv(tmp_path / "plain.csv", traj)).flow is None
+    script = urscript_servoj(tr, SpraySettings(analog_output=1), robot=ur5)
+    sets = [float(x) for x in re.findall(r"set_standard_analog_out\(1, ([0-9.]+)\)", script)]
+    assert sets and min(sets) >= 0.2 - 1e-3 and max(sets) <= 1.0
+    # set before the valve opens, and again whenever it changed by more than 1 %
+    first_on = script.index("set_standard_digital_out(0, True)")
+    assert script.index("set_standard_analog_out(1,") < first_on
+    assert len(sets) >= int((flow[traj.spray].max() - flow[traj.spray].min()) / 0.01) // 2
+    assert "set_standard_analog_out" not in urscript_servoj(traj, SpraySettings(), robot=ur5)

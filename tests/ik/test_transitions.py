@@ -9,9 +9,10 @@ import pytest
 from paintopt.collision.geometry import box_obstacle
 from paintopt.collision.world import CollisionWorld
 from paintopt.exceptions import NoSolutionFound
-from paintopt.ik.transitions import CHECK_STEP, plan_transitions, spray_off_around_skipped
+from paintopt.ik.base import FLIP_STEP
+from paintopt.ik.transitions import CHECK_STEP, plan_transitions, spray_off_around_skipped, tighten_spray_off_moves
 from paintopt.problem import CollisionSettings
-from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
+from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath, Trajectory
 
 
 def _paths(robot, qs, stroke, spray, status=None):
@@ -70,9 +71,16 @@ def test_a_clear_move_is_left_alone_and_a_painted_one_is_not_touched(ur5):
     tp, jp = _paths(robot, [qa, qc], stroke=[-1, 0], spray=[False, False])
     tp2, jp2, rep = plan_transitions(tp, jp, robot, world)
     assert rep.checked == 1 and not rep.replanned and len(tp2) == 2
-    # a sprayed move is the IK's business, even through the post
-    tp, jp = _paths(robot, [qa, qb], stroke=[0, 0], spray=[False, True])
+    # a sprayed move (steps below a flip) is the IK's business
+    qd = qa.copy()
+    qd[0] += 0.9 * FLIP_STEP
+    tp, jp = _paths(robot, [qa, qd], stroke=[0, 0], spray=[False, True])
     assert plan_transitions(tp, jp, robot, world)[2].checked == 0
+    # but a configuration flip inside a stroke is never painted: spray off, planned as a transition
+    tp, jp = _paths(robot, [qa, qb], stroke=[0, 0], spray=[False, True])
+    assert np.max(np.abs(qb - qa)) > FLIP_STEP
+    tp2, jp2, rep = plan_transitions(tp, jp, robot, world)
+    assert rep.checked == 1 and rep.replanned and not spray_off_around_skipped(tp2, jp2)[0].spray.any()
 
 
 def test_no_route_raises_naming_the_waypoints(ur5):
@@ -97,3 +105,48 @@ def test_skipped_spray_waypoints_switch_the_spray_off_around_them(ur5):
                     status=[STATUS_OK, STATUS_OK, STATUS_SKIPPED, STATUS_OK, STATUS_OK])
     tp2, n = spray_off_around_skipped(tp, jp)
     assert n == 2 and tp2.spray.tolist() == [False, True, False, False, True]
+
+
+def test_a_via_after_a_gap_does_not_carry_the_spray(ur5):
+    """A stroke whose lead-in was skipped, with a via planned before its first painted waypoint:
+    the move from the via into that waypoint is not a painted one (it is a joint-space move)."""
+    q0 = ur5.q_home.copy()
+    qs = [q0 + 0.01 * k for k in range(5)]
+    tp, jp = _paths(ur5, qs, stroke=[0, 1, -1, 1, 1], spray=[False, False, False, True, True],
+                    status=[STATUS_OK, STATUS_SKIPPED, STATUS_OK, STATUS_OK, STATUS_OK])
+    tp2, _ = spray_off_around_skipped(tp, jp)
+    assert tp2.spray.tolist() == [False, False, False, False, True]
+
+
+def test_a_timed_move_that_bows_off_its_checked_line_is_tightened(ur5):
+    """The straight joint move is clear; the timed spline bows off it into the post. The check of
+    the timed motion finds it and puts vias on the straight move (where plan_transitions looked)."""
+    qa, _, world = _sweep(ur5)
+    qc = qa.copy()
+    qc[0] += 0.3
+    line = [world.min_clearance(qa + f * (qc - qa)) for f in np.linspace(0, 1, 51)]
+    assert min(line) > 0
+    bow = np.zeros(6)
+    bow[0] = 1.2
+
+    def spline(t):
+        t = np.atleast_1d(t)
+        q = qa + t[:, None] * (qc - qa) + np.sin(np.pi * t)[:, None] * bow
+        return q, np.zeros_like(q), np.zeros_like(q)
+
+    t = np.arange(0.0, 1.0 + 1e-9, 0.008)
+    q = spline(t)[0]
+    assert min(world.min_clearance(x) for x in q[::5]) < 0  # the bowed motion hits the post
+    tr = Trajectory(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), spray=np.zeros(len(t), bool), dt=0.008,
+                    waypoint_time=np.array([0.0, 1.0]), spline=spline)
+    tp, jp = _paths(ur5, [qa, qc], stroke=[0, 1], spray=[False, False])
+    tp2, jp2, n = tighten_spray_off_moves(tp, jp, tr, ur5, world)
+    assert n == 1 and len(tp2) > 4 and (tp2.stroke[1:-1] == -1).all() and not tp2.spray.any()
+    # the vias lie on the straight move, in order
+    f = (jp2.q[1:-1, 0] - qa[0]) / (qc[0] - qa[0])
+    np.testing.assert_allclose(jp2.q[1:-1], qa + f[:, None] * (qc - qa), atol=1e-12)
+    assert np.all(np.diff(f) > 0)
+    # a clear timed motion is left alone
+    tr_line = Trajectory(t=t, q=q, qd=q, qdd=q, spray=tr.spray, dt=0.008, waypoint_time=tr.waypoint_time,
+                         spline=lambda t: (qa + np.atleast_1d(t)[:, None] * (qc - qa),) * 3)
+    assert tighten_spray_off_moves(tp, jp, tr_line, ur5, world)[2] == 0

@@ -364,3 +364,19 @@ def test_a_wall_the_spray_only_grazes_is_not_paintable():
     assert incidence.min() < 89.0
     wide = simulate(T, t, np.ones(len(t), bool), wall, nrm, SET, standoff=H, point_area=1e-6, max_normal_angle_deg=89.0)
     assert wide.paintable.any()
+
+
+def test_flow_scales_the_film_like_the_speed():
+    """Film ~ flow / speed: half the speed at half the flow lays the film of full speed at full
+    flow (the analytic stroke above), and a flow outside [0, 1] is refused."""
+    u = np.linspace(-0.03, 0.03, 7)
+    pts = np.c_[np.zeros_like(u), u, np.zeros_like(u)]
+    nrm = np.tile([0.0, 0.0, 1.0], (len(u), 1))
+    T, t = _stroke(-0.1, 0.1, v=0.2)
+    full = simulate(T, t, np.ones(len(t), bool), pts, nrm, SET, standoff=H, point_area=1e-6, max_step_fraction=0.02)
+    T2, t2 = _stroke(-0.1, 0.1, v=0.1)
+    half = simulate(T2, t2, np.full(len(t2), 0.5), pts, nrm, SET, standoff=H, point_area=1e-6, max_step_fraction=0.02)
+    np.testing.assert_allclose(half.thickness_um, full.thickness_um, rtol=1e-9)
+    assert half.emitted_volume == pytest.approx(full.emitted_volume, rel=1e-9)
+    with pytest.raises(PaintError, match="flow fractions"):
+        simulate(T, t, np.full(len(t), 1.5), pts, nrm, SET, standoff=H, point_area=1e-6)

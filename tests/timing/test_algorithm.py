@@ -91,16 +91,47 @@ def test_impossible_paint_speed_raises_with_max_feasible_speed(ur5, raster_paths
     tp, jp = raster_paths
     limits = LimitSettings(velocity_scale=0.2, acceleration_scale=0.2)
     with pytest.raises(TimingError) as exc:
-        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=2.0))
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=2.0, flow="constant"))
     msg = str(exc.value)
     assert "spray.paint_speed 2 m/s is impossible" in msg and "velocity_scale=0.2" in msg
     v_max = exc.value.result
     assert 0.01 < v_max < 2.0
     # the reported speed works, and a little more does not
-    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.98 * v_max))
-    assert tr.duration > 0
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.98 * v_max, flow="constant"))
+    assert tr.duration > 0 and tr.flow is None and tr.slowed == ()
     with pytest.raises(TimingError):
-        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=1.1 * v_max))
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=1.1 * v_max, flow="constant"))
+
+
+def test_flow_tracks_the_speed_where_the_limits_slow_the_strokes(ur5, raster_paths):
+    """A paint speed the limits cannot hold at full flow: with track_speed the strokes slow down
+    to at most min_flow x paint_speed and the flow follows, so speed / flow stays the paint speed."""
+    tp, jp = raster_paths
+    limits = LimitSettings(velocity_scale=0.2, acceleration_scale=0.2)
+    with pytest.raises(TimingError) as exc:
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=2.0, flow="constant"))
+    v_max = exc.value.result
+    speed = 2.0 * v_max
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=speed, min_flow=0.2))
+    held = _held_mask(tr, tp)
+    p = ur5.fk_batch(tr.q)[:, :3, 3]
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
+    f = tr.flow[:-1]
+    assert np.all(v[held] <= speed * 1.001) and np.all(v[held] >= 0.2 * speed * 0.98)
+    assert v[held].min() < 0.9 * speed  # really slowed
+    assert np.all(np.abs(v[held] / f[held] - speed) <= 0.015 * speed)
+    assert np.all(tr.flow[~tr.spray] == 0) and np.all(tr.flow[tr.spray] >= 0.2 - 1e-12)
+    # each slowed stroke is named with a binding joint and its slowest speed
+    assert tr.slowed and all(r["stroke"] >= 0 and 0.2 * speed * 0.98 <= r["min_speed_m_s"] < speed for r in tr.slowed)
+    for r in tr.slowed:
+        on = np.flatnonzero(tp.stroke == r["stroke"])
+        if r["cause"].startswith("speeding up"):  # the stroke's start or end, where the arm speeds up / brakes
+            assert min(abs(r["waypoint"] - on[0]), abs(r["waypoint"] - on[-1])) <= 5, r
+        else:
+            assert r["cause"].startswith("joint "), r
+    # below min_flow it is refused, naming the floor
+    with pytest.raises(TimingError, match="spray.min_flow 0.2"):
+        time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=20 * v_max, min_flow=0.2))
 
 
 def test_lead_in_motions_may_be_slower(ur5, make_raster):
@@ -110,7 +141,7 @@ def test_lead_in_motions_may_be_slower(ur5, make_raster):
     lead = (tp.stroke >= 0) & (np.abs(y) > 0.15 + 1e-9)
     tp = dataclasses.replace(tp, lead=lead)
     limits = LimitSettings()
-    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.25))
+    tr = time_parameterize(jp, tp, ur5, limits, SpraySettings(paint_speed=0.25, flow="constant"))
     p = ur5.fk_batch(tr.q)[:, :3, 3]
     v = np.linalg.norm(np.diff(p, axis=0), axis=1) / tr.dt
     held = _held_mask(tr, tp)
@@ -118,7 +149,7 @@ def test_lead_in_motions_may_be_slower(ur5, make_raster):
     # without leads the whole sprayed run (lead-ins too) must be at speed: slower overall or impossible
     tp_nolead = dataclasses.replace(tp, lead=None)
     try:
-        tr2 = time_parameterize(jp, tp_nolead, ur5, limits, SpraySettings(paint_speed=0.25))
+        tr2 = time_parameterize(jp, tp_nolead, ur5, limits, SpraySettings(paint_speed=0.25, flow="constant"))
         held2 = _held_mask(tr2, tp_nolead)
         v2 = np.linalg.norm(np.diff(ur5.fk_batch(tr2.q)[:, :3, 3], axis=0), axis=1) / tr2.dt
         assert held2.sum() > held.sum()

@@ -155,6 +155,18 @@ def test_speed_share_of_base_rotation(ur5):
     lead[6:] = True  # the fast half is lead-out
     tp_lead = dataclasses.replace(tp, lead=lead)
     assert speed_share(tr, ur5, tp_lead, paint_speed=v0, tolerance=0.05) == pytest.approx(1.0, abs=0.01)
+    # with the flow halved on the slow half, speed / flow is 2 v0 all along: film on target throughout
+    flowed = dataclasses.replace(tr, flow=np.where(t < t[-1] / 2, 0.5, 1.0))
+    assert speed_share(flowed, ur5, tp, paint_speed=2 * v0, tolerance=0.05) == pytest.approx(1.0, abs=0.01)
+    assert speed_share(flowed, ur5, tp, paint_speed=v0, tolerance=0.05) == 0.0
+    # the validator refuses a flow below spray.min_flow while spraying, or above full flow
+    lim = LimitSettings(min_speed_share=0.0)
+    ok = validate(flowed, ur5, tp, lim, SpraySettings(paint_speed=2 * v0, min_flow=0.5))
+    assert next(c for c in ok.checks if c.name == "flow").passed
+    bad = validate(flowed, ur5, tp, lim, SpraySettings(paint_speed=2 * v0, min_flow=0.6))
+    assert not next(c for c in bad.checks if c.name == "flow").passed
+    over = validate(dataclasses.replace(tr, flow=np.full(n, 1.2)), ur5, tp, lim, SpraySettings())
+    assert not next(c for c in over.checks if c.name == "flow").passed
 
 
 def _world(robot, center, size):
