@@ -210,11 +210,19 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--write-readme", type=Path, default=None, metavar="README.md",
                    help="write the section between <!-- bench:start --> and <!-- bench:end --> in this file")
     p.add_argument("--timeout", type=float, default=900.0, help="per case [s]; a slower case is reported failed")
+    p.add_argument("--real", type=Path, default=None,
+                   help="real-part problems, one run each with the first solver (default: PROBLEMS/real if present; "
+                        "cases whose scan or mesh is absent are listed, not run)")
+    p.add_argument("--no-real", action="store_true", help="leave the real-part problems out")
 
     def run(a: argparse.Namespace) -> int:
         from rich.console import Console
 
         from paintopt.bench.run import BenchRequest, parse_solvers, run_bench, sizes_arg
+
+        real = a.real
+        if real is None and not a.no_real and Path(a.problems).is_dir() and (Path(a.problems) / "real").is_dir():
+            real = Path(a.problems) / "real"
 
         only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all)
         req = BenchRequest(
@@ -224,6 +232,7 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
             cloud_sizes=None if a.cloud_sizes is None else sizes_arg(a.cloud_sizes),
             waypoint_sizes=None if a.waypoint_sizes is None else sizes_arg(a.waypoint_sizes),
             readme=a.readme or a.all, write_readme=a.write_readme, timeout_s=a.timeout,
+            real=None if a.no_real else real,
         )
         return run_bench(req, Console(width=None if sys.stdout.isatty() else 200))
 

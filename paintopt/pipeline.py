@@ -317,15 +317,18 @@ MAX_TIGHTEN_ROUNDS = 3
 def time_leaving_out_slow_strokes(
     problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath, world: Any = None,
 ) -> tuple[ToolPath, JointPath, Trajectory, list[dict[str, Any]]]:
-    """TOPP-RA; where the strokes cannot hold the paint speed and ``limits.slow_strokes`` is
-    ``leave_out``, the strokes near the binding waypoints are left out: their waypoints are
-    skipped (the arm does not follow a stroke it does not paint), the moves around them are
-    checked and re-planned (:func:`paintopt.ik.transitions.plan_transitions`) and the path is
-    timed again.
+    """TOPP-RA; where the strokes cannot hold the paint speed (at the lowest flow, with
+    ``spray.flow: track_speed``) and ``limits.slow_strokes`` is ``leave_out``, the spans of
+    strokes around the binding waypoints are left out: their waypoints are skipped (the arm does
+    not follow what it does not paint), the stroke goes on after the gap, the moves around the gap
+    are checked and re-planned (:func:`paintopt.ik.transitions.plan_transitions`) and the path is
+    timed again. A piece of a stroke shorter than :data:`MIN_PIECE` waypoints is left out with
+    the span next to it.
 
     Returns:
-        the tool path and joint path as timed (spray flags of left-out strokes off, their
-        waypoints skipped), the trajectory, and one record per left-out stroke.
+        the tool path and joint path as timed (spray flags of left-out spans off, their
+        waypoints skipped), the trajectory, and one record per left-out span (its stroke, first
+        and last waypoint, waypoint count, whether it was the whole stroke, and why).
 
     Raises:
         TimingError: ``slow_strokes: fail``, a limit that is not on the strokes (the spray-off
@@ -347,32 +350,91 @@ def time_leaving_out_slow_strokes(
                 if n:
                     tightened += 1
                     continue
-            return tool_path, joint_path, trajectory, left_out
+            return tool_path, joint_path, trajectory, _left_out_spans(tool_path, joint_path)
         except TimingError as exc:
-            strokes = sorted({int(tool_path.stroke[w]) for w in exc.slow_waypoints if tool_path.stroke[w] >= 0})
-            if problem.limits.slow_strokes != "leave_out" or not strokes:
+            if problem.limits.slow_strokes != "leave_out" or not exc.slow_waypoints:
+                raise
+            status = np.asarray(joint_path.status).astype("U16")  # wide enough for every status
+            cut = _slow_spans(tool_path, status, exc.slow_waypoints)
+            if not cut.any():
                 raise
             spray = np.asarray(tool_path.spray, dtype=bool).copy()
-            # wide enough for every status: an all-"ok" array is 2 characters wide
-            status = np.asarray(joint_path.status).astype("U16")
             reasons = list(joint_path.reasons or [""] * len(joint_path))
             reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
-            for k in strokes:
-                on = tool_path.stroke == k
-                left_out.append({"stroke": k, "waypoints": int(on.sum()), "reason": reason})
-                spray[on] = False
-                status[on] = STATUS_SKIPPED
-                for w in np.flatnonzero(on).tolist():
-                    reasons[w] = f"stroke {k} left out: {reason}"
+            left_out.append({"stroke": -1, "reason": reason})  # rounds; the spans are read off the final path
+            spray[cut] = False
+            status[cut] = STATUS_SKIPPED
+            for w in np.flatnonzero(cut).tolist():
+                reasons[w] = f"{_LEFT_OUT}{int(tool_path.stroke[w])}: {reason}"
             if not spray.any():
                 raise TimingError(f"no stroke can be painted at spray.paint_speed {problem.spray.paint_speed:g} m/s "
-                                  f"(all {len(left_out)} left out): {exc}", result=exc.result) from None
-            log.warning("timing: strokes %s left out (spray off, not followed): %s", strokes, reason)
+                                  f"(all left out in {len(left_out)} rounds): {exc}", result=exc.result) from None
+            log.warning("timing: %d waypoints of strokes %s left out (spray off, not followed): %s", int(cut.sum()),
+                        sorted({int(tool_path.stroke[w]) for w in np.flatnonzero(cut)}), reason)
             tool_path = replace(tool_path, spray=spray)
             joint_path = replace(joint_path, status=status, reasons=tuple(reasons))
             tool_path, joint_path, _ = plan_transitions(tool_path, joint_path, robot, world)
             tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
-    raise TimingError(f"timing: still infeasible after leaving out {len(left_out)} strokes")
+    raise TimingError(f"timing: still infeasible after {len(left_out)} rounds of leaving out spans of strokes")
+
+
+_LEFT_OUT = "left out of stroke "
+
+
+def _left_out_spans(tool_path: ToolPath, joint_path: JointPath) -> list[dict[str, Any]]:
+    """One record per run of waypoints the timing left out (their reason says so), in the final
+    path's indices: stroke, first, last, waypoints, whether it is the whole stroke, and why."""
+    reasons = list(joint_path.reasons or [""] * len(joint_path))
+    mark = np.array([r.startswith(_LEFT_OUT) for r in reasons], dtype=bool)
+    stroke = np.asarray(tool_path.stroke)
+    out = []
+    for k in sorted({int(stroke[w]) for w in np.flatnonzero(mark)}):
+        mine = stroke == k
+        whole = bool(np.all(mark[mine] | (np.asarray(joint_path.status)[mine] == STATUS_SKIPPED)))
+        # runs over the stroke's own waypoints (vias inserted between them do not split a span)
+        idx = np.flatnonzero(mine)
+        pos = np.flatnonzero(mark[idx])
+        for a, b in _index_runs(pos):
+            first, last = int(idx[a]), int(idx[b])
+            out.append({"stroke": k, "first": first, "last": last, "waypoints": int(b - a + 1), "whole_stroke": whole,
+                        "reason": reasons[first].split(": ", 1)[-1]})
+    return out
+
+
+#: waypoints on either side of a waypoint the timing cannot hold that are left out with it
+CUT_MARGIN = 2
+#: a piece of a stroke with fewer usable waypoints than this is left out too
+MIN_PIECE = 4
+
+
+def _index_runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) of each run of consecutive integers in sorted ``idx``."""
+    if not len(idx):
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def _slow_spans(tool_path: ToolPath, status: np.ndarray, slow: list[int]) -> np.ndarray:
+    """(M,) waypoints to leave out: every usable stroke waypoint within :data:`CUT_MARGIN`
+    usable waypoints of its stroke from a slow one, and the pieces of those strokes then too
+    short to paint (fewer than :data:`MIN_PIECE` usable waypoints)."""
+    cut = np.zeros(len(tool_path), dtype=bool)
+    stroke = np.asarray(tool_path.stroke)
+    slow_set = {int(w) for w in slow if stroke[w] >= 0}
+    for k in sorted({int(stroke[w]) for w in slow_set}):
+        mine = np.flatnonzero((stroke == k) & (status != STATUS_SKIPPED))
+        hit = np.isin(mine, list(slow_set))
+        near = np.zeros(len(mine), dtype=bool)
+        for j in np.flatnonzero(hit):
+            near[max(j - CUT_MARGIN, 0): j + CUT_MARGIN + 1] = True
+        for a, b in _index_runs(np.flatnonzero(~near)):
+            if b - a + 1 < MIN_PIECE:
+                near[a: b + 1] = True
+        cut[mine[near]] = True
+    return cut
 
 
 def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, Any]:
@@ -423,10 +485,18 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     left_out = len(result.feasibility.spray_problems) if result.feasibility is not None else 0
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
-    strokes = [s["stroke"] for s in result.strokes_left_out]
-    slow = (f"; {'stroke' if len(strokes) == 1 else 'strokes'} {', '.join(map(str, strokes))} "
-            f"{'was' if len(strokes) == 1 else 'were'} left out: {result.strokes_left_out[0]['reason']}"
-            if strokes else "")
+    spans = result.strokes_left_out
+    strokes = sorted({s["stroke"] for s in spans})
+    slow = ""
+    if spans:
+        whole = sorted({s["stroke"] for s in spans if s.get("whole_stroke", True)})
+        parts = [f"{'stroke' if len(whole) == 1 else 'strokes'} {', '.join(map(str, whole))} left out"] if whole else []
+        cut = [s for s in spans if not s.get("whole_stroke", True)]
+        if cut:
+            parts.append(f"{sum(s['waypoints'] for s in cut)} waypoints in {len(cut)} spans of "
+                         f"{'stroke' if len({s['stroke'] for s in cut}) == 1 else 'strokes'} "
+                         f"{', '.join(map(str, sorted({s['stroke'] for s in cut})))} left out")
+        slow = f"; {' and '.join(parts)}: {spans[0]['reason']}"
     if paint is not None:
         if paint.coverage >= minimum:
             return None
@@ -442,7 +512,7 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
                 "strokes_left_out": strokes}
     if left_out or strokes:
         why = (f"{left_out} of {int(tp.spray.sum())} spray waypoints were left out by the IK" if left_out
-               else f"{len(strokes)} strokes were left out")
+               else f"parts of {len(strokes)} strokes were left out")
         return {"reason": why + " (no paint simulation to say how much surface that costs)" + slow,
                 "spray_waypoints_left_out": left_out, "strokes_left_out": strokes}
     return None

@@ -61,12 +61,13 @@ def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
         assert report["status"] == "failed_validation"
 
 
-def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
-    """rocker_arm.yaml: some strokes cannot be held at the paint speed. They are left out (spray
-    off, their waypoints skipped: the arm goes around them, it does not follow them), named, and
-    what they leave unpainted makes the result partial; with limits.slow_strokes: fail the same
-    problem is refused with the fastest feasible speed. (At full flow: by default the flow is turned
-    down on them instead, ``spray.flow: track_speed``.)"""
+def test_spans_the_wrist_cannot_follow_are_left_out_and_named():
+    """rocker_arm.yaml at full flow: parts of some strokes cannot be held at the paint speed.
+    Those spans are left out (spray off, their waypoints skipped: the arm goes around them, it
+    does not follow them), the rest of each stroke is painted, each span is named, and what they
+    leave unpainted makes the result partial; with limits.slow_strokes: fail the same problem is
+    refused with the fastest feasible speed. (By default the flow is turned down on them instead,
+    ``spray.flow: track_speed``.)"""
     import numpy as np
 
     from paintopt import pipeline
@@ -74,23 +75,25 @@ def test_strokes_the_wrist_cannot_follow_are_left_out_and_named():
     from paintopt.problem import load_problem
 
     problem = load_problem(ROOT / "problems" / "real" / "rocker_arm.yaml")
-    # at full flow throughout (with the default flow tracking they are slowed instead)
     problem = problem.model_copy(update={"spray": problem.spray.model_copy(update={"flow": "constant"})})
     result = pipeline.run(problem, paint=True)
-    left = [s["stroke"] for s in result.strokes_left_out]
-    assert left and all("cannot be held at 0.2 m/s" in s["reason"] for s in result.strokes_left_out)
-    tp = result.tool_path
-    assert not tp.spray[np.isin(tp.stroke, left)].any()
-    assert tp.spray[~np.isin(tp.stroke, left) & (tp.stroke >= 0)].any()
-    # a left-out stroke is not followed: its waypoints are skipped and untimed, and the spray is
-    # off on the timed trajectory from the waypoint before it to the one after it
-    wt = result.trajectory.waypoint_time
-    k = left[0]
-    on = np.flatnonzero(tp.stroke == k)
-    assert (result.joint_path.status[on] == "skipped").all() and np.isnan(wt[on]).all()
-    before, after = np.nanmax(wt[:on[0]]), np.nanmin(wt[on[-1] + 1:])
-    inside = (result.trajectory.t > before) & (result.trajectory.t < after)
-    assert inside.any() and not result.trajectory.spray[inside].any()
+    spans = result.strokes_left_out
+    assert spans and all("cannot be held at 0.2 m/s" in s["reason"] for s in spans)
+    tp, tr = result.tool_path, result.trajectory
+    wt = tr.waypoint_time
+    for s in spans:
+        span = np.arange(s["first"], s["last"] + 1)
+        span = span[tp.stroke[span] == s["stroke"]]  # (a via planned in an earlier round may sit between)
+        assert tp.stroke[s["first"]] == tp.stroke[s["last"]] == s["stroke"] and s["waypoints"] == len(span)
+        # not followed: skipped and untimed, the spray off from the waypoint before to the one after
+        assert (result.joint_path.status[span] == "skipped").all() and np.isnan(wt[span]).all()
+        assert not tp.spray[span].any()
+        before, after = np.nanmax(wt[:span[0]]), np.nanmin(wt[span[-1] + 1:])
+        inside = (tr.t > before) & (tr.t < after)
+        assert inside.any() and not tr.spray[inside].any()
+    # the rest of a cut stroke is still painted
+    cut = [s["stroke"] for s in spans if not s["whole_stroke"]]
+    assert cut and tp.spray[np.isin(tp.stroke, cut)].any()
     assert result.ok and result.report["status"] == "partial"
     assert result.report["strokes_left_out"] and " left out: " in result.report["partial"]["reason"]
     strict = problem.model_copy(update={"limits": problem.limits.model_copy(update={"slow_strokes": "fail"})})

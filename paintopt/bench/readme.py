@@ -203,6 +203,27 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
     out.append(_judge("paint", "paint simulation of the default problem < 1 s", default, "t:paint",
                       lambda v: v < 1.0, ms))
 
+    # the real-part suite (issues 14 and 15)
+    real = (bench or {}).get("real_cases") or []
+    src = "bench.json real_cases"
+    if real:
+        done = [c for c in real if c.get("status") == "ok"]
+        honest = [c for c in done if _result_status(c.get("quality") or {}) in ("ok", "partial")]
+        value = f"{len(honest)} of {len(real)} ok or partial"
+        bad = [c.get("problem") for c in real if c not in honest]
+        out.append(Verdict("real parts", "every real part ends ok or partial, validated (none refused or failed)",
+                           value + (f"; not: {', '.join(map(str, bad))}" if bad else ""),
+                           MET if not bad else NOT_MET, src))
+        cov = [(c, (c.get("quality") or {}).get("paint_coverage")) for c in honest]
+        high = [c for c, v in cov if _ok(v) and v >= 0.95]
+        best = max((v for _, v in cov if _ok(v)), default=None)
+        need = min(5, len(real))
+        out.append(Verdict("real parts", f">= {need} of {len(real)} paint >= 95 % of their faceable surface (issue 15)",
+                           f"{len(high)} of {len(real)}" + (f" (best {pct(best)})" if best is not None else ""),
+                           MET if len(high) >= need else NOT_MET, src))
+    else:
+        out.append(Verdict("real parts", "every real part ends ok or partial, validated", "-", UNMEASURED, src))
+
     # memory
     sweep = (scaling or {}).get("memory_largest_scan") or {}
     mem = (scaling or {}).get("memory_1m_default") or {}
@@ -278,6 +299,41 @@ def _suite_md(bench: dict) -> list[str]:
     return lines
 
 
+def _real_md(bench: dict) -> list[str]:
+    cases = bench.get("real_cases") or []
+    notes = bench.get("real_notes") or []
+    if not cases:
+        return ["Not run (`problems/real/` reads `../shared/data/`)." + (" " + " ".join(notes) if notes else "")]
+    lines = ["`problems/real/`: public scans and meshes, default planner settings, one run each in a fresh "
+             f"process ({cases[0].get('solver')}). coverage = share of the faceable surface painted (every point "
+             "the spray could face); footprint = share of the planned footprint; slowed = strokes the limits slowed "
+             "below the paint speed, the flow turned down with them (slowest speed); left out = spans the timing "
+             "could not hold even so (waypoints); skipped = waypoints the IK left out; solve s = `timings_s."
+             "total_with_paint`.", "",
+             "| problem | status | coverage | footprint | reached | skipped | left out | slowed (slowest m/s) | "
+             "flips in strokes | collisions | axis deg | duration s | solve s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cases:
+        q = c.get("quality") or {}
+        if c.get("status") != "ok":
+            err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")
+            lines.append(f"| {c.get('problem')} | **refused**: {err[:200]} |" + " |" * 11)
+            continue
+        tw = (c.get("timings_s") or {}).get("total_with_paint", {}).get("median")
+        slowed = q.get("slowed_strokes")
+        slow = "-" if slowed is None else (f"{slowed} ({_fmt(q.get('slowest_stroke_speed_m_s'), '.3f')})"
+                                           if slowed else "0")
+        lines.append(
+            f"| {c['problem']} | {_result_status(q)} | {_fmt(q.get('paint_coverage'), '.3f')} | "
+            f"{_fmt(q.get('paint_footprint_coverage'), '.3f')} | {q.get('reached', '-')}/{q.get('waypoints', '-')} | "
+            f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} ({q.get('waypoints_left_out_by_timing', '-')}) | "
+            f"{slow} | {q.get('flips_in_strokes', '-')} | {q.get('collisions', '-')} | "
+            f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | {_fmt(tw, '.1f')} |")
+    if notes:
+        lines += ["", *notes]
+    return lines
+
+
 def _scaling_md(scaling: dict) -> list[str]:
     lines = [f"Problem `{Path(scaling.get('problem_file', '')).name}`, solver {scaling.get('solver')}; "
              f"log-log slope of the median time against the size, over all sizes and over the upper half "
@@ -342,6 +398,8 @@ def render(bench: dict | None, scaling: dict | None, compare: dict | None) -> st
         lines.append(f"| {v.area} | {v.target} | {v.value.replace('|', '/')} | {mark} | {v.source} |")
     lines += ["", "### Suite", ""]
     lines += _suite_md(bench) if bench else ["Not run (`paintopt bench`)."]
+    lines += ["", "### Real parts", ""]
+    lines += _real_md(bench) if bench else ["Not run (`paintopt bench`)."]
     lines += ["", "### Scaling", ""]
     if scaling:
         lines += _scaling_md(scaling)

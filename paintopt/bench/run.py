@@ -38,6 +38,7 @@ class BenchRequest:
     scaling_problem: Path | None = None
     cloud_sizes: tuple[int, ...] | None = None
     waypoint_sizes: tuple[int, ...] | None = None
+    real: Path | None = None
     readme: bool = False
     write_readme: Path | None = None
     timeout_s: float = 900.0
@@ -66,12 +67,16 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         settings = _suite.BenchSettings(solvers=req.solvers, repeats=repeats, warmup=warmup,
                                         timeout_s=req.timeout_s)
         bench = _suite.run_suite(files, settings, progress=say)
+        if req.real is not None:
+            bench["real_cases"], bench["real_notes"] = _real_suite(req, say)
         path = _suite.write_json(out / BENCH_JSON, bench)
         from paintopt.viz.plot_bench import plot_suite
 
         plot_suite(bench, out / "bench.png")
         console.print(_suite.suite_table(bench))
-        for c in bench["cases"]:
+        for note in bench.get("real_notes", []):
+            console.print(f"[yellow]real parts:[/yellow] {note}")
+        for c in bench["cases"] + bench.get("real_cases", []):
             if c["status"] != "ok":
                 failed += 1
                 console.print(f"[red]failed[/red] {c.get('problem')} / {c['solver']}: {c.get('error')}")
@@ -119,6 +124,28 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         record_files(out, [p for p in out.rglob("*") if p.is_file() and p.stat().st_mtime >= started - 1],
                      command="bench")
     return 1 if failed else 0
+
+
+def _real_suite(req: BenchRequest, say: Any) -> tuple[list[dict[str, Any]], list[str]]:
+    """The real-part problems (``req.real``), first solver, one timed run each: a case whose data
+    file is absent (a clone without ``../shared``) is listed in the notes, not run."""
+    from paintopt.exceptions import PaintoptError
+    from paintopt.problem import load_problem
+
+    real = Path(req.real)
+    if not real.is_dir():
+        return [], [f"{real}: no such folder"]
+    runnable, notes = [], []
+    for f in _suite.problem_files(real):
+        try:
+            load_problem(f)
+            runnable.append(f)
+        except PaintoptError as exc:
+            notes.append(f"{f.name} not run: {exc}")
+    if not runnable:
+        return [], notes
+    settings = _suite.BenchSettings(solvers=req.solvers[:1], repeats=1, warmup=0, timeout_s=req.timeout_s)
+    return _suite.run_suite(runnable, settings, progress=say)["cases"], notes
 
 
 def render_from(out: Path | str) -> str:

@@ -150,8 +150,14 @@ def quality_figures(result: Any) -> dict[str, Any]:
     q.update(scan_figures(cloud))
     if result.paint is not None:
         p = result.paint
-        q.update({"paint_coverage": _f(p.coverage), "paint_cov": _f(p.cov),
-                  "paint_mean_um": _f(p.mean_thickness_um), "paint_overspray": _f(p.overspray)})
+        q.update({"paint_coverage": _f(p.coverage), "paint_footprint_coverage": _f(p.footprint_coverage),
+                  "paint_cov": _f(p.cov), "paint_mean_um": _f(p.mean_thickness_um), "paint_overspray": _f(p.overspray)})
+    slowed = list(result.trajectory.slowed)
+    q["slowed_strokes"] = len(slowed)
+    q["slowest_stroke_speed_m_s"] = min((r["min_speed_m_s"] for r in slowed), default=None)
+    q["spans_left_out"] = len(result.strokes_left_out)
+    q["waypoints_left_out_by_timing"] = int(sum(r.get("waypoints", 0) for r in result.strokes_left_out))
+    q["skipped"] = int(result.report.get("skipped", 0))
     return q
 
 

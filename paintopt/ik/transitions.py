@@ -82,6 +82,10 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
         spray[b[cut | flip]] = False
     if len(used):
         spray[used[0]] = False
+        if used[-1] < len(spray) - 1:
+            # the path's tail (its retreat) is skipped: it now ends at rest on a stroke; not while
+            # spraying, where the timing cannot hold any speed and the film would pile up
+            spray[used[-1]] = False
     return replace(tool_path, spray=spray), before - int(spray.sum())
 
 

@@ -140,3 +140,40 @@ def test_a_case_that_paints_too_little_shows_as_partial():
     assert _result_status({"result_status": "ok", "validation_ok": True}) == "ok"
     assert _result_status({"result_status": "failed_validation", "validation_ok": False}) == "**failed validation**"
     assert _result_status({}) == "ok"  # bench files written before the status was recorded
+
+
+def test_real_parts_are_judged_and_tabled():
+    """The real-part rows: a partial case counts as honest, a refused one does not; the coverage
+    target counts the cases at >= 95 % of their faceable surface."""
+    part = _case("real_teapot", result_status="partial", validation_ok=True, paint_coverage=0.6,
+                 paint_footprint_coverage=0.7, reached=90, waypoints=100, skipped=10, spans_left_out=1,
+                 waypoints_left_out_by_timing=8, slowed_strokes=2, slowest_stroke_speed_m_s=0.031, flips_in_strokes=0,
+                 collisions=0, traj_max_axis_error_deg=0.1, duration_s=20.0)
+    full = _case("real_plate", result_status="ok", validation_ok=True, paint_coverage=0.97)
+    refused = _case("real_beetle", status="failed")
+    bench = {**_bench(), "real_cases": [part, full, refused]}
+    v = {t.target: t for t in verdicts(bench, None, None) if t.area == "real parts"}
+    honest = next(t for k, t in v.items() if k.startswith("every real part"))
+    assert honest.status == NOT_MET and "2 of 3" in honest.value and "real_beetle" in honest.value
+    cover = next(t for k, t in v.items() if "95 %" in k)
+    assert cover.status == NOT_MET and cover.value.startswith("1 of 3") and "97.00 %" in cover.value
+    text = render(bench, None, None)
+    section = text.split("### Real parts", 1)[1].split("###", 1)[0]
+    assert "| real_teapot | partial | 0.600 | 0.700 | 90/100 | 10 | 1 (8) | 2 (0.031) | 0 | 0 |" in section
+    assert "| real_beetle | **refused**" in section
+    bench_ok = {**_bench(), "real_cases": [full]}
+    v = {t.target: t for t in verdicts(bench_ok, None, None) if t.area == "real parts"}
+    assert all(t.status == MET for t in v.values())
+    assert any(t.area == "real parts" and t.status == UNMEASURED for t in verdicts(_bench(), None, None))
+
+
+def test_a_real_part_whose_data_is_absent_is_noted_not_run(tmp_path):
+    from pathlib import Path
+
+    from paintopt.bench.run import BenchRequest, _real_suite
+
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "gone.yaml").write_text("name: gone\nscene:\n  part: {kind: mesh, file: no_such_mesh.obj}\n")
+    cases, notes = _real_suite(BenchRequest(problems=Path("problems"), out=tmp_path / "b", real=real), print)
+    assert cases == [] and len(notes) == 1 and notes[0].startswith("gone.yaml not run: ") and "no_such_mesh" in notes[0]

@@ -116,6 +116,10 @@ def test_a_via_after_a_gap_does_not_carry_the_spray(ur5):
                     status=[STATUS_OK, STATUS_SKIPPED, STATUS_OK, STATUS_OK, STATUS_OK])
     tp2, _ = spray_off_around_skipped(tp, jp)
     assert tp2.spray.tolist() == [False, False, False, False, True]
+    # with the path's tail skipped it ends at rest on the stroke: not while spraying
+    tp, jp = _paths(ur5, qs, stroke=[0, 0, 0, 0, -1], spray=[False, True, True, True, False],
+                    status=[STATUS_OK, STATUS_OK, STATUS_OK, STATUS_OK, STATUS_SKIPPED])
+    assert spray_off_around_skipped(tp, jp)[0].spray.tolist() == [False, True, True, False, False]
 
 
 def test_a_timed_move_that_bows_off_its_checked_line_is_tightened(ur5):
