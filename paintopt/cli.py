@@ -214,6 +214,10 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
                    help="real-part problems, one run each with the first solver (default: PROBLEMS/real if present; "
                         "cases whose scan or mesh is absent are listed, not run)")
     p.add_argument("--no-real", action="store_true", help="leave the real-part problems out")
+    p.add_argument("--wall", action="store_true",
+                   help="only the wall time of whole `paintopt solve` commands in fresh processes (part of the "
+                        "default run and of --all)")
+    p.add_argument("--no-wall", action="store_true", help="leave the wall-time runs out")
 
     def run(a: argparse.Namespace) -> int:
         from rich.console import Console
@@ -224,15 +228,16 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
         if real is None and not a.no_real and Path(a.problems).is_dir() and (Path(a.problems) / "real").is_dir():
             real = Path(a.problems) / "real"
 
-        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all)
+        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all or a.wall)
+        suite = a.all or not (a.scaling or a.compare or a.wall or only_readme)
         req = BenchRequest(
             problems=a.problems, out=a.out, solvers=parse_solvers(a.solvers), repeats=a.repeats, warmup=a.warmup,
-            quick=a.quick, suite=a.all or not (a.scaling or a.compare or only_readme), scaling=a.scaling or a.all,
+            quick=a.quick, suite=suite, scaling=a.scaling or a.all, wall=(a.wall or suite) and not a.no_wall,
             compare=a.compare or a.all, n_random=a.n, scaling_problem=a.scaling_problem,
             cloud_sizes=None if a.cloud_sizes is None else sizes_arg(a.cloud_sizes),
             waypoint_sizes=None if a.waypoint_sizes is None else sizes_arg(a.waypoint_sizes),
             readme=a.readme or a.all, write_readme=a.write_readme, timeout_s=a.timeout,
-            real=None if a.no_real else real,
+            real=None if a.no_real or not suite else real,
         )
         return run_bench(req, Console(width=None if sys.stdout.isatty() else 200))
 
@@ -248,6 +253,7 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tune", action="store_true",
                    help="re-time at the paint speed that gives spray.target_thickness_um (re-simulated, re-validated)")
     p.add_argument("--no-playback", action="store_true", help="do not write playback.html")
+    p.add_argument("--no-plots", action="store_true", help="do not draw plots/*.png (outputs.plots: false)")
     p.add_argument("--play", action="store_true", help="open the Meshcat playback after solving")
 
     _force_arg(p)
@@ -264,7 +270,8 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             with _StageProgress() as progress:
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
                 progress("write", 0, 0)
-                out = pipeline.write_outputs(result, playback=False if a.no_playback else None, target=target)
+                out = pipeline.write_outputs(result, playback=False if a.no_playback else None,
+                                             plots=False if a.no_plots else None, target=target)
         _print_summary(result, out)
         if not result.ok:
             print(

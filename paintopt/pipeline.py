@@ -607,6 +607,7 @@ def write_outputs(
     out_dir: Path | str | None = None,
     *,
     playback: bool | None = None,
+    plots: bool | None = None,
     target: Any = None,
     force: bool = False,
 ) -> Path:
@@ -618,6 +619,7 @@ def write_outputs(
 
     Args:
         out_dir: the folder (default ``outputs.dir``); ignored when ``target`` is given.
+        playback, plots: write playback.html / plots/*.png (default ``outputs.playback`` / ``outputs.plots``).
         target: an entered :class:`~paintopt.export.folder.OutputDir` (checked and locked
             before the solve, as the command line does); default one made here.
         force: replace a paintopt output that holds files paintopt did not write.
@@ -636,6 +638,8 @@ def write_outputs(
 
     problem = result.problem
     playback = problem.outputs.playback if playback is None else playback
+    plots = problem.outputs.plots if plots is None else plots
+    clock = _Clock()  # each writer's time goes into report.json timings_s.outputs
     with contextlib.ExitStack() as stack:
         if target is None:
             out = Path(out_dir) if out_dir is not None else problem.outputs.dir
@@ -643,26 +647,31 @@ def write_outputs(
         tmp = stack.enter_context(target.write())
         if problem.source is not None:
             shutil.copyfile(problem.source, tmp / "problem.yaml")
-        write_cloud_files(result.cloud, tmp)
+        clock.time("cloud", lambda: write_cloud_files(result.cloud, tmp))
         if "part" in result.scene_meshes:
-            _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"])
-        save_toolpath(result.tool_path, tmp / "toolpath.json")
-        write_trajectory_files(tmp, result.trajectory, robot=result.robot, tool_path=result.tool_path,
-                               spray=problem.spray, outputs=problem.outputs)
+            clock.time("part", lambda: _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"]))
+        clock.time("toolpath", lambda: save_toolpath(result.tool_path, tmp / "toolpath.json"))
+        clock.time("trajectory", lambda: write_trajectory_files(
+            tmp, result.trajectory, robot=result.robot, tool_path=result.tool_path, spray=problem.spray,
+            outputs=problem.outputs))
         if result.paint is not None:
             from paintopt.paint import write_paint_outputs
 
-            write_paint_outputs(result.paint, tmp, plots=problem.outputs.plots)
-        if problem.outputs.plots:
-            _plots(result, tmp / "plots")
+            paint = result.paint
+            clock.time("paint", lambda: write_paint_outputs(paint, tmp, plots=plots))
+        if plots:
+            clock.time("plots", lambda: _plots(result, tmp / "plots"))
         if playback:
             from paintopt.viz import write_playback_html
 
-            write_playback_html(
+            clock.time("playback", lambda: write_playback_html(
                 tmp / "playback.html", result.robot, result.scene_meshes, result.cloud, result.tool_path,
                 result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
-            )
-        write_report(tmp / "report.json", result.report)
+            ))
+        report = dict(result.report)
+        report["timings_s"] = {**report.get("timings_s", {}),
+                               "outputs": {k: round(v, 6) for k, v in clock.timings.items()}}
+        write_report(tmp / "report.json", report)
     return target.path
 
 

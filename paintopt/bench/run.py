@@ -18,7 +18,7 @@ from paintopt.bench import suite as _suite
 
 log = logging.getLogger(__name__)
 
-BENCH_JSON, SCALING_JSON, COMPARE_JSON = "bench.json", "scaling.json", "compare.json"
+BENCH_JSON, SCALING_JSON, COMPARE_JSON, WALL_JSON = "bench.json", "scaling.json", "compare.json", "wall.json"
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ class BenchRequest:
     cloud_sizes: tuple[int, ...] | None = None
     waypoint_sizes: tuple[int, ...] | None = None
     real: Path | None = None
+    wall: bool = False
     readme: bool = False
     write_readme: Path | None = None
     timeout_s: float = 900.0
@@ -52,7 +53,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         raise PaintoptError(f"bench: --repeats must be >= 1 and --warmup >= 0, got {req.repeats}, {req.warmup}")
     from paintopt.export.folder import check_output_dir, record_files
 
-    writes = req.suite or req.scaling or req.compare
+    writes = req.suite or req.scaling or req.compare or req.wall
     out = Path(req.out)
     if writes:  # never into a folder of the user's; --readme alone only reads the JSON files there
         out = check_output_dir(req.out, merge=True)
@@ -81,6 +82,19 @@ def run_bench(req: BenchRequest, console: Any) -> int:
                 failed += 1
                 console.print(f"[red]failed[/red] {c.get('problem')} / {c['solver']}: {c.get('error')}")
         console.print(f"-> {path}, {out / 'bench.png'}")
+    if req.wall:
+        from paintopt.bench.wall import command_wall_times
+
+        wall = command_wall_times(_default_problem(req.problems), repeats=1 if req.quick else max(req.repeats, 3),
+                                  warmup=1, timeout_s=req.timeout_s, progress=say)
+        path = _suite.write_json(out / WALL_JSON, {"created": _suite.now_iso(), "machine": _suite.machine_info(),
+                                                   **wall})
+        if wall.get("status") != "ok":
+            failed += 1
+            console.print(f"[red]wall-time bench failed[/red]: {wall.get('error')}")
+        else:
+            console.print(_readme.render_wall(wall), markup=False, highlight=False)
+        console.print(f"-> {path}")
     if req.scaling:
         problem = req.scaling_problem or _default_problem(req.problems)
         sc = _scaling.run_scaling(
@@ -152,7 +166,7 @@ def render_from(out: Path | str) -> str:
     """The README section from the JSON files in ``out`` (missing ones count as not measured)."""
     out = Path(out)
     return _readme.render(_suite.read_json(out / BENCH_JSON), _suite.read_json(out / SCALING_JSON),
-                          _suite.read_json(out / COMPARE_JSON))
+                          _suite.read_json(out / COMPARE_JSON), wall=_suite.read_json(out / WALL_JSON))
 
 
 def _default_problem(problems: Path) -> Path:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -82,3 +83,22 @@ def test_progress_intervals_of_a_failed_run():
     # ik: from its first call (2.0) to timing's (10.0); timing ran until the failure at 10.25
     assert progress_intervals(marks, 10.25) == {"scan": 1.5, "path": 0.5, "ik": 8.0, "timing": 0.25}
     assert progress_intervals([], 1.0) == {}
+
+
+@pytest.mark.slow
+def test_wall_time_of_whole_commands_is_measured_from_outside():
+    """The external clock of each fresh process covers at least what the process timed itself."""
+    from paintopt.bench.wall import VARIANTS, command_wall_times
+
+    root = Path(__file__).resolve().parents[2]
+    w = command_wall_times(root / "problems" / "flat_panel.yaml", repeats=1, warmup=0)
+    assert w["status"] == "ok", w.get("error")
+    assert [r["label"] for r in w["variants"]] == [label for label, _ in VARIANTS]
+    full, bare = w["variants"]
+    for r in w["variants"]:
+        assert r["exit_codes"] == [0]
+        assert r["wall_s"]["median"] > r["planning_s"] + r["paint_s"] + r["outputs_s"] > 0
+        assert r["untimed_s"] > 0 and r["ratio_to_import"] > 0
+    assert full["paint_s"] > 0 and bare["paint_s"] == 0 and "plots" in full["outputs_by_writer_s"]
+    assert "plots" not in bare["outputs_by_writer_s"] and "playback" not in bare["outputs_by_writer_s"]
+    assert 0 < w["help_wall_s"]["median"] < full["wall_s"]["median"]
