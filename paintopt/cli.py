@@ -393,7 +393,7 @@ def _print_summary(result, out: Path) -> None:
                          f"target {tuning['target_thickness_um']:.3g} um)"))
     t = r["timings_s"]
     rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
-    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate")
+    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "tilt", "transitions", "timing", "validate")
     rows += [(f"  {k}", f"{1e3 * t[k]:.0f} ms") for k in stages if k in t]
     for k, v in rows:
         table.add_row(k, v)

@@ -208,6 +208,7 @@ def run(
     from paintopt.coverage import plan_for_problem
     from paintopt.ik import make_solver
     from paintopt.ik.feasibility import check_feasibility
+    from paintopt.ik.tilt import tilt_failed_waypoints
     from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped
     from paintopt.robot import load_robot
     from paintopt.scan import add_truth_metrics, scan, scene_meshes
@@ -239,6 +240,9 @@ def run(
     ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
     say("ik", len(tool_path), len(tool_path))
+    tool_path, joint_path, tilt = clock.time(
+        "tilt", lambda: tilt_failed_waypoints(ik, tool_path, joint_path, max_tilt_deg=problem.ik.max_tilt_deg)
+    )
     say("transitions", 0, 0)
     motion_world = world if problem.ik.collision.enabled else None
     tool_path, joint_path, transitions = clock.time(
@@ -302,6 +306,7 @@ def run(
     )
     full = build_report(result, trajectory_report(trajectory, validation))
     full["transitions"] = transitions.as_dict()
+    full["tilt"] = tilt.as_dict()
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))

@@ -487,6 +487,10 @@ class IKSettings(_Model):
     spray_axis_rotation: Literal["free", "fixed"] = "fixed"
     n_starts: Annotated[int, Field(ge=1, le=1000)] = 16
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    max_tilt_deg: Annotated[float, Field(ge=0, le=45)] = Field(
+        default=15.0, description="a stroke waypoint the square pose fails at is tried again with the spray axis tilted "
+        "by up to this about the spray spot [deg]; 0 = never tilt"
+    )
     allow_skip: bool = Field(
         default=True, description="leave out the waypoints the IK cannot reach and report them (the result is then "
         "partial if it paints too little); false: any such spray waypoint fails the solve, naming it"

@@ -19,6 +19,7 @@ import numpy as np
 
 from paintopt.exceptions import NoSolutionFound
 from paintopt.ik.base import FLIP_STEP
+from paintopt.ik.tilt import tilt_key
 from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
 
 log = logging.getLogger(__name__)
@@ -57,8 +58,8 @@ class TransitionReport:
 def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tuple[ToolPath, int]:
     """Spray off into and out of every skipped waypoint: the stroke ends before the gap and starts
     again after it; likewise across a configuration flip left inside a stroke (a joint step above
-    :data:`paintopt.ik.base.FLIP_STEP`) and into a waypoint whose previous usable one belongs to
-    another stroke or is a via. Returns the tool path and how many spray flags were switched off."""
+    :data:`paintopt.ik.base.FLIP_STEP`), where the gun's tilt changes (:mod:`paintopt.ik.tilt`),
+    and into a waypoint whose previous usable one belongs to another stroke or is a via. Returns the tool path and how many spray flags were switched off."""
     is_skipped = np.asarray(joint_path.status) == STATUS_SKIPPED
     q = np.asarray(joint_path.q, dtype=float)
     spray = np.asarray(tool_path.spray, dtype=bool).copy()
@@ -71,6 +72,9 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
     if len(used) > 1:
         a, b = used[:-1], used[1:]
         cut = (b - a > 1) | (stroke[a] != stroke[b]) | (stroke[b] < 0)
+        # where the gun's tilt changes (paintopt.ik.tilt) the TCP jumps sideways: not painted
+        keys = [tilt_key(r) for r in (joint_path.reasons or [""] * len(joint_path))]
+        cut |= np.array([keys[i] != keys[j] for i, j in zip(a.tolist(), b.tolist())], dtype=bool)
         # a configuration flip the IK left inside a stroke breaks it too: that move is planned
         # as a spray-off transition, never painted as a joint-space swing
         with np.errstate(invalid="ignore"):

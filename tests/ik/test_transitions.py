@@ -3,6 +3,8 @@ bridged with the spray on across skipped waypoints."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -154,3 +156,14 @@ def test_a_timed_move_that_bows_off_its_checked_line_is_tightened(ur5):
     tr_line = Trajectory(t=t, q=q, qd=q, qdd=q, spray=tr.spray, dt=0.008, waypoint_time=tr.waypoint_time,
                          spline=lambda t: (qa + np.atleast_1d(t)[:, None] * (qc - qa),) * 3)
     assert tighten_spray_off_moves(tp, jp, tr_line, ur5, world)[2] == 0
+
+
+def test_the_spray_breaks_where_the_tilt_changes(ur5):
+    """A run of tilted waypoints inside a stroke is painted on its own: the moves into and out of
+    it (where the TCP jumps sideways) are not."""
+    q0 = ur5.q_home.copy()
+    qs = [q0 + 0.01 * k for k in range(6)]
+    tp, jp = _paths(ur5, qs, stroke=[0] * 6, spray=[False] + [True] * 5)
+    t = "tilted 10 deg, azimuth 90 deg (the square pose failed: x)"
+    jp = dataclasses.replace(jp, reasons=("", "", t, t, "", ""))
+    assert spray_off_around_skipped(tp, jp)[0].spray.tolist() == [False, True, False, True, False, True]
