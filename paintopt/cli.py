@@ -383,6 +383,11 @@ def _print_summary(result, out: Path) -> None:
             ("film mean / cov", f"{fmt(paint.get('mean_thickness_um'), ' um')} / {pct(paint.get('cov'))}"),
             ("overspray", pct(paint.get("overspray"))),
         ]
+    use = r.get("paint_use")
+    if use:
+        rows.append(("paint used (cycle time)", f"{use['paint_used_ml']:.3g} ml in {use['cycle_time_s']:.3g} s"
+                     + (f", transfer efficiency {100 * use['transfer_efficiency']:.1f} %"
+                        if use.get("transfer_efficiency") is not None else "")))
     tuning = r.get("tuning")
     if tuning:
         if tuning["status"] == "infeasible":

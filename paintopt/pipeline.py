@@ -476,9 +476,33 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         rep["slowed_strokes"] = list(result.trajectory.slowed)
     if result.paint is not None:
         rep["paint"] = result.paint.to_report_dict()
+    rep["paint_use"] = paint_use(result.trajectory, result.problem.spray, result.paint)
     if result.tuning is not None:
         rep["tuning"] = result.tuning
     return rep
+
+
+def paint_use(trajectory: Trajectory, spray: Any, paint: Any = None) -> dict[str, Any]:
+    """Paint used and cycle time from the timed trajectory: the valve-open time, the
+    full-flow-equivalent spray time (the flow integrated over it), liquid paint and solids used at
+    ``spray.flow_ml_min`` and ``spray.solids``, and with a paint simulation the film volume on the
+    part and the transfer efficiency (deposited / emitted by the spray model)."""
+    t = np.asarray(trajectory.t, dtype=float)
+    dt = np.diff(t)
+    on = np.asarray(trajectory.spray, dtype=bool)[:-1]
+    flow = trajectory.flow_fraction[:-1]
+    full = float(np.sum(flow * dt))
+    used = spray.flow_ml_min / 60.0 * full
+    out: dict[str, Any] = {
+        "cycle_time_s": float(trajectory.duration), "valve_open_s": float(np.sum(dt[on])),
+        "full_flow_equivalent_s": full, "paint_used_ml": used, "solids_used_ml": used * spray.solids,
+        "flow_ml_min": float(spray.flow_ml_min), "solids": float(spray.solids),
+    }
+    if paint is not None:
+        # 1 um m^2 of film = 1 cm^3 = 1 ml
+        out.update(film_on_part_ml=float(paint.deposited_volume), film_sprayed_ml=float(paint.emitted_volume),
+                   transfer_efficiency=paint.transfer_efficiency)
+    return out
 
 
 def partial_reason(result: SolveResult) -> dict[str, Any] | None:

@@ -447,6 +447,12 @@ class SpraySettings(_Model):
     min_flow: Annotated[float, Field(gt=0, le=1)] = Field(
         default=0.1, description="lowest flow the gun can meter, as a fraction of full flow (track_speed)"
     )
+    flow_ml_min: Annotated[float, Field(gt=0, le=1e5)] = Field(
+        default=200.0, description="liquid paint the gun delivers at full flow [ml/min] (paint-use report)"
+    )
+    solids: Annotated[float, Field(gt=0, le=1)] = Field(
+        default=0.5, description="volume share of solids in the liquid paint (paint-use report)"
+    )
     analog_output: Annotated[int, Field(ge=0, le=1)] = Field(
         default=0, description="UR standard analog output that sets the flow (track_speed), 0..1 = 0..full flow"
     )

@@ -6,6 +6,7 @@ verify them with numeric Pinocchio, independently of the validator that already 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -254,3 +255,26 @@ def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
     assert old < t["new_speed"] <= t["speed_limit"]
     assert result.report["paint"]["mean_thickness_um"] > 10.0
     assert _tcp_speed_while_spraying(result) == pytest.approx(t["new_speed"], rel=0.03)
+
+
+def test_paint_use_by_hand():
+    """Valve open 1 s at half flow: 0.5 s full-flow-equivalent, flow x time of liquid paint."""
+    from types import SimpleNamespace
+
+    from paintopt.pipeline import paint_use
+    from paintopt.problem import SpraySettings
+    from paintopt.types import Trajectory
+
+    t = np.arange(201) * 0.01
+    spray = (t >= 0.5 - 1e-9) & (t < 1.5 - 1e-9)
+    q = np.zeros((len(t), 6))
+    tr = Trajectory(t=t, q=q, qd=q, qdd=q, spray=spray, dt=0.01, waypoint_time=np.zeros(0),
+                    flow=np.where(spray, 0.5, 0.0))
+    u = paint_use(tr, SpraySettings(flow_ml_min=120.0, solids=0.4))
+    assert u["cycle_time_s"] == pytest.approx(2.0) and u["valve_open_s"] == pytest.approx(1.0)
+    assert u["full_flow_equivalent_s"] == pytest.approx(0.5)
+    assert u["paint_used_ml"] == pytest.approx(120.0 / 60.0 * 0.5) and u["solids_used_ml"] == pytest.approx(0.4)
+    paint = SimpleNamespace(deposited_volume=3.0, emitted_volume=4.0, transfer_efficiency=0.75)
+    u = paint_use(dataclasses.replace(tr, flow=None), SpraySettings(), paint)
+    assert u["full_flow_equivalent_s"] == pytest.approx(1.0) and u["transfer_efficiency"] == 0.75
+    assert u["film_on_part_ml"] == 3.0 and u["film_sprayed_ml"] == 4.0

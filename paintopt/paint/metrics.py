@@ -159,8 +159,26 @@ class PaintResult:
             "time_samples": self.n_samples,
             "uncovered_regions": [r.to_dict() for r in self.uncovered[:max_regions]],
             "uncovered_region_count": len(self.uncovered),
+            "transfer_efficiency": self.transfer_efficiency,
+            **self.extremes(),
             **self.extra,
         }
+
+    @property
+    def transfer_efficiency(self) -> float:
+        """Share of the sprayed paint that lands on the part, ``deposited / emitted`` (0 if none sprayed)."""
+        return float(self.deposited_volume / self.emitted_volume) if self.emitted_volume > 0 else 0.0
+
+    def extremes(self) -> dict[str, Any]:
+        """Where the film over the planned footprint is thinnest and thickest: xyz [m] and film [um]."""
+        idx = np.flatnonzero(self.paintable)
+        if not len(idx):
+            return {"thinnest_xyz": None, "thickest_xyz": None}
+        lo, hi = idx[np.argmin(self.thickness_um[idx])], idx[np.argmax(self.thickness_um[idx])]
+        return {"thinnest_xyz": [round(float(v), 4) for v in self.points[lo]],
+                "thinnest_um": float(self.thickness_um[lo]),
+                "thickest_xyz": [round(float(v), 4) for v in self.points[hi]],
+                "thickest_um": float(self.thickness_um[hi])}
 
 
 def weighted_stats(values: np.ndarray, weights: np.ndarray) -> tuple[float, float, float, float]:

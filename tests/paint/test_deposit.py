@@ -380,3 +380,23 @@ def test_flow_scales_the_film_like_the_speed():
     assert half.emitted_volume == pytest.approx(full.emitted_volume, rel=1e-9)
     with pytest.raises(PaintError, match="flow fractions"):
         simulate(T, t, np.full(len(t), 1.5), pts, nrm, SET, standoff=H, point_area=1e-6)
+
+
+def test_transfer_efficiency_and_film_extremes():
+    """Over a flat panel wider than the pattern: nothing misses, so deposited = emitted; the
+    thinnest and thickest footprint points are found by hand."""
+    T, t = _stroke(-0.1, 0.1)
+    u = np.linspace(-0.05, 0.05, 41)
+    x = np.linspace(-0.2, 0.2, 81)
+    X, U = np.meshgrid(x, u)
+    pts = np.c_[X.ravel(), U.ravel(), np.zeros(X.size)]
+    nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    r = simulate(T, t, np.ones(len(t), bool), pts, nrm, SET, standoff=H, point_area=1e-4 * 0.005 / 0.005)
+    assert r.transfer_efficiency == pytest.approx(r.deposited_volume / r.emitted_volume)
+    ext = r.extremes()
+    fp = np.flatnonzero(r.paintable)
+    np.testing.assert_allclose(ext["thickest_xyz"], pts[fp[np.argmax(r.thickness_um[fp])]], atol=1e-4)
+    np.testing.assert_allclose(ext["thinnest_xyz"], pts[fp[np.argmin(r.thickness_um[fp])]], atol=1e-4)
+    assert ext["thinnest_um"] <= r.mean_thickness_um <= ext["thickest_um"]
+    rep = r.to_report_dict()
+    assert rep["transfer_efficiency"] == r.transfer_efficiency and rep["thickest_um"] == ext["thickest_um"]
