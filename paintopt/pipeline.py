@@ -252,8 +252,10 @@ def run(
     tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
 
     say("timing", 0, 0)
+    motion_log: list[dict[str, Any]] = []
     tool_path, joint_path, trajectory, left_out = clock.time(
-        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path, motion_world)
+        "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path, motion_world,
+                                                        motion_log=motion_log)
     )
     say("validate", 0, 0)
     validation = clock.time(
@@ -305,7 +307,7 @@ def run(
         tuning=tuning,
     )
     full = build_report(result, trajectory_report(trajectory, validation))
-    full["transitions"] = transitions.as_dict()
+    full["transitions"] = {**transitions.as_dict(), "later_rounds": motion_log}
     full["tilt"] = tilt.as_dict()
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
@@ -321,6 +323,7 @@ MAX_TIGHTEN_ROUNDS = 3
 
 def time_leaving_out_slow_strokes(
     problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath, world: Any = None,
+    motion_log: list[dict[str, Any]] | None = None,
 ) -> tuple[ToolPath, JointPath, Trajectory, list[dict[str, Any]]]:
     """TOPP-RA; where the strokes cannot hold the paint speed (at the lowest flow, with
     ``spray.flow: track_speed``) and ``limits.slow_strokes`` is ``leave_out``, the spans of
@@ -334,6 +337,9 @@ def time_leaving_out_slow_strokes(
         the tool path and joint path as timed (spray flags of left-out spans off, their
         waypoints skipped), the trajectory, and one record per left-out span (its stroke, first
         and last waypoint, waypoint count, whether it was the whole stroke, and why).
+
+    ``motion_log``, when given, receives one record per later round of motion planning: the
+    transitions re-planned after a leave-out round, and the timed spray-off moves tightened.
 
     Raises:
         TimingError: ``slow_strokes: fail``, a limit that is not on the strokes (the spray-off
@@ -354,6 +360,8 @@ def time_leaving_out_slow_strokes(
                 tool_path, joint_path, n = tighten_spray_off_moves(tool_path, joint_path, trajectory, robot, world)
                 if n:
                     tightened += 1
+                    if motion_log is not None:
+                        motion_log.append({"after": "timing", "tightened_moves": n})
                     continue
             return tool_path, joint_path, trajectory, _left_out_spans(tool_path, joint_path)
         except TimingError as exc:
@@ -378,7 +386,10 @@ def time_leaving_out_slow_strokes(
                         sorted({int(tool_path.stroke[w]) for w in np.flatnonzero(cut)}), reason)
             tool_path = replace(tool_path, spray=spray)
             joint_path = replace(joint_path, status=status, reasons=tuple(reasons))
-            tool_path, joint_path, _ = plan_transitions(tool_path, joint_path, robot, world)
+            tool_path, joint_path, rep = plan_transitions(tool_path, joint_path, robot, world)
+            if motion_log is not None:
+                motion_log.append({"after": "leaving out slow spans", "checked": rep.checked,
+                                   "replanned": len(rep.replanned), "vias": sum(r["vias"] for r in rep.replanned)})
             tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
     raise TimingError(f"timing: still infeasible after {len(left_out)} rounds of leaving out spans of strokes")
 
@@ -492,11 +503,17 @@ def paint_use(trajectory: Trajectory, spray: Any, paint: Any = None) -> dict[str
     on = np.asarray(trajectory.spray, dtype=bool)[:-1]
     flow = trajectory.flow_fraction[:-1]
     full = float(np.sum(flow * dt))
-    used = spray.flow_ml_min / 60.0 * full
+    flow_ml_min = spray.flow_ml_min
+    if flow_ml_min is None:  # the film model's own flux: 1 um m^2 = 1 ml of film
+        from paintopt.paint.models import make_model
+
+        flow_ml_min = make_model(spray).total_flux() * 60.0 / spray.solids
+    used = flow_ml_min / 60.0 * full
     out: dict[str, Any] = {
         "cycle_time_s": float(trajectory.duration), "valve_open_s": float(np.sum(dt[on])),
         "full_flow_equivalent_s": full, "paint_used_ml": used, "solids_used_ml": used * spray.solids,
-        "flow_ml_min": float(spray.flow_ml_min), "solids": float(spray.solids),
+        "flow_ml_min": float(flow_ml_min), "flow_from": "spray.flow_ml_min" if spray.flow_ml_min else "film model",
+        "solids": float(spray.solids),
     }
     if paint is not None:
         # 1 um m^2 of film = 1 cm^3 = 1 ml

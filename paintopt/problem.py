@@ -447,8 +447,9 @@ class SpraySettings(_Model):
     min_flow: Annotated[float, Field(gt=0, le=1)] = Field(
         default=0.1, description="lowest flow the gun can meter, as a fraction of full flow (track_speed)"
     )
-    flow_ml_min: Annotated[float, Field(gt=0, le=1e5)] = Field(
-        default=200.0, description="liquid paint the gun delivers at full flow [ml/min] (paint-use report)"
+    flow_ml_min: Annotated[float, Field(gt=0, le=1e5)] | None = Field(
+        default=None, description="liquid paint the gun delivers at full flow [ml/min] (paint-use report); "
+        "default: what the film model sprays (its total film flux) divided by solids"
     )
     solids: Annotated[float, Field(gt=0, le=1)] = Field(
         default=0.5, description="volume share of solids in the liquid paint (paint-use report)"

@@ -278,3 +278,9 @@ def test_paint_use_by_hand():
     u = paint_use(dataclasses.replace(tr, flow=None), SpraySettings(), paint)
     assert u["full_flow_equivalent_s"] == pytest.approx(1.0) and u["transfer_efficiency"] == 0.75
     assert u["film_on_part_ml"] == 3.0 and u["film_sprayed_ml"] == 4.0
+    # by default the flow is the film model's: solids used = the model's flux x full-flow time
+    from paintopt.paint.models import make_model
+
+    s = SpraySettings(solids=0.4)
+    u = paint_use(tr, s)
+    assert u["solids_used_ml"] == pytest.approx(make_model(s).total_flux() * 0.5) and u["flow_from"] == "film model"
