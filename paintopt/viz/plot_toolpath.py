@@ -16,7 +16,7 @@ def _segments(pos: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 def plot_toolpath(
-    tp: ToolPath, cloud: Cloud | None, path: Path | str, *, max_cloud_points: int = 20000, title: str = ""
+    tp: ToolPath, cloud: Cloud | None, path: Path | str, *, max_cloud_points: int = 6000, title: str = ""
 ) -> Path:
     """Write a PNG: spray-on motions in red (lead-in/out orange), spray-off in dashed blue.
 
@@ -92,7 +92,8 @@ def plot_toolpath(
     ax3.set_ylabel("y [m]")
     ax3.set_zlabel("z [m]")
     ax3.set_title("TCP path (world)")
-    fig.tight_layout()
+    # fixed margins: tight_layout draws the whole figure once more to measure it
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.09, top=0.93, wspace=0.12)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

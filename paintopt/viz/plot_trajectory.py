@@ -18,6 +18,22 @@ def _figure(nrows: int, ncols: int, size: tuple[float, float]):
     return plt, *plt.subplots(nrows, ncols, figsize=size, squeeze=False)
 
 
+#: samples drawn per series at most: more than a plot's pixels across, far fewer than 125 Hz gives
+MAX_DRAWN = 2500
+
+
+def _decimated(tr: Trajectory) -> Trajectory:
+    """Every k-th sample (and the last) so that at most :data:`MAX_DRAWN` are drawn; ``dt`` is the new step."""
+    k = int(np.ceil(len(tr.t) / MAX_DRAWN))
+    if k <= 1:
+        return tr
+    idx = np.unique(np.concatenate([np.arange(0, len(tr.t), k), [len(tr.t) - 1]]))
+    from dataclasses import replace
+
+    return replace(tr, t=tr.t[idx], q=tr.q[idx], qd=tr.qd[idx], qdd=tr.qdd[idx], spray=np.asarray(tr.spray)[idx],
+                   dt=float(tr.dt * k), flow=None if tr.flow is None else np.asarray(tr.flow)[idx])
+
+
 def plot_trajectory(
     trajectory: Trajectory,
     robot,
@@ -44,7 +60,7 @@ def plot_trajectory(
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tr = trajectory
+    tr = _decimated(trajectory)
     poses = robot.fk_batch(tr.q)
     tcp = poses[:, :3, 3]
     spot = tcp + float(tool_path.standoff) * poses[:, :3, 2]
@@ -65,7 +81,7 @@ def plot_trajectory(
         a.grid(alpha=0.3)
     ax[0, 0].legend(loc="best", fontsize=8)
     fig.suptitle(f"TCP path: {tr.duration:.2f} s")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.88, wspace=0.2)
     p = out_dir / f"{prefix}_tcp_path.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
@@ -86,7 +102,7 @@ def plot_trajectory(
     ax[1, 0].legend(fontsize=7)
     for a in ax[:, 0]:
         a.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.97, hspace=0.15)
     p = out_dir / f"{prefix}_joints.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
@@ -96,8 +112,9 @@ def plot_trajectory(
     a = ax[0, 0]
     if len(tr.t) > 1:
         tm = 0.5 * (tr.t[1:] + tr.t[:-1])
-        v_tcp = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / tr.dt
-        v_spot = np.linalg.norm(np.diff(spot, axis=0), axis=1) / tr.dt
+        h = np.maximum(np.diff(tr.t), 1e-12)
+        v_tcp = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / h
+        v_spot = np.linalg.norm(np.diff(spot, axis=0), axis=1) / h
         main, other = (v_spot, v_tcp) if reference == "surface" else (v_tcp, v_spot)
         names = ("spray spot", "TCP") if reference == "surface" else ("TCP", "spray spot")
         a.plot(tm, other, lw=0.7, color="0.6", label=f"{names[1]} speed")
@@ -111,7 +128,7 @@ def plot_trajectory(
     a.set_ylabel("speed [m/s]")
     a.grid(alpha=0.3)
     a.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.13, top=0.95)
     p = out_dir / f"{prefix}_tcp_speed.png"
     fig.savefig(p, dpi=110)
     plt.close(fig)
