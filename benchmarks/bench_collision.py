@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import numpy as np
 
@@ -67,10 +68,10 @@ def main() -> None:
         us_d = _per_call_us(world.distances, qs)
         us_place = _per_call_us(lambda q: world._place(q, jacobians=True), qs)
         pieced = np.array([p.pieced for p in world._pairs])
-        prim = np.flatnonzero(~pieced)
-        us_prim = _per_call_us(lambda q: world.distances(q, prim), qs) - _per_call_us(
+        prim, part = np.flatnonzero(~pieced), np.flatnonzero(pieced)
+        us_prim = _per_call_us(partial(world.distances, pairs=prim), qs) - _per_call_us(
             lambda q: world._place(q, jacobians=False), qs)
-        us_part = _per_call_us(lambda q: world.distances(q, np.flatnonzero(pieced)), qs) - _per_call_us(
+        us_part = _per_call_us(partial(world.distances, pairs=part), qs) - _per_call_us(
             lambda q: world._place(q, jacobians=False), qs)
         print(f"{name:12s}: constraint {us_c:7.0f} us, distances {us_d:7.0f} us | placement {us_place:4.0f} us, "
               f"{prim.size} primitive pairs {us_prim:5.0f} us ({us_prim / max(prim.size, 1):.1f} us/pair), "

@@ -38,7 +38,6 @@ from paintopt.robot.model import load_robot
 from paintopt.types import STATUS_COLLISION, ToolPath
 
 
-
 def scene_world(robot, *, with_panel: bool, settings: CollisionSettings, standoff: float = 0.15):
     sc = Scene()
     center = tuple(sc.table.center)

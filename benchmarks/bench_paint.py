@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from functools import partial
 
 import numpy as np
 
@@ -172,10 +173,9 @@ def main() -> None:
     T, t, s = sine_path(spec, d, spray.paint_speed, 0.03)
     for sp in (0.005, 0.004, 0.0025):
         pts, nrm = part.sample_surface(sp, rng=rng)
-        best = min(_time(lambda: simulate(T, t, s, pts, nrm, spray, standoff=H, point_area=part.area() / len(pts)))
-                   for _ in range(3))
-        cpu = min(_time(lambda: simulate(T, t, s, pts, nrm, spray, standoff=H, point_area=part.area() / len(pts)),
-                        clock=time.process_time) for _ in range(3))
+        run = partial(simulate, T, t, s, pts, nrm, spray, standoff=H, point_area=part.area() / len(pts))
+        best = min(_time(run) for _ in range(3))
+        cpu = min(_time(run, clock=time.process_time) for _ in range(3))
         print(f"  {len(pts):6d} surface points ({sp * 1e3:.1f} mm), {len(t)} poses: wall {best * 1e3:.0f} ms, cpu {cpu * 1e3:.0f} ms")
 
     if args.no_planner:
@@ -184,7 +184,7 @@ def main() -> None:
     from paintopt.coverage.planner import plan
     from paintopt.types import Cloud, ScanReport
 
-    for name, (spec, _, pts, nrm, area, _) in results.items():
+    for name, (_spec, _, pts, nrm, area, _) in results.items():
         up = nrm[:, 2] > 0.05
         cloud = Cloud(points=pts[up], normals=nrm[up], curvature=np.zeros(up.sum()), sensor_origin=np.array([0, 0, 1.0]),
                       report=ScanReport(stages=()))

@@ -14,4 +14,4 @@ def span_count(flags: np.ndarray, idx: np.ndarray) -> np.ndarray:
 def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """Maximal runs of True in ``mask`` as ``(start, stop)`` index pairs (stop exclusive)."""
     d = np.diff(np.concatenate([[0], np.asarray(mask, dtype=np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))

@@ -267,7 +267,7 @@ class CropBox(_Model):
 
     @model_validator(mode="after")
     def _check(self) -> "CropBox":
-        if any(lo >= hi for lo, hi in zip(self.min, self.max)):
+        if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
             raise ValueError(f"min must be below max on every axis, got min {list(self.min)} max {list(self.max)}")
         return self
 
@@ -815,7 +815,7 @@ def part_extent(problem: Problem) -> float:
         ext = max(part.length, math.pi * part.radius)
     box = problem.scan.crop_box
     if box is not None:
-        ext = min(ext, max(hi - lo for lo, hi in zip(box.min[:2], box.max[:2])))
+        ext = min(ext, max(hi - lo for lo, hi in zip(box.min[:2], box.max[:2], strict=True)))
     return float(min(ext, REACH_EXTENT))
 
 

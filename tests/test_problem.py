@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from pydantic import ValidationError
 
 from paintopt.exceptions import ProblemError
 from paintopt.problem import Pose, load_problem, parse_problem
@@ -48,7 +49,7 @@ def test_minimal_problem_gets_defaults(tmp_path):
 
 def test_problem_is_frozen(tmp_path):
     p = load_problem(_write(tmp_path, MINIMAL))
-    with pytest.raises(Exception):
+    with pytest.raises(ValidationError, match="frozen"):
         p.coverage.overlap = 0.5  # type: ignore[misc]
 
 
@@ -146,9 +147,9 @@ def test_cli_bad_problem_exits_2_without_traceback(tmp_path):
 
 def test_every_key_is_documented():
     """docs/problem-format.md names every key of the schema (walked from the models)."""
-    from pydantic import BaseModel
-
     import re
+
+    from pydantic import BaseModel
 
     from paintopt.problem import Pose, Problem
 

@@ -130,12 +130,11 @@ def measure_scan_size(
         voxel_size: ``scan.voxel_size`` for the run [m] (None = no voxel filter).
         fov_deg: the sensor's field of view [deg]; None keeps the problem's.
     """
+    import paintopt.scan.pipeline  # noqa: F401 - before the RSS baseline
     from paintopt.bench.worker import rss_now_mb
     from paintopt.coverage import plan_for_problem
     from paintopt.problem import load_problem
     from paintopt.scan import scan
-
-    import paintopt.scan.pipeline  # noqa: F401 - before the RSS baseline
 
     problem = load_problem(problem_file)
     fov = tuple(fov_deg) if fov_deg is not None else problem.scene.sensor.fov_deg
@@ -176,6 +175,14 @@ def measure_scan_size(
     }
 
 
+def _timed(row: dict[str, float], name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+    """``fn(*args, **kwargs)``; its wall time goes to ``row[name]`` [s]."""
+    t0 = time.perf_counter()
+    out = fn(*args, **kwargs)
+    row[name] = time.perf_counter() - t0
+    return out
+
+
 def measure_waypoint_size(
     problem_file: str,
     point_spacing: float,
@@ -208,21 +215,14 @@ def measure_waypoint_size(
     checks: list[dict[str, Any]] = []  # per repeat that reached validation: ok, speed share, duration
     for _ in range(max(1, repeats)):
         row: dict[str, float] = {}
-
-        def timed(name: str, fn: Callable[[], Any]) -> Any:
-            t0 = time.perf_counter()
-            out = fn()
-            row[name] = time.perf_counter() - t0
-            return out
-
-        tool_path = timed("path", lambda: plan_for_problem(cloud, problem))
-        world = timed("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
+        tool_path = _timed(row, "path", plan_for_problem, cloud, problem)
+        world = _timed(row, "collision_world", CollisionWorld.from_problem, robot, problem, cloud)
         ik = make_solver(solver, robot, problem.ik, world=world)
         ik.solve_pose(tool_path.poses[0], robot.q_home)  # load / build the solver outside the timing
-        jp = timed("ik", lambda: ik.solve(tool_path, robot.q_home))
+        jp = _timed(row, "ik", ik.solve, tool_path, robot.q_home)
         reached = int(jp.reached.sum())
         try:
-            traj = timed("timing", lambda: time_parameterize(jp, tool_path, robot, problem.limits, problem.spray))
+            traj = _timed(row, "timing", time_parameterize, jp, tool_path, robot, problem.limits, problem.spray)
         except TimingError as exc:
             # later stages need a trajectory. (Re-timing at the slower speed the error names was
             # tried: the duration, and with it validate and paint, then grows by 50x, which
@@ -230,15 +230,15 @@ def measure_waypoint_size(
             notes.append(f"timing: {exc}")
             samples.append(row)
             break
-        val = timed("validate", lambda: validate(traj, robot, tool_path, problem.limits, problem.spray,
-                                                 world=world, reached=jp.reached))
+        val = _timed(row, "validate", validate, traj, robot, tool_path, problem.limits, problem.spray,
+                     world=world, reached=jp.reached)
         checks.append({"ok": bool(val.ok), "speed_share": float(val.speed_share), "duration_s": float(traj.duration)})
         if not val.ok:
             notes.append("validation: " + "; ".join(val.failures)[:300])
         if paint:
             from paintopt.paint import paint_problem
 
-            timed("paint", lambda: paint_problem(problem, traj, robot, cloud=cloud))
+            _timed(row, "paint", paint_problem, problem, traj, robot, cloud=cloud)
         row["solve"] = sum(row[k] for k in SOLVE_STAGES if k in row)
         samples.append(row)
     keys = sorted({k for s in samples for k in s})
@@ -326,7 +326,7 @@ def run_scaling(
     calib: dict[str, float] = {}
     if waypoint_sizes:
         spacings, calib = calibrate_spacing(problem_file, waypoint_sizes)
-        for n, sp in zip(waypoint_sizes, spacings):
+        for n, sp in zip(waypoint_sizes, spacings, strict=True):
             say(f"waypoints ~{n} (spacing {1e3 * sp:.3f} mm)")
             row = run_in_subprocess(
                 "waypoint_size", {"problem_file": problem_file, "point_spacing": sp, "solver": solver,
@@ -364,7 +364,7 @@ def analyse(scaling: dict[str, Any]) -> dict[str, Any]:
     # (validated trajectory; rows from before the "validated" key count as solved when timed)
     ok_rows = [r for r in scaling["waypoints"]["rows"] if r.get("status") == "ok"]
     solved = [r.get("validated", True) for r in ok_rows]
-    lin = [(n, t) for n, t, v in zip(sizes, series.get("solve", []), solved) if 200 <= n <= 5000 and v]
+    lin = [(n, t) for n, t, v in zip(sizes, series.get("solve", []), solved, strict=True) if 200 <= n <= 5000 and v]
     out["solve_fit_250_4000"] = fit_loglog([n for n, _ in lin], [t for _, t in lin])
     out["superlinear"] = {"cloud": superlinear_stages(out["cloud_fits"]),
                           "waypoints": superlinear_stages(out["waypoint_fits"])}

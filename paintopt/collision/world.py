@@ -271,7 +271,7 @@ class CollisionWorld:
         else:
             pin.forwardKinematics(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self.geom_model, self._geom_data)
-        for e, (obj, m) in enumerate(zip(self._elem_obj, self._geom_data.oMg.tolist())):
+        for e, (obj, m) in enumerate(zip(self._elem_obj, self._geom_data.oMg.tolist(), strict=True)):
             rot, pos = m.rotation, m.translation
             obj.setRotation(rot)
             obj.setTranslation(pos)
@@ -337,7 +337,7 @@ class CollisionWorld:
             pieces = self.obstacles[b].pieces
             gap = np.maximum(np.maximum(pieces.lower[None] - hi[sel, None], lo[sel, None] - pieces.upper[None]), 0.0)
             lb = np.sqrt(np.einsum("kpi,kpi->kp", gap, gap))
-            for i, row in zip(pair_idx[sel].tolist(), lb):
+            for i, row in zip(pair_idx[sel].tolist(), lb, strict=True):
                 out[i] = row
         return out
 

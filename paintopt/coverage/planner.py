@@ -129,8 +129,8 @@ def _lift_segments(
         s = np.linspace(seg.s0, seg.s1, n)
         dense_s.append(s if fwd else s[::-1])
         counts.append(n)
-    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
-    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
+    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
+    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
     ss = np.concatenate(dense_s)
     uv_dense = ss[:, None] * a + ts[:, None] * b
     p_dense = surf.rough(uv_dense, hs)
@@ -149,8 +149,8 @@ def _lift_segments(
         return out_s, out_counts
 
     def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
-        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
-        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
+        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
+        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
         s_all = np.concatenate(s_list)
         uv_all = s_all[:, None] * a + t_all[:, None] * b
         return s_all, uv_all, *surf.project(uv_all, h_all), fp.contains(uv_all)
@@ -168,7 +168,7 @@ def _lift_segments(
     out: list[Stroke3D] = []
     start = 0
     dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
-    for (seg, fwd), m in zip(ordered, new_counts):
+    for (seg, fwd), m in zip(ordered, new_counts, strict=True):
         sl = slice(start, start + m)
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])

@@ -266,13 +266,13 @@ def segments_on_lines(
         if len(s0) == 0:
             continue
         keep0, keep1 = [s0[0]], [s1[0]]
-        for lo, hi in zip(s0[1:], s1[1:]):
+        for lo, hi in zip(s0[1:], s1[1:], strict=True):
             if lo - keep1[-1] <= merge_gap:
                 keep1[-1] = hi
             else:
                 keep0.append(lo)
                 keep1.append(hi)
-        for lo, hi in zip(keep0, keep1):
+        for lo, hi in zip(keep0, keep1, strict=True):
             if hi - lo >= max(min_length, 1e-9):
                 hk = math.nan if heights is None else float(heights[k])
                 out.append(Segment(line=k, t=float(offsets[k]), s0=float(lo), s1=float(hi), h=hk))

@@ -75,7 +75,7 @@ def _penalty_bands(n: int, lam: float, mu: tuple[float, float], order: int = 2) 
             for j in range(order + 1 - u):
                 band[j : j + rows] += c[j] * c[j + u]
             ab[order - u, u:] = lam * band
-    for (i, j), w in zip(((0, 1), (n - 2, n - 1)), mu):
+    for (i, j), w in zip(((0, 1), (n - 2, n - 1)), mu, strict=True):
         if n >= 2 and w:
             ab[order, i] += w
             ab[order, j] += w

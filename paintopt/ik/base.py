@@ -345,7 +345,7 @@ class IKSolver(ABC):
                    for k in out]
         m = len(dist)
         all_reasons = ["not tried: other waypoints are out of reach"] * m
-        for k, why in zip(out, reasons):
+        for k, why in zip(out, reasons, strict=True):
             all_reasons[k] = why
         nan = np.full(m, np.nan)
         result = JointPath(q=np.tile(self.q_home, (m, 1)), status=np.full(m, STATUS_UNREACHED), position_error=nan,

@@ -619,7 +619,7 @@ class CasadiIK(IKSolver):
         t0 = time.perf_counter()
         q_all, status, its = self.run_nlp(np.asarray(targets), q_init, np.asarray(q_prev, dtype=float),
                                           roll_fixed=not axis_only, collision=False)
-        checks = [self._finish(q, t, axis_only) for q, t in zip(q_all, targets)]
+        checks = [self._finish(q, t, axis_only) for q, t in zip(q_all, targets, strict=True)]
         share = (time.perf_counter() - t0) / len(targets)
         self.stats["stroke"] += 1
         if not all(c[0] for c in checks):
@@ -629,5 +629,5 @@ class CasadiIK(IKSolver):
             IKResult(q=q, success=True, position_error=c[1], axis_error_deg=c[2], iterations=r.iterations + its,
                      time_s=r.time_s + share, message=f"stroke NLP ({len(targets)} waypoints): {status}",
                      rotation_error_deg=c[3], method="stroke")
-            for r, q, c in zip(results, q_all, checks)
+            for r, q, c in zip(results, q_all, checks, strict=True)
         ]

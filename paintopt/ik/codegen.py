@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import logging
 import os
 import shutil
 import subprocess
-import json
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -219,12 +219,12 @@ class FastFunction:
             outs = fn(*[np.asarray(a, dtype=float).reshape(-1, order="F").reshape(fn.sparsity_in(i).shape, order="F")
                         for i, a in enumerate(args)])
             outs = outs if isinstance(outs, (list, tuple)) else [outs]
-            return [np.array(o).reshape(s, order="F") for o, s in zip(outs, self.out_shapes)]
-        for buf, a in zip(self._in, args):
+            return [np.array(o).reshape(s, order="F") for o, s in zip(outs, self.out_shapes, strict=True)]
+        for buf, a in zip(self._in, args, strict=True):
             buf[:] = np.asarray(a, dtype=float).reshape(-1, order="F")
         if self._c(self._arg, self._res, self._iwp, self._wp, 0) != 0:
             raise RuntimeError(f"compiled {self.name} returned an error")
-        return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes)]
+        return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes, strict=True)]
 
 
 class BoundCall:
@@ -234,7 +234,7 @@ class BoundCall:
         name = fast.name
         if len(inputs) != fast.n_in or len(outputs) != fast.n_out:
             raise ValueError(f"{name}: {fast.n_in} inputs and {fast.n_out} outputs expected")
-        for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)]):
+        for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)], strict=True):
             if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != n:
                 raise ValueError(f"{name}: bound arrays must be float64, C-contiguous, of the right size")
         self._keep = (fast, list(inputs), list(outputs))

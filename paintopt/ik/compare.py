@@ -305,7 +305,7 @@ def evaluate_path(
         t0 = time.perf_counter()
         jp = solver.solve(tool_path)
         data = robot.create_data()
-        err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses)])
+        err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
         pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
         ok = pos <= settings.position_tolerance
         if cfg.orientation(settings):

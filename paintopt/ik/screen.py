@@ -279,7 +279,7 @@ class PairScreen:
         scene = ca.SX.sym("scene", self._scene.size)
         placements = robot.casadi.joint_placements(q)
         frames = []
-        for f, m in zip(self._frame_joint.tolist(), self._moving_joint.tolist()):
+        for f, m in zip(self._frame_joint.tolist(), self._moving_joint.tolist(), strict=True):
             (pf, rf), (pm, rm) = placements[f], placements[m]
             frames.append(ca.vertcat(ca.vec(rf.T @ rm), rf.T @ (pm - pf)))
         frame = ca.horzcat(*frames)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -186,7 +187,7 @@ def _shortcut(chk: _Checker, path: list[np.ndarray], floor: float, rng: np.rando
 def _densify(path: list[np.ndarray]) -> np.ndarray:
     """The interior points of ``path`` plus points every ``VIA_STEP`` along its segments."""
     out = []
-    for a, b in zip(path[:-1], path[1:]):
+    for a, b in pairwise(path):
         n = max(int(np.ceil(np.max(np.abs(b - a)) / VIA_STEP)), 1)
         out.extend(a + t * (b - a) for t in np.linspace(0.0, 1.0, n + 1)[1:])
     return np.asarray(out[:-1])  # the last one is the move's end waypoint itself
@@ -230,7 +231,7 @@ def plan_transitions(
     inserts: list[tuple[int, np.ndarray]] = []
     replanned: list[dict[str, Any]] = []
     checked = 0
-    for a, b in zip(usable[:-1].tolist(), usable[1:].tolist()):
+    for a, b in pairwise(usable.tolist()):
         if spray[a + 1:b + 1].any():
             continue  # painting: the IK placed every waypoint of it
         checked += 1

@@ -181,7 +181,7 @@ class CasadiKinematics:
     def fingerprint(self) -> str:
         """A text that changes whenever the kinematics do (used to key compiled-code caches)."""
         parts = []
-        for i, j in enumerate(self._joints[1:], start=1):
+        for j in self._joints[1:]:
             parts.append(
                 f"{j.kind}{j.idx_q}:{j.parent}:{np.round(j.axis, 12).tolist()}:"
                 f"{np.round(j.placement.homogeneous, 12).tolist()}"

@@ -319,7 +319,7 @@ def workspace_verdict(
     if check is None:
         return WorkspaceVerdict(True, f"workspace: no part box to test (real scan); plot written to {out_path}",
                                 out_path, None)
-    for lab, p, r, e in zip(check.labels, check.points, check.reachable, check.error):
+    for lab, p, r, e in zip(check.labels, check.points, check.reachable, check.error, strict=True):
         if not r:
             log.info("not reachable with the tool down: %s at %s (best error %.3f m)", lab, np.round(p, 3).tolist(), e)
     n_ok, n = int(check.reachable.sum()), len(check.reachable)

@@ -142,7 +142,7 @@ def check_pcd(path: Path, *, n_points: int, stage: str = "load") -> None:
     kind = (fields.get("DATA") or ["?"])[0].lower()
     if kind == "binary":
         try:
-            stride = sum(int(s) * int(c) for s, c in zip(fields["SIZE"], fields.get("COUNT", ["1"] * len(fields["SIZE"]))))
+            stride = sum(int(s) * int(c) for s, c in zip(fields["SIZE"], fields.get("COUNT", ["1"] * len(fields["SIZE"])), strict=False))
         except (KeyError, ValueError):
             raise _bad(path, "PCD header: bad SIZE/COUNT", stage) from None
         need = data_at + want * stride

@@ -79,7 +79,7 @@ class RaycastScene:
         self.scene = o3d.t.geometry.RaycastingScene()
         self.names: tuple[str, ...] = tuple(meshes)
         self._ids: dict[int, int] = {}
-        for k, (name, m) in enumerate(meshes.items()):
+        for k, m in enumerate(meshes.values()):
             gid = self.scene.add_triangles(
                 o3d.core.Tensor(np.ascontiguousarray(m.vertices, np.float32)),
                 o3d.core.Tensor(np.ascontiguousarray(m.triangles, np.uint32)),

@@ -122,7 +122,7 @@ class _Rect(_Patch):
     def closest(self, p):
         d = p - self.c
         ab = np.stack([np.clip(d @ self.u, -self.hu, self.hu), np.clip(d @ self.v, -self.hv, self.hv)], 1)
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             off = ab - (ca, cb)
             rr = np.linalg.norm(off, axis=1)
             inside = rr < r
@@ -140,7 +140,7 @@ class _Rect(_Patch):
         # Delaunay of the grid minus the holes plus a ring of points on each hole's rim
         keep = np.ones(len(ab), bool)
         rings = []
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             keep &= np.linalg.norm(ab - (ca, cb), axis=1) > r + 0.5 * res
             m = max(24, int(math.ceil(2 * math.pi * r / (0.7 * res))))
             t = np.linspace(0, 2 * math.pi, m, endpoint=False)
@@ -149,7 +149,7 @@ class _Rect(_Patch):
         tri = Delaunay(ab).simplices
         cen = ab[tri].mean(axis=1)
         inside = np.zeros(len(tri), bool)
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             inside |= np.linalg.norm(cen - (ca, cb), axis=1) < r
         tri = tri[~inside]
         e1, e2 = ab[tri[:, 1]] - ab[tri[:, 0]], ab[tri[:, 2]] - ab[tri[:, 0]]
@@ -469,7 +469,7 @@ class ProceduralPart(Part):
         # sample the fine tessellation by area, then snap each point onto its own patch
         areas = self._patch_areas()
         pts, nrm = [], []
-        for pt, (v, t), a in zip(self.patches, self._meshes(DEFAULT_RESOLUTION), areas):
+        for pt, (v, t), a in zip(self.patches, self._meshes(DEFAULT_RESOLUTION), areas, strict=True):
             if pt.bottom and not include_bottom:
                 continue
             k = int(rng.poisson(a / spacing**2))
@@ -605,9 +605,8 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise ScanError(f"{path}: unsupported mesh format {path.suffix!r} (use .stl, .ply or .obj)", stage="part")
     if not path.is_file():
         raise ScanError(f"{path}: mesh file not found", stage="part")
-    from paintopt.scan import integrity
-
     from paintopt._stdio import native_stderr_to_log
+    from paintopt.scan import integrity
 
     with native_stderr_to_log("open3d"), o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         m = o3d.io.read_triangle_mesh(str(path))

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
@@ -181,7 +182,7 @@ def _thin(s: np.ndarray, spray: np.ndarray, hold: np.ndarray) -> np.ndarray:
     must[1:-1] |= flags[1:] != flags[:-1]
     anchors = np.flatnonzero(must)
     keep = [anchors]
-    for u, v in zip(anchors[:-1], anchors[1:]):
+    for u, v in pairwise(anchors):
         if v - u < 2:
             continue
         # a dense stretch: the waypoints nearest to evenly spaced targets

@@ -53,7 +53,7 @@ def plot_trajectory(
     paths = []
 
     plt, fig, ax = _figure(1, 2, (12, 5))
-    for a, (i, j, name) in zip(ax[0], ((0, 1, "top view (x-y)"), (0, 2, "side view (x-z)"))):
+    for a, (i, j, name) in zip(ax[0], ((0, 1, "top view (x-y)"), (0, 2, "side view (x-z)")), strict=True):
         a.plot(target[:, i], target[:, j], "o", ms=3, mfc="none", color="0.4", label="target waypoints")
         a.plot(tcp[:, i], tcp[:, j], "-", lw=0.8, color="tab:blue", label="achieved (spray off)")
         on = np.where(spray, tcp[:, j], np.nan)

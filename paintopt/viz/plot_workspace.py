@@ -53,7 +53,7 @@ def plot_workspace(
 
     free, down = thin(ws.free_points), thin(ws.down_points)
     fig, axes = plt.subplots(1, 2, figsize=(13, 6))
-    for ax, (i, j), name in zip(axes, ((0, 1), (0, 2)), ("top view", "side view")):
+    for ax, (i, j), name in zip(axes, ((0, 1), (0, 2)), ("top view", "side view"), strict=True):
         ax.scatter(free[:, i], free[:, j], s=1, c="0.75", alpha=0.4, lw=0, label=f"free ({len(ws.free_points)})")
         ax.scatter(
             down[:, i], down[:, j], s=2, c="tab:blue", alpha=0.5, lw=0,

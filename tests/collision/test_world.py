@@ -16,8 +16,6 @@ from paintopt.collision.world import GROUND_MIN_THICKNESS, SELF_MIN_JOINT_GAP, C
 from paintopt.problem import PACKAGE_ROOT, CollisionSettings, load_problem
 from paintopt.types import Mesh
 
-
-
 # ----------------------------------------------------------------------------- a toy robot
 # joint 1: prismatic z (the height h); joint 2: revolute z (angle a); joints 3, 4: revolute z at
 # the same axis (unused: they only give the self pair a joint gap). Elements on joint 2 sit at
@@ -193,7 +191,7 @@ def test_excluded_pairs(ur5, ur5_world) -> None:
 
 
 def test_required_per_pair(ur5_world, default_problem) -> None:
-    req = dict(zip(ur5_world.pair_names, ur5_world.required))
+    req = dict(zip(ur5_world.pair_names, ur5_world.required, strict=True))
     st, col = default_problem.coverage.standoff, default_problem.ik.collision
     assert req["nozzle_0:part"] == pytest.approx(st - col.nozzle_margin)
     assert req["spray_gun_1:part"] == pytest.approx(col.margin)

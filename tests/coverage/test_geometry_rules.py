@@ -3,6 +3,8 @@ the table, spray upward at a surface facing down (unless asked)."""
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -137,7 +139,7 @@ def test_strokes_are_cut_where_the_nozzle_would_come_too_close_to_the_part(rng):
     # between two pieces of one raster line the TCP lifts off the surface (a spray-off via point
     # above both ends), never straight through the cut at the standoff
     ks = np.unique(tp.stroke[on])
-    for a, b in zip(ks[:-1], ks[1:]):
+    for a, b in pairwise(ks):
         end, start = np.flatnonzero(tp.stroke == a)[-1], np.flatnonzero(tp.stroke == b)[0]
         between = tcp[end + 1:start]
         assert len(between) >= 2 and not tp.spray[end + 1:start + 1].any()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 
 from paintopt.coverage import plan
@@ -67,9 +69,9 @@ def test_path_structure(cloud_of):
         assert np.degrees(np.arccos(np.clip((z[1:] * z[:-1]).sum(1), -1, 1))).max() < 6.0
     # snake: consecutive strokes run in opposite directions, the tool's x keeps its sense
     # (keep_roll: no half turn of the wrist between strokes)
-    for a, b in zip(travel_dirs[:-1], travel_dirs[1:]):
+    for a, b in pairwise(travel_dirs):
         assert a @ b < 0
-    for a, b in zip(x_ends[:-1], x_ends[1:]):
+    for a, b in pairwise(x_ends):
         assert a[1] @ b[0] > 0.5
     # free waypoints: no spray, no surface point
     free = tp.stroke < 0

@@ -35,7 +35,7 @@ class DLSSolver(IKSolver):
         fid = self.robot.frame_id(self.robot.tcp_frame)
         goal = pin.SE3(target)
         q = np.array(q_seed, dtype=float)
-        for it in range(200):
+        for it in range(200):  # noqa: B007 - the count is returned after the loop
             pin.forwardKinematics(m, d, q)
             cur = pin.updateFramePlacement(m, d, fid)
             err = pin.log6(cur.actInv(goal)).vector  # local frame

@@ -102,7 +102,7 @@ def test_warm_start_continuity_along_a_line(ur5):
     steps = np.abs(np.diff(jp.q, axis=0)).max(axis=1)
     assert steps.max() < 0.05  # 1 cm waypoints: no branch flip
     assert all(elbow_up(ur5, q) for q in jp.q)
-    for q, t in zip(jp.q, poses):
+    for q, t in zip(jp.q, poses, strict=True):
         pos, axis, _ = pose_errors(ur5.fk(q), t)
         assert pos <= 1e-5 and axis <= 0.5
 
@@ -140,7 +140,7 @@ def _min_distance_to_box(robot, q, size, pose) -> float:
     box = fcl.CollisionObject(fcl.Box(*size), fcl.Transform(pose[:3, :3], pose[:3, 3]))
     req = fcl.DistanceRequest(enable_signed_distance=True)
     out = np.inf
-    for g, m in zip(robot.collision_model.geometryObjects, gdata.oMg):
+    for g, m in zip(robot.collision_model.geometryObjects, gdata.oMg, strict=True):
         obj = fcl.CollisionObject(_fcl_shape(g.geometry), fcl.Transform(m.rotation, m.translation))
         out = min(out, fcl.distance(obj, box, req, fcl.DistanceResult()))
     return out
@@ -205,7 +205,7 @@ def test_stroke_mode_is_smoother_and_on_target(ur5):
     wp = _solver(ur5, base).solve(_path(poses, stroke))
     st = _solver(ur5, base.model_copy(update={"mode": "stroke"})).solve(_path(poses, stroke))
     assert np.all(st.status == STATUS_OK), st.reasons
-    for q, t in zip(st.q, poses):
+    for q, t in zip(st.q, poses, strict=True):
         pos, axis, _ = pose_errors(ur5.fk(q), t)
         assert pos <= 1e-5 and axis <= 0.5
     assert np.sum(np.diff(st.q[1:], axis=0) ** 2) <= np.sum(np.diff(wp.q[1:], axis=0) ** 2) + 1e-9

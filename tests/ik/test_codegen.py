@@ -28,7 +28,7 @@ def _check(fast: FastFunction, fn: ca.Function, rng) -> None:
     x, y = rng.normal(size=3), rng.normal(size=(2, 2))
     want = [np.array(o) for o in fn(x, y)]
     got = fast(x, y)
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-13)
 
 

@@ -131,6 +131,6 @@ def test_solve_tool_path_warm_started(ur5) -> None:
     ik = PinvIK(ur5, settings=IKSettings(pinv_orientation=True, position_tolerance=1e-5, n_starts=2))
     jp = ik.solve(tp)
     assert list(jp.status) == [STATUS_OK] * 6 and jp.solver == "pinv"
-    for q, t in zip(jp.q, poses):
+    for q, t in zip(jp.q, poses, strict=True):
         assert np.linalg.norm(_numeric_fk(ur5, q)[:3, 3] - t[:3, 3]) <= 1e-5
     assert np.max(np.abs(np.diff(jp.q, axis=0))) < 0.1  # warm start: no jumps between waypoints

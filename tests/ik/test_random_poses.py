@@ -18,7 +18,7 @@ def test_pose_set_is_reachable_and_clear(ur5):
     assert len(ps) == 40 and ps.rejected > 0  # uniform samples do hit the table
     assert np.all(ps.q >= ur5.lower) and np.all(ps.q <= ur5.upper)
     fk = ur5.casadi.fk(ur5.tcp_frame)  # CasADi FK, independent of the Pinocchio FK used inside
-    for q, pose in zip(ps.q, ps.poses):
+    for q, pose in zip(ps.q, ps.poses, strict=True):
         d = world.distances(q)
         assert np.all(d.distance - d.required >= 0.0)
         p, rot = (np.array(x) for x in fk(q))

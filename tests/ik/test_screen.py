@@ -6,9 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from paintopt.collision.geometry import box_obstacle, table_obstacle
+from paintopt.collision.geometry import bounding_radius, box_obstacle, table_obstacle
 from paintopt.collision.world import CollisionWorld
-from paintopt.collision.geometry import bounding_radius
 from paintopt.ik.screen import REFRESH, PairScreen
 from paintopt.problem import CollisionSettings
 

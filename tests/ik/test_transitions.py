@@ -3,6 +3,8 @@ bridged with the spray on across skipped waypoints."""
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -58,7 +60,7 @@ def test_a_move_through_an_obstacle_is_replanned_around_it(ur5):
     # the vias' target poses are where the arm is there (FK, computed apart)
     np.testing.assert_allclose(tp2.poses[vias], robot.fk_batch(jp2.q[vias]), atol=1e-12)
     # the polyline through them clears the post, checked 6x finer than the planner did
-    for a, b in zip(jp2.q[:-1], jp2.q[1:]):
+    for a, b in pairwise(jp2.q):
         n = int(np.ceil(np.max(np.abs(b - a)) / (CHECK_STEP / 6))) + 1
         assert min(world.min_clearance(a + t * (b - a)) for t in np.linspace(0, 1, n)) >= -1e-4
 

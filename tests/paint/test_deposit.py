@@ -44,9 +44,9 @@ def test_straight_stroke_gives_analytic_profile():
     nrm = np.tile([0.0, 0.0, 1.0], (len(u), 1))
     r = simulate(T, t, np.ones(len(t), bool), pts, nrm, SET, standoff=H, point_area=1e-6, max_step_fraction=0.02)
     a, b = SET.width / 2, SET.length / 2
-    for ui, got in zip(u, r.thickness_um):
+    for ui, got in zip(u, r.thickness_um, strict=True):
         half = b * math.sqrt(max(0.0, 1 - ui * ui / a**2))
-        want = integrate.quad(lambda w: _hand_rate(ui, w), -half, half)[0] / 0.2 if half > 0 else 0.0
+        want = integrate.quad(lambda w, ui: _hand_rate(ui, w), -half, half, args=(ui,))[0] / 0.2 if half > 0 else 0.0
         assert got == pytest.approx(want, rel=2e-3, abs=0.05)
     assert r.thickness_um[0] == 0.0 and r.thickness_um[-1] == 0.0
 
@@ -76,7 +76,7 @@ def _brute(T, t, spray, pts, nrm, settings, h, frac):
     gun, rot, dt = substeps(T, t, spray, standoff=h, max_step=frac * settings.length / 2)
     m = make_model(settings)
     th = np.zeros(len(pts))
-    for g, R, d in zip(gun, rot, dt):
+    for g, R, d in zip(gun, rot, dt, strict=True):
         th += m.surface_rate(pts, nrm, g[None, :], R[None, :, :], standoff=h) * d
     return th
 
@@ -91,9 +91,11 @@ def test_kdtree_equals_brute_force_on_a_dome():
     s = np.linspace(-0.35, 0.35, 50)
     T = np.tile(np.eye(4), (len(s), 1, 1))
     for k, a in enumerate(s):
-        n = np.array([math.sin(a), 0.05, math.cos(a)]); n /= np.linalg.norm(n)
+        n = np.array([math.sin(a), 0.05, math.cos(a)])
+        n /= np.linalg.norm(n)
         z = -n
-        x = np.cross([0.0, 1.0, 0.0], z); x /= np.linalg.norm(x)
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
         T[k, :3, :3] = np.column_stack([x, np.cross(z, x), z])
         T[k, :3, 3] = 0.3 * n - [0.0, 0.0, 0.3] + H * n
     t = np.linspace(0, 1.0, len(s))
@@ -179,9 +181,10 @@ def test_gaussian_stroke_profile():
     nrm = np.tile([0.0, 0.0, 1.0], (len(u), 1))
     r = simulate(T, t, np.ones(len(t), bool), pts, nrm, s, standoff=H, point_area=1e-6, max_step_fraction=0.02)
     R = 3 * 0.015
-    for ui, got in zip(u, r.thickness_um):
+    rate = lambda w, ui: s.film_rate * math.exp(-(ui * ui + w * w) / (2 * 0.015**2))
+    for ui, got in zip(u, r.thickness_um, strict=True):
         half = math.sqrt(max(0.0, R * R - ui * ui))
-        want = integrate.quad(lambda w: s.film_rate * math.exp(-(ui * ui + w * w) / (2 * 0.015**2)), -half, half)[0] / 0.2
+        want = integrate.quad(rate, -half, half, args=(ui,))[0] / 0.2
         assert got == pytest.approx(want, rel=2e-3, abs=0.05)
 
 
@@ -198,7 +201,7 @@ def test_static_gun_over_tilted_plane():
     pts = np.array([a * e1 + [0.0, b, 0.0] for a in s for b in s])  # plane through the aim point (0, 0, 0)
     r = simulate(T, t, np.array([True, False]), pts, np.tile(n, (len(pts), 1)), SET, standoff=H, point_area=1e-6)
     gun = np.array([0.0, 0.0, H])
-    for p, got in zip(pts, r.thickness_um):
+    for p, got in zip(pts, r.thickness_um, strict=True):
         gp = p - gun
         d = np.linalg.norm(gp)
         cos_t = -gp[2] / d

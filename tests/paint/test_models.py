@@ -34,7 +34,7 @@ def test_rate_matches_hand_values():
     u, w = rng.uniform(-A, A, 50), rng.uniform(-B, B, 50)
     for b1, b2 in ((2.0, 1.5), (3.0, 2.5), (1.0, 1.0)):
         m = DoubleBetaModel(a=A, b=B, beta1=b1, beta2=b2, tmax=TMAX)
-        np.testing.assert_allclose(m.plane_rate(u, w), [hand_beta(x, y, b1, b2) for x, y in zip(u, w)], rtol=1e-12)
+        np.testing.assert_allclose(m.plane_rate(u, w), [hand_beta(x, y, b1, b2) for x, y in zip(u, w, strict=True)], rtol=1e-12)
 
 
 @pytest.mark.parametrize("b1,b2", [(2.0, 1.5), (3.0, 2.0), (1.2, 1.0)])
@@ -55,7 +55,7 @@ def test_gaussian_flux_and_profile_vs_quadrature():
     assert m.total_flux() == pytest.approx(val, rel=1e-6)
     for u in (0.0, 0.015, 0.05):
         h = math.sqrt(r * r - u * u)
-        num, _ = integrate.quad(lambda w: TMAX * math.exp(-(u * u + w * w) / (2 * 0.02**2)), -h, h)
+        num, _ = integrate.quad(lambda w, u: TMAX * math.exp(-(u * u + w * w) / (2 * 0.02**2)), -h, h, args=(u,))
         assert m.stroke_profile(np.array(u), 0.25) == pytest.approx(num / 0.25, rel=1e-8)
 
 
@@ -63,7 +63,7 @@ def test_stroke_profile_vs_quadrature():
     m = DoubleBetaModel(a=A, b=B, beta1=2.0, beta2=1.5, tmax=TMAX)
     for u in (0.0, 0.01, 0.03, 0.0399):
         h = B * math.sqrt(1 - u * u / A**2)
-        num, _ = integrate.quad(lambda w: hand_beta(u, w, 2.0, 1.5), -h, h, epsabs=1e-12)
+        num, _ = integrate.quad(lambda w, u: hand_beta(u, w, 2.0, 1.5), -h, h, args=(u,), epsabs=1e-12)
         assert m.stroke_profile(np.array(u), 0.2) == pytest.approx(num / 0.2, rel=1e-7)
 
 
@@ -82,13 +82,14 @@ def test_tilted_plane_corrections_vs_formula():
     # plane through the aim point, tilted 35 deg about an arbitrary axis
     c = gun + h * R[:, 2]
     n = np.array([math.sin(math.radians(35)), 0.0, math.cos(math.radians(35))])
-    e1 = np.cross(n, [0.0, 1.0, 0.0]); e1 /= np.linalg.norm(e1)
+    e1 = np.cross(n, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
     rng = np.random.default_rng(3)
     st = rng.uniform(-0.04, 0.04, (40, 2))
     pts = c + st[:, :1] * e1 + st[:, 1:] * e2
     got = m.surface_rate(pts, np.tile(n, (len(pts), 1)), gun, R, standoff=h)
-    for p, g in zip(pts, got):
+    for p, g in zip(pts, got, strict=True):
         gp = p - gun
         d = np.linalg.norm(gp)
         theta = math.acos(gp @ R[:, 2] / d)
@@ -109,7 +110,8 @@ def test_flux_conserved_on_tilted_plane():
     ang = math.radians(40)
     n = np.array([0.0, math.sin(ang), math.cos(ang)])
     c = gun + 0.17 * R[:, 2]  # plane slightly beyond the standoff
-    e1 = np.array([1.0, 0.0, 0.0]); e2 = np.cross(n, e1)
+    e1 = np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(n, e1)
     s = np.arange(-0.12, 0.12, 0.0004) + 0.0002
     S1, S2 = np.meshgrid(s, s)
     pts = c + S1.reshape(-1, 1) * e1 + S2.reshape(-1, 1) * e2

@@ -42,7 +42,8 @@ def test_simulate_trajectory_uses_pinocchio_fk(robot):
     mid = poses[len(poses) // 2]
     c = mid[:3, 3] + 0.15 * mid[:3, 2]
     n = -mid[:3, 2]
-    e1 = np.cross(n, [1.0, 0, 0]); e1 /= np.linalg.norm(e1)
+    e1 = np.cross(n, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
     s = np.linspace(-0.15, 0.15, 61)
     S1, S2 = np.meshgrid(s, s)

@@ -102,7 +102,7 @@ def test_base_pose_is_baked_in(arm):
         pin.updateGeometryPlacements(r.model, data, r.collision_model, gdata)
         placements.append([m.homogeneous for m in gdata.oMg])
     assert len(placements[0]) >= 10
-    for m0, m1 in zip(*placements):
+    for m0, m1 in zip(*placements, strict=True):
         np.testing.assert_allclose(m1, base @ m0, atol=1e-12)
 
 

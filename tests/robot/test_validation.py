@@ -27,7 +27,7 @@ def test_reference_positions_and_rotation():
     np.testing.assert_allclose(robot.fk(np.zeros(6), "tool0")[:3, :3], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-9)
     rows = fk_reference_table(robot)
     assert len(rows) == 4 and all(r.ok for r in rows)
-    for (q, p), row in zip(PUBLISHED, rows):
+    for (_q, p), row in zip(PUBLISHED, rows, strict=True):
         np.testing.assert_allclose(row.expected, p, atol=1.1e-5)
         name, expected, computed, error = row
         assert error < 1e-6
@@ -42,7 +42,7 @@ def test_table_is_base_relative():
 def test_dh_fk_batch_matches_single():
     qs = np.random.default_rng(0).uniform(-3, 3, (7, 6))
     batch = dh_fk(qs)
-    for q, t in zip(qs, batch):
+    for q, t in zip(qs, batch, strict=True):
         np.testing.assert_allclose(dh_fk(q), t)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -209,7 +210,7 @@ def test_sample_surface_uniform_by_area_on_sine_top():
     counts, _ = np.histogram(x, edges)
     xs = np.linspace(-0.2, 0.2, 20001)
     w = np.sqrt(1 + (0.45 * np.cos(15 * xs)) ** 2)
-    expected = np.array([w[(xs >= a) & (xs < b)].sum() for a, b in zip(edges[:-1], edges[1:])])
+    expected = np.array([w[(xs >= a) & (xs < b)].sum() for a, b in pairwise(edges)])
     expected = expected / expected.sum() * counts.sum()
     chi2 = np.sum((counts - expected) ** 2 / expected)
     assert chi2 < 60  # 19 dof: p ~ 1e-5

@@ -131,7 +131,7 @@ def test_dbscan_matches_open3d():
     ref = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p)).cluster_dbscan(0.01, 10))
     # same partition up to label names
     assert np.array_equal(ours < 0, ref < 0)
-    pairs = set(zip(ours[ours >= 0].tolist(), ref[ref >= 0].tolist()))
+    pairs = set(zip(ours[ours >= 0].tolist(), ref[ref >= 0].tolist(), strict=True))
     assert len(pairs) == len(set(ours[ours >= 0].tolist())) == len(set(ref[ref >= 0].tolist()))
 
 
@@ -217,7 +217,7 @@ def _dbscan_knn_reference(knn, eps, min_points):
     """Plain-Python DBSCAN on the kNN graph: clusters numbered by their lowest core point; a
     border point joins the cluster of its farthest core neighbour within eps."""
     n = len(knn.idx)
-    nbrs = [[int(j) for j, d in zip(knn.idx[i], knn.dist[i]) if j < n and d <= eps] for i in range(n)]
+    nbrs = [[int(j) for j, d in zip(knn.idx[i], knn.dist[i], strict=True) if j < n and d <= eps] for i in range(n)]
     core = [len(v) >= min_points for v in nbrs]
     adj = [set() for _ in range(n)]
     for i in range(n):

@@ -45,7 +45,9 @@ def raster(robot, *, n_strokes: int = 2, length: float = 0.3, spacing: float = 0
     pts, spray, stroke = [], [], []
 
     def add(p, on, s):
-        pts.append(np.asarray(p, dtype=float)); spray.append(on); stroke.append(s)
+        pts.append(np.asarray(p, dtype=float))
+        spray.append(on)
+        stroke.append(s)
 
     y0, y1 = cy - length / 2, cy + length / 2
     add((cx, y0 - lead, cz + 0.06), False, -1)  # approach
