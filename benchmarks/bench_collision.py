@@ -3,7 +3,8 @@
 The default problem's world (ground box, table box, the part rebuilt from a scanned cloud, or
 from samples of the true part with ``--no-scan``), the default UR5 with self-collision on.
 Configurations: q_home plus N(0, 0.3 rad) perturbations (a painting pose neighbourhood) and
-uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a busy machine). Also reports the cost split: FK + placement of the robot objects,
+uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a
+busy machine). Also reports the cost split: FK + placement of the robot objects,
 FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients;
 and the IK's pair screening on a random walk of small steps (cost per call, FCL work left).
 
@@ -100,9 +101,12 @@ def bench_screen(robot, world, rng, n: int) -> None:
         q0 = screen.n_queries
         us = _per_call_us(screen.gaps, [walk[0] + 1e-9] * n)
         idle = "" if screen.n_queries == q0 else " (FCL queried: q_home is near contact)"
-        print(f"screen ({'compiled' if screen._fast is not None else 'numpy'}): {us:5.1f} us per call without a query{idle}; "
-              f"walk of {n} steps: {n_q / n:.2f} FCL calls and "
-              f"{n_pq / n:.1f} pair distances per step (of {world.n_pairs})")
+        print(
+            f"screen ({'compiled' if screen._fast is not None else 'numpy'}): "
+            f"{us:5.1f} us per call without a query{idle}; "
+            f"walk of {n} steps: {n_q / n:.2f} FCL calls and "
+            f"{n_pq / n:.1f} pair distances per step (of {world.n_pairs})"
+        )
 
 
 if __name__ == "__main__":

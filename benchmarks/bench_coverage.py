@@ -40,9 +40,14 @@ def main() -> None:
     parts = {
         "flat": make_part(FlatPanel(kind="flat_panel", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
         "sine": make_part(SinePanel(kind="sine_panel", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
-        "drum": make_part(Cylinder(kind="cylinder", radius=0.12, length=0.4, axis="x", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
+        "drum": make_part(
+            Cylinder(kind="cylinder", radius=0.12, length=0.4, axis="x", pose=Pose(xyz=(0.55, 0.0, 0.3)))
+        ),
     }
-    print(f"{'part':6s} {'points':>8s} {'projection':>10s} {'strokes':>8s} {'waypoints':>10s} {'best [ms]':>10s} {'median [ms]':>12s}")
+    print(
+        f"{'part':6s} {'points':>8s} {'projection':>10s} {'strokes':>8s} {'waypoints':>10s} "
+        f"{'best [ms]':>10s} {'median [ms]':>12s}"
+    )
     for name, part in parts.items():
         for n_points in (10_000, 30_000, 100_000):
             cloud = cloud_for(part, n_points, rng)

@@ -91,9 +91,11 @@ def bench_random(robot, n: int, seed: int, jit: bool) -> None:
           f"median {1e3 * np.median(cpu):.3f}  p95 {1e3 * np.percentile(cpu, 95):.3f}")
     print(f"  position error (successes): max {1e3 * pos_err[ok].max():.2e} mm;  "
           f"rotation error max {np.radians(rot_err[ok]).max():.2e} rad")
-    print(f"  reference (UR5, TRAC-IK paper): TRAC-IK 99.64 % / 0.36 ms, KDL 32 % / 3.5 ms;  "
-          f"targets >= 99.7 %, mean <= 0.36 ms (wall): {'MET' if ok.mean() >= 0.997 and ms.mean() <= 0.36 else 'NOT met'}"
-          f" (CPU: {'MET' if ok.mean() >= 0.997 and 1e3 * cpu.mean() <= 0.36 else 'NOT met'})")
+    print(
+        f"  reference (UR5, TRAC-IK paper): TRAC-IK 99.64 % / 0.36 ms, KDL 32 % / 3.5 ms;  "
+        f"targets >= 99.7 %, mean <= 0.36 ms (wall): {'MET' if ok.mean() >= 0.997 and ms.mean() <= 0.36 else 'NOT met'}"
+        f" (CPU: {'MET' if ok.mean() >= 0.997 and 1e3 * cpu.mean() <= 0.36 else 'NOT met'})"
+    )
 
 
 def raster_path(z: float, *, n_strokes: int = 6, per_stroke: int = 50, x=(0.35, 0.65), y=(-0.1, 0.1)) -> ToolPath:
@@ -176,9 +178,11 @@ def _report_path(robot, path, jp, ik, world, settings, wall, cpu, run, n_q, n_pq
           f"({settings.n_starts} starts) {1e3 * jp.solve_time[0]:.1f} ms wall")
     print(f"    stages: {ik.stats};  FCL: {n_q} queries, {n_pq} pair distances "
           f"(of {len(path) * world.n_pairs} without screening)")
-    print(f"    status: { {str(s): int(np.sum(jp.status == s)) for s in np.unique(jp.status)} };  collisions {n_coll};  "
-          f"min clearance (distance - required; a lower bound above 5 mm) {1e3 * np.nanmin(jp.min_clearance):.1f} mm;  "
-          f"flips {flips}")
+    print(
+        f"    status: { {str(s): int(np.sum(jp.status == s)) for s in np.unique(jp.status)} };  collisions {n_coll};  "
+        f"min clearance (distance - required; a lower bound above 5 mm) {1e3 * np.nanmin(jp.min_clearance):.1f} mm;  "
+        f"flips {flips}"
+    )
     print(f"    position error max {1e3 * np.max(jp.position_error):.4f} mm;  axis error max "
           f"{np.max(jp.axis_error_deg):.4f} deg")
     for label, med in (("wall", np.median(ms)), ("CPU", np.nanmedian(cpu_ms))):

@@ -65,7 +65,9 @@ def flat_path(spec: FlatPanel, d: float, speed: float, lead: float):
     for i, y in enumerate(n_strokes(2 * hy, d)):
         xs = np.arange(-hx - lead, hx + lead + 1e-12, 0.002)[:: 1 if i % 2 == 0 else -1]
         pos = np.c_[xs, np.full_like(xs, y), np.full_like(xs, z)]
-        strokes.append((pos, np.tile([0, 0, -1.0], (len(xs), 1)), np.tile([1.0 if i % 2 == 0 else -1.0, 0, 0], (len(xs), 1))))
+        strokes.append(
+            (pos, np.tile([0, 0, -1.0], (len(xs), 1)), np.tile([1.0 if i % 2 == 0 else -1.0, 0, 0], (len(xs), 1)))
+        )
     return timed(strokes, speed)
 
 
@@ -176,7 +178,10 @@ def main() -> None:
         run = partial(simulate, T, t, s, pts, nrm, spray, standoff=H, point_area=part.area() / len(pts))
         best = min(_time(run) for _ in range(3))
         cpu = min(_time(run, clock=time.process_time) for _ in range(3))
-        print(f"  {len(pts):6d} surface points ({sp * 1e3:.1f} mm), {len(t)} poses: wall {best * 1e3:.0f} ms, cpu {cpu * 1e3:.0f} ms")
+        print(
+            f"  {len(pts):6d} surface points ({sp * 1e3:.1f} mm), {len(t)} poses: "
+            f"wall {best * 1e3:.0f} ms, cpu {cpu * 1e3:.0f} ms"
+        )
 
     if args.no_planner:
         return
@@ -186,8 +191,13 @@ def main() -> None:
 
     for name, (_spec, _, pts, nrm, area, _) in results.items():
         up = nrm[:, 2] > 0.05
-        cloud = Cloud(points=pts[up], normals=nrm[up], curvature=np.zeros(up.sum()), sensor_origin=np.array([0, 0, 1.0]),
-                      report=ScanReport(stages=()))
+        cloud = Cloud(
+            points=pts[up],
+            normals=nrm[up],
+            curvature=np.zeros(up.sum()),
+            sensor_origin=np.array([0, 0, 1.0]),
+            report=ScanReport(stages=()),
+        )
         for direction in ("auto", 90.0):
             cov_set = CoverageSettings(overlap=overlap, standoff=H, direction=direction)
             label = f"{name} [dir {direction}]"
@@ -222,9 +232,12 @@ def problems_table() -> None:
         surf = paint_surface(pr, cloud)
         r = simulate_toolpath(tp, surf.points, surf.normals, pr.spray, mesh=surf.mesh, point_area=surf.area,
                               standoff=pr.coverage.standoff)
-        print(f"  {f.stem:<18} strokes {tp.meta['n_strokes']:2d}  coverage {r.coverage * 100:6.2f} %  cov {r.cov * 100:5.2f} %  "
-              f"mean {r.mean_thickness_um:5.1f} um  paintable {r.paintable_area:.4f} m^2 = "
-              f"{100 * r.paintable_area / surf.area.sum():4.1f} % of the {surf.source}'s  [plan {t_plan * 1e3:.0f} ms]")
+        print(
+            f"  {f.stem:<18} strokes {tp.meta['n_strokes']:2d}  coverage {r.coverage * 100:6.2f} %  "
+            f"cov {r.cov * 100:5.2f} %  "
+            f"mean {r.mean_thickness_um:5.1f} um  paintable {r.paintable_area:.4f} m^2 = "
+            f"{100 * r.paintable_area / surf.area.sum():4.1f} % of the {surf.source}'s  [plan {t_plan * 1e3:.0f} ms]"
+        )
 
 
 def _time(fn, clock=time.perf_counter) -> float:

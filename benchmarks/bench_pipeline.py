@@ -20,7 +20,9 @@ STAGES = ("scan", "normals", "path", "collision_world", "ik", "timing", "validat
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("problems", nargs="*", default=[str(ROOT / "problems/default.yaml"), str(ROOT / "problems/flat_panel.yaml")])
+    ap.add_argument(
+        "problems", nargs="*", default=[str(ROOT / "problems/default.yaml"), str(ROOT / "problems/flat_panel.yaml")]
+    )
     ap.add_argument("--repeat", type=int, default=2, help="calls per problem (the first is reported separately)")
     ap.add_argument("--no-paint", action="store_true")
     a = ap.parse_args()

@@ -53,7 +53,10 @@ def main() -> None:
     film = FilmThickness(pts, 50.0 + 20.0 * np.sin(20.0 * pts[:, 0]), target=50.0)
     print(f"inputs: {len(cloud)} cloud points, part mesh {len(meshes['part'].triangles)} triangles "
           f"({time.perf_counter() - t0:.1f} s to scan and mesh)")
-    print(f"{'duration [s]':>12} {'frames':>7} {'fps':>5} {'write [s]':>9} {'size [MB]':>9}" + ("  shot [s]" if a.shot else ""))
+    print(
+        f"{'duration [s]':>12} {'frames':>7} {'fps':>5} {'write [s]':>9} {'size [MB]':>9}"
+        + ("  shot [s]" if a.shot else "")
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for d in a.durations:
             tr = sweep(d)

@@ -42,7 +42,10 @@ def main() -> None:
     pts = np.array([[0.5, 0.0, 0.45], [0.3, 0.2, 0.35], [0.7, -0.15, 0.5]])
     t0 = time.perf_counter()
     chk = check_reach(robot, pts, ws)
-    print(f"check_reach, 3 reachable points: {1e3 * (time.perf_counter() - t0) / 3:.1f} ms/point ({chk.reachable.tolist()})")
+    print(
+        f"check_reach, 3 reachable points: {1e3 * (time.perf_counter() - t0) / 3:.1f} ms/point "
+        f"({chk.reachable.tolist()})"
+    )
     t0 = time.perf_counter()
     check_reach(robot, np.array([[1.5, 0.0, 0.3]]), ws)
     print(f"check_reach, 1 unreachable point: {1e3 * (time.perf_counter() - t0):.1f} ms")

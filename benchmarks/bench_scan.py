@@ -60,12 +60,18 @@ def timing(repeats: int) -> None:
         e, _ = normal_errors_deg(part, pts, n)
         errs.append((np.median(e), np.percentile(e, 95), e.max(), len(pts)))
     h, w = frame.points.shape[:2]
-    print(f"default.yaml, sine panel, noise {1e3 * problem.scene.sensor.noise_std:.1f} mm, {h} x {w} = {h * w} rays, {repeats} runs")
+    print(
+        f"default.yaml, sine panel, noise {1e3 * problem.scene.sensor.noise_std:.1f} mm, "
+        f"{h} x {w} = {h * w} rays, {repeats} runs"
+    )
     print(f"  ray cast (excluded below) : median {1e3 * np.median(rays):7.1f} ms wall")
     print(f"  raw frame -> cloud+normals: median {1e3 * np.median(walls):7.1f} ms wall (min {1e3 * min(walls):.1f}),"
           f" median {1e3 * np.median(cpus):7.1f} ms CPU   [target < 300 ms]")
     names = list(stage_cpu[0])
-    print("  per stage, median CPU [ms]: " + ", ".join(f"{k} {1e3 * np.median([s[k] for s in stage_cpu]):.1f}" for k in names))
+    print(
+        "  per stage, median CPU [ms]: "
+        + ", ".join(f"{k} {1e3 * np.median([s[k] for s in stage_cpu]):.1f}" for k in names)
+    )
     e = np.array(errs)
     print(f"  final cloud: {int(np.median(e[:, 3]))} points")
     print(f"  normal error [deg]: median {np.median(e[:, 0]):.2f} [<= 2]   p95 {np.median(e[:, 1]):.2f} [<= 5]"
@@ -90,7 +96,10 @@ def truth_split(repeats: int) -> None:
 
 
 def all_problems() -> None:
-    print(f"\n{'problem':<18}{'points':>8}{'after raw [ms]':>16}{'CPU [ms]':>10}{'median':>8}{'p95':>7}{'max':>7}{'covered':>9}{'unseen':>8}")
+    print(
+        f"\n{'problem':<18}{'points':>8}{'after raw [ms]':>16}{'CPU [ms]':>10}{'median':>8}"
+        f"{'p95':>7}{'max':>7}{'covered':>9}{'unseen':>8}"
+    )
     for name in ["default", "flat_panel", "flat_panel_holes", "drum", "box", "hood", "mesh_part", "real_scan"]:
         c = scan(load_problem(PROBLEMS / f"{name}.yaml"))
         r, x = c.report, c.report.extra
@@ -107,19 +116,27 @@ def sweep() -> None:
     part = make_part(problem.scene.part)
     frame = simulate(problem.scene.sensor, scene_meshes(problem), rng=np.random.default_rng(0))
     print("\nnormal settings sweep on default.yaml (one frame; CPU of the normals step only)")
-    print(f"{'voxel':>6}{'max_nn':>7}{'robust':>7}{'smooth':>7}{'angle':>6}{'points':>8}{'median':>8}{'p95':>7}{'CPU ms':>8}")
+    print(
+        f"{'voxel':>6}{'max_nn':>7}{'robust':>7}{'smooth':>7}{'angle':>6}{'points':>8}"
+        f"{'median':>8}{'p95':>7}{'CPU ms':>8}"
+    )
     for vox in (0.004, 0.005):
         pr = problem.model_copy(update={"scan": problem.scan.model_copy(update={"voxel_size": vox})})
         pts, _, knn = preprocess(frame.points, pr, frame="sensor", pose=frame.pose, stages=_Stages())
         for nn, rob, sm, ang in itertools.product((20, 24, 30), (0, 1), (0, 2, 3), (15.0, 180.0)):
             if sm == 0 and ang != 15.0:
                 continue
-            s = NormalSettings(radius=0.02, max_nn=nn, robust_iterations=rob, smoothing_iterations=sm, smoothing_max_angle_deg=ang)
+            s = NormalSettings(
+                radius=0.02, max_nn=nn, robust_iterations=rob, smoothing_iterations=sm, smoothing_max_angle_deg=ang
+            )
             c = time.process_time()
             n, _ = estimate_normals(pts, s, sensor_origin=frame.pose[:3, 3], knn=knn)
             c = time.process_time() - c
             e, _ = normal_errors_deg(part, pts, n)
-            print(f"{vox:>6}{nn:>7}{rob:>7}{sm:>7}{ang:>6.0f}{len(pts):>8}{np.median(e):>8.2f}{np.percentile(e, 95):>7.2f}{1e3 * c:>8.0f}")
+            print(
+                f"{vox:>6}{nn:>7}{rob:>7}{sm:>7}{ang:>6.0f}{len(pts):>8}"
+                f"{np.median(e):>8.2f}{np.percentile(e, 95):>7.2f}{1e3 * c:>8.0f}"
+            )
 
 
 def memory(sizes=(250_000, 1_000_000)) -> None:

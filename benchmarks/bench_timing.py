@@ -61,7 +61,10 @@ def main() -> None:
 
         import numpy as np
 
-        print(f"\n{'spacing_mm':>10} {'waypoints':>9} {'duration_s':>10} {'timing_ms':>9} {'validate_ms':>11} {'share':>6} {'pos_mm':>7}")
+        print(
+            f"\n{'spacing_mm':>10} {'waypoints':>9} {'duration_s':>10} {'timing_ms':>9} "
+            f"{'validate_ms':>11} {'share':>6} {'pos_mm':>7}"
+        )
         for sp in a.spacings:
             tp, jp = h.raster(robot, n_strokes=2, spacing=sp * 1e-3)
             rng = np.random.default_rng(0)

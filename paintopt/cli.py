@@ -193,7 +193,9 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
 
 @command("bench", "time every problem x IK solver through the pipeline; scaling sweeps, IK comparison, README figures")
 def _bench_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs (or one file)")
+    p.add_argument(
+        "--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs (or one file)"
+    )
     p.add_argument("--solvers", default="casadi,pinv", help="comma list of IK solvers")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per case")
     p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
@@ -381,9 +383,14 @@ def _print_summary(result, out: Path) -> None:
         if tuning["status"] == "infeasible":
             rows.append(("paint speed tuning", "target film needs a speed the limits cannot hold"))
         else:
-            rows.append((f"paint speed {tuning['status']}", f"{tuning['old_speed']:.4g} -> {tuning['new_speed']:.4g} m/s "
-                         f"(film {tuning['old_mean_thickness_um']:.3g} -> {tuning['new_mean_thickness_um']:.3g} um, "
-                         f"target {tuning['target_thickness_um']:.3g} um)"))
+            rows.append(
+                (
+                    f"paint speed {tuning['status']}",
+                    f"{tuning['old_speed']:.4g} -> {tuning['new_speed']:.4g} m/s "
+                    f"(film {tuning['old_mean_thickness_um']:.3g} -> {tuning['new_mean_thickness_um']:.3g} um, "
+                    f"target {tuning['target_thickness_um']:.3g} um)",
+                )
+            )
     t = r["timings_s"]
     rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
     stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate")

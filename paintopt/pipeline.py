@@ -280,7 +280,8 @@ def run(
         )
         tuning = tuned.summary
         if tuned.trajectory is not None:
-            problem, trajectory, validation, paint_result = tuned.problem, tuned.trajectory, tuned.validation, tuned.paint
+            problem, trajectory, validation = tuned.problem, tuned.trajectory, tuned.validation
+            paint_result = tuned.paint
     clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 
@@ -501,7 +502,9 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
         if paint.coverage >= minimum:
             return None
         regions = [r.to_dict() for r in paint.uncovered[:5]]
-        where = "; ".join(f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}" for r in regions[:3])
+        where = "; ".join(
+            f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}" for r in regions[:3]
+        )
         why = (f"{100 * paint.coverage:.1f} % of the faceable surface painted (below coverage.min_coverage "
                f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted; largest: {where}")
         if left_out:
@@ -596,7 +599,9 @@ def tune_paint_speed(
         return SpeedTuned(summary, problem)
     tuned = problem.model_copy(update={"spray": t.settings})
     trajectory = timed[t.new_speed]
-    validation = validate(trajectory, robot, tool_path, tuned.limits, tuned.spray, world=world, reached=joint_path.reached)
+    validation = validate(
+        trajectory, robot, tool_path, tuned.limits, tuned.spray, world=world, reached=joint_path.reached
+    )
     log.info("tune: paint speed %.4f -> %.4f m/s, mean film %.2f -> %.2f um (target %.1f um)",
              t.old_speed, t.new_speed, t.old_mean_um, t.new_mean_um, t.target_um)
     return SpeedTuned(summary, tuned, trajectory, validation, t.result)

@@ -210,7 +210,8 @@ class MeshPart(_PartBase):
     scale: Annotated[float, Field(gt=0, le=1e6)] = 1.0
     recenter: bool = Field(
         default=True,
-        description="after scale and pose.rpy, shift the mesh to rest on z = 0 centred in x, y (pose.xyz then places it)",
+        description="after scale and pose.rpy, shift the mesh to rest on z = 0 centred in x, y "
+                    "(pose.xyz then places it)",
     )
 
 
@@ -298,7 +299,8 @@ class Clustering(_Model):
         "several parts); largest: only the largest"
     )
     min_share: Annotated[float, Field(gt=0, le=1)] = Field(
-        default=0.05, description="smaller clusters (share of the largest one's points) are clutter: dropped and reported"
+        default=0.05,
+        description="smaller clusters (share of the largest one's points) are clutter: dropped and reported",
     )
 
 
@@ -403,10 +405,14 @@ class CoverageSettings(_Model):
         default=None, description="[m] smaller footprint holes are sprayed over; default spray.width / 2"
     )
     max_surface_tilt: Annotated[float, Field(gt=0, le=90)] = Field(
-        default=70.0, description="[deg] points whose normal is tilted more from the raster normal (walls) are left out of the footprint"
+        default=70.0,
+        description="[deg] points whose normal is tilted more from the raster normal (walls) "
+                    "are left out of the footprint",
     )
     axis_smoothing: Pos = Field(
-        default=0.02, description="[m] smoothing length of the spray axis along a stroke (detail shorter than ~2 pi x this is removed)"
+        default=0.02,
+        description="[m] smoothing length of the spray axis along a stroke "
+                    "(detail shorter than ~2 pi x this is removed)",
     )
     edge_zone: NonNeg = Field(
         default=0.01, description="[m] within this of a stroke's end on the part the scanned normals are distrusted"
@@ -417,7 +423,9 @@ class CoverageSettings(_Model):
     min_coverage: Annotated[float, Field(ge=0, le=1)] = Field(
         default=0.95, description="below this share of the faceable surface painted, the result is 'partial'"
     )
-    max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=500.0, description="[deg/m] largest spray-axis turn per metre of travel")
+    max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
+        default=500.0, description="[deg/m] largest spray-axis turn per metre of travel"
+    )
 
 
 # ----------------------------------------------------------------------------- spray
@@ -434,9 +442,15 @@ class SpraySettings(_Model):
     width: Pos = Field(default=0.08, description="pattern width across the stroke at the standoff [m] (= 2a)")
     length: Pos = Field(default=0.04, description="pattern length along the stroke at the standoff [m] (= 2b)")
     model: Literal["beta", "gaussian"] = "beta"
-    beta1: Annotated[float, Field(ge=1, le=100)] = Field(default=2.0, description="double-beta exponent across the stroke")
-    beta2: Annotated[float, Field(ge=1, le=100)] = Field(default=1.5, description="double-beta exponent along the stroke")
-    film_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(default=330.0, description="Tmax, peak film rate at the standoff [um/s]")
+    beta1: Annotated[float, Field(ge=1, le=100)] = Field(
+        default=2.0, description="double-beta exponent across the stroke"
+    )
+    beta2: Annotated[float, Field(ge=1, le=100)] = Field(
+        default=1.5, description="double-beta exponent along the stroke"
+    )
+    film_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
+        default=330.0, description="Tmax, peak film rate at the standoff [um/s]"
+    )
     gaussian_sigma: Pos | None = Field(default=None, description="[m]; default width/4")
     paint_speed: Pos = Field(default=0.2, description="TCP speed while spraying [m/s]")
     flow: Literal["track_speed", "constant"] = Field(
@@ -462,7 +476,10 @@ class CollisionSettings(_Model):
     margin: NonNeg = Field(default=0.01, description="min clearance robot-environment [m]")
     nozzle_margin: NonNeg = Field(default=0.05, description="nozzle may come to standoff minus this [m]")
     self_collision: bool = Field(default=True, description="check robot links against non-adjacent links")
-    part_cell: Annotated[float, Field(ge=0.001, le=1)] = Field(default=0.01, description="resolution of the part solid rebuilt from the cloud (its grid cell is half of it) [m]")
+    part_cell: Annotated[float, Field(ge=0.001, le=1)] = Field(
+        default=0.01,
+        description="resolution of the part solid rebuilt from the cloud (its grid cell is half of it) [m]",
+    )
 
 
 class IKWeights(_Model):
@@ -473,9 +490,13 @@ class IKWeights(_Model):
     roll: Annotated[float, Field(ge=0, le=1e12)] = Field(
         default=1.0e3, description="about the spray axis; used only when the roll is fixed (spray_axis_rotation: fixed)"
     )
-    previous: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-3, description="stay close to the previous waypoint")
+    previous: Annotated[float, Field(ge=0, le=1e12)] = Field(
+        default=1.0e-3, description="stay close to the previous waypoint"
+    )
     nominal: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-5, description="stay close to robot.q_home")
-    smoothness: Annotated[float, Field(ge=0, le=1e12)] = Field(default=1.0e-2, description="joint steps between waypoints (stroke mode)")
+    smoothness: Annotated[float, Field(ge=0, le=1e12)] = Field(
+        default=1.0e-2, description="joint steps between waypoints (stroke mode)"
+    )
 
 
 class IKSettings(_Model):
@@ -521,7 +542,9 @@ class LimitSettings(_Model):
         default=0.95, description="validation: share of spray-on length within speed_tolerance"
     )
     max_position_error: Pos = Field(default=0.001, description="validation: TCP off the target path [m]")
-    max_axis_error_deg: Annotated[float, Field(gt=0, le=180)] = Field(default=2.0, description="validation: spray-axis error during spray [deg]")
+    max_axis_error_deg: Annotated[float, Field(gt=0, le=180)] = Field(
+        default=2.0, description="validation: spray-axis error during spray [deg]"
+    )
     ramp_length: NonNeg = Field(
         default=0.0, description="[m] at each end of a spray-on run the TCP may be below the paint speed"
     )
@@ -532,7 +555,8 @@ class LimitSettings(_Model):
     )
     speed_mode: Literal["hold", "cap"] = Field(
         default="hold",
-        description="hold: paint speed exactly on strokes (error if impossible); cap: at most it, as close as the limits allow",
+        description="hold: paint speed exactly on strokes (error if impossible); "
+                    "cap: at most it, as close as the limits allow",
     )
     speed_reference: Literal["surface", "tcp"] = Field(
         default="tcp",

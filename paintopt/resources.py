@@ -26,5 +26,7 @@ def robot_file(relative: str) -> Path:
     """
     path = robots_dir() / relative
     if not path.is_file():
-        raise RobotModelError(f"robot file {relative!r} is not shipped with this installation (looked in {robots_dir()})")
+        raise RobotModelError(
+            f"robot file {relative!r} is not shipped with this installation (looked in {robots_dir()})"
+        )
     return path

@@ -74,7 +74,7 @@ def _judge(
     """
     if not cases:
         return Verdict(area, target, "-", UNMEASURED, source)
-    usable = lambda c: c.get("status") == "ok" or (any_status and _ok(_case_value(c, key)))  # noqa: E731
+    usable = lambda c: c.get("status") == "ok" or (any_status and _ok(_case_value(c, key)))
     failed = [c for c in cases if not usable(c)]
     vals = [(c, _case_value(c, key)) for c in cases if usable(c)]
     vals = [(c, v) for c, v in vals if _ok(v)]
@@ -132,9 +132,9 @@ def _compare_path_cases(compare: dict | None) -> list[dict]:
 def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> list[Verdict]:
     """Every target of the issues, judged on the figures at hand."""
     out: list[Verdict] = []
-    ms = lambda v: f"{1e3 * v:.0f} ms"  # noqa: E731
-    deg = lambda v: f"{v:.2f} deg"  # noqa: E731
-    pct = lambda v: f"{100 * v:.2f} %"  # noqa: E731
+    ms = lambda v: f"{1e3 * v:.0f} ms"
+    deg = lambda v: f"{v:.2f} deg"
+    pct = lambda v: f"{100 * v:.2f} %"
 
     # perception (the scan does not depend on the solver: judge the casadi case, else any)
     sine = _cases(bench, problem="default", solver="casadi") or _cases(bench, problem="default")[:1]
@@ -326,9 +326,12 @@ def _real_md(bench: dict) -> list[str]:
         lines.append(
             f"| {c['problem']} | {_result_status(q)} | {_fmt(q.get('paint_coverage'), '.3f')} | "
             f"{_fmt(q.get('paint_footprint_coverage'), '.3f')} | {q.get('reached', '-')}/{q.get('waypoints', '-')} | "
-            f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} ({q.get('waypoints_left_out_by_timing', '-')}) | "
+            f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} "
+            f"({q.get('waypoints_left_out_by_timing', '-')}) | "
             f"{slow} | {q.get('flips_in_strokes', '-')} | {q.get('collisions', '-')} | "
-            f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | {_fmt(tw, '.1f')} |")
+            f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | "
+            f"{_fmt(tw, '.1f')} |"
+        )
     if notes:
         lines += ["", *notes]
     return lines

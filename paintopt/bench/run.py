@@ -61,7 +61,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
     started = time.time()
     failed = 0
     repeats, warmup = (1, 0) if req.quick else (req.repeats, req.warmup)
-    say = lambda s: console.print(f"[dim]bench:[/dim] {s}")  # noqa: E731
+    say = lambda s: console.print(f"[dim]bench:[/dim] {s}")
     if req.suite:
         files = _suite.problem_files(req.problems)
         settings = _suite.BenchSettings(solvers=req.solvers, repeats=repeats, warmup=warmup,

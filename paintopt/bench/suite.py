@@ -279,7 +279,7 @@ def progress_intervals(marks: Sequence[tuple[str, float]], t_end: float) -> dict
             starts.append((stage, t))
     ends = [t for _, t in starts[1:]] + [t_end]
     out: dict[str, float] = {}
-    for (stage, t0), t1 in zip(starts, ends, strict=True):
+    for (stage, t0), t1 in zip(starts, ends, strict=False):  # no marks: t_end alone, nothing ran
         out[stage] = out.get(stage, 0.0) + (t1 - t0)
     return out
 

@@ -152,7 +152,9 @@ def box_obstacle(name: str, role: ObstacleRole, *, size: np.ndarray, pose: np.nd
                     mesh=box_mesh(size, pose))
 
 
-def ground_obstacle(*, z: float, thickness: float, size: float, center_xy: tuple[float, float] = (0.0, 0.0)) -> Obstacle:
+def ground_obstacle(
+    *, z: float, thickness: float, size: float, center_xy: tuple[float, float] = (0.0, 0.0)
+) -> Obstacle:
     """The ground as a ``size`` x ``size`` x ``thickness`` box whose top face is at ``z`` [m]."""
     pose = np.eye(4)
     pose[:3, 3] = (center_xy[0], center_xy[1], z - 0.5 * thickness)
@@ -440,7 +442,10 @@ def _trim(occ: np.ndarray, win: tuple[slice, slice]) -> tuple[slice, slice] | No
     if not sub.any():
         return None
     xs, ys = np.nonzero(sub.any(axis=1))[0], np.nonzero(sub.any(axis=0))[0]
-    return (slice(win[0].start + xs[0], win[0].start + xs[-1] + 1), slice(win[1].start + ys[0], win[1].start + ys[-1] + 1))
+    return (
+        slice(win[0].start + xs[0], win[0].start + xs[-1] + 1),
+        slice(win[1].start + ys[0], win[1].start + ys[-1] + 1),
+    )
 
 
 def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096) -> ConvexPieces:

@@ -369,7 +369,9 @@ class CollisionWorld:
         dist, pa, pb = self._query(idx)
         return PairDistances(tuple(self.pair_names[i] for i in idx.tolist()), dist, self.required[idx], pa, pb)
 
-    def constraint(self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def constraint(
+        self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``g = distance - required`` (P,) [m] and its gradient ``dg/dq`` (P, nq) [m/rad].
 
         Args:

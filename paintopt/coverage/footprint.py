@@ -10,9 +10,9 @@ The raster plane is the plane the parallel strokes are laid out in before they a
   79 deg), which would lay the strokes for the sensor's view instead of the part resting on the
   table; a tilted sheet keeps its own plane.
 - ``mean_normal``: the mean of the cloud's outward normals, trimmed (normals more than
-  60 deg from the running mean are left out, three times, so walls seen obliquely do not tilt it). Robust for any part seen
-  from one side (a panel facing up gives world +z whatever the sensor's viewing angle; a drum
-  lying down gives the direction the visible half faces).
+  60 deg from the running mean are left out, three times, so walls seen obliquely do not tilt
+  it). Robust for any part seen from one side (a panel facing up gives world +z whatever the
+  sensor's viewing angle; a drum lying down gives the direction the visible half faces).
 - ``pca``: the least principal direction of the points, signed to agree with the normals (the
   plane is spanned by the two largest principal directions).
 - ``world_z``: world +z, for parts known to face up.

@@ -179,7 +179,12 @@ def _lift_segments(
         k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
         k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
-        p = smooth_points(p, edge_weights(in_final[sl], step, 0.0), step=step, smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN))
+        p = smooth_points(
+            p,
+            edge_weights(in_final[sl], step, 0.0),
+            step=step,
+            smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN),
+        )
         # the normal made perpendicular to the trace: its tilt along the stroke from the
         # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
         if m > 2:
@@ -329,7 +334,8 @@ def plan(
     if facing.sum() < MIN_POINTS:
         raise CoverageError(
             f"cloud too small: {facing.sum()} of {len(pts)} points face the raster plane ({plane_mode}, normal "
-            f"{np.round(frame.normal, 2).tolist()}) within coverage.max_surface_tilt ({coverage.max_surface_tilt:g} deg)"
+            f"{np.round(frame.normal, 2).tolist()}) "
+            f"within coverage.max_surface_tilt ({coverage.max_surface_tilt:g} deg)"
             f"{'' if floor_z is None else ' with the nozzle above the table'}: the scan sees sides, not a surface "
             "to paint from there"
         )

@@ -202,7 +202,13 @@ class SurfaceModel:
         c = np.stack(
             [np.zeros(m), -n0[:, 0], -n0[:, 1], -0.5 * jac[:, 0, 0], -jac[:, 0, 1], -0.5 * jac[:, 1, 1]], axis=1
         )
-        shape = c[:, 1, None] * x + c[:, 2, None] * y + c[:, 3, None] * x * x + c[:, 4, None] * x * y + c[:, 5, None] * y * y
+        shape = (
+            c[:, 1, None] * x
+            + c[:, 2, None] * y
+            + c[:, 3, None] * x * x
+            + c[:, 4, None] * x * y
+            + c[:, 5, None] * y * y
+        )
         c[:, 0] = (w * (z - shape)).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-12)
         # 3) the slope again, from the heights alone (curvature kept, height outliers such as
         #    walls dropped). The scan's normals are bent within their own radius of an edge or

@@ -191,7 +191,9 @@ def check_output_dir(
     except (RuntimeError, OSError) as exc:  # a symlink loop among the parents
         raise OutputDirError(given, f"cannot be resolved: {exc}") from None
     if len(os.fsencode(final.name)) > MAX_NAME_BYTES:
-        raise OutputDirError(final, f"the folder name is {len(os.fsencode(final.name))} bytes long (at most {MAX_NAME_BYTES})")
+        raise OutputDirError(
+            final, f"the folder name is {len(os.fsencode(final.name))} bytes long (at most {MAX_NAME_BYTES})"
+        )
     for p in protected_folders(problem_file):
         if final == p or (p != Path("/") and p.is_relative_to(final)) or final == Path("/"):
             raise OutputDirError(final, f"is {_describe(final, problem_file)}; paintopt never writes its output there")
@@ -288,7 +290,8 @@ class _Lock:
                 if exc.errno in (errno.EAGAIN, errno.EACCES):
                     holder = self._holder()
                     raise OutputDirError(
-                        final, f"is being written by another paintopt process{holder}; wait for it or choose another folder"
+                        final,
+                        f"is being written by another paintopt process{holder}; wait for it or choose another folder",
                     ) from None
                 raise
             # the file may have been unlinked by its last holder between open and flock

@@ -55,7 +55,8 @@ def _header(name: str, robot, spray: SpraySettings, trajectory: Trajectory, mode
     tcp_off = robot.fk_base(trajectory.q[0], "tool0") if robot is not None else None
     lines = [
         f"def {name}():",
-        f"  # paintopt {mode} program: {trajectory.duration:.3f} s, {len(trajectory.t)} samples at dt {trajectory.dt:g} s",
+        f"  # paintopt {mode} program: {trajectory.duration:.3f} s, "
+        f"{len(trajectory.t)} samples at dt {trajectory.dt:g} s",
         "  # joint angles [rad] in the UR controller's convention (the URDF is built from the UR DH",
         "  # parameters: same zero, sign and order); poses relative to the controller's base frame",
         f"  # spray gun valve on standard digital output {spray.digital_output}",

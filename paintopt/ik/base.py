@@ -188,7 +188,9 @@ def revolute_mask(model: Any) -> np.ndarray:
     return mask
 
 
-def wrap_near(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray, revolute: np.ndarray) -> np.ndarray:
+def wrap_near(
+    q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray, revolute: np.ndarray
+) -> np.ndarray:
     """``q`` with each revolute joint shifted by a multiple of 2 pi to lie nearest ``q_ref``
     within the limits: the same pose, without a needless full turn."""
     q = np.array(q, dtype=float)
@@ -295,7 +297,9 @@ class IKSolver(ABC):
                 6-D pose; None = from ``settings.spray_axis_rotation``.
         """
 
-    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+    def solve_segment(
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+    ) -> list[IKResult]:
         """Solve consecutive waypoints (one stroke), each warm-started from the one before.
 
         Args:
@@ -394,10 +398,14 @@ class IKSolver(ABC):
             js = ", ".join(f"joint {i + 1}" for i in sorted({*out_lo, *out_hi}))
             return WaypointCheck(STATUS_LIMIT, f"outside joint limits: {js}", pos, axis, rot, clearance)
         if violated:
-            return WaypointCheck(STATUS_COLLISION, "clearance violated: " + "; ".join(violated), pos, axis, rot, clearance)
+            return WaypointCheck(
+                STATUS_COLLISION, "clearance violated: " + "; ".join(violated), pos, axis, rot, clearance
+            )
         return WaypointCheck(STATUS_OK, "", pos, axis, rot, clearance)
 
-    def solve_first(self, target: np.ndarray, q_start: np.ndarray | None = None, *, axis_only: bool | None = None) -> tuple[IKResult, WaypointCheck]:
+    def solve_first(
+        self, target: np.ndarray, q_start: np.ndarray | None = None, *, axis_only: bool | None = None
+    ) -> tuple[IKResult, WaypointCheck]:
         """Solve the first waypoint from every start seed and pick the preferred solution.
 
         Preference (lexicographic): status ok, then within limits and reached even if colliding,
@@ -443,8 +451,12 @@ class IKSolver(ABC):
             new = list(results)
             for m in range(k - 1, -1, -1):
                 r = self.solve_pose(targets[m], new[m + 1].q)
-                new[m] = replace(r, time_s=r.time_s + results[m].time_s, iterations=r.iterations + results[m].iterations,
-                                 message=f"re-solved backwards on the branch of waypoint +{k}: {r.message}")
+                new[m] = replace(
+                    r,
+                    time_s=r.time_s + results[m].time_s,
+                    iterations=r.iterations + results[m].iterations,
+                    message=f"re-solved backwards on the branch of waypoint +{k}: {r.message}",
+                )
             n_fail_old = sum(not r.success for r in results)
             n_fail_new = sum(not r.success for r in new)
             if len(flips(new)) < len(found) and n_fail_new <= n_fail_old:

@@ -509,7 +509,11 @@ class CasadiIK(IKSolver):
                             time_s=time.perf_counter() - t0, message="fast path", rotation_error_deg=rot,
                             method="gn")
         ok = False
-        message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
+        message = (
+            "fast path missed the pose"
+            if not reached
+            else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
+        )
         method = "gn"
         if self.cheap:  # after repeated misses: restarts through the fast path only, no NLP
             found, how, its = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only, nlp=False)
@@ -597,7 +601,9 @@ class CasadiIK(IKSolver):
                 return q_nlp[0], "nlp-restart", its
         return None, "", its
 
-    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+    def solve_segment(
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+    ) -> list[IKResult]:
         """Waypoint by waypoint; in ``stroke`` mode the chain is then refined as one NLP.
 
         The stroke NLP (tracking as constraints, cost with the ``smoothness`` term) leaves out

@@ -57,7 +57,9 @@ def find_compiler() -> str | None:
     return None
 
 
-def compiled_library(fn: ca.Function, *, compile_if_missing: bool = True, flags: tuple[str, ...] = ("-O2",)) -> Path | None:
+def compiled_library(
+    fn: ca.Function, *, compile_if_missing: bool = True, flags: tuple[str, ...] = ("-O2",)
+) -> Path | None:
     """Path of the cached shared library of ``fn`` (compiling it if needed and allowed).
 
     Returns None if it is not cached and cannot or may not be compiled.
@@ -234,7 +236,9 @@ class BoundCall:
         name = fast.name
         if len(inputs) != fast.n_in or len(outputs) != fast.n_out:
             raise ValueError(f"{name}: {fast.n_in} inputs and {fast.n_out} outputs expected")
-        for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)], strict=True):
+        for a, n in zip(
+            [*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)], strict=True
+        ):
             if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != n:
                 raise ValueError(f"{name}: bound arrays must be float64, C-contiguous, of the right size")
         self._keep = (fast, list(inputs), list(outputs))

@@ -182,7 +182,9 @@ def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarr
     return idx[at], idx[at + 1]
 
 
-def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None) -> tuple[int, float] | tuple[int, float, int, int]:
+def count_flips(
+    robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None
+) -> tuple[int, float] | tuple[int, float, int, int]:
     """Configuration flips and the largest joint step [rad] between consecutive reached waypoints.
 
     With ``stroke`` (the ToolPath's stroke index per waypoint, -1 off strokes), also the flips

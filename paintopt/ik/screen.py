@@ -214,10 +214,11 @@ class PairScreen:
         self._boxed = self._pair_obstacle >= 0
         # numpy fallback: every boxed pair's obstacle boxes, padded to one slot count
         slots = max([len(lo) for _, lo, _ in self._obstacle_boxes] or [1])
-        pad = lambda b: np.vstack([b, np.full((slots - len(b), 3), _FAR)])  # noqa: E731
-        self._np_lo = np.array([pad(self._obstacle_boxes[o][1]) for o in self._pair_obstacle[self._boxed]]).reshape(-1, slots, 3)
-        self._np_hi = np.array([pad(self._obstacle_boxes[o][2]) for o in self._pair_obstacle[self._boxed]]).reshape(-1, slots, 3)
-        self._np_pose = np.array([self._obstacle_boxes[o][0] for o in self._pair_obstacle[self._boxed]]).reshape(-1, 4, 4)
+        pad = lambda b: np.vstack([b, np.full((slots - len(b), 3), _FAR)])
+        boxed = self._pair_obstacle[self._boxed]
+        self._np_lo = np.array([pad(self._obstacle_boxes[o][1]) for o in boxed]).reshape(-1, slots, 3)
+        self._np_hi = np.array([pad(self._obstacle_boxes[o][2]) for o in boxed]).reshape(-1, slots, 3)
+        self._np_pose = np.array([self._obstacle_boxes[o][0] for o in boxed]).reshape(-1, 4, 4)
         # the scene input of the compiled function: per obstacle vec(R), t, then lo, hi per box
         self._scene = np.concatenate(
             [np.concatenate([pose[:3, :3].T.ravel(), pose[:3, 3], np.hstack([lo, hi]).ravel()])

@@ -349,7 +349,11 @@ def tighten_spray_off_moves(
         qa, qb = q_wp[a], q_wp[b]
         n = max(int(np.ceil(np.max(np.abs(qb - qa)) / (0.25 * VIA_STEP))), 4)
         inserts.append((b, qa + np.linspace(0.0, 1.0, n + 1)[1:-1, None] * (qb - qa)))
-    log.info("transitions: %d timed spray-off moves bowed off their checked line into the clearance; "
-             "tightened with vias (waypoints %s)", len(bad), ", ".join(f"{used[g]}-{used[g + 1]}" for g in sorted(bad)[:5]))
+    log.info(
+        "transitions: %d timed spray-off moves bowed off their checked line into the clearance; "
+        "tightened with vias (waypoints %s)",
+        len(bad),
+        ", ".join(f"{used[g]}-{used[g + 1]}" for g in sorted(bad)[:5]),
+    )
     tp, jp = _insert(tool_path, joint_path, inserts, robot, world)
     return tp, jp, len(bad)

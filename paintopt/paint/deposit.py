@@ -35,7 +35,9 @@ _PAIR_BLOCK = 16_384
 _QUERY_PAIRS = 1_000_000
 
 
-def _check_inputs(tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, points: np.ndarray, normals: np.ndarray) -> None:
+def _check_inputs(
+    tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, points: np.ndarray, normals: np.ndarray
+) -> None:
     if tcp_poses.ndim != 3 or tcp_poses.shape[1:] != (4, 4):
         raise PaintError(f"tcp_poses: expected shape (K, 4, 4), got {tcp_poses.shape}")
     k = tcp_poses.shape[0]
@@ -46,7 +48,9 @@ def _check_inputs(tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, point
     if k >= 2 and np.any(np.diff(t) < 0):
         raise PaintError("t: sample times must not decrease")
     if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
-        raise PaintError(f"surface_points and surface_normals must both be (N, 3), got {points.shape} and {normals.shape}")
+        raise PaintError(
+            f"surface_points and surface_normals must both be (N, 3), got {points.shape} and {normals.shape}"
+        )
     if len(points) == 0:
         raise PaintError("surface_points: empty surface")
     if not (np.all(np.isfinite(tcp_poses)) and np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
@@ -317,7 +321,9 @@ def _bbox_area(points: np.ndarray) -> float:
     return float(ext[1] * ext[2])
 
 
-def toolpath_timing(tool_path: ToolPath, *, speed: float, dt: float = 0.008) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def toolpath_timing(
+    tool_path: ToolPath, *, speed: float, dt: float = 0.008
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Time a ToolPath at constant TCP ``speed`` [m/s] (no robot): ``(poses (K,4,4), t (K,), spray (K,))``.
 
     For simulating a plan before IK/timing exist, and for tuning the speed on a fixed path. The
@@ -355,7 +361,9 @@ def simulate_toolpath(
     return simulate(poses, t, spray, surface_points, surface_normals, settings, **kwargs)
 
 
-def trajectory_tcp_poses(trajectory: Trajectory, robot: Any, *, times: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def trajectory_tcp_poses(
+    trajectory: Trajectory, robot: Any, *, times: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """TCP world poses by forward kinematics along a trajectory: ``(poses (K,4,4), t (K,), flow (K,))``,
     flow = ``trajectory.flow_fraction`` (1 / 0 for spray on / off at full flow).
 

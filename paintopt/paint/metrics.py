@@ -195,7 +195,11 @@ def uncovered_regions(
     pts = points[idx]
     pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
     n = len(idx)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else coo_matrix((n, n))
+    graph = (
+        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        if len(pairs)
+        else coo_matrix((n, n))
+    )
     n_comp, labels = connected_components(graph, directed=False)
     a = area[idx]
     out = []
@@ -204,7 +208,11 @@ def uncovered_regions(
         w = a[sel]
         tot = float(w.sum())
         cen = (pts[sel] * w[:, None]).sum(axis=0) / tot if tot > 0 else pts[sel].mean(axis=0)
-        out.append(UncoveredRegion(centroid=cen, area=tot, count=int(sel.sum()), mean_thickness_um=float(thickness[idx][sel].mean())))
+        out.append(
+            UncoveredRegion(
+                centroid=cen, area=tot, count=int(sel.sum()), mean_thickness_um=float(thickness[idx][sel].mean())
+            )
+        )
     out.sort(key=lambda r: (-r.area, -r.count))
     return tuple(out)
 

@@ -148,7 +148,10 @@ class DoubleBetaModel(SprayModel):
 
     def __init__(self, *, a: float, b: float, beta1: float, beta2: float, tmax: float) -> None:
         if a <= 0 or b <= 0 or tmax <= 0 or beta1 < 1 or beta2 < 1:
-            raise ValueError(f"DoubleBetaModel: need a, b, tmax > 0 and beta1, beta2 >= 1, got {a=}, {b=}, {tmax=}, {beta1=}, {beta2=}")
+            raise ValueError(
+                f"DoubleBetaModel: need a, b, tmax > 0 and beta1, beta2 >= 1, "
+                f"got {a=}, {b=}, {tmax=}, {beta1=}, {beta2=}"
+            )
         self.a, self.b, self.beta1, self.beta2, self.tmax = float(a), float(b), float(beta1), float(beta2), float(tmax)
         self.width = 2.0 * self.a
 

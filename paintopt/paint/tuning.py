@@ -94,7 +94,9 @@ def tune_speed(
         it += 1
         log.debug("tune_speed: %.4f m/s -> mean %.2f um", speed, current.mean_thickness_um)
     if abs(current.mean_thickness_um / target - 1.0) > tolerance:
-        log.warning("tune_speed: mean %.2f um still misses %.2f um after %d runs", current.mean_thickness_um, target, it)
+        log.warning(
+            "tune_speed: mean %.2f um still misses %.2f um after %d runs", current.mean_thickness_um, target, it
+        )
     return SpeedTuning(
         old_speed=old_speed,
         new_speed=s.paint_speed,

@@ -58,7 +58,9 @@ def _check_serial(model: pin.Model, urdf: Path) -> None:
         )
     for j in range(1, model.njoints):
         if model.parents[j] != j - 1:
-            raise RobotModelError(f"{urdf}: not a serial chain: joint '{model.names[j]}' is not the child of the previous joint")
+            raise RobotModelError(
+                f"{urdf}: not a serial chain: joint '{model.names[j]}' is not the child of the previous joint"
+            )
 
 
 def _bake_base_pose(model: pin.Model, geoms: tuple[pin.GeometryModel, ...], base: pin.SE3) -> None:
@@ -112,7 +114,9 @@ def _read_limits(path: Path, joint_names: list[str]) -> dict[str, dict[str, floa
                 raise RobotModelError(f"{path}: joints.{name}.{key}: must be > 0, got {v!r}")
             vals[key] = float(v)
         if "lower" in vals and "upper" in vals and vals["lower"] >= vals["upper"]:
-            raise RobotModelError(f"{path}: joints.{name}: lower must be below upper, got {vals['lower']} >= {vals['upper']}")
+            raise RobotModelError(
+                f"{path}: joints.{name}: lower must be below upper, got {vals['lower']} >= {vals['upper']}"
+            )
         out[name] = vals
     return out
 
@@ -217,7 +221,9 @@ class Robot:
                 lower[i] = max(lower[i], lim[n].get("lower", -np.inf))
                 upper[i] = min(upper[i], lim[n].get("upper", np.inf))
                 if lower[i] >= upper[i]:
-                    raise RobotModelError(f"{limits_path}: joints.{n}: lower/upper leave no range inside the URDF limits")
+                    raise RobotModelError(
+                        f"{limits_path}: joints.{n}: lower/upper leave no range inside the URDF limits"
+                    )
         else:
             log.debug("no limits YAML for %s: URDF velocity limits, no acceleration limit", urdf.name)
         if not np.all(np.isfinite(lower) & np.isfinite(upper)):

@@ -114,7 +114,9 @@ def check_ply(path: Path, *, n_vertices: int, n_faces: int | None = None, stage:
                    stage)
     faces = h.count("face")
     if n_faces is not None and faces is not None and n_faces < faces:
-        raise _bad(path, f"file truncated or corrupt: its header says {faces:,} faces, {n_faces:,} could be read", stage)
+        raise _bad(
+            path, f"file truncated or corrupt: its header says {faces:,} faces, {n_faces:,} could be read", stage
+        )
 
 
 def check_pcd(path: Path, *, n_points: int, stage: str = "load") -> None:
@@ -136,13 +138,20 @@ def check_pcd(path: Path, *, n_points: int, stage: str = "load") -> None:
     if data_at < 0 or "POINTS" not in fields and "WIDTH" not in fields:
         raise _bad(path, "PCD header incomplete (no DATA line): file truncated or not a PCD file", stage)
     try:
-        want = int(fields["POINTS"][0]) if "POINTS" in fields else int(fields["WIDTH"][0]) * int(fields.get("HEIGHT", ["1"])[0])
+        want = (
+            int(fields["POINTS"][0])
+            if "POINTS" in fields
+            else int(fields["WIDTH"][0]) * int(fields.get("HEIGHT", ["1"])[0])
+        )
     except (ValueError, IndexError):
         raise _bad(path, "PCD header: bad POINTS/WIDTH/HEIGHT", stage) from None
     kind = (fields.get("DATA") or ["?"])[0].lower()
     if kind == "binary":
         try:
-            stride = sum(int(s) * int(c) for s, c in zip(fields["SIZE"], fields.get("COUNT", ["1"] * len(fields["SIZE"])), strict=False))
+            stride = sum(
+                int(s) * int(c)
+                for s, c in zip(fields["SIZE"], fields.get("COUNT", ["1"] * len(fields["SIZE"])), strict=False)
+            )
         except (KeyError, ValueError):
             raise _bad(path, "PCD header: bad SIZE/COUNT", stage) from None
         need = data_at + want * stride
@@ -154,10 +163,14 @@ def check_pcd(path: Path, *, n_points: int, stage: str = "load") -> None:
         # Open3D fills the points an ASCII file lacks with zeros: count the data lines
         lines = _count_lines(path, data_at)
         if lines < want:
-            raise _bad(path, f"file truncated: its header says {want:,} points, it holds {lines:,} lines of data", stage)
+            raise _bad(
+                path, f"file truncated: its header says {want:,} points, it holds {lines:,} lines of data", stage
+            )
     # Open3D drops nothing here (NaN points are kept), so the counts must agree
     if n_points != want:
-        raise _bad(path, f"file truncated or corrupt: its header says {want:,} points, {n_points:,} could be read", stage)
+        raise _bad(
+            path, f"file truncated or corrupt: its header says {want:,} points, {n_points:,} could be read", stage
+        )
 
 
 def check_cloud(path: Path, *, n_points: int, stage: str = "load") -> None:
@@ -208,7 +221,9 @@ def check_obj(path: Path, *, stage: str = "part") -> None:
         except ValueError:
             ok = False
         if not ok:
-            raise _bad(path, f"the last line is cut short ({last[:40].decode(errors='replace')!r}): file truncated", stage)
+            raise _bad(
+                path, f"the last line is cut short ({last[:40].decode(errors='replace')!r}): file truncated", stage
+            )
     max_index = 0
     for ln in lines:
         if ln.startswith(b"f ") or ln.startswith(b"f\t"):
@@ -219,11 +234,16 @@ def check_obj(path: Path, *, stage: str = "part") -> None:
             try:
                 vals = [int(i) for i in idx]
             except ValueError:
-                raise _bad(path, f"a face with a bad vertex index ({ln[:40].decode(errors='replace')!r})", stage) from None
+                raise _bad(
+                    path, f"a face with a bad vertex index ({ln[:40].decode(errors='replace')!r})", stage
+                ) from None
             max_index = max(max_index, *(v for v in vals if v > 0), 0)
     if max_index > n_v:
-        raise _bad(path, f"a face names vertex {max_index:,} but the file has {n_v:,} vertices: file truncated or corrupt",
-                   stage)
+        raise _bad(
+            path,
+            f"a face names vertex {max_index:,} but the file has {n_v:,} vertices: file truncated or corrupt",
+            stage,
+        )
 
 
 def _tail(path: Path, n: int) -> bytes:

@@ -30,7 +30,8 @@ def load_cloud(path: Path | str) -> np.ndarray:
     ext = path.suffix.lower()
     if ext not in CLOUD_FORMATS:
         raise ScanError(
-            f"{path}: unsupported point-cloud format {ext or '(no extension)'!r}; use one of {', '.join(CLOUD_FORMATS)}",
+            f"{path}: unsupported point-cloud format {ext or '(no extension)'!r}; "
+            f"use one of {', '.join(CLOUD_FORMATS)}",
             stage="load",
         )
     if not path.is_file():
@@ -128,7 +129,9 @@ def save_cloud(path: Path | str, points: np.ndarray, normals: np.ndarray | None 
         if not o3d.io.write_point_cloud(str(path), pcd, write_ascii=False):
             raise ScanError(f"{path}: cannot write point cloud", stage="save")
     else:
-        raise ScanError(f"{path}: unsupported point-cloud format {ext!r}; use one of {', '.join(CLOUD_FORMATS)}", stage="save")
+        raise ScanError(
+            f"{path}: unsupported point-cloud format {ext!r}; use one of {', '.join(CLOUD_FORMATS)}", stage="save"
+        )
     return path
 
 

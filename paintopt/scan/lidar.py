@@ -106,7 +106,9 @@ class RaycastScene:
         return t, label
 
 
-def simulate(sensor: Sensor, meshes: dict[str, Mesh], *, rng: np.random.Generator, scene: RaycastScene | None = None) -> LidarScan:
+def simulate(
+    sensor: Sensor, meshes: dict[str, Mesh], *, rng: np.random.Generator, scene: RaycastScene | None = None
+) -> LidarScan:
     """Cast the sensor's ray grid into the scene; Gaussian range noise ``sensor.noise_std`` [m].
 
     Returns an organized frame in the sensor frame. Returns beyond ``sensor.range`` are dropped

@@ -99,7 +99,9 @@ def local_offsets(
     return P, valid
 
 
-def robust_refine(points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iterations: int, *, offsets=None) -> np.ndarray:
+def robust_refine(
+    points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iterations: int, *, offsets=None
+) -> np.ndarray:
     """Re-fit each local plane with Tukey weights on the neighbours' distance to the current plane.
 
     Neighbours across an edge (on another face) lie far off the dominant face's plane and drop
@@ -206,7 +208,9 @@ def estimate_normals(
     if knn is not None and knn.idx.shape[1] >= settings.max_nn:
         nbr = np.empty((n_pts, settings.max_nn), knn.idx.dtype)
         for sl in blocks(n_pts, chunk):
-            nbr[sl] = np.where(knn.dist[sl, : settings.max_nn] <= settings.radius, knn.idx[sl, : settings.max_nn], n_pts)
+            nbr[sl] = np.where(
+                knn.dist[sl, : settings.max_nn] <= settings.radius, knn.idx[sl, : settings.max_nn], n_pts
+            )
     else:
         nbr = neighbours(points, settings.radius, settings.max_nn)
     padded = np.vstack([points, points[:1]])
@@ -226,7 +230,9 @@ def estimate_normals(
         # smoothing below averages like with like
         normals = orient_outward(points, normals, k=min(settings.max_nn, 16))
     if settings.smoothing_iterations > 0:
-        normals = smooth_normals(normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk)
+        normals = smooth_normals(
+            normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk
+        )
     if settings.orient == "outward":
         return orient_outward(points, normals, k=min(settings.max_nn, 16)), curvature
     return orient_toward(normals, points, sensor_origin), curvature

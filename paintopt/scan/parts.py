@@ -194,7 +194,8 @@ class _CylWall(_Patch):
     """Cylinder wall: axis through ``c`` along ``w``, |s| <= hl; normal radially out (sign=+1) or in."""
 
     def __init__(self, c, w, r: float, hl: float, sign: float = 1.0):
-        self.c, self.w, self.r, self.hl, self.sign = np.asarray(c, float), _unit(np.asarray(w, float)), float(r), float(hl), sign
+        self.c, self.w = np.asarray(c, float), _unit(np.asarray(w, float))
+        self.r, self.hl, self.sign = float(r), float(hl), sign
         helper = np.array([1.0, 0, 0]) if abs(self.w[0]) < 0.9 else np.array([0, 1.0, 0])
         self.u = _unit(np.cross(helper, self.w))
         self.v = np.cross(self.w, self.u)
@@ -351,7 +352,9 @@ class Part(ABC):
     def _local_closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     @abstractmethod
-    def _local_sample(self, spacing: float, rng: np.random.Generator, include_bottom: bool) -> tuple[np.ndarray, np.ndarray]: ...
+    def _local_sample(
+        self, spacing: float, rng: np.random.Generator, include_bottom: bool
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
     # -- world-frame API
     def mesh(self, resolution: float = DEFAULT_RESOLUTION) -> Mesh:
@@ -410,7 +413,9 @@ class Part(ABC):
         return v.min(axis=0), v.max(axis=0)
 
 
-def _sample_triangles(v: np.ndarray, t: np.ndarray, n_pts: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _sample_triangles(
+    v: np.ndarray, t: np.ndarray, n_pts: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Uniform-by-area points on a triangle set and the index of the triangle each came from."""
     tri = v[t]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
@@ -730,7 +735,9 @@ def _build_part(spec: PartSpec) -> Part:
         if not MIN_MESH_SIZE <= size <= MAX_MESH_SIZE:
             raise ScanError(f"scene.part.scale: {spec.file} is {size:.4g} m across at scale {spec.scale:g}; "
                             f"a part to paint is {MIN_MESH_SIZE:g}-{MAX_MESH_SIZE:g} m", stage="part")
-        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter, name=str(spec.file))
+        part: Part = MeshFilePart(
+            spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter, name=str(spec.file)
+        )
     elif spec.kind in builders:
         part = builders[spec.kind](spec)
     else:  # pragma: no cover - the schema rejects unknown kinds

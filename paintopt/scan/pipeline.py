@@ -103,7 +103,9 @@ def preprocess(
     stages.mark("valid", len(p))
     if len(p) == 0:
         raise ScanError(
-            f"valid: all {n_raw} input points are NaN or infinite (no returns)" if n_raw else "valid: empty cloud (0 points)",
+            f"valid: all {n_raw} input points are NaN or infinite (no returns)"
+            if n_raw
+            else "valid: empty cloud (0 points)",
             stage="valid",
             n_points=0,
         )
@@ -115,7 +117,9 @@ def preprocess(
         p = p[pp.crop(p, s.crop_box)]
         stages.mark("crop", len(p))
         if len(p) == 0:
-            raise _empty("crop", f"no points inside the crop box min {list(s.crop_box.min)} max {list(s.crop_box.max)}", n0)
+            raise _empty(
+                "crop", f"no points inside the crop box min {list(s.crop_box.min)} max {list(s.crop_box.max)}", n0
+            )
     if s.voxel_size is not None:
         p = pp.voxel_downsample(p, s.voxel_size)
         stages.mark("voxel", len(p))
@@ -154,7 +158,11 @@ def preprocess(
                         len(clusters) - len(dropped), len(clusters), len(p), len(dropped),
                         sum(c.points for c in dropped), dropped[0].points, [round(v, 3) for v in dropped[0].centroid])
     if len(p) < 3:
-        raise ScanError(f"only {len(p)} points left after preprocessing: too few to estimate normals", stage="normals", n_points=len(p))
+        raise ScanError(
+            f"only {len(p)} points left after preprocessing: too few to estimate normals",
+            stage="normals",
+            n_points=len(p),
+        )
     return p, extra, knn
 
 

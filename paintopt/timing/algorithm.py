@@ -43,7 +43,8 @@ logging.getLogger("toppra").setLevel(logging.ERROR)
 SERVO_DT = 0.008  # [s] UR controller servoj period (125 Hz)
 _BAND = 0.01  # relative half-width of the speed band TOPP-RA is given on strokes
 _GRID_DS = 0.004  # [m] max gridpoint spacing along s
-_GRID_DQ = 0.04  # [rad] max joint change between gridpoints (0.02 costs 30 % more solve time for 0.06 % shorter default.yaml)
+# [rad] max joint change between gridpoints (0.02 costs 30 % more solve time for 0.06 % shorter default.yaml)
+_GRID_DQ = 0.04
 _MAX_REFINE = 8  # re-solves (grid refinements, then shrunk limits)
 _MAX_SPLIT = 4  # of which grid refinements
 # TOPP-RA holds the limits at gridpoints only and exceeds them between, acceleration by ~1 %,
@@ -266,7 +267,9 @@ class _Problem:
         w = tcp_rate(self.robot, q, q1, offset=self.offset)
         order = np.argsort(np.concatenate([self.grid, mid]), kind="stable")
         self.grid = np.concatenate([self.grid, mid])[order]
-        self.q, self.q1, self.q2 = (np.concatenate([a, b])[order] for a, b in ((self.q, q), (self.q1, q1), (self.q2, q2)))
+        self.q, self.q1, self.q2 = (
+            np.concatenate([a, b])[order] for a, b in ((self.q, q), (self.q1, q1), (self.q2, q2))
+        )
         self.w = np.concatenate([self.w, w])[order]
 
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
@@ -352,8 +355,9 @@ class _Problem:
             v_c, joint, kind, _ = self._stroke_speeds()
             i = int(np.argmin(np.where(bad[pinned], v_c, np.inf)))
             self.unheld_note = (
-                f"the fastest timing drops to {float(np.min(v[bad])):.3g} m/s there; at constant speed the limits allow "
-                f"{float(v_c[i]):.3g} m/s ({'velocity' if kind[i] == 0 else 'acceleration'} of joint {int(joint[i]) + 1})"
+                f"the fastest timing drops to {float(np.min(v[bad])):.3g} m/s there; at constant speed the limits "
+                f"allow {float(v_c[i]):.3g} m/s ({'velocity' if kind[i] == 0 else 'acceleration'} of joint "
+                f"{int(joint[i]) + 1})"
             )
         where = np.unique(np.searchsorted(self.path.ss, self.grid[bad], side="right") - 1)
         return np.asarray(self.path.keep, dtype=int)[np.clip(where, 0, len(self.path.keep) - 1)]
@@ -378,7 +382,8 @@ class _Problem:
         if flips < 3:
             return ""
         return (
-            f"; the joint path zig-zags near waypoint {int(self.path.keep[wp])} (joint {joint + 1} reverses {flips} times in {b - a} waypoints):"
+            f"; the joint path zig-zags near waypoint {int(self.path.keep[wp])} "
+            f"(joint {joint + 1} reverses {flips} times in {b - a} waypoints):"
             f" the IK solutions are not smooth along the stroke (e.g. a free roll about the spray axis);"
             f" ik.mode: stroke smooths them"
         )
@@ -437,7 +442,8 @@ def _infeasible(prob: _Problem, speed: float, limits: LimitSettings) -> TimingEr
     v_max = _max_feasible_speed(prob, speed)
     scales = f"limits.velocity_scale={limits.velocity_scale:g}, limits.acceleration_scale={limits.acceleration_scale:g}"
     if prob.min_ratio < 1.0:
-        scales += f"; even with the flow turned down to spray.min_flow {prob.min_ratio:g}, i.e. {prob.min_ratio * speed:.4g} m/s"
+        scales += (f"; even with the flow turned down to spray.min_flow {prob.min_ratio:g}, "
+                   f"i.e. {prob.min_ratio * speed:.4g} m/s")
     if v_stroke < prob.min_ratio * speed:
         msg = (
             f"spray.paint_speed {speed:.4g} m/s is impossible under the joint limits ({scales}): "
@@ -604,7 +610,9 @@ def _slowed_strokes(prob: _Problem, profile: SProfile, speed: float, idx: np.nda
         mine = stroke == k
         i = np.flatnonzero(mine)[np.argmin(np.where(slow[mine], v[mine], np.inf))]
         if v_c[i] < speed * (1.0 - _BAND):
-            cause = f"joint {int(joint[i]) + 1} {'velocity' if kind[i] == 0 else 'acceleration'} near waypoint {int(wp[i])}"
+            cause = (
+                f"joint {int(joint[i]) + 1} {'velocity' if kind[i] == 0 else 'acceleration'} near waypoint {int(wp[i])}"
+            )
         else:
             cause = f"speeding up into / braking out of the stroke near waypoint {int(wp[i])}"
         out.append({

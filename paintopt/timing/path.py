@@ -37,7 +37,8 @@ log = logging.getLogger(__name__)
 
 JOINT_METRIC = 0.1  # rho [m/rad]: weight of joint motion in the path parameter
 _MIN_STEP = 1e-7  # [m] waypoints closer than this in the mixed metric are merged
-THIN_DS = 0.008  # [m] spacing dense waypoints are thinned to (steps below THIN_DS / 2 are dense; 4 mm lets 4x more noise into q'')
+# [m] spacing dense waypoints are thinned to (steps below THIN_DS / 2 are dense; 4 mm lets 4x more noise into q'')
+THIN_DS = 0.008
 
 
 def spray_runs(interval_spray: np.ndarray) -> list[tuple[int, int]]:
@@ -101,7 +102,9 @@ class JointSpline:
         return spray_runs(self.interval_spray)
 
 
-def build_joint_spline(q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: np.ndarray | None = None) -> JointSpline:
+def build_joint_spline(
+    q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: np.ndarray | None = None
+) -> JointSpline:
     """Build the path through waypoints.
 
     Args:
@@ -118,7 +121,9 @@ def build_joint_spline(q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: 
     hold = spray.copy() if hold is None else (np.asarray(hold, dtype=bool) & spray)
     if q.ndim != 2 or len(q) < 2:
         raise TimingError(f"the joint path needs at least 2 waypoints, got {len(q)}")
-    step = np.sqrt(np.sum(np.diff(tcp, axis=0) ** 2, axis=1) + JOINT_METRIC**2 * np.sum(np.diff(q, axis=0) ** 2, axis=1))
+    step = np.sqrt(
+        np.sum(np.diff(tcp, axis=0) ** 2, axis=1) + JOINT_METRIC**2 * np.sum(np.diff(q, axis=0) ** 2, axis=1)
+    )
     s_all = np.concatenate([[0.0], np.cumsum(step)])
     # merge coincident waypoints (a zero-length interval would make the spline singular)
     idx = np.flatnonzero(np.concatenate([[True], step > _MIN_STEP]))
@@ -162,7 +167,13 @@ def build_joint_spline(q: np.ndarray, tcp: np.ndarray, spray: np.ndarray, hold: 
     ordered = [splines[(a, b)] for a, b, _ in pieces]
     coeffs = np.concatenate([sp.c for sp in ordered], axis=1)
     poly = PPoly(coeffs, ss, extrapolate=True)
-    log.debug("joint spline: %d waypoints (%d merged), %d spray runs, length %.3f", len(ss), len(q) - len(ss), len(runs), ss[-1])
+    log.debug(
+        "joint spline: %d waypoints (%d merged), %d spray runs, length %.3f",
+        len(ss),
+        len(q) - len(ss),
+        len(runs),
+        ss[-1],
+    )
     return JointSpline(ss=ss, q=qk, interval_spray=interval_spray, interval_hold=interval_hold, keep=idx, poly=poly,
                        s_all=s_all)
 

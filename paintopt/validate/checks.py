@@ -256,7 +256,11 @@ def validate(
     detail = ""
     if not ok:
         k = int(np.argmax(np.abs(dts - tr.dt))) if len(dts) else 0
-        detail = f"t[0]={tr.t[0]:.6g} s" if start > _T_TOL else f"step {dts[k]:.6g} s instead of {tr.dt:g} s at t={tr.t[k]:.3f} s"
+        detail = (
+            f"t[0]={tr.t[0]:.6g} s"
+            if start > _T_TOL
+            else f"step {dts[k]:.6g} s instead of {tr.dt:g} s at t={tr.t[k]:.3f} s"
+        )
     add("time_grid", ok, gap, _T_TOL, "s", detail)
 
     if tr.spline is not None:
@@ -289,7 +293,10 @@ def validate(
     ra_s = (np.abs(tr.qdd) / alim).max(axis=1)
     rv_d = (np.abs(d.qd) / vlim).max(axis=1)
     ra_d = (np.abs(d.qdd) / alim).max(axis=1)
-    for name, r_fd, r_s, r_d, off in (("joint_velocity", rv_fd, rv_s, rv_d, 0), ("joint_acceleration", ra_fd, ra_s, ra_d, 1)):
+    for name, r_fd, r_s, r_d, off in (
+        ("joint_velocity", rv_fd, rv_s, rv_d, 0),
+        ("joint_acceleration", ra_fd, ra_s, ra_d, 1),
+    ):
         lim = 1.0 + _REL_TOL
         worst = max(r_fd.max(initial=0.0), r_s.max(initial=0.0), r_d.max(initial=0.0))
         m_fd, m_s, m_d = r_fd > lim, r_s > lim, r_d > lim
@@ -334,18 +341,19 @@ def validate(
         f = np.asarray(tr.flow, dtype=float)
         on_s = np.asarray(tr.spray, dtype=bool)
         bad_f = ~np.isfinite(f) | (f < 0) | (f > 1 + 1e-9) | (on_s & (f < spray.min_flow - 1e-9)) | (~on_s & (f != 0))
-        add("flow", not bad_f.any(), float(bad_f.sum()), 0.0, "samples",
-            "" if not bad_f.any() else
-            f"flow outside [spray.min_flow {spray.min_flow:g}, 1] while spraying or not 0 while off: {_fmt_idx(bad_f, tr.t)}")
+        why = "" if not bad_f.any() else (
+            f"flow outside [spray.min_flow {spray.min_flow:g}, 1] while spraying or not 0 while off: "
+            f"{_fmt_idx(bad_f, tr.t)}")
+        add("flow", not bad_f.any(), float(bad_f.sum()), 0.0, "samples", why)
     share = speed_share(tr, robot, tool_path, paint_speed=spray.paint_speed, tolerance=limits.speed_tolerance,
                         reference=limits.speed_reference, dense=d)
     if math.isnan(share):
         add("tcp_speed", True, math.nan, limits.min_speed_share, "share", "nothing is sprayed", skipped=True)
     else:
-        add("tcp_speed", share >= limits.min_speed_share, share, limits.min_speed_share, "share",
-            "" if share >= limits.min_speed_share else
-            f"only {100 * share:.1f} % of the spray-on length is within +-{100 * limits.speed_tolerance:g} % of {spray.paint_speed:g} m/s"
-            + (" (speed / flow)" if tr.flow is not None else ""))
+        why = "" if share >= limits.min_speed_share else (
+            f"only {100 * share:.1f} % of the spray-on length is within +-{100 * limits.speed_tolerance:g} % of "
+            f"{spray.paint_speed:g} m/s" + (" (speed / flow)" if tr.flow is not None else ""))
+        add("tcp_speed", share >= limits.min_speed_share, share, limits.min_speed_share, "share", why)
     return _result(checks, tr, len(d.t), n_joint_viol, n_coll, min_clear, share, pos_err, axis_err)
 
 
@@ -549,7 +557,9 @@ def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -
         last[idx] = i
     detail = ""
     if hit.any():
-        pairs = ", ".join(f"{k} ({1000 * -v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1]))
+        pairs = ", ".join(
+            f"{k} ({1000 * -v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1])
+        )
         detail = f"{_fmt_idx(hit, d.t)} below the required clearance: {pairs}"
     log.debug("collision check: %d calls for %d dense samples x %d pairs", n_calls, D, P)
     return int(hit.sum()), min_dist, detail

@@ -113,7 +113,9 @@ class ColorBar:
         return f"film thickness: {self.colormap} colour map, {self.vmin:.0f} um (low) .. {self.vmax:.0f} um (high){t}"
 
     def css_gradient(self, n: int = 11) -> str:
-        stops = ", ".join(f"{_hex(c)} {100 * i / (n - 1):.0f}%" for i, c in enumerate(_cmap(self.colormap, np.linspace(0, 1, n))))
+        stops = ", ".join(
+            f"{_hex(c)} {100 * i / (n - 1):.0f}%" for i, c in enumerate(_cmap(self.colormap, np.linspace(0, 1, n)))
+        )
         return f"linear-gradient(to right, {stops})"
 
 
@@ -299,9 +301,13 @@ def as_film_thickness(obj: Any) -> FilmThickness | None:
     pts = getattr(obj, "points", None)
     vals = _first_attr(obj, ("thickness_um", "thickness"))
     if pts is None or vals is None:
-        raise TypeError(f"thickness: need FilmThickness or a record with points and thickness_um, got {type(obj).__name__}")
+        raise TypeError(
+            f"thickness: need FilmThickness or a record with points and thickness_um, got {type(obj).__name__}"
+        )
     target = _first_attr(obj, ("target_thickness_um", "target"))
-    return FilmThickness(np.asarray(pts, float), np.asarray(vals, float).ravel(), None if target is None else float(target))
+    return FilmThickness(
+        np.asarray(pts, float), np.asarray(vals, float).ravel(), None if target is None else float(target)
+    )
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -321,9 +327,13 @@ def _capsule_mesh(radius: float, half_length: float, n: int = 24) -> tuple[np.nd
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
     # duplicate the equator so the cylinder part has its own ring pair
     phis = np.concatenate([phi[phi <= np.pi / 2], phi[phi >= np.pi / 2]])
-    zoff = np.concatenate([np.full((phi <= np.pi / 2).sum(), half_length), np.full((phi >= np.pi / 2).sum(), -half_length)])
+    zoff = np.concatenate(
+        [np.full((phi <= np.pi / 2).sum(), half_length), np.full((phi >= np.pi / 2).sum(), -half_length)]
+    )
     P, T = np.meshgrid(phis, th, indexing="ij")
-    verts = np.stack([radius * np.sin(P) * np.cos(T), radius * np.sin(P) * np.sin(T), radius * np.cos(P) + zoff[:, None]], -1)
+    verts = np.stack(
+        [radius * np.sin(P) * np.cos(T), radius * np.sin(P) * np.sin(T), radius * np.cos(P) + zoff[:, None]], -1
+    )
     verts = verts.reshape(-1, 3)
     R = len(phis)
     i, j = np.meshgrid(np.arange(R - 1), np.arange(n), indexing="ij")
@@ -384,7 +394,9 @@ def robot_visuals(robot: Any, style: SceneStyle) -> list[_RobotVisual]:
         rgba = np.asarray(go.meshColor, float) if style.robot_color is None else np.array([*style.robot_color, 1.0])
         material = mg.MeshPhongMaterial(color=_int_color(rgba[:3]), opacity=float(rgba[3]), shininess=40)
         jname = model.names[go.parentJoint]
-        out.append(_RobotVisual(go.parentJoint, f"robot/{jname}/{go.name}", geom, material, go.placement.homogeneous @ extra))
+        out.append(
+            _RobotVisual(go.parentJoint, f"robot/{jname}/{go.name}", geom, material, go.placement.homogeneous @ extra)
+        )
     return out
 
 
@@ -424,7 +436,12 @@ def decimate(mesh: Mesh, max_triangles: int) -> Mesh:
         if len(out.triangles) <= max_triangles:
             break
         voxel *= 1.25
-    log.debug("viz: mesh simplified from %d to %d triangles for display (cell %.1f mm)", len(mesh.triangles), len(out.triangles), 1e3 * voxel)
+    log.debug(
+        "viz: mesh simplified from %d to %d triangles for display (cell %.1f mm)",
+        len(mesh.triangles),
+        len(out.triangles),
+        1e3 * voxel,
+    )
     return Mesh(np.asarray(out.vertices), np.asarray(out.triangles))
 
 
@@ -515,7 +532,8 @@ def build_scene(
         n_pts = len(pts)
     if has_cloud and style.n_normals > 0:
         nid = subsample_indices(len(cloud), style.n_normals)
-        seg = np.stack([cloud.points[nid], cloud.points[nid] + style.normal_length * cloud.normals[nid]], 1).reshape(-1, 3)
+        tips = cloud.points[nid] + style.normal_length * cloud.normals[nid]
+        seg = np.stack([cloud.points[nid], tips], 1).reshape(-1, 3)
         vis["cloud/normals"].set_object(_lines(seg.T.astype(np.float32), style.normal_color))
         n_nrm = len(nid)
 
@@ -542,7 +560,9 @@ def build_scene(
     cone_shift[2, 3] = standoff / 2.0
     vis["tool/spray_cone/shape"].set_object(
         mg.Cylinder(standoff, radiusTop=spray_width / 2.0, radiusBottom=0.0),
-        mg.MeshLambertMaterial(color=_int_color(style.cone_color), opacity=style.cone_opacity, transparent=True, depthWrite=False),
+        mg.MeshLambertMaterial(
+            color=_int_color(style.cone_color), opacity=style.cone_opacity, transparent=True, depthWrite=False
+        ),
     )
     vis["tool/spray_cone/shape"].set_transform(cone_shift @ _rot_x90())
     vis["tool"].set_transform(tcp_placements(robot, q0[None])[0])
@@ -626,7 +646,11 @@ def animate_trajectory(
     # visibility only needs a key where it changes (boolean tracks are discrete)
     change = np.concatenate([[0], np.nonzero(spray[1:] != spray[:-1])[0] + 1, [len(spray) - 1]])
     anim.clips[vis["tool/spray_cone"].path] = AnimationClip(
-        tracks={"visible": AnimationTrack("visible", "boolean", [float(frames[i]) for i in change], [bool(spray[i]) for i in change])},
+        tracks={
+            "visible": AnimationTrack(
+                "visible", "boolean", [float(frames[i]) for i in change], [bool(spray[i]) for i in change]
+            )
+        },
         fps=fps * speed,
     )
     vis.set_animation(anim, play=play, repetitions=1)

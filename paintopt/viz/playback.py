@@ -55,7 +55,8 @@ def _legend_html(bar: ColorBar) -> str:
     if bar.target is not None and bar.vmin < bar.target < bar.vmax:
         ticks.append((bar.target, 100.0 * (bar.target - bar.vmin) / (bar.vmax - bar.vmin)))
     labels = "".join(
-        f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>' for val, pos in ticks
+        f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>'
+        for val, pos in ticks
     )
     return f"""<div id="paintopt-legend" style="position:absolute;left:12px;bottom:12px;z-index:10;
  background:rgba(255,255,255,0.85);padding:6px 10px 18px 10px;border-radius:4px;font:12px sans-serif;width:220px">
@@ -292,7 +293,9 @@ def read_thickness(path: Path, target: float | None) -> FilmThickness:
     if "positions" not in pc.point or not keys:
         raise PlaybackError(f"{path}: need vertex properties x, y, z and one of {', '.join(THICKNESS_KEYS)}")
     integrity.check_ply(path, n_vertices=len(pc.point.positions))
-    return FilmThickness(pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target)
+    return FilmThickness(
+        pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target
+    )
 
 
 def _load_run_problem(out: Path) -> Any:
@@ -339,7 +342,9 @@ def load_run(out_dir: Path | str) -> PlaybackData:
     thickness = None
     if (out / "thickness.ply").is_file():
         thickness = read_thickness(out / "thickness.ply", float(problem.spray.target_thickness_um))
-    return PlaybackData(problem.name, robot, meshes, cloud, tool_path, trajectory, thickness, float(problem.spray.width))
+    return PlaybackData(
+        problem.name, robot, meshes, cloud, tool_path, trajectory, thickness, float(problem.spray.width)
+    )
 
 
 # ----------------------------------------------------------------------------- live server
@@ -391,7 +396,10 @@ def run_play(
             spray_width=run.spray_width, thickness=run.thickness, q=run.trajectory.q[0], style=style,
         )
         anim = animate_trajectory(vis, run.robot, run.trajectory, speed=speed, play=True, style=style)
-        echo(f"paintopt play: {run.title}: {anim.duration:.1f} s trajectory, {anim.n_frames} frames at {anim.fps:.0f} fps, speed x{speed:g}")
+        echo(
+            f"paintopt play: {run.title}: {anim.duration:.1f} s trajectory, "
+            f"{anim.n_frames} frames at {anim.fps:.0f} fps, speed x{speed:g}"
+        )
         if info.color_bar is not None:
             echo(f"  cloud coloured by {info.color_bar.describe()}")
         echo(f"  Meshcat at {web_url}  (listening on {host} only; Open Controls -> Animations to replay)")

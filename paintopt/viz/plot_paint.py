@@ -14,7 +14,9 @@ from paintopt.paint.metrics import PaintResult
 log = logging.getLogger(__name__)
 
 
-def plot_thickness(result: PaintResult, path: Path | str, *, title: str | None = None, vmax: float | None = None) -> Path:
+def plot_thickness(
+    result: PaintResult, path: Path | str, *, title: str | None = None, vmax: float | None = None
+) -> Path:
     """Top view (world x-y) of the faceable points coloured by film thickness, plus a histogram.
 
     Args:
@@ -38,7 +40,15 @@ def plot_thickness(result: PaintResult, path: Path | str, *, title: str | None =
     limit = result.coverage_threshold * result.target_thickness_um
     low = th < limit
     if low.any():
-        ax.scatter(p[low, 0], p[low, 1], s=size * 2, facecolors="none", edgecolors="red", linewidths=0.4, label=f"< {limit:g} um")
+        ax.scatter(
+            p[low, 0],
+            p[low, 1],
+            s=size * 2,
+            facecolors="none",
+            edgecolors="red",
+            linewidths=0.4,
+            label=f"< {limit:g} um",
+        )
         ax.legend(loc="upper right", fontsize=8)
     for r in result.uncovered[:10]:
         ax.annotate(f"{r.area * 1e4:.1f} cm²", r.centroid[:2], fontsize=7, color="red")

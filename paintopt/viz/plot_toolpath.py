@@ -70,7 +70,9 @@ def plot_toolpath(
         (off, "tab:blue", "--", "spray off"),
     ):
         if mask[1:].any():
-            ax.add_collection(LineCollection(_segments(tr2, mask), colors=colour, linestyles=style, lw=1.2, label=label))
+            ax.add_collection(
+                LineCollection(_segments(tr2, mask), colors=colour, linestyles=style, lw=1.2, label=label)
+            )
             ax3.add_collection3d(Line3DCollection(_segments(pos, mask), colors=colour, linestyles=style, lw=1.0))
     first = tp.spray.astype(int)
     starts = np.flatnonzero((tp.stroke >= 0) & (first == 0))

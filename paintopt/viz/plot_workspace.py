@@ -72,7 +72,9 @@ def plot_workspace(
             ax.plot([], [], color="darkorange", label="part box")
         if check is not None:
             ok = check.reachable
-            ax.scatter(check.points[ok, i], check.points[ok, j], s=25, c="green", marker="o", label="reached (tool down)")
+            ax.scatter(
+                check.points[ok, i], check.points[ok, j], s=25, c="green", marker="o", label="reached (tool down)"
+            )
             ax.scatter(check.points[~ok, i], check.points[~ok, j], s=40, c="red", marker="x", label="not reached")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]" if j == 1 else "z [m]")

@@ -34,7 +34,7 @@ def test_fit_drops_bad_points_and_needs_two():
 def test_stage_fits_names_the_superlinear_stage():
     rng = np.random.default_rng(0)
     n = np.array([250, 500, 1000, 2000, 4000, 8000, 16000], float)
-    noise = lambda: np.exp(rng.normal(0, 0.03, n.size))  # noqa: E731 - 3 % timing noise
+    noise = lambda: np.exp(rng.normal(0, 0.03, n.size))  # 3 % timing noise
     times = {
         "linear": 2e-4 * n * noise(),
         # fixed cost dominating the small sizes, linear above: not super-linear

@@ -45,7 +45,9 @@ def piece_surface_samples(pieces, rng: np.random.Generator, density: float = 1e5
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         k = np.repeat(np.arange(len(tri)), rng.multinomial(max(50, int(area.sum() * density)), area / area.sum()))
         r1, r2 = np.sqrt(rng.random(len(k))), rng.random(len(k))
-        out.append(tri[k, 0] * (1 - r1)[:, None] + tri[k, 1] * (r1 * (1 - r2))[:, None] + tri[k, 2] * (r1 * r2)[:, None])
+        out.append(
+            tri[k, 0] * (1 - r1)[:, None] + tri[k, 1] * (r1 * (1 - r2))[:, None] + tri[k, 2] * (r1 * r2)[:, None]
+        )
     return np.vstack(out)
 
 

@@ -51,9 +51,13 @@ def parts():
             FlatPanel(kind="flat_panel", size=(0.4, 0.3), holes=((0.0, 0.0, 0.05),), pose=Pose(xyz=(0.55, 0.0, 0.3)))
         ),
         "sine": make_part(SinePanel(kind="sine_panel", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
-        "drum": make_part(Cylinder(kind="cylinder", radius=0.12, length=0.4, axis="x", pose=Pose(xyz=(0.55, 0.0, 0.3)))),
+        "drum": make_part(
+            Cylinder(kind="cylinder", radius=0.12, length=0.4, axis="x", pose=Pose(xyz=(0.55, 0.0, 0.3)))
+        ),
         # problems/drum.yaml's drum (axis at y = 0, z = 0.37), to be seen from OVERHEAD
-        "drum7": make_part(Cylinder(kind="cylinder", radius=0.07, length=0.34, axis="x", pose=Pose(xyz=(0.42, 0.0, 0.3)))),
+        "drum7": make_part(
+            Cylinder(kind="cylinder", radius=0.07, length=0.34, axis="x", pose=Pose(xyz=(0.42, 0.0, 0.3)))
+        ),
         "long30": make_part(
             FlatPanel(kind="flat_panel", size=(0.5, 0.15), pose=Pose(xyz=(0.55, 0.0, 0.3), rpy=(0.0, 0.0, 30.0)))
         ),

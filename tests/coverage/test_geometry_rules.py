@@ -69,7 +69,9 @@ def test_check_tool_path_names_the_waypoint_stroke_and_xyz(rng):
 
     tp = plan(_low_wall(rng), WALL, SpraySettings())
     problem = parse_problem({"name": "t", "scene": {"part": {"kind": "box", "pose": {"xyz": [0.45, 0.0, 0.3]}}}})
-    with pytest.raises(CoverageError, match=r"under the table top; first: waypoint \d+ \((stroke \d+|a spray-off via point)\) at \["):
+    with pytest.raises(
+        CoverageError, match=r"under the table top; first: waypoint \d+ \((stroke \d+|a spray-off via point)\) at \["
+    ):
         check_tool_path(problem, tp)
 
 

@@ -20,7 +20,12 @@ def test_snake_order_alternates_and_keeps_pieces_in_travel_order():
         Segment(line=2, t=0.2, s0=0.0, s1=1.0),
     )
     order = snake_order(segs)
-    assert [(s.line, s.s0, fwd) for s, fwd in order] == [(0, 0.0, True), (1, 0.6, False), (1, 0.0, False), (2, 0.0, True)]
+    assert [(s.line, s.s0, fwd) for s, fwd in order] == [
+        (0, 0.0, True),
+        (1, 0.6, False),
+        (1, 0.0, False),
+        (2, 0.0, True),
+    ]
 
 
 def test_tool_frames_orthonormal_right_handed_x_along_travel(rng):

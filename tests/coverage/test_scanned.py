@@ -65,6 +65,9 @@ def test_scanned_part_standoff_and_axis(name, on_poses):
     ang = np.degrees(np.arccos(np.clip((-axis * nq).sum(axis=1), -1, 1)))
     assert inner.sum() > 50
     assert err.max() <= 3e-3 and np.percentile(err, 95) <= 1e-3, (err.max(), np.percentile(err, 95))
-    assert np.percentile(ang[inner], 95) <= 3.0 and ang[inner].max() <= 6.0, (np.percentile(ang[inner], 95), ang[inner].max())
+    assert np.percentile(ang[inner], 95) <= 3.0 and ang[inner].max() <= 6.0, (
+        np.percentile(ang[inner], 95),
+        ang[inner].max(),
+    )
     # edges and silhouettes: a sanity bound only (known weakness, see the coverage report)
     assert ang.max() <= 15.0, ang.max()

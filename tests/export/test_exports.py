@@ -55,7 +55,10 @@ def traj():
 def test_csv_round_trip(tmp_path, traj):
     p = write_trajectory_csv(tmp_path / "trajectory.csv", traj)
     header = p.read_text().splitlines()[0]
-    assert header == "t," + ",".join(f"q{i}" for i in range(1, 7)) + "," + ",".join(f"qd{i}" for i in range(1, 7)) + ",spray"
+    assert (
+        header
+        == "t," + ",".join(f"q{i}" for i in range(1, 7)) + "," + ",".join(f"qd{i}" for i in range(1, 7)) + ",spray"
+    )
     back = read_trajectory_csv(p)
     assert np.allclose(back.t, traj.t, atol=1e-6)
     assert np.allclose(back.q, traj.q, atol=1e-9) and np.allclose(back.qd, traj.qd, atol=1e-9)
@@ -71,7 +74,9 @@ def test_json_round_trip_is_exact(tmp_path, traj):
         assert np.array_equal(getattr(back, k), getattr(traj, k))
     assert np.allclose(back.t, traj.t, atol=1e-9) and back.dt == traj.dt
     assert np.array_equal(back.spray, traj.spray)
-    assert np.isnan(back.waypoint_time[4]) and np.allclose(np.delete(back.waypoint_time, 4), np.delete(traj.waypoint_time, 4))
+    assert np.isnan(back.waypoint_time[4]) and np.allclose(
+        np.delete(back.waypoint_time, 4), np.delete(traj.waypoint_time, 4)
+    )
     d = json.loads(p.read_text())
     assert d["waypoint_time"][4] is None and d["format"] == "paintopt.trajectory"
 

@@ -21,7 +21,9 @@ Q_HOME = np.radians([0.0, -90.0, 90.0, -90.0, -90.0, 0.0])
 
 @pytest.fixture(scope="module")
 def robot() -> Robot:
-    return Robot.from_urdf(ROOT / "robots/ur5/ur5_spray.urdf", limits_yaml=ROOT / "robots/ur5/limits.yaml", q_home=Q_HOME)
+    return Robot.from_urdf(
+        ROOT / "robots/ur5/ur5_spray.urdf", limits_yaml=ROOT / "robots/ur5/limits.yaml", q_home=Q_HOME
+    )
 
 
 class DLSSolver(IKSolver):
@@ -45,7 +47,9 @@ class DLSSolver(IKSolver):
             q = q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), err)
         pos, axis, rot = pose_errors(self.robot.fk(q, data=d), target)
         ok = pos < 1e-9
-        return IKResult(q, ok, pos, axis, it, time.perf_counter() - t0, "converged" if ok else "no convergence", rot, "dls")
+        return IKResult(
+            q, ok, pos, axis, it, time.perf_counter() - t0, "converged" if ok else "no convergence", rot, "dls"
+        )
 
 
 def _path(robot, qs, stroke=None) -> ToolPath:

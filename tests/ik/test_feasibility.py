@@ -33,7 +33,10 @@ def test_lists_problems_with_reasons_and_measures_loss() -> None:
     status = [STATUS_OK, STATUS_OK, STATUS_UNREACHED, STATUS_OK, STATUS_OK, STATUS_LIMIT]
     reasons = ["", "", "not reached: position error 12.000 mm", "", "", "outside joint limits: joint 3"]
     rep = check_feasibility(_tool_path(6, spray), _joint_path(status, reasons), allow_skip=True)
-    assert [(p.index, p.status, p.spray) for p in rep.problems] == [(2, STATUS_UNREACHED, True), (5, STATUS_LIMIT, False)]
+    assert [(p.index, p.status, p.spray) for p in rep.problems] == [
+        (2, STATUS_UNREACHED, True),
+        (5, STATUS_LIMIT, False),
+    ]
     assert rep.problems[0].reason.startswith("not reached")
     assert not rep.feasible and len(rep.spray_problems) == 1
     # segments 1->2 and 2->3 spray and touch waypoint 2: 2 x 0.1 m; 4->5 does not spray

@@ -80,7 +80,9 @@ def test_thickness_ply_roundtrip(tmp_path, raster, grid):
     raw = out.read_bytes()
     head, body = raw.split(b"end_header\n", 1)
     assert b"property float thickness_um" in head and f"element vertex {len(pts)}".encode() in head
-    rec = np.frombuffer(body, dtype=np.dtype([("xyz", "<f4", 3), ("n", "<f4", 3), ("rgb", "u1", 3), ("th", "<f4"), ("p", "u1")]))
+    rec = np.frombuffer(
+        body, dtype=np.dtype([("xyz", "<f4", 3), ("n", "<f4", 3), ("rgb", "u1", 3), ("th", "<f4"), ("p", "u1")])
+    )
     np.testing.assert_allclose(rec["xyz"], pts, atol=1e-6)
     np.testing.assert_allclose(rec["th"], r.thickness_um, rtol=1e-6)
     np.testing.assert_array_equal(np.load(tmp_path / "thickness.npy"), r.thickness_um)

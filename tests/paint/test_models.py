@@ -25,7 +25,9 @@ def hand_beta(u: float, w: float, b1: float, b2: float) -> float:
 def test_rate_matches_hand_values():
     m = DoubleBetaModel(a=A, b=B, beta1=2.0, beta2=1.5, tmax=TMAX)
     # (0.02, 0.005): 400 * 0.75 * sqrt(1 - 0.0625 / 0.75) = 287.228...
-    assert m.plane_rate(np.array(0.02), np.array(0.005)) == pytest.approx(300.0 * math.sqrt(1 - 0.0625 / 0.75), rel=1e-12)
+    assert m.plane_rate(np.array(0.02), np.array(0.005)) == pytest.approx(
+        300.0 * math.sqrt(1 - 0.0625 / 0.75), rel=1e-12
+    )
     assert m.plane_rate(np.array(0.0), np.array(0.0)) == pytest.approx(TMAX)
     # outside the ellipse (inside the bounding box)
     assert m.plane_rate(np.array(0.039), np.array(0.015)) == 0.0
@@ -34,7 +36,9 @@ def test_rate_matches_hand_values():
     u, w = rng.uniform(-A, A, 50), rng.uniform(-B, B, 50)
     for b1, b2 in ((2.0, 1.5), (3.0, 2.5), (1.0, 1.0)):
         m = DoubleBetaModel(a=A, b=B, beta1=b1, beta2=b2, tmax=TMAX)
-        np.testing.assert_allclose(m.plane_rate(u, w), [hand_beta(x, y, b1, b2) for x, y in zip(u, w, strict=True)], rtol=1e-12)
+        np.testing.assert_allclose(
+            m.plane_rate(u, w), [hand_beta(x, y, b1, b2) for x, y in zip(u, w, strict=True)], rtol=1e-12
+        )
 
 
 @pytest.mark.parametrize("b1,b2", [(2.0, 1.5), (3.0, 2.0), (1.2, 1.0)])

@@ -56,7 +56,9 @@ def test_simulate_trajectory_uses_pinocchio_fk(robot):
 
 
 def test_paint_problem_and_outputs(robot, tmp_path):
-    prob = parse_problem({"name": "t", "scene": {"part": {"kind": "flat_panel", "size": [0.2, 0.15], "pose": {"xyz": [0.5, 0.0, 0.3]}}}})
+    prob = parse_problem(
+        {"name": "t", "scene": {"part": {"kind": "flat_panel", "size": [0.2, 0.15], "pose": {"xyz": [0.5, 0.0, 0.3]}}}}
+    )
     surf = paint_surface(prob, spacing=0.006, rng=np.random.default_rng(0))
     assert surf.source == "part" and surf.mesh is not None
     assert surf.area.sum() == pytest.approx(0.2 * 0.15 + 2 * (0.2 + 0.15) * prob.scene.part.thickness, rel=0.02)

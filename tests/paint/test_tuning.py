@@ -17,7 +17,9 @@ def test_tune_speed_hits_target(raster, grid):
     s0 = SpraySettings(target_thickness_um=35.0)
 
     def sim(s: SpraySettings):
-        T, t, spray = raster(0.16, 0.12, z0=0.0, standoff=H, spacing=s.width * (1 - 0.39), speed=s.paint_speed, lead=0.03)
+        T, t, spray = raster(
+            0.16, 0.12, z0=0.0, standoff=H, spacing=s.width * (1 - 0.39), speed=s.paint_speed, lead=0.03
+        )
         return simulate(T, t, spray, pts, nrm, s, standoff=H, point_area=2.5e-5)
 
     res = tune_speed(s0, sim)

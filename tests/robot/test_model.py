@@ -123,7 +123,9 @@ def test_limits_from_urdf_and_yaml(arm, tmp_path):
     assert np.all(np.isinf(bare.acceleration_limit))
     np.testing.assert_allclose(bare.velocity_limit, [math.pi] * 6, rtol=1e-8)
     # a YAML may narrow the position limits
-    text = LIMITS.read_text().replace("elbow_joint:         {velocity: 3.14159265,", "elbow_joint: {lower: -1.0, upper: 2.0, velocity: 1.5,")
+    text = LIMITS.read_text().replace(
+        "elbow_joint:         {velocity: 3.14159265,", "elbow_joint: {lower: -1.0, upper: 2.0, velocity: 1.5,"
+    )
     p = tmp_path / "lim.yaml"
     p.write_text(text)
     r = Robot.from_urdf(URDF, limits_yaml=p)
@@ -225,5 +227,7 @@ def test_q_home_length_follows_the_model_not_a_fixed_six(tmp_path):
     from paintopt.robot.model import load_robot
 
     p = parse_problem({"name": "t", "scene": {"part": {"kind": "box"}}, "robot": {"q_home": [0.0] * 5}})
-    with pytest.raises(RobotModelError, match=r"robot.q_home: must have 6 values \(one per joint of .*ur5_spray.urdf\), got 5"):
+    with pytest.raises(
+        RobotModelError, match=r"robot.q_home: must have 6 values \(one per joint of .*ur5_spray.urdf\), got 5"
+    ):
         load_robot(p.robot)

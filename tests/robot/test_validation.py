@@ -27,7 +27,7 @@ def test_reference_positions_and_rotation():
     np.testing.assert_allclose(robot.fk(np.zeros(6), "tool0")[:3, :3], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-9)
     rows = fk_reference_table(robot)
     assert len(rows) == 4 and all(r.ok for r in rows)
-    for (_q, p), row in zip(PUBLISHED, rows, strict=True):
+    for (_q, p), row in zip(PUBLISHED, rows, strict=False):  # the 4th row has no published value
         np.testing.assert_allclose(row.expected, p, atol=1.1e-5)
         name, expected, computed, error = row
         assert error < 1e-6

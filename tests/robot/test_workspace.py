@@ -21,7 +21,9 @@ def _dh_tcp(q):
     t = np.eye(4)
     for i in range(6):
         ct, st, ca, sa = math.cos(q[i]), math.sin(q[i]), math.cos(AL[i]), math.sin(AL[i])
-        t = t @ np.array([[ct, -st * ca, st * sa, A[i] * ct], [st, ct * ca, -ct * sa, A[i] * st], [0, sa, ca, D[i]], [0, 0, 0, 1]])
+        t = t @ np.array(
+            [[ct, -st * ca, st * sa, A[i] * ct], [st, ct * ca, -ct * sa, A[i] * st], [0, sa, ca, D[i]], [0, 0, 0, 1]]
+        )
     return t @ np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, TCP], [0, 0, 0, 1.0]])
 
 

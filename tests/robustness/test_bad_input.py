@@ -48,7 +48,9 @@ def raw(text: str | bytes) -> Callable[[Sandbox], list[str]]:
     return lambda sb: ["solve", str(sb.problem(text=text)), "--no-playback"]
 
 
-def data_file(name: str, content: bytes | Callable[[Path], None], key: tuple[str, ...], base: str) -> Callable[[Sandbox], list[str]]:
+def data_file(
+    name: str, content: bytes | Callable[[Path], None], key: tuple[str, ...], base: str
+) -> Callable[[Sandbox], list[str]]:
     """A problem whose ``key`` names a file in the sandbox's data folder holding ``content``."""
 
     def build(sb: Sandbox) -> list[str]:
@@ -240,7 +242,9 @@ CASES: list[Case] = [
     Case("out-symlink", _out_symlink, ("--out", "symbolic link"), names_file="link"),
     Case("outputs-dir-problem-folder", _outputs_dir_problem_folder, ("outputs.dir", "the problem file's folder")),
     Case("outputs-dir-parent", _outputs_dir_parent, ("outputs.dir", "parent of the problem file's folder")),
-    Case("out-paintopt-with-foreign", _paintopt_output_with_foreign_file, ("my_notes.txt", "--force"), names_file="prev"),
+    Case(
+        "out-paintopt-with-foreign", _paintopt_output_with_foreign_file, ("my_notes.txt", "--force"), names_file="prev"
+    ),
     Case("out-parent-is-file", _out_parent_is_file, ("--out", "is a file, not a folder"), names_file="afile"),
     Case("out-is-file", _out_is_file, ("--out", "not a folder"), names_file="notes.txt"),
     Case("out-name-too-long", _out("{sb.work}/" + "x" * 300), ("--out", "bytes long"), names_file="--out"),
@@ -255,22 +259,54 @@ CASES: list[Case] = [
     Case("name-binary", raw("name: !!binary aGVsbG8=\nscene: {part: {kind: box}}\n"), ("name:",)),
     # NaN and inf anywhere
     Case("ground-z-nan", patch({"scene": {"ground": {"z": float("nan")}}}), ("scene.ground.z", "finite")),
-    Case("table-size-inf", patch({"scene": {"table": {"size": [float("inf"), float("inf")]}}}), ("scene.table.size", "finite")),
+    Case(
+        "table-size-inf",
+        patch({"scene": {"table": {"size": [float("inf"), float("inf")]}}}),
+        ("scene.table.size", "finite"),
+    ),
     Case("table-yaw-nan", patch({"scene": {"table": {"yaw": float("nan")}}}), ("scene.table.yaw", "finite")),
-    Case("part-pose-nan", patch({"scene": {"part": {"pose": {"xyz": [float("nan"), 0, 0.3]}}}}), ("scene.part.pose.xyz", "finite")),
-    Case("sensor-inf", patch({"scene": {"sensor": {"position": [0.4, float("-inf"), 1.0]}}}), ("scene.sensor.position", "finite")),
+    Case(
+        "part-pose-nan",
+        patch({"scene": {"part": {"pose": {"xyz": [float("nan"), 0, 0.3]}}}}),
+        ("scene.part.pose.xyz", "finite"),
+    ),
+    Case(
+        "sensor-inf",
+        patch({"scene": {"sensor": {"position": [0.4, float("-inf"), 1.0]}}}),
+        ("scene.sensor.position", "finite"),
+    ),
     Case("q-home-nan", patch({"robot": {"q_home": [0, float("nan"), 0, 0, 0, 0]}}), ("robot.q_home", "finite")),
-    Case("base-pose-inf", patch({"robot": {"base_pose": {"rpy": [0, 0, float("inf")]}}}), ("robot.base_pose.rpy", "finite")),
+    Case(
+        "base-pose-inf",
+        patch({"robot": {"base_pose": {"rpy": [0, 0, float("inf")]}}}),
+        ("robot.base_pose.rpy", "finite"),
+    ),
     Case("paint-speed-nan", patch({"spray": {"paint_speed": float("nan")}}), ("spray.paint_speed", "finite")),
     Case("spray-width-inf", patch({"spray": {"width": float("inf")}}), ("spray.width", "finite")),
     Case("limits-nan", patch({"limits": {"velocity_scale": float("nan")}}), ("limits.velocity_scale", "finite")),
     Case("direction-nan", patch({"coverage": {"direction": float("nan")}}), ("coverage.direction",)),
-    Case("spray-cmd-inf", with_problem("spray", "box", {"spray": {"film_rate": float("inf")}}), ("spray.film_rate", "finite")),
+    Case(
+        "spray-cmd-inf",
+        with_problem("spray", "box", {"spray": {"film_rate": float("inf")}}),
+        ("spray.film_rate", "finite"),
+    ),
     # absurd sizes
-    Case("lidar-resolution", patch({"scene": {"sensor": {"resolution_deg": [1e-4, 1e-4]}}}), ("scene.sensor.resolution_deg", "rays")),
+    Case(
+        "lidar-resolution",
+        patch({"scene": {"sensor": {"resolution_deg": [1e-4, 1e-4]}}}),
+        ("scene.sensor.resolution_deg", "rays"),
+    ),
     Case("n-starts", patch({"ik": {"n_starts": 10**9}}), ("ik.n_starts", "1000")),
-    Case("ransac-iterations", patch({"scan": {"plane_removal": {"iterations": 10**9}}}), ("scan.plane_removal.iterations",)),
-    Case("nb-neighbors", patch({"scan": {"outlier_removal": {"nb_neighbors": 10**9}}}), ("scan.outlier_removal.nb_neighbors",)),
+    Case(
+        "ransac-iterations",
+        patch({"scan": {"plane_removal": {"iterations": 10**9}}}),
+        ("scan.plane_removal.iterations",),
+    ),
+    Case(
+        "nb-neighbors",
+        patch({"scan": {"outlier_removal": {"nb_neighbors": 10**9}}}),
+        ("scan.outlier_removal.nb_neighbors",),
+    ),
     Case("max-nn", patch({"normals": {"max_nn": 10**9}}), ("normals.max_nn",)),
     Case("min-points", patch({"scan": {"cluster": {"min_points": 10**9}}}), ("scan.cluster.min_points",)),
     Case("part-cell", patch({"ik": {"collision": {"part_cell": 1e-6}}}), ("ik.collision.part_cell",)),
@@ -279,15 +315,22 @@ CASES: list[Case] = [
     Case("point-spacing", patch({"coverage": {"point_spacing": 1e-6}}), ("coverage.point_spacing", "waypoints")),
     Case("grid-resolution", patch({"coverage": {"grid_resolution": 1e-7}}), ("coverage.grid_resolution", "cells")),
     Case("seed-negative", patch({"scan": {"seed": -1}}), ("scan.seed",)),
-    Case("mesh-scale", patch({"scene": {"part": {"scale": 1e5}}}, "mesh_part"), ("scene.part.scale", "m across"),
-         max_s=LATE_S),
+    Case(
+        "mesh-scale",
+        patch({"scene": {"part": {"scale": 1e5}}}, "mesh_part"),
+        ("scene.part.scale", "m across"),
+        max_s=LATE_S,
+    ),
     # YAML
     Case("alias-bomb", raw(_alias_bomb()), ("expands to more than",)),
     Case("deep-nesting", raw("name: deep\nscene: " + "[" * 5000 + "]" * 5000 + "\n"), ("nested",)),
     Case("self-alias", raw("name: &n [1, *n]\nscene: {part: {kind: box}}\n"), ("alias",)),
     Case("duplicate-key", raw("name: a\nname: b\nscene: {part: {kind: box}}\n"), ("duplicate key 'name'",)),
-    Case("huge-file", raw("name: big\nscene: {part: {kind: box}}\ndescription: [" + "1, " * 500_000 + "1]\n"),
-         ("at most 1,000,000 bytes",)),
+    Case(
+        "huge-file",
+        raw("name: big\nscene: {part: {kind: box}}\ndescription: [" + "1, " * 500_000 + "1]\n"),
+        ("at most 1,000,000 bytes",),
+    ),
     Case("null-byte", raw(b"name: a\x00b\nscene: {part: {kind: box}}\n"), ("null byte",)),
     Case("escaped-null", raw('name: "a\\0b"\nscene: {part: {kind: box}}\n'), ("null byte",)),
     Case("python-tag", raw("name: !!python/object/apply:os.system ['echo pwned']\nscene: {}\n"), ("invalid YAML",)),
@@ -299,75 +342,211 @@ CASES: list[Case] = [
     Case("problem-is-folder", lambda sb: ["solve", str(sb.work / "mine")], ("folder",), names_file="mine"),
     # types
     Case("bool-standoff", patch({"coverage": {"standoff": True}}), ("coverage.standoff", "must be a number")),
-    Case("bool-in-size", patch({"scene": {"part": {"size": [True, 0.2, 0.1]}}}), ("scene.part.size", "must be a number")),
+    Case(
+        "bool-in-size", patch({"scene": {"part": {"size": [True, 0.2, 0.1]}}}), ("scene.part.size", "must be a number")
+    ),
     Case("bool-seed", patch({"ik": {"seed": False}}), ("ik.seed", "must be a number")),
     Case("string-number", patch({"spray": {"width": "wide"}}), ("spray.width",)),
     Case("unknown-key", patch({"coverage": {"standof": 0.1}}), ("coverage.standof", "unknown key")),
     Case("nested-list-key", raw("name: t\nscene: {part: {kind: box}, [1, 2]: 3}\n"), ("key",)),
     # files
-    Case("npy-complex", data_file("c.npy", _npy(np.ones((100, 3), complex)), SCAN_FILE, "real_scan"),
-         ("c.npy", "real numbers"), max_s=LATE_S, names_file="c.npy"),
-    Case("npy-object", data_file("o.npy", lambda p: np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True),
-                                 SCAN_FILE, "real_scan"), ("o.npy",), max_s=LATE_S, names_file="o.npy"),
-    Case("npy-garbage", data_file("g.npy", os.urandom(3000), SCAN_FILE, "real_scan"), ("g.npy", "cannot read"),
-         max_s=LATE_S, names_file="g.npy"),
-    Case("npy-truncated", data_file("t.npy", lambda p: (np.save(p, _scan_frame()), p.write_bytes(p.read_bytes()[:5000])),
-                                    SCAN_FILE, "real_scan"), ("t.npy",), max_s=LATE_S, names_file="t.npy"),
-    Case("ply-truncated", data_file("cut.ply", _cloud_file(".ply", 1 / 3), SCAN_FILE, "real_scan"),
-         ("cut.ply", "truncated"), max_s=LATE_S, names_file="cut.ply"),
-    Case("pcd-truncated-binary", data_file("cut.pcd", _cloud_file(".pcd", 1 / 3), SCAN_FILE, "real_scan"),
-         ("cut.pcd", "truncated"), max_s=LATE_S, names_file="cut.pcd"),
-    Case("pcd-truncated-ascii", data_file("cuta.pcd", _pcd_ascii_cut, SCAN_FILE, "real_scan"),
-         ("cuta.pcd", "points"), max_s=LATE_S, names_file="cuta.pcd"),
-    Case("xyz-text-garbage", data_file("g.xyz", b"1 2 3\n4 five 6\n", SCAN_FILE, "real_scan"), ("g.xyz",),
-         max_s=LATE_S, names_file="g.xyz"),
-    Case("scan-symlink-loop", data_file("loop_a.npy", _symlink_loop, SCAN_FILE, "real_scan"), ("scan.file",),
-         names_file="loop_a.npy"),
-    Case("scan-file-folder", lambda sb: solve(sb, "real_scan", {"scan": {"file": str(sb.data)}}), ("scan.file", "folder")),
-    Case("scan-file-empty", data_file("e.npy", b"", SCAN_FILE, "real_scan"), ("scan.file", "empty"), names_file="e.npy"),
-    Case("stl-truncated-ascii", data_file("cut.stl", _bracket(0.5), PART_FILE, "mesh_part"), ("cut.stl", "truncated"),
-         max_s=LATE_S, names_file="cut.stl"),
-    Case("stl-truncated-binary", data_file("cutb.stl", _bracket(0.6, binary=True), PART_FILE, "mesh_part"),
-         ("cutb.stl", "truncated"), max_s=LATE_S, names_file="cutb.stl"),
-    Case("obj-truncated", data_file("cut.obj", _obj_cut, PART_FILE, "mesh_part"), ("cut.obj",),
-         max_s=LATE_S, names_file="cut.obj"),
-    Case("obj-missing-vertex", data_file("m.obj", _obj_missing_vertices, PART_FILE, "mesh_part"), ("m.obj", "vertex 40"),
-         max_s=LATE_S, names_file="m.obj"),
-    Case("mesh-zero-area", data_file("flat.stl", _zero_area_stl, PART_FILE, "mesh_part"), ("flat.stl", "zero area"),
-         max_s=LATE_S, names_file="flat.stl"),
-    Case("mesh-missing", lambda sb: solve(sb, "mesh_part", {"scene": {"part": {"file": "nope.stl"}}}),
-         ("scene.part.file", "file not found")),
-    Case("urdf-garbage", data_file("r.urdf", b"<robot name='x'><link", ("robot", "urdf"), "box"), ("r.urdf",),
-         max_s=LATE_S, names_file="r.urdf"),
+    Case(
+        "npy-complex",
+        data_file("c.npy", _npy(np.ones((100, 3), complex)), SCAN_FILE, "real_scan"),
+        ("c.npy", "real numbers"),
+        max_s=LATE_S,
+        names_file="c.npy",
+    ),
+    Case(
+        "npy-object",
+        data_file(
+            "o.npy", lambda p: np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True), SCAN_FILE, "real_scan"
+        ),
+        ("o.npy",),
+        max_s=LATE_S,
+        names_file="o.npy",
+    ),
+    Case(
+        "npy-garbage",
+        data_file("g.npy", os.urandom(3000), SCAN_FILE, "real_scan"),
+        ("g.npy", "cannot read"),
+        max_s=LATE_S,
+        names_file="g.npy",
+    ),
+    Case(
+        "npy-truncated",
+        data_file(
+            "t.npy", lambda p: (np.save(p, _scan_frame()), p.write_bytes(p.read_bytes()[:5000])), SCAN_FILE, "real_scan"
+        ),
+        ("t.npy",),
+        max_s=LATE_S,
+        names_file="t.npy",
+    ),
+    Case(
+        "ply-truncated",
+        data_file("cut.ply", _cloud_file(".ply", 1 / 3), SCAN_FILE, "real_scan"),
+        ("cut.ply", "truncated"),
+        max_s=LATE_S,
+        names_file="cut.ply",
+    ),
+    Case(
+        "pcd-truncated-binary",
+        data_file("cut.pcd", _cloud_file(".pcd", 1 / 3), SCAN_FILE, "real_scan"),
+        ("cut.pcd", "truncated"),
+        max_s=LATE_S,
+        names_file="cut.pcd",
+    ),
+    Case(
+        "pcd-truncated-ascii",
+        data_file("cuta.pcd", _pcd_ascii_cut, SCAN_FILE, "real_scan"),
+        ("cuta.pcd", "points"),
+        max_s=LATE_S,
+        names_file="cuta.pcd",
+    ),
+    Case(
+        "xyz-text-garbage",
+        data_file("g.xyz", b"1 2 3\n4 five 6\n", SCAN_FILE, "real_scan"),
+        ("g.xyz",),
+        max_s=LATE_S,
+        names_file="g.xyz",
+    ),
+    Case(
+        "scan-symlink-loop",
+        data_file("loop_a.npy", _symlink_loop, SCAN_FILE, "real_scan"),
+        ("scan.file",),
+        names_file="loop_a.npy",
+    ),
+    Case(
+        "scan-file-folder", lambda sb: solve(sb, "real_scan", {"scan": {"file": str(sb.data)}}), ("scan.file", "folder")
+    ),
+    Case(
+        "scan-file-empty", data_file("e.npy", b"", SCAN_FILE, "real_scan"), ("scan.file", "empty"), names_file="e.npy"
+    ),
+    Case(
+        "stl-truncated-ascii",
+        data_file("cut.stl", _bracket(0.5), PART_FILE, "mesh_part"),
+        ("cut.stl", "truncated"),
+        max_s=LATE_S,
+        names_file="cut.stl",
+    ),
+    Case(
+        "stl-truncated-binary",
+        data_file("cutb.stl", _bracket(0.6, binary=True), PART_FILE, "mesh_part"),
+        ("cutb.stl", "truncated"),
+        max_s=LATE_S,
+        names_file="cutb.stl",
+    ),
+    Case(
+        "obj-truncated",
+        data_file("cut.obj", _obj_cut, PART_FILE, "mesh_part"),
+        ("cut.obj",),
+        max_s=LATE_S,
+        names_file="cut.obj",
+    ),
+    Case(
+        "obj-missing-vertex",
+        data_file("m.obj", _obj_missing_vertices, PART_FILE, "mesh_part"),
+        ("m.obj", "vertex 40"),
+        max_s=LATE_S,
+        names_file="m.obj",
+    ),
+    Case(
+        "mesh-zero-area",
+        data_file("flat.stl", _zero_area_stl, PART_FILE, "mesh_part"),
+        ("flat.stl", "zero area"),
+        max_s=LATE_S,
+        names_file="flat.stl",
+    ),
+    Case(
+        "mesh-missing",
+        lambda sb: solve(sb, "mesh_part", {"scene": {"part": {"file": "nope.stl"}}}),
+        ("scene.part.file", "file not found"),
+    ),
+    Case(
+        "urdf-garbage",
+        data_file("r.urdf", b"<robot name='x'><link", ("robot", "urdf"), "box"),
+        ("r.urdf",),
+        max_s=LATE_S,
+        names_file="r.urdf",
+    ),
     # other commands
     Case("workspace-samples-0", with_problem("workspace", "box", None, "--samples", "0"), ("--samples",)),
-    Case("play-speed-nan", lambda sb: ["play", str(sb.work / "mine"), "--no-open", "--speed", "nan"], ("--speed",),
-         names_file="--speed"),
+    Case(
+        "play-speed-nan",
+        lambda sb: ["play", str(sb.work / "mine"), "--no-open", "--speed", "nan"],
+        ("--speed",),
+        names_file="--speed",
+    ),
     Case("play-not-an-output", lambda sb: ["play", str(sb.work / "mine"), "--no-open"], ("mine",), names_file="mine"),
     Case("play-cut-cloud", lambda sb: _cut_output(sb, "cloud.ply"), ("cloud.ply",), names_file="cloud.ply"),
-    Case("play-cut-trajectory", lambda sb: _cut_output(sb, "trajectory.json"), ("trajectory.json",),
-         names_file="trajectory.json"),
-    Case("cache-is-file", lambda sb: ((sb.data / "cachefile").write_text("x"), solve(sb))[1], ("PAINTOPT_CACHE",),
-         max_s=LATE_S, names_file="cachefile"),
+    Case(
+        "play-cut-trajectory",
+        lambda sb: _cut_output(sb, "trajectory.json"),
+        ("trajectory.json",),
+        names_file="trajectory.json",
+    ),
+    Case(
+        "cache-is-file",
+        lambda sb: ((sb.data / "cachefile").write_text("x"), solve(sb))[1],
+        ("PAINTOPT_CACHE",),
+        max_s=LATE_S,
+        names_file="cachefile",
+    ),
     Case("compare-ik-negative", lambda sb: ["compare-ik", "--n", "-1"], ("--n",), names_file="--n"),
     # unreachable: fail in seconds, not minutes
-    Case("base-inside-table", patch({"robot": {"base_pose": {"xyz": [0, 0, 0.1]}}}), ("robot.base_pose", "contact"),
-         max_s=LATE_S),
-    Case("base-upside-down", patch({"robot": {"base_pose": {"xyz": [0, 0, 0.3], "rpy": [180, 0, 180]}}}),
-         ("robot.base_pose", "contact"), max_s=LATE_S),
-    Case("tall-column", patch({"scene": {"part": {"size": [0.1, 0.1, 1.2]},
-                                         "sensor": {"position": [0.42, -0.5, 2.2], "look_at": [0.42, 0, 1.4]}},
-                               "scan": {"crop_box": {"min": [0.2, -0.3, 0.28], "max": [0.7, 0.3, 1.6]}}}),
-         ("scene.part.pose",), max_s=LATE_S),
-    Case("part-out-of-reach", patch({
-        "scene": {"table": {"center": [0.9, 0.0], "size": [2.2, 0.8]}, "part": {"pose": {"xyz": [1.5, 0.0, 0.3]}},
-                  "sensor": {"position": [1.5, -0.55, 1.05], "look_at": [1.5, 0.0, 0.36]}},
-        "scan": {"crop_box": {"min": [1.25, -0.2, 0.28], "max": [1.75, 0.2, 0.5]}}}),
-        ("beyond the arm's reach",), max_s=LATE_S),
-    Case("part-floating", patch({"scene": {"part": {"pose": {"xyz": [0.42, 0.0, 0.45]}}}}), ("off the table",),
-         max_s=LATE_S),
-    Case("sensor-sees-nothing", patch({"scene": {"sensor": {"look_at": [0.42, 3.0, 1.4]}}}), ("sees no point",),
-         max_s=LATE_S),
+    Case(
+        "base-inside-table",
+        patch({"robot": {"base_pose": {"xyz": [0, 0, 0.1]}}}),
+        ("robot.base_pose", "contact"),
+        max_s=LATE_S,
+    ),
+    Case(
+        "base-upside-down",
+        patch({"robot": {"base_pose": {"xyz": [0, 0, 0.3], "rpy": [180, 0, 180]}}}),
+        ("robot.base_pose", "contact"),
+        max_s=LATE_S,
+    ),
+    Case(
+        "tall-column",
+        patch(
+            {
+                "scene": {
+                    "part": {"size": [0.1, 0.1, 1.2]},
+                    "sensor": {"position": [0.42, -0.5, 2.2], "look_at": [0.42, 0, 1.4]},
+                },
+                "scan": {"crop_box": {"min": [0.2, -0.3, 0.28], "max": [0.7, 0.3, 1.6]}},
+            }
+        ),
+        ("scene.part.pose",),
+        max_s=LATE_S,
+    ),
+    Case(
+        "part-out-of-reach",
+        patch(
+            {
+                "scene": {
+                    "table": {"center": [0.9, 0.0], "size": [2.2, 0.8]},
+                    "part": {"pose": {"xyz": [1.5, 0.0, 0.3]}},
+                    "sensor": {"position": [1.5, -0.55, 1.05], "look_at": [1.5, 0.0, 0.36]},
+                },
+                "scan": {"crop_box": {"min": [1.25, -0.2, 0.28], "max": [1.75, 0.2, 0.5]}},
+            }
+        ),
+        ("beyond the arm's reach",),
+        max_s=LATE_S,
+    ),
+    Case(
+        "part-floating",
+        patch({"scene": {"part": {"pose": {"xyz": [0.42, 0.0, 0.45]}}}}),
+        ("off the table",),
+        max_s=LATE_S,
+    ),
+    Case(
+        "sensor-sees-nothing",
+        patch({"scene": {"sensor": {"look_at": [0.42, 3.0, 1.4]}}}),
+        ("sees no point",),
+        max_s=LATE_S,
+    ),
 ]
 
 

@@ -51,8 +51,16 @@ def test_scan_file_in_the_optical_frame_matches_the_cloud_moved_by_hand(tmp_path
            "cluster": {"enabled": False}}
     a = scan(parse_problem({"name": "a", "scene": {}, "scan": {"source": "file", "file": "w.npy",
                                                                  "file_frame": "world", **off}}, base_dir=tmp_path))
-    b = scan(parse_problem({"name": "b", "scene": {}, "scan": {"source": "file", "file": "c.npy",
-                                                                 "transform": cam.model_dump(), **off}}, base_dir=tmp_path))
+    b = scan(
+        parse_problem(
+            {
+                "name": "b",
+                "scene": {},
+                "scan": {"source": "file", "file": "c.npy", "transform": cam.model_dump(), **off},
+            },
+            base_dir=tmp_path,
+        )
+    )
     np.testing.assert_allclose(b.points, a.points, atol=1e-9)
     np.testing.assert_allclose(b.sensor_origin, [1.0, 0.1, 0.8])
     assert np.all(b.normals @ np.array([0.0, 0.0, 1.0]) > 0.5)  # oriented toward the camera (above)

@@ -77,7 +77,12 @@ def test_missing_file(tmp_path):
         ("bad.xyz", "1 2 x\n", "cannot read point cloud"),
         ("bad.ply", "this is not a ply file\n", "not a PLY file"),
         ("bad.pcd", "garbage", "PCD header incomplete"),
-        ("empty.ply", "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "empty cloud"),
+        (
+            "empty.ply",
+            "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
+            "property float y\nproperty float z\nend_header\n",
+            "empty cloud",
+        ),
     ],
 )
 def test_unreadable_or_empty_files(tmp_path, name, content, match):

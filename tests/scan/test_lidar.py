@@ -115,7 +115,12 @@ def test_range_noise_and_gating():
     d0 = clean.points[both] / clean.ranges[both][:, None]
     np.testing.assert_allclose(d, d0, atol=1e-9)
     # range gating: a max range shorter than the table leaves only NaN where it is exceeded
-    short = simulate(pr.scene.sensor.model_copy(update={"range": (0.1, 0.9), "noise_std": 0.0}), {}, rng=np.random.default_rng(0), scene=rc)
+    short = simulate(
+        pr.scene.sensor.model_copy(update={"range": (0.1, 0.9), "noise_std": 0.0}),
+        {},
+        rng=np.random.default_rng(0),
+        scene=rc,
+    )
     assert np.nanmax(short.ranges) <= 0.9
     assert np.array_equal(np.isnan(short.ranges), ~(clean.ranges <= 0.9))
 
@@ -128,4 +133,8 @@ def test_sensor_frame_round_trip():
     back = transform(transform(p, frame.pose), np.linalg.inv(frame.pose))
     np.testing.assert_allclose(back, p, atol=1e-12)
     # sensor-frame ranges are the norms of the points
-    np.testing.assert_allclose(np.linalg.norm(frame.points, axis=-1)[np.isfinite(frame.ranges)], frame.ranges[np.isfinite(frame.ranges)], rtol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.norm(frame.points, axis=-1)[np.isfinite(frame.ranges)],
+        frame.ranges[np.isfinite(frame.ranges)],
+        rtol=1e-12,
+    )

@@ -100,7 +100,10 @@ def test_smoothing_lowers_noise_and_keeps_edges():
     assert np.median(e2[far]) < 0.7 * np.median(e0[far])
     # edge-preserving: with an unlimited angle the edge would be rounded much more
     e_blur = _angle_deg(
-        nm.estimate_normals(p, NormalSettings(**base, smoothing_iterations=2, smoothing_max_angle_deg=180), sensor_origin=o)[0], truth
+        nm.estimate_normals(
+            p, NormalSettings(**base, smoothing_iterations=2, smoothing_max_angle_deg=180), sensor_origin=o
+        )[0],
+        truth,
     )
     near = ~far
     assert np.percentile(e2[near], 90) < np.percentile(e_blur[near], 90)

@@ -19,7 +19,12 @@ from paintopt.scan.report import normal_errors_deg
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 # a coarser lidar than the shipped problems, to keep the tests fast
-SENSOR = {"position": [0.5, -0.55, 1.05], "look_at": [0.5, 0.0, 0.33], "resolution_deg": [0.25, 0.25], "fov_deg": [50.0, 40.0]}
+SENSOR = {
+    "position": [0.5, -0.55, 1.05],
+    "look_at": [0.5, 0.0, 0.33],
+    "resolution_deg": [0.25, 0.25],
+    "fov_deg": [50.0, 40.0],
+}
 CROP = {"min": [0.25, -0.2, 0.28], "max": [0.75, 0.2, 0.5]}
 
 
@@ -62,7 +67,17 @@ def test_sine_panel_cloud_against_truth(sine_cloud):
     assert 0.0 < r.unseen_fraction < 0.6  # back and ends of the panel face away
     names = [s.n_points for s in r.stages]
     assert names == sorted(names, reverse=True)  # every step only removes points
-    assert [s.name for s in r.stages] == ["raycast", "valid", "to_world", "crop", "voxel", "planes", "outliers", "cluster", "normals"]
+    assert [s.name for s in r.stages] == [
+        "raycast",
+        "valid",
+        "to_world",
+        "crop",
+        "voxel",
+        "planes",
+        "outliers",
+        "cluster",
+        "normals",
+    ]
     assert c.curvature.shape == (len(c),) and c.curvature.min() >= 0
 
 
@@ -95,10 +110,24 @@ def test_file_source_world_and_sensor_frames(tmp_path):
     pr = _problem(SINE, sensor={"noise_std": 0.0})
     frame = simulate(pr.scene.sensor, scene_meshes(pr), rng=np.random.default_rng(3))
     np.save(tmp_path / "f.npy", frame.points)
-    a = scan(_problem(SINE, sensor={"noise_std": 0.0}, scan={"source": "file", "file": "f.npy", "file_frame": "sensor"}, base_dir=tmp_path))
+    a = scan(
+        _problem(
+            SINE,
+            sensor={"noise_std": 0.0},
+            scan={"source": "file", "file": "f.npy", "file_frame": "sensor"},
+            base_dir=tmp_path,
+        )
+    )
     pw = frame.points.reshape(-1, 3) @ frame.pose[:3, :3].T + frame.pose[:3, 3]
     np.save(tmp_path / "w.npy", pw.reshape(frame.points.shape))
-    b = scan(_problem(SINE, sensor={"noise_std": 0.0}, scan={"source": "file", "file": "w.npy", "file_frame": "world"}, base_dir=tmp_path))
+    b = scan(
+        _problem(
+            SINE,
+            sensor={"noise_std": 0.0},
+            scan={"source": "file", "file": "w.npy", "file_frame": "world"},
+            base_dir=tmp_path,
+        )
+    )
     assert len(a) == len(b)
     np.testing.assert_allclose(a.points, b.points, atol=1e-9)
     assert a.report.stages[0].name == "load" and a.report.normal_error_deg is not None
@@ -139,7 +168,9 @@ def test_all_nan_input(tmp_path):
 
 def test_nothing_in_crop_box():
     pr = _problem(SINE, scan={"crop_box": {"min": [2.0, 2.0, 2.0], "max": [3.0, 3.0, 3.0]}})
-    with pytest.raises(ScanError, match=r"crop: no points inside the crop box min \[2.0, 2.0, 2.0\] max \[3.0, 3.0, 3.0\]"):
+    with pytest.raises(
+        ScanError, match=r"crop: no points inside the crop box min \[2.0, 2.0, 2.0\] max \[3.0, 3.0, 3.0\]"
+    ):
         scan(pr)
 
 
@@ -212,13 +243,23 @@ def test_cli_scan(tmp_path, capsys):
     import yaml
 
     prob = tmp_path / "p.yaml"
-    prob.write_text(yaml.safe_dump({"name": "cli", "scene": {"part": SINE, "sensor": SENSOR}, "scan": {"crop_box": CROP}}))
+    prob.write_text(
+        yaml.safe_dump({"name": "cli", "scene": {"part": SINE, "sensor": SENSOR}, "scan": {"crop_box": CROP}})
+    )
     assert main(["-q", "scan", str(prob), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
     assert "normal error [deg]" in out and "visible surface covered" in out and "cloud.ply" in out
     assert (tmp_path / "o" / "cloud.ply").is_file() and (tmp_path / "o" / "scan_report.json").is_file()
     bad = tmp_path / "b.yaml"
-    bad.write_text(yaml.safe_dump({"name": "b", "scene": {"part": SINE, "sensor": SENSOR}, "scan": {"crop_box": {"min": [5, 5, 5], "max": [6, 6, 6]}}}))
+    bad.write_text(
+        yaml.safe_dump(
+            {
+                "name": "b",
+                "scene": {"part": SINE, "sensor": SENSOR},
+                "scan": {"crop_box": {"min": [5, 5, 5], "max": [6, 6, 6]}},
+            }
+        )
+    )
     assert main(["-q", "scan", str(bad), "--out", str(tmp_path / "o2")]) == 2
     assert "no points inside the crop box" in capsys.readouterr().err
     assert not (tmp_path / "o2").exists()

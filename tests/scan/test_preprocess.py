@@ -39,7 +39,14 @@ def test_crop_box_bounds_inclusive():
 def test_voxel_downsample_centroids():
     # two points in voxel (0,0,0), one in (1,0,0), three in (0,0,-1) for a 1 cm voxel
     p = np.array(
-        [[0.001, 0.002, 0.003], [0.009, 0.008, 0.007], [0.015, 0.005, 0.005], [0.001, 0.001, -0.001], [0.003, 0.003, -0.003], [0.005, 0.005, -0.008]]
+        [
+            [0.001, 0.002, 0.003],
+            [0.009, 0.008, 0.007],
+            [0.015, 0.005, 0.005],
+            [0.001, 0.001, -0.001],
+            [0.003, 0.003, -0.003],
+            [0.005, 0.005, -0.008],
+        ]
     )
     out = pp.voxel_downsample(p, 0.01)
     expected = np.array([[0.005, 0.005, 0.005], [0.015, 0.005, 0.005], [0.003, 0.003, -0.004]])
@@ -88,7 +95,9 @@ def test_plane_removal_keeps_flat_panel_top(ransac_n):
     p = np.vstack([table, ground, panel])
     lab = np.repeat([0, 1, 2], [len(table), len(ground), len(panel)])
     assert len(panel) > max(len(table), len(ground))
-    res = pp.remove_planes(p, PlaneRemoval(max_planes=2, min_inlier_ratio=0.1, ransac_n=ransac_n), table_height=0.3, seed=0)
+    res = pp.remove_planes(
+        p, PlaneRemoval(max_planes=2, min_inlier_ratio=0.1, ransac_n=ransac_n), table_height=0.3, seed=0
+    )
     assert res.keep[lab == 2].mean() > 0.99  # the panel top is kept
     assert res.keep[lab == 0].mean() < 0.01 and res.keep[lab == 1].mean() < 0.01
     assert len(res.removed) == 2
@@ -150,7 +159,9 @@ def test_largest_cluster_and_error():
     assert n == 2
     assert m[:1500].mean() > 0.95 and not m[1500:].any()
     sparse = rng.uniform(0, 10, (50, 3))
-    with pytest.raises(ScanError, match=r"clustering: no DBSCAN cluster of >= 10 points within eps = 0.01 m among 50 points"):
+    with pytest.raises(
+        ScanError, match=r"clustering: no DBSCAN cluster of >= 10 points within eps = 0.01 m among 50 points"
+    ):
         pp.largest_cluster(sparse, Clustering(eps=0.01, min_points=10))
 
 

@@ -270,7 +270,9 @@ def test_lean_passes_match_toppra(ur5, raster_paths):
     for v_max, feasible in ((0.2, True), (50.0, False)):
         band = TcpSpeedBand(prob.grid, prob.w, np.where(pinned, 0.99 * v_max, 0.0), np.where(on, v_max, np.inf))
         cons = prob.limits.toppra_constraints() + [band]
-        _, sd_ref, _ = ta.TOPPRA(cons, path, gridpoints=prob.grid, solver_wrapper="seidel").compute_parameterization(0.0, 0.0)
+        _, sd_ref, _ = ta.TOPPRA(cons, path, gridpoints=prob.grid, solver_wrapper="seidel").compute_parameterization(
+            0.0, 0.0
+        )
         sd = _parameterize(ta.TOPPRA(cons, path, gridpoints=prob.grid, solver_wrapper="seidel").solver_wrapper)
         if feasible:
             assert sd is not None and sd_ref is not None

@@ -45,10 +45,10 @@ def test_joint_rate_limits_to_one_percent(H, ur5, kind):
     tr, tp = H.make_trajectory(ur5, f)
     if kind == "velocity":
         scale = float((f.max_qd / ur5.velocity_limit).max())
-        mk = lambda s: LimitSettings(velocity_scale=s, min_speed_share=0.0)  # noqa: E731
+        mk = lambda s: LimitSettings(velocity_scale=s, min_speed_share=0.0)
     else:
         scale = float((f.max_qdd / ur5.acceleration_limit).max())
-        mk = lambda s: LimitSettings(acceleration_scale=s, min_speed_share=0.0)  # noqa: E731
+        mk = lambda s: LimitSettings(acceleration_scale=s, min_speed_share=0.0)
     assert validate(tr, ur5, tp, mk(1.01 * scale), SpraySettings()).ok
     bad = validate(tr, ur5, tp, mk(0.99 * scale), SpraySettings())
     assert not bad.ok and not bad.check(f"joint_{kind}").passed
@@ -190,8 +190,16 @@ def test_collision_is_caught(H, ur5):
     far = validate(tr, ur5, tp, settings, SpraySettings(), world=_world(ur5, (3.0, 3.0, 0.0), (0.1, 0.1, 0.1)))
     assert far.ok and far.collisions == 0 and far.min_clearance > 1.0
     rep = trajectory_report(tr, far)
-    for key in ("joint_limit_violations", "collisions", "min_clearance_mm", "duration_s", "tcp_speed_within_tolerance", "tcp_speed_within_5pct",
-                "max_position_error_mm", "max_axis_error_deg"):
+    for key in (
+        "joint_limit_violations",
+        "collisions",
+        "min_clearance_mm",
+        "duration_s",
+        "tcp_speed_within_tolerance",
+        "tcp_speed_within_5pct",
+        "max_position_error_mm",
+        "max_axis_error_deg",
+    ):
         assert key in rep
     assert rep["duration_s"] == pytest.approx(T) and rep["min_clearance_mm"] > 1000
 
@@ -290,7 +298,7 @@ def test_speed_share_reference_point(ur5):
     M5 = data.oMi[5]  # wrist_2_joint, axis = its local z
     o, a = M5.translation, M5.rotation[:, 2]
     T = ur5.fk(Q0)
-    dist = lambda p: np.linalg.norm(np.cross(p - o, a))  # noqa: E731
+    dist = lambda p: np.linalg.norm(np.cross(p - o, a))
     v_tcp, v_spot = omega * dist(T[:3, 3]), omega * dist(T[:3, 3] + d * T[:3, 2])
     assert abs(v_tcp - v_spot) > 0.1 * v_tcp  # the two differ on this motion
     wt = np.linspace(0, t[-1], 6)

@@ -18,7 +18,9 @@ from paintopt.viz.playback import write_playback_html
 pytestmark = [
     pytest.mark.browser,
     pytest.mark.slow,
-    pytest.mark.skipif(find_chromium() is None, reason="chromium not installed (scripts/setup.sh --browser installs it)"),
+    pytest.mark.skipif(
+        find_chromium() is None, reason="chromium not installed (scripts/setup.sh --browser installs it)"
+    ),
 ]
 
 STYLE = SceneStyle(
@@ -43,8 +45,12 @@ def masks(png):
     return arm, part, cone
 
 
-def test_page_draws_robot_and_part_and_arm_moves(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
-    page = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, style=STYLE)
+def test_page_draws_robot_and_part_and_arm_moves(
+    tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory
+):
+    page = write_playback_html(
+        tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, style=STYLE
+    )
     t_idle, t_spray = 0.2, 1.5  # spraying between 1 s and 2 s (see conftest)
     # small window: software WebGL renders a playing page frame by frame (costly on 2 cores)
     size = (400, 300)

@@ -168,7 +168,9 @@ def test_cloud_subsampled_and_drawn(viz_robot, viz_meshes, viz_tool_path):
     nrm = np.tile([0.0, 0.0, 1.0], (len(pts), 1))
     big = Cloud(pts, nrm, np.zeros(len(pts)), np.zeros(3), ScanReport(stages=()))
     vis, window = recording_visualizer()
-    info = build_scene(vis, viz_robot, viz_meshes, big, viz_tool_path, style=SceneStyle(max_cloud_points=20_000, n_normals=100))
+    info = build_scene(
+        vis, viz_robot, viz_meshes, big, viz_tool_path, style=SceneStyle(max_cloud_points=20_000, n_normals=100)
+    )
     assert info.n_cloud_points <= 20_000 and info.n_normals == 100
     obj = next(c for c in decoded(window) if c["path"] == "/meshcat/cloud/points")["object"]
     pos = obj["geometries"][0]["data"]["attributes"]["position"]
@@ -207,7 +209,9 @@ def test_thickness_colours_use_the_colormap_at_nearest_sample():
 def test_thickness_without_cloud_draws_its_own_points(viz_robot, viz_meshes):
     pts = np.array([[0.5, 0.0, 0.4], [0.6, 0.0, 0.4]])
     vis, window = recording_visualizer()
-    info = build_scene(vis, viz_robot, viz_meshes, None, None, thickness=FilmThickness(pts, np.array([10.0, 90.0]), 50.0))
+    info = build_scene(
+        vis, viz_robot, viz_meshes, None, None, thickness=FilmThickness(pts, np.array([10.0, 90.0]), 50.0)
+    )
     assert info.n_cloud_points == 2 and info.color_bar is not None
     assert "/meshcat/cloud/points" in {c["path"] for c in by_type(decoded(window), "set_object")}
     # Visualizer.static_html() works on the recording window too

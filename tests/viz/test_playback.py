@@ -22,13 +22,20 @@ def page_commands(page: str) -> list[dict]:
 
 
 def test_page_embeds_scene_and_animation(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
-    path = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, title="t1")
+    path = write_playback_html(
+        tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, title="t1"
+    )
     page = path.read_text(encoding="utf-8")
     cmds = page_commands(page)
     kinds = [c["type"] for c in cmds]
     assert kinds[-1] == "set_animation" and kinds.count("set_animation") == 1
     paths = {c["path"] for c in cmds if c["type"] == "set_object"}
-    assert {"/meshcat/scene/part", "/meshcat/scene/table", "/meshcat/cloud/points", "/meshcat/tool/spray_cone/shape"} <= paths
+    assert {
+        "/meshcat/scene/part",
+        "/meshcat/scene/table",
+        "/meshcat/cloud/points",
+        "/meshcat/tool/spray_cone/shape",
+    } <= paths
     assert "MeshCat.Viewer" in page and "window.paintopt" in page
     assert "paintopt-legend" not in page  # no thickness, no legend
     assert "http://" not in page.split("<script>", 1)[0]  # nothing fetched from the network
@@ -38,7 +45,12 @@ def test_page_embeds_scene_and_animation(tmp_path, viz_robot, viz_meshes, viz_cl
 def test_page_with_thickness_has_legend(viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
     vals = np.linspace(0, 120, len(viz_cloud))
     page, info, _ = playback_html(
-        viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory, thickness=FilmThickness(viz_cloud.points, vals, target=50.0)
+        viz_robot,
+        viz_meshes,
+        viz_cloud,
+        viz_tool_path,
+        viz_trajectory,
+        thickness=FilmThickness(viz_cloud.points, vals, target=50.0),
     )
     assert info.color_bar is not None and info.color_bar.vmax == 100.0
     assert "paintopt-legend" in page and "linear-gradient" in page and "target 50" in page
@@ -46,7 +58,9 @@ def test_page_with_thickness_has_legend(viz_robot, viz_meshes, viz_cloud, viz_to
 
 def test_load_run_round_trip(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
     vals = np.full(len(viz_cloud), 42.0)
-    out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory, thickness=(viz_cloud.points, vals))
+    out = viz_out_writer(
+        tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory, thickness=(viz_cloud.points, vals)
+    )
     run = load_run(out)
     assert run.title == "viz-test"
     np.testing.assert_allclose(run.cloud.points, viz_cloud.points, atol=1e-6)
@@ -59,7 +73,9 @@ def test_load_run_round_trip(tmp_path, viz_out_writer, viz_problem_dict, viz_clo
     assert {"ground", "table", "part"} <= set(run.scene_meshes)
 
 
-def test_load_run_names_missing_file(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+def test_load_run_names_missing_file(
+    tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory
+):
     out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory)
     (out / "trajectory.json").unlink()
     with pytest.raises(PlaybackError, match="trajectory.json: not found"):
@@ -103,10 +119,19 @@ def test_server_listens_on_loopback_only():
         proc.wait(timeout=5)
 
 
-def test_run_play_serves_and_stops(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+def test_run_play_serves_and_stops(
+    tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory
+):
     from paintopt.viz.playback import run_play
 
-    out = viz_out_writer(tmp_path / "run", viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory, thickness=(viz_cloud.points, np.full(len(viz_cloud), 30.0)))
+    out = viz_out_writer(
+        tmp_path / "run",
+        viz_problem_dict,
+        viz_cloud,
+        viz_tool_path,
+        viz_trajectory,
+        thickness=(viz_cloud.points, np.full(len(viz_cloud), 30.0)),
+    )
     lines: list[str] = []
     assert run_play(out, open_browser=False, speed=2.0, echo=lines.append, serve_seconds=0.3) == 0
     text = "\n".join(lines)
@@ -137,7 +162,9 @@ def test_play_cli_rejects_bad_speed(tmp_path, capsys):
     assert "--speed: must be a number in (0, 1000], got 0" in capsys.readouterr().err
 
 
-def test_relative_problem_files_resolve_via_report(tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory):
+def test_relative_problem_files_resolve_via_report(
+    tmp_path, viz_out_writer, viz_problem_dict, viz_cloud, viz_tool_path, viz_trajectory
+):
     import json
 
     import yaml
@@ -147,8 +174,12 @@ def test_relative_problem_files_resolve_via_report(tmp_path, viz_out_writer, viz
     (src / "parts").mkdir(parents=True)
     import open3d as o3d
 
-    o3d.io.write_triangle_mesh(str(src / "parts" / "p.stl"), o3d.geometry.TriangleMesh.create_box(0.1, 0.1, 0.1).compute_triangle_normals())
-    d = dict(viz_problem_dict, scene={"part": {"kind": "mesh", "file": "parts/p.stl", "pose": {"xyz": [0.5, 0.0, 0.3]}}})
+    o3d.io.write_triangle_mesh(
+        str(src / "parts" / "p.stl"), o3d.geometry.TriangleMesh.create_box(0.1, 0.1, 0.1).compute_triangle_normals()
+    )
+    d = dict(
+        viz_problem_dict, scene={"part": {"kind": "mesh", "file": "parts/p.stl", "pose": {"xyz": [0.5, 0.0, 0.3]}}}
+    )
     (src / "prob.yaml").write_text(yaml.safe_dump(d), encoding="utf-8")
     out = viz_out_writer(tmp_path / "run", d, viz_cloud, viz_tool_path, viz_trajectory)
     with pytest.raises(Exception, match="file not found"):
