@@ -4,12 +4,12 @@ from paintopt.coverage.io import load_toolpath, save_toolpath, summarize, toolpa
 from paintopt.coverage.planner import plan, plan_for_problem, stroke_spacing
 
 __all__ = [
+    "load_toolpath",
     "plan",
     "plan_for_problem",
-    "stroke_spacing",
-    "toolpath_to_json",
-    "toolpath_from_json",
     "save_toolpath",
-    "load_toolpath",
+    "stroke_spacing",
     "summarize",
+    "toolpath_from_json",
+    "toolpath_to_json",
 ]

@@ -22,7 +22,18 @@ _LAZY = {
     "run_play": "paintopt.viz.playback",
 }
 
-__all__ = sorted(_LAZY)
+# spelled out (not sorted(_LAZY)) so linters and type checkers can read it; a test keeps the two equal
+__all__ = [
+    "FilmThickness",
+    "RecordingWindow",
+    "SceneStyle",
+    "animate_trajectory",
+    "build_scene",
+    "load_run",
+    "playback_html",
+    "run_play",
+    "write_playback_html",
+]
 
 
 def __getattr__(name: str) -> Any:

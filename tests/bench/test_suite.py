@@ -30,7 +30,6 @@ def test_stage_spread_keeps_pipeline_order_and_extra_keys():
 def test_override_nested_frozen_models():
     from pydantic import ValidationError
 
-    from paintopt.exceptions import ProblemError  # noqa: F401 - the pydantic error is what we expect
     from paintopt.problem import Problem
 
     p = Problem.model_validate({"name": "t", "scene": {"part": {"kind": "flat_panel"}}})
