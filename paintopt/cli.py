@@ -13,6 +13,7 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 from paintopt.exceptions import PaintoptError
@@ -332,8 +333,10 @@ class _StageProgress:
         text = f"{stage} {done}/{total}" if total else stage
         self._status.update(f"[bold]{text}")
 
-    def __exit__(self, *exc: object) -> None:
-        self._status.__exit__(*exc)
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._status.__exit__(exc_type, exc, tb)
 
 
 def _print_summary(result, out: Path) -> None:
@@ -442,7 +445,7 @@ def _on_signal(signum: int, frame: object) -> None:
 
 
 def _install_signal_handlers() -> dict[int, Any]:
-    old = {}
+    old: dict[int, Any] = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
         try:
             old[sig] = signal.signal(sig, _on_signal)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import re
 import types
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -635,7 +636,7 @@ def _fmt_value(v: Any) -> str:
 
 
 def _bounds_text(ctx: dict[str, Any], field_bounds: dict[str, Any]) -> str | None:
-    b = {**field_bounds, **{k: ctx[k] for k in ("ge", "gt", "le", "lt") if k in ctx}}
+    b: dict[str, Any] = {**field_bounds, **{k: ctx[k] for k in ("ge", "gt", "le", "lt") if k in ctx}}
     lo = ("[", b["ge"]) if "ge" in b else ("(", b["gt"]) if "gt" in b else None
     hi = ("]", b["le"]) if "le" in b else (")", b["lt"]) if "lt" in b else None
     if lo and hi:
@@ -690,7 +691,7 @@ _PART_MODELS = {
 }
 
 
-def _error_message(err: dict[str, Any]) -> tuple[str, str]:
+def _error_message(err: Mapping[str, Any]) -> tuple[str, str]:
     loc = tuple(err["loc"])
     # pydantic puts union tags and tuple indices in loc; keep the user's key path
     keys = [str(p) for p in loc if not (isinstance(p, str) and p in _PART_MODELS and loc.index(p) == 2)]
@@ -902,7 +903,7 @@ except AttributeError:  # pragma: no cover
     _YAMLBase = yaml.SafeLoader
 
 
-class _StrictLoader(_YAMLBase):  # type: ignore[misc, valid-type]
+class _StrictLoader(_YAMLBase):
     """Safe YAML with duplicate keys refused (no silent "last one wins")."""
 
     def construct_mapping(self, node, deep=False):  # noqa: ANN001 - PyYAML's signature
@@ -1019,8 +1020,8 @@ def read_yaml(path: Path | str) -> Any:
             if isinstance(ev, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
                 depth += 1
                 if depth > MAX_DEPTH:
-                    raise ProblemError(path, "", f"nested more than {MAX_DEPTH} levels deep "
-                                       f"(line {ev.start_mark.line + 1})")
+                    at = "?" if ev.start_mark is None else ev.start_mark.line + 1
+                    raise ProblemError(path, "", f"nested more than {MAX_DEPTH} levels deep (line {at})")
             elif isinstance(ev, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
                 depth -= 1
         node = loader.get_single_node()

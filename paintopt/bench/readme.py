@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from paintopt.bench.suite import STAGES
 
@@ -53,8 +53,16 @@ def _result_status(q: dict[str, Any]) -> str:
     return "partial" if q.get("result_status") == "partial" else "ok"
 
 
-def _ok(x: Any) -> bool:
+def _ok(x: Any) -> TypeGuard[float]:
     return x is not None and not (isinstance(x, float) and not math.isfinite(x))
+
+
+def _at_least(m: float) -> Callable[[float], bool]:
+    return lambda v: v >= m
+
+
+def _at_most(m: float) -> Callable[[float], bool]:
+    return lambda v: v <= m
 
 
 def _case_value(c: dict, key: str) -> Any:
@@ -197,9 +205,9 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None) -> 
         cs = _cases(bench, problem=prob, solver="casadi") or _cases(bench, problem=prob)[:1]
         label = {"default": "sine panel (default)", "flat_panel": "flat panel", "drum": "drum"}[prob]
         out.append(_judge("paint", f"{label} coverage >= {100 * cov_min:g} %", cs, "paint_coverage",
-                          lambda v, m=cov_min: v >= m, pct, worst=min))
+                          _at_least(cov_min), pct, worst=min))
         out.append(_judge("paint", f"{label} cov <= {100 * cov_max:g} %", cs, "paint_cov",
-                          lambda v, m=cov_max: v <= m, pct))
+                          _at_most(cov_max), pct))
     out.append(_judge("paint", "paint simulation of the default problem < 1 s", default, "t:paint",
                       lambda v: v < 1.0, ms))
 
@@ -385,7 +393,7 @@ def _compare_md(compare: dict) -> list[str]:
 def render(bench: dict | None, scaling: dict | None, compare: dict | None) -> str:
     """The Markdown performance section (without the markers)."""
     machine = next((d.get("machine") for d in (bench, scaling, compare) if d and d.get("machine")), None)
-    dates = sorted(d.get("created") for d in (bench, scaling, compare) if d and d.get("created"))
+    dates = sorted(d["created"] for d in (bench, scaling, compare) if d and d.get("created"))
     vs = verdicts(bench, scaling, compare)
     n_met = sum(v.status == MET for v in vs)
     n_not = sum(v.status == NOT_MET for v in vs)

@@ -132,6 +132,7 @@ def _real_suite(req: BenchRequest, say: Any) -> tuple[list[dict[str, Any]], list
     from paintopt.exceptions import PaintoptError
     from paintopt.problem import load_problem
 
+    assert req.real is not None  # only called with a real-part folder
     real = Path(req.real)
     if not real.is_dir():
         return [], [f"{real}: no such folder"]

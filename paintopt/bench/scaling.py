@@ -53,7 +53,9 @@ SOLVE_STAGES = ("path", "collision_world", "ik", "timing", "validate")
 # ----------------------------------------------------------------------------- fitting
 
 
-def fit_loglog(sizes: Sequence[float], times: Sequence[float]) -> dict[str, float | int | None]:
+def fit_loglog(
+    sizes: Sequence[float] | np.ndarray, times: Sequence[float] | np.ndarray
+) -> dict[str, float | int | None]:
     """Least-squares line through (log size, log time): ``{"slope", "intercept", "r2", "n"}``.
 
     Non-finite or non-positive points are dropped; fewer than two points give None figures.
@@ -81,12 +83,12 @@ def stage_fits(
     (>= 3 points) shows growth that the small sizes' fixed costs hide.
     ``judged_slope`` is the larger of the two.
     """
-    sizes = np.asarray(sizes, float)
-    order = np.argsort(sizes)
+    size_arr = np.asarray(sizes, float)
+    order = np.argsort(size_arr)
     out: dict[str, dict[str, Any]] = {}
     for name, times in stage_times.items():
         t = np.asarray(times, float)[order]
-        s = sizes[order]
+        s = size_arr[order]
         full = fit_loglog(s, t)
         half = len(s) // 2
         upper = fit_loglog(s[half:], t[half:]) if len(s) - half >= 3 else {"slope": None, "n": len(s) - half}
@@ -164,6 +166,7 @@ def measure_scan_size(
             row["waypoints"] = len(tp)
         if i >= warmup:
             samples.append(row)
+    assert cloud is not None  # the loop runs at least once
     keys = [k for k in samples[0] if k != "waypoints"]
     ne = cloud.report.normal_error_deg or {}
     return {
@@ -241,6 +244,7 @@ def measure_waypoint_size(
             _timed(row, "paint", paint_problem, problem, traj, robot, cloud=cloud)
         row["solve"] = sum(row[k] for k in SOLVE_STAGES if k in row)
         samples.append(row)
+    assert tool_path is not None  # the loop runs at least once
     keys = sorted({k for s in samples for k in s})
     return {
         "status": "ok", "error": None, "point_spacing": point_spacing, "solver": solver,

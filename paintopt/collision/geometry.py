@@ -20,7 +20,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import fcl
 import numpy as np
@@ -81,7 +81,7 @@ def bvh_from_mesh(vertices: np.ndarray, triangles: np.ndarray) -> fcl.BVHModel:
 PRIMITIVE_SHAPES = ("Box", "Sphere", "Cylinder", "Cone", "Capsule")
 
 
-def bounding_radius(shape: object) -> float:
+def bounding_radius(shape: Any) -> float:
     """Radius [m] of a ball about the shape's origin that holds a coal collision shape: exact for
     the primitives (a cone as its bounding cylinder), meshes by their local AABB, inf if unknown."""
     kind = type(shape).__name__
@@ -101,7 +101,7 @@ def bounding_radius(shape: object) -> float:
         return math.inf
 
 
-def fcl_from_coal(shape: object, *, name: str = "") -> fcl.CollisionGeometry:
+def fcl_from_coal(shape: Any, *, name: str = "") -> fcl.CollisionGeometry:
     """Convert a Pinocchio (coal) collision shape to the python-fcl equivalent.
 
     Supported: Box, Sphere, Cylinder, Capsule (length = 2 halfLength, along local z, as in both
@@ -410,10 +410,8 @@ def _hull_overfill(hull: ConvexHull, grid: HeightGrid, win: tuple[slice, slice],
     of each sample of the half-cell lattice to the nearest occupied cell). ``centres_only``: a
     quick lower bound from the cell centres."""
     i0, i1, j0, j1 = win[0].start, win[0].stop, win[1].start, win[1].stop
-    ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
-    ii, jj = ii.ravel(), jj.ravel()
-    si, sj = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
-    si, sj = si.ravel(), sj.ravel()
+    ii, jj = (a.ravel() for a in np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij"))
+    si, sj = (a.ravel() for a in np.meshgrid(np.arange(3), np.arange(3), indexing="ij"))
     if centres_only:
         si, sj = np.array([1]), np.array([1])
     ns = len(si)
@@ -473,7 +471,10 @@ def convex_pieces(grid: HeightGrid, *, tolerance: float, max_pieces: int = 4096)
     # single cells; up to half the tolerance of that difference is forgiven
     ref_top = np.minimum(ndimage.maximum_filter(grid.top, size=3, mode="nearest"), grid.top + tolerance)
     stack = [_trim(occ, (slice(0, n0[0]), slice(0, n0[1])))]
-    geoms, lo, hi, hulls = [], [], [], []
+    geoms: list[Any] = []
+    lo: list[np.ndarray] = []
+    hi: list[np.ndarray] = []
+    hulls: list[np.ndarray] = []
     worst = 0.0
     while stack:
         win = stack.pop()

@@ -195,11 +195,11 @@ class CollisionWorld:
             i: [fcl.CollisionObject(gm, fcl.Transform()) for gm in o.pieces.geometries]
             for i, o in enumerate(self.obstacles) if o.pieces is not None
         }
-        nozzle_frames = set(nozzle_frames)
-        kinds = [_element_kind(robot, g, nozzle_frames) for g in geoms]
+        nozzle_set = set(nozzle_frames)
+        kinds = [_element_kind(robot, g, nozzle_set) for g in geoms]
         if "nozzle" not in kinds:
             log.warning("collision world: no collision element on frames %s; the nozzle rule is unused",
-                        sorted(nozzle_frames))
+                        sorted(nozzle_set))
         self._req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 
         nozzle_required = max(self.standoff - settings.nozzle_margin, 0.0)
@@ -341,7 +341,9 @@ class CollisionWorld:
                 out[i] = row
         return out
 
-    def _nearest_piece(self, p: _Pair, oa: fcl.CollisionObject, lb: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def _nearest_piece(
+        self, p: _Pair, oa: fcl.CollisionObject, lb: np.ndarray
+    ) -> tuple[float, np.ndarray | None, np.ndarray | None]:
         """Branch and bound over the pieces: an exact FCL distance only where a piece's box could
         be nearer than the best so far (``lb``: lower bound per piece). Penetrating several
         pieces, the deepest one counts (a lower bound on the union's penetration depth)."""
@@ -494,9 +496,10 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
     # diagonal at the top); pieces add up to another half: within part_cell in all
     grid = height_grid(points, cell=0.5 * settings.part_cell, support_z=support)
     obstacle = heightmap_obstacle("part", "part", grid, tolerance=0.5 * settings.part_cell)
+    pieces, mesh = obstacle.pieces, obstacle.mesh
+    assert pieces is not None and mesh is not None  # a height-map obstacle has both
     log.info("collision part from %d points: %d cells in %d pieces, %d triangles (cell %.1f mm)",
-             len(points), int(grid.occupied.sum()), len(obstacle.pieces.geometries),
-             len(obstacle.mesh.triangles), 1e3 * grid.cell)
+             len(points), int(grid.occupied.sum()), len(pieces.geometries), len(mesh.triangles), 1e3 * grid.cell)
     return obstacle
 
 
@@ -511,7 +514,7 @@ def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
     """
     sc = problem.scene
     out: list[Obstacle] = []
-    center = tuple(float(v) for v in sc.table.center)
+    center = (float(sc.table.center[0]), float(sc.table.center[1]))
     if sc.ground.enabled:
         # thick enough that no link can pass through to its far side
         out.append(ground_obstacle(z=sc.ground.z, thickness=max(sc.ground.thickness, GROUND_MIN_THICKNESS),

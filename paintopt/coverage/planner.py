@@ -172,7 +172,7 @@ def _lift_segments(
         sl = slice(start, start + m)
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])
-        n = _bridge(normals[sl], ss[sl], in_final[sl])
+        nrm = _bridge(normals[sl], ss[sl], in_final[sl])
         # the mean step of the on-part samples; the leads are cut into as near that as fits
         # their length, so the spacing is (nearly) uniform through the part's edges
         step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
@@ -189,12 +189,12 @@ def _lift_segments(
         # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
         if m > 2:
             tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
-            n = n - (n * tan).sum(axis=1, keepdims=True) * tan
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+            nrm = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
         # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
         # leads without data (they carry the edge's turn on, so its rate never jumps)
         weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
-        n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
+        n_all = np.concatenate([np.repeat(nrm[:1], k_in, 0), nrm, np.repeat(nrm[-1:], k_out, 0)])
         steps = np.concatenate([
             np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
             np.full(k_out, lead_out / max(k_out, 1)),

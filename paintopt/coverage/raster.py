@@ -153,6 +153,7 @@ def surface_arc(
     k = np.maximum(cnt, 1)
     steep = (cnt >= _MIN_BIN_POINTS) & (np.bincount(which, sl, n_bins) / k > 1.0) & (hs is not None)
     if steep.any():
+        assert hs is not None  # steep is all False without heights
         valid = cnt >= _MIN_BIN_POINTS
         ct = np.bincount(which, ts, n_bins)[valid] / cnt[valid]
         ch = np.bincount(which, hs, n_bins)[valid] / cnt[valid]

@@ -246,7 +246,7 @@ def clean_stale(parent: Path) -> list[Path]:
 
     Only folders named ``.NAME.tmp-PID-XXXXXXXX`` / ``.NAME.old-PID-XXXXXXXX`` whose manifest
     says a paintopt process (by pid and start time) wrote them, and that process is gone."""
-    removed = []
+    removed: list[Path] = []
     try:
         entries = list(os.scandir(parent))
     except OSError:

@@ -268,6 +268,7 @@ class IKSolver(ABC):
         key = np.asarray(q, dtype=float).tobytes()
         out = self._gaps_memo.get(key)
         if out is None:
+            assert self.screen is not None  # needs a world
             out = self._gaps_memo[key] = self.screen.gaps(q)
             if len(self._gaps_memo) > _MEMO_SIZE:
                 self._gaps_memo.pop(next(iter(self._gaps_memo)))
@@ -543,7 +544,7 @@ class IKSolver(ABC):
         # out: the motion skips it, and the validator checks what the motion does instead.
         # With ik.allow_skip every bad waypoint is left out, and the feasibility report says
         # what surface that costs.
-        for i in np.flatnonzero(status != STATUS_OK):
+        for i in np.flatnonzero(status != STATUS_OK).tolist():
             via = stroke[i] < 0 and not spray[i] and not sprays_after[i] and status[i] == STATUS_UNREACHED
             if via or self.settings.allow_skip:
                 reasons[i] = f"{'spray-off via point' if via else 'waypoint'} left out: {reasons[i]}"

@@ -233,7 +233,7 @@ class CasadiIK(IKSolver):
         self._rng = np.random.default_rng(settings.seed)
         self._gn: dict[bool, FastFunction] = {}
         self._gn_bound: dict[int, tuple[Any, ...]] = {}  # per compiled fast path: bound call and buffers
-        self._nlp: dict[tuple[bool, int], Any] = {}
+        self._nlp: dict[tuple[bool, int, bool], Any] = {}  # (roll fixed, waypoints, collision)
         self._cb: _CollisionCallback | None = None
         #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
         self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0}

@@ -123,7 +123,7 @@ class FastFunction:
         self.in_sizes = [fn.sparsity_in(i).numel() for i in range(self.n_in)]
         self.out_shapes = [fn.sparsity_out(i).shape for i in range(self.n_out)]
         #: work sizes of the generated C: sz_arg, sz_res, sz_iw, sz_w
-        self.work_sizes = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
+        self.work_sizes: tuple[int, ...] = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
         for i in range(self.n_in):
             if not fn.sparsity_in(i).is_dense():
                 raise ValueError(f"{fn.name()}: input {i} is not dense")
@@ -201,8 +201,8 @@ class FastFunction:
         sz_arg, sz_res, sz_iw, sz_w = self.work_sizes
         self._w = np.zeros(max(sz_w, 1))
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
-        self._arg = (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in self._in] + [None] * (sz_arg - self.n_in)))
-        self._res = (_P * sz_res)(*([r.ctypes.data_as(_P) for r in self._out] + [None] * (sz_res - self.n_out)))
+        self._arg = (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in self._in] + [_P()] * (sz_arg - self.n_in)))
+        self._res = (_P * sz_res)(*([r.ctypes.data_as(_P) for r in self._out] + [_P()] * (sz_res - self.n_out)))
         self._wp = self._w.ctypes.data_as(_P)
         self._iwp = self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))
 
@@ -250,8 +250,8 @@ class BoundCall:
         self._w = np.zeros(max(sz_w, 1))
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._args = (
-            (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [None] * (sz_arg - len(inputs)))),
-            (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [None] * (sz_res - len(outputs)))),
+            (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [_P()] * (sz_arg - len(inputs)))),
+            (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [_P()] * (sz_res - len(outputs)))),
             self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
             self._w.ctypes.data_as(_P),
             0,

@@ -46,7 +46,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import pinocchio as pin
@@ -182,6 +182,10 @@ def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarr
     return idx[at], idx[at + 1]
 
 
+@overload
+def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: None = None) -> tuple[int, float]: ...
+@overload
+def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray) -> tuple[int, float, int, int]: ...
 def count_flips(
     robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None
 ) -> tuple[int, float] | tuple[int, float, int, int]:

@@ -223,7 +223,7 @@ class PairScreen:
         self._scene = np.concatenate(
             [np.concatenate([pose[:3, :3].T.ravel(), pose[:3, 3], np.hstack([lo, hi]).ravel()])
              for pose, lo, hi in self._obstacle_boxes] or [np.zeros(1)])
-        keys = sorted(combos, key=combos.get)
+        keys = sorted(combos, key=lambda c: combos[c])
         self._frame_joint = np.array([k[0] for k in keys], dtype=np.int64)
         self._moving_joint = np.array([k[1] for k in keys], dtype=np.int64)
         self._inv = np.zeros((self.model.njoints, 4, 4))
@@ -318,10 +318,11 @@ class PairScreen:
             half = (ca.fabs(rot) @ ca.DM(e[:3]) + e[3] * ca.fabs(axis)
                     + e[4] * ca.sqrt(ca.fmax(1.0 - axis * axis, 0.0)) + e[5])
             lo_e, hi_e = c - half, c + half
-            best = None
-            for k in range(boxes.shape[1]):
-                d2 = ca.sumsqr(ca.fmax(ca.fmax(boxes[:3, k] - hi_e, lo_e - boxes[3:, k]), 0.0))
-                best = d2 if best is None else ca.fmin(best, d2)
+            d2 = [ca.sumsqr(ca.fmax(ca.fmax(boxes[:3, k] - hi_e, lo_e - boxes[3:, k]), 0.0))
+                  for k in range(boxes.shape[1])]
+            best = d2[0]
+            for d2_k in d2[1:]:
+                best = ca.fmin(best, d2_k)
             static.append(ca.if_else(best > 0.0, ca.sqrt(best), _NO_BOUND))
         return ca.Function("paintopt_pair_screen", [q, ref, scene], [frame, ca.vertcat(*out), ca.vertcat(*static)])
 
@@ -391,7 +392,7 @@ class PairScreen:
     def gaps(self, q: np.ndarray) -> PairGaps:
         q = np.asarray(q, dtype=float)
         n = len(self.names)
-        frames = None
+        frames: np.ndarray | None = None
         if self.enabled:
             frames, b, static = self._frames_and_bound(q)
             lower = np.maximum(self.gap_ref - b, static - self.required)
@@ -408,7 +409,7 @@ class PairScreen:
         d = self.world.distances(q, pairs=todo) if todo.size < n else self.world.distances(q)
         g = np.asarray(d.distance) - np.asarray(d.required)
         gap[todo], exact[todo], dist[todo] = g, True, d.distance
-        if self.enabled:
+        if self.enabled and frames is not None:  # frames are computed whenever enabled
             self.gap_ref[todo] = g
             self.ref_frame[todo] = frames[self._combo[todo]]
         self.n_queries += 1

@@ -186,7 +186,7 @@ def _shortcut(chk: _Checker, path: list[np.ndarray], floor: float, rng: np.rando
 
 def _densify(path: list[np.ndarray]) -> np.ndarray:
     """The interior points of ``path`` plus points every ``VIA_STEP`` along its segments."""
-    out = []
+    out: list[np.ndarray] = []
     for a, b in pairwise(path):
         n = max(int(np.ceil(np.max(np.abs(b - a)) / VIA_STEP)), 1)
         out.extend(a + t * (b - a) for t in np.linspace(0.0, 1.0, n + 1)[1:])

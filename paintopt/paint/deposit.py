@@ -208,7 +208,7 @@ def simulate(
     use_shadows = (mesh is not None) if shadows is None else bool(shadows)
     if use_shadows and mesh is None:
         raise PaintError("shadows=True needs the part mesh")
-    shadow = _Shadows(mesh, shadow_tolerance) if use_shadows else None
+    shadow = _Shadows(mesh, shadow_tolerance) if use_shadows and mesh is not None else None
 
     if len(dt):
         tree = cKDTree(pts)

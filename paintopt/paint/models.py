@@ -69,7 +69,7 @@ class SprayModel(ABC):
         """Integral of the plane rate over the plane [um m^2/s] (closed form): paint volume per second."""
 
     @abstractmethod
-    def stroke_profile(self, u: np.ndarray, speed: float) -> np.ndarray:
+    def stroke_profile(self, u: np.ndarray | float, speed: float) -> np.ndarray:
         """Film [um] left on the standoff plane by one straight stroke at ``speed`` [m/s], at offset ``u`` [m].
 
         ``(1 / speed) * integral of T(u, w) dw`` over the whole pattern (closed form).
@@ -173,7 +173,7 @@ class DoubleBetaModel(SprayModel):
         # then int (1 - s^2)^(b1 - 1/2) a ds = a B(1/2, b1 + 1/2)
         return self.tmax * self.a * self.b * float(beta_fn(0.5, self.beta2) * beta_fn(0.5, self.beta1 + 0.5))
 
-    def stroke_profile(self, u: np.ndarray, speed: float) -> np.ndarray:
+    def stroke_profile(self, u: np.ndarray | float, speed: float) -> np.ndarray:
         su = np.clip(1.0 - (np.asarray(u, dtype=float) / self.a) ** 2, 0.0, None)
         return self.tmax * self.b * float(beta_fn(0.5, self.beta2)) * su ** (self.beta1 - 0.5) / speed
 
@@ -210,7 +210,7 @@ class GaussianModel(SprayModel):
     def total_flux(self) -> float:
         return 2.0 * math.pi * self.sigma**2 * self.tmax * (1.0 - math.exp(-0.5 * self.cutoff**2))
 
-    def stroke_profile(self, u: np.ndarray, speed: float) -> np.ndarray:
+    def stroke_profile(self, u: np.ndarray | float, speed: float) -> np.ndarray:
         # chord of the truncated disc at offset u: |w| <= sqrt(R^2 - u^2)
         from scipy.special import erf
 

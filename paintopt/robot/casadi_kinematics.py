@@ -61,8 +61,9 @@ def _axis_rotation(axis: np.ndarray, angle: ca.SX | ca.MX) -> ca.SX | ca.MX:
     )
 
 
-def _parse_joints(model: pin.Model) -> list[_Joint | None]:
-    joints: list[_Joint | None] = [None]  # index 0 is the universe
+def _parse_joints(model: pin.Model) -> dict[int, _Joint]:
+    """Every joint by its index (1 .. njoints - 1; 0, the universe, has none)."""
+    joints: dict[int, _Joint] = {}
     for i in range(1, model.njoints):
         jm = model.joints[i]
         name = jm.shortname()
@@ -84,9 +85,7 @@ def _parse_joints(model: pin.Model) -> list[_Joint | None]:
         n = np.linalg.norm(axis)
         if n < 1e-12:
             raise RobotModelError(f"joint {model.names[i]!r} has a zero axis")
-        joints.append(
-            _Joint(kind, axis / n, int(jm.idx_q), int(model.parents[i]), pin.SE3(model.jointPlacements[i]))
-        )
+        joints[i] = _Joint(kind, axis / n, int(jm.idx_q), int(model.parents[i]), pin.SE3(model.jointPlacements[i]))
     return joints
 
 
@@ -119,7 +118,7 @@ class CasadiKinematics:
     def joint_placements(self, q: ca.SX | ca.MX) -> list[tuple[ca.SX, ca.SX]]:
         """World placements ``(p (3,), R (3,3))`` of every joint frame (index 0 = universe)."""
         out: list[tuple[ca.SX, ca.SX]] = [(ca.DM.zeros(3), ca.DM.eye(3))]
-        for j in self._joints[1:]:
+        for j in self._joints.values():
             p_par, r_par = out[j.parent]
             # parent * placement: constant part folded to numbers
             r0 = r_par @ ca.DM(j.placement.rotation)
@@ -181,7 +180,7 @@ class CasadiKinematics:
     def fingerprint(self) -> str:
         """A text that changes whenever the kinematics do (used to key compiled-code caches)."""
         parts = []
-        for j in self._joints[1:]:
+        for j in self._joints.values():
             parts.append(
                 f"{j.kind}{j.idx_q}:{j.parent}:{np.round(j.axis, 12).tolist()}:"
                 f"{np.round(j.placement.homogeneous, 12).tolist()}"

@@ -116,25 +116,25 @@ def part_box(spec: "PartSpec | None") -> np.ndarray | None:
     """
     if spec is None:
         return None
-    kind = spec.kind
-    if kind == "mesh":
+    if spec.kind == "mesh":
         from paintopt.scan.parts import make_part
 
         lo, hi = make_part(spec).bounds()
         return _box_corners(np.asarray(lo), np.asarray(hi))
-    if kind == "flat_panel":
+    ext: tuple[float, ...]
+    if spec.kind == "flat_panel":
         ext = (spec.size[0], spec.size[1], spec.thickness)
-    elif kind == "sine_panel":
+    elif spec.kind == "sine_panel":
         ext = (spec.size[0], spec.size[1], spec.thickness + 2 * spec.amplitude)
-    elif kind == "box":
+    elif spec.kind == "box":
         ext = tuple(spec.size)
-    elif kind == "hood":
+    elif spec.kind == "hood":
         ext = (spec.size[0], spec.size[1], spec.thickness + spec.crown)
-    elif kind == "cylinder":
+    elif spec.kind == "cylinder":
         d = 2 * spec.radius
         ext = {"x": (spec.length, d, d), "y": (d, spec.length, d), "z": (d, d, spec.length)}[spec.axis]
     else:  # pragma: no cover - the schema has no other kinds
-        raise ValueError(f"unknown part kind {kind!r}")
+        raise ValueError(f"unknown part kind {spec.kind!r}")
     lo = np.array([-ext[0] / 2, -ext[1] / 2, 0.0])
     hi = np.array([ext[0] / 2, ext[1] / 2, ext[2]])
     local = _box_corners(lo, hi)

@@ -57,8 +57,8 @@ def sym3_eigvals(C: np.ndarray) -> np.ndarray:
     return np.stack([e0, e1, e2], axis=-1)
 
 
-def _weighted_cov(P: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted covariance (N, 3, 3) of neighbour sets P (N, k, 3) with weights w (N, k)."""
+def _weighted_cov(P: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted covariance (N, 3, 3) and mean (N, 3) of neighbour sets P (N, k, 3) with weights w (N, k)."""
     # einsum / batched matmul: several times faster than .sum(axis=1) over the middle axis
     S = np.maximum(w.sum(axis=1).astype(np.float64), 1e-15)
     m = np.einsum("nk,nki->ni", w, P).astype(np.float64) / S[:, None]

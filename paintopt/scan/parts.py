@@ -21,6 +21,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial import Delaunay
@@ -296,8 +297,8 @@ class _HeightField(_Patch):
 
     def mesh(self, res):
         nx, ny = _n_div(2 * self.ex, res), _n_div(2 * self.ey, res)
-        x, y = np.meshgrid(np.linspace(-self.ex, self.ex, nx), np.linspace(-self.ey, self.ey, ny), indexing="ij")
-        x, y = x.ravel(), y.ravel()
+        grid = np.meshgrid(np.linspace(-self.ex, self.ex, nx), np.linspace(-self.ey, self.ey, ny), indexing="ij")
+        x, y = (a.ravel() for a in grid)
         return np.stack([x, y, self.value(x, y)], 1), _grid_triangles(nx, ny)
 
 
@@ -721,7 +722,7 @@ def _cached_part(spec: PartSpec) -> Part:
 
 
 def _build_part(spec: PartSpec) -> Part:
-    builders = {
+    builders: dict[str, Callable[[Any], Part]] = {
         "flat_panel": _flat_panel,
         "sine_panel": _sine_panel,
         "cylinder": _cylinder,

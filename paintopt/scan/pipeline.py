@@ -66,6 +66,7 @@ def acquire(problem: Problem, *, rng: np.random.Generator, scene: RaycastScene |
     """Simulate the lidar (``scan.source: simulated``) or read ``scan.file``."""
     s = problem.scan
     if s.source == "file":
+        assert s.file is not None  # the schema requires scan.file with source: file
         pts = scan_io.load_cloud(s.file)
         if s.transform is not None:
             # the transform's origin is the camera: normals are oriented toward it

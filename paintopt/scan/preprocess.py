@@ -95,7 +95,7 @@ class KNN:
         kk = max(1, min(k, n))
         tree = cKDTree(points)
         dist = np.empty((n, k))
-        idx = np.empty((n, k), index_dtype(n))
+        idx: np.ndarray = np.empty((n, k), index_dtype(n))
         dist[:, kk:], idx[:, kk:] = np.inf, n
         # queried in blocks written in place: the query's own (rows, k) float64/intp results stay small
         for sl in blocks(n, chunk):
@@ -135,6 +135,10 @@ def remove_statistical_outliers(
         d = knn.dist[sl, 1 : settings.nb_neighbors + 1]
         mean_d[sl] = np.nanmean(np.where(np.isfinite(d), d, np.nan), axis=1)
     return mean_d <= mean_d.mean() + settings.std_ratio * mean_d.std(ddof=1)
+
+
+def _vec3(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
 
 
 @dataclass(frozen=True)
@@ -220,8 +224,8 @@ def remove_planes(points: np.ndarray, settings: PlaneRemoval, *, table_height: f
     n = len(points)
     keep = np.ones(n, bool)
     free = np.ones(n, bool)  # not yet claimed by any plane (removed or rejected)
-    removed: list[tuple[float, ...]] = []
-    rejected: list[tuple[tuple[float, ...], str]] = []
+    removed: list[tuple[float, float, float, float]] = []
+    rejected: list[tuple[tuple[float, float, float, float], str]] = []
     z_max = table_height + 2 * settings.distance_threshold
     cos_tilt = math.cos(math.radians(MAX_PLANE_TILT_DEG))
     for _ in range(settings.max_planes + 3):
@@ -242,7 +246,8 @@ def remove_planes(points: np.ndarray, settings: PlaneRemoval, *, table_height: f
         if len(inl) < max(3, settings.min_inlier_ratio * n):
             break  # the largest remaining plane is too small: so are all the others
         z_med = float(np.median(points[inl, 2]))
-        mt = tuple(float(v) for v in model)
+        a, b, c, d = (float(v) for v in model)
+        mt = (a, b, c, d)
         if model[2] < cos_tilt:
             rejected.append((mt, f"tilted {math.degrees(math.acos(min(1.0, model[2]))):.1f} deg from horizontal"))
         elif z_med > z_max:
@@ -366,8 +371,8 @@ def part_clusters(
     infos = []
     for c in np.argsort(-counts):
         sel = points[labels == c]
-        infos.append(ClusterInfo(points=int(counts[c]), centroid=tuple(float(v) for v in sel.mean(axis=0)),
-                                 extent=tuple(float(v) for v in np.ptp(sel, axis=0)), kept=int(c) in keep_ids))
+        infos.append(ClusterInfo(points=int(counts[c]), centroid=_vec3(sel.mean(axis=0)),
+                                 extent=_vec3(np.ptp(sel, axis=0)), kept=int(c) in keep_ids))
     mask = np.isin(labels, sorted(keep_ids))
     return mask, infos, int((~good).sum())
 

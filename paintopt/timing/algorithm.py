@@ -566,6 +566,7 @@ def time_parameterize(
 
     # waypoint times: every usable waypoint (kept, thinned out or merged) at its own s
     wt = np.full(len(tool_path), np.nan)
+    assert path.s_all is not None  # build_joint_spline always sets it
     wt[idx] = profile.time_at(path.s_all)
     log.info(
         "timed %d waypoints: %.2f s, %d samples at %.0f Hz, %d spray runs at %.3f m/s (limit factors v %.4f, a %.4f)",

@@ -597,9 +597,9 @@ def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin:
     segs = seg_a
     if len(segs):
         t0, t1 = wt[seg_a], wt[seg_b]
-        k = np.searchsorted(t0, d.t, side="right") - 1
-        kk = np.clip(k, 0, len(segs) - 1)
-        inside = (k >= 0) & (d.t <= t1[kk])
+        k_seg = np.searchsorted(t0, d.t, side="right") - 1
+        kk = np.clip(k_seg, 0, len(segs) - 1)
+        inside = (k_seg >= 0) & (d.t <= t1[kk])
         if inside.any():
             ki = kk[inside]
             p = d.tcp[inside, :3, 3]

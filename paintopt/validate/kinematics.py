@@ -58,8 +58,7 @@ def _times_axis_rotation(A: np.ndarray, axis: np.ndarray, angle: np.ndarray) -> 
     c, s = np.cos(angle), np.sin(angle)
     i = int(np.argmax(np.abs(axis)))
     a, b = (i + 1) % 3, (i + 2) % 3  # right-handed (a, b, i)
-    cols = [None, None, None]
-    cols[i] = A[:, i]
+    cols = [A[:, 0], A[:, 1], A[:, 2]]  # column i stays, a and b turn
     cols[a] = A[:, a] * c + A[:, b] * s
     cols[b] = A[:, b] * c - A[:, a] * s
     return np.stack(cols, axis=1)
@@ -79,12 +78,12 @@ class BatchKinematics:
         self.vectorised = all(k is not None for k in kinds)
         if not self.vectorised:
             log.debug("batch kinematics: unsupported joint type, using Pinocchio per configuration")
-        self._kinds = [None] + kinds
+        self._kinds: list[tuple[str, np.ndarray] | None] = [None, *kinds]
         self._parent = [int(p) for p in model.parents]
         self._iq = [int(model.joints[j].idx_q) for j in range(model.njoints)]
         self._place_R = [np.asarray(model.jointPlacements[j].rotation, dtype=float) for j in range(model.njoints)]
         self._place_p = [np.asarray(model.jointPlacements[j].translation, dtype=float) for j in range(model.njoints)]
-        self._last = None
+        self._last: tuple[np.ndarray, np.ndarray, tuple[list[np.ndarray], list[np.ndarray]]] | None = None
 
     def soa(self, q: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Per joint: rotation (3, 3, N) and position (3, N) in world (structure of arrays).
@@ -111,7 +110,9 @@ class BatchKinematics:
                     p[j, :, k] = self.data.oMi[j].translation
             return list(R), list(p)
         for j in range(1, J):
-            kind, axis = self._kinds[j]
+            jk = self._kinds[j]
+            assert jk is not None  # vectorised: every moving joint has a kind
+            kind, axis = jk
             par = self._parent[j]
             # parent * placement: the joint's frame before its motion
             Rb = _times_const(Rs[par], self._place_R[j])

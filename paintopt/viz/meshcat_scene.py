@@ -519,21 +519,22 @@ def build_scene(
     film = as_film_thickness(thickness)
     bar = color_bar_for(film, style.colormap) if film is not None else None
     n_pts = n_nrm = 0
-    has_cloud = cloud is not None and len(cloud) > 0
-    source = cloud.points if has_cloud else (np.asarray(film.points, float) if film is not None else np.empty((0, 3)))
+    shown = cloud if cloud is not None and len(cloud) > 0 else None  # the cloud, if it has points
+    source = shown.points if shown is not None else (
+        np.asarray(film.points, float) if film is not None else np.empty((0, 3)))
     if len(source):
         pts = source[subsample_indices(len(source), style.max_cloud_points)]
-        if film is not None:
+        if film is not None and bar is not None:  # bar is set whenever film is
             col = thickness_colors(pts, film, bar)
         else:
             col = np.tile(np.asarray(style.cloud_color), (len(pts), 1))
         geom = mg.PointsGeometry(pts.T.astype(np.float32), col.T.astype(np.float32))
         vis["cloud/points"].set_object(mg.Points(geom, mg.PointsMaterial(size=style.cloud_point_size)))
         n_pts = len(pts)
-    if has_cloud and style.n_normals > 0:
-        nid = subsample_indices(len(cloud), style.n_normals)
-        tips = cloud.points[nid] + style.normal_length * cloud.normals[nid]
-        seg = np.stack([cloud.points[nid], tips], 1).reshape(-1, 3)
+    if shown is not None and style.n_normals > 0:
+        nid = subsample_indices(len(shown), style.n_normals)
+        tips = shown.points[nid] + style.normal_length * shown.normals[nid]
+        seg = np.stack([shown.points[nid], tips], 1).reshape(-1, 3)
         vis["cloud/normals"].set_object(_lines(seg.T.astype(np.float32), style.normal_color))
         n_nrm = len(nid)
 

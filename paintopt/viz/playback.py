@@ -21,6 +21,7 @@ import signal
 import threading
 import time
 import webbrowser
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -206,12 +207,13 @@ def read_toolpath(path: Path) -> ToolPath:
     """``toolpath.json`` via the coverage lane's ``load_toolpath``; without it, its keys
     (``standoff`` and ``waypoints: {poses, stroke, spray, arc_length, ...}``) read here."""
     _need(path)
+    loader: Callable[[Path], ToolPath] | None
     try:
-        from paintopt.coverage import load_toolpath
+        from paintopt.coverage import load_toolpath as loader
     except ImportError:
-        load_toolpath = None
-    if load_toolpath is not None:
-        return load_toolpath(path)  # raises CoverageError naming the file
+        loader = None
+    if loader is not None:
+        return loader(path)  # raises CoverageError naming the file
     d = _read_json(path)
     w = d.get("waypoints", d)
     if not isinstance(w, dict):
@@ -239,12 +241,13 @@ def read_trajectory(path: Path) -> Trajectory:
     """``trajectory.json`` via the export lane's reader; without it, its keys t, q, qd, qdd,
     spray, dt (waypoint_time optional) read here."""
     _need(path)
+    reader: Callable[[Path], tuple[Trajectory, list[str]]] | None
     try:
-        from paintopt.export import read_trajectory_json
+        from paintopt.export import read_trajectory_json as reader
     except ImportError:
-        read_trajectory_json = None
-    if read_trajectory_json is not None:
-        return read_trajectory_json(path)[0]  # raises PaintoptError naming the file
+        reader = None
+    if reader is not None:
+        return reader(path)[0]  # raises PaintoptError naming the file
     d = _read_json(path)
     t = _arr(d, "t", path)
     q = _arr(d, "q", path)

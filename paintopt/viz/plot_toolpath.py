@@ -70,9 +70,9 @@ def plot_toolpath(
         (off, "tab:blue", "--", "spray off"),
     ):
         if mask[1:].any():
-            ax.add_collection(
-                LineCollection(_segments(tr2, mask), colors=colour, linestyles=style, lw=1.2, label=label)
-            )
+            # the stub asks for a Sequence; matplotlib documents an (N, 2, 2) array as well
+            segments = _segments(tr2, mask)
+            ax.add_collection(LineCollection(segments, colors=colour, linestyles=style, lw=1.2, label=label))  # type: ignore[arg-type]
             ax3.add_collection3d(Line3DCollection(_segments(pos, mask), colors=colour, linestyles=style, lw=1.0))
     first = tp.spray.astype(int)
     starts = np.flatnonzero((tp.stroke >= 0) & (first == 0))
