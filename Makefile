@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PROBLEM ?= problems/default.yaml
 
-.PHONY: setup setup-test demo test bench clean
+.PHONY: setup setup-test demo lint test bench clean
 
 setup: $(VENV)/.installed
 
@@ -20,11 +20,16 @@ demo: setup
 	$(BIN)/paintopt workspace $(PROBLEM)
 	$(BIN)/paintopt solve $(PROBLEM)
 
-test: setup-test
+# ruff and mypy read their settings from pyproject.toml
+lint: setup
+	$(BIN)/ruff check paintopt tests benchmarks
+	$(BIN)/mypy
+
+test: setup-test lint
 	$(BIN)/python -m pytest -q
 
 bench: setup
 	$(BIN)/paintopt bench
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache
