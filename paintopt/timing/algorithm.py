@@ -29,10 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 import toppra.algorithm as ta
 
+from paintopt._arrays import span_count
 from paintopt.exceptions import TimingError
 from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.timing.constraints import JointLimits, TcpSpeedBand, max_constant_speed, tcp_rate
-from paintopt.timing.path import JointSpline, build_joint_spline, span_count
+from paintopt.timing.path import JointSpline, build_joint_spline
 from paintopt.types import STATUS_SKIPPED, JointPath, ToolPath, Trajectory
 
 log = logging.getLogger(__name__)
