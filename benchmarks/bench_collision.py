@@ -3,7 +3,8 @@
 The default problem's world (ground box, table box, the part rebuilt from a scanned cloud, or
 from samples of the true part with ``--no-scan``), the default UR5 with self-collision on.
 Configurations: q_home plus N(0, 0.3 rad) perturbations (a painting pose neighbourhood) and
-uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a busy machine). Also reports the cost split: FK + placement of the robot objects,
+uniform within the limits. Times are CPU time per call, the fastest of 5 batches (robust to a
+busy machine). Also reports the cost split: FK + placement of the robot objects,
 FCL queries of primitive pairs, the part's convex pieces (pieces queried per pair), gradients;
 and the IK's pair screening on a random walk of small steps (cost per call, FCL work left).
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import numpy as np
 
@@ -67,10 +69,10 @@ def main() -> None:
         us_d = _per_call_us(world.distances, qs)
         us_place = _per_call_us(lambda q: world._place(q, jacobians=True), qs)
         pieced = np.array([p.pieced for p in world._pairs])
-        prim = np.flatnonzero(~pieced)
-        us_prim = _per_call_us(lambda q: world.distances(q, prim), qs) - _per_call_us(
+        prim, part = np.flatnonzero(~pieced), np.flatnonzero(pieced)
+        us_prim = _per_call_us(partial(world.distances, pairs=prim), qs) - _per_call_us(
             lambda q: world._place(q, jacobians=False), qs)
-        us_part = _per_call_us(lambda q: world.distances(q, np.flatnonzero(pieced)), qs) - _per_call_us(
+        us_part = _per_call_us(partial(world.distances, pairs=part), qs) - _per_call_us(
             lambda q: world._place(q, jacobians=False), qs)
         print(f"{name:12s}: constraint {us_c:7.0f} us, distances {us_d:7.0f} us | placement {us_place:4.0f} us, "
               f"{prim.size} primitive pairs {us_prim:5.0f} us ({us_prim / max(prim.size, 1):.1f} us/pair), "
@@ -99,9 +101,12 @@ def bench_screen(robot, world, rng, n: int) -> None:
         q0 = screen.n_queries
         us = _per_call_us(screen.gaps, [walk[0] + 1e-9] * n)
         idle = "" if screen.n_queries == q0 else " (FCL queried: q_home is near contact)"
-        print(f"screen ({'compiled' if screen._fast is not None else 'numpy'}): {us:5.1f} us per call without a query{idle}; "
-              f"walk of {n} steps: {n_q / n:.2f} FCL calls and "
-              f"{n_pq / n:.1f} pair distances per step (of {world.n_pairs})")
+        print(
+            f"screen ({'compiled' if screen._fast is not None else 'numpy'}): "
+            f"{us:5.1f} us per call without a query{idle}; "
+            f"walk of {n} steps: {n_q / n:.2f} FCL calls and "
+            f"{n_pq / n:.1f} pair distances per step (of {world.n_pairs})"
+        )
 
 
 if __name__ == "__main__":

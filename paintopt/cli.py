@@ -13,6 +13,7 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 from paintopt.exceptions import PaintoptError
@@ -193,7 +194,9 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
 
 @command("bench", "time every problem x IK solver through the pipeline; scaling sweeps, IK comparison, README figures")
 def _bench_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs (or one file)")
+    p.add_argument(
+        "--problems", type=Path, default=_CHECKOUT / "problems", help="folder of problem YAMLs (or one file)"
+    )
     p.add_argument("--solvers", default="casadi,pinv", help="comma list of IK solvers")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per case")
     p.add_argument("--warmup", type=int, default=1, help="untimed runs before them")
@@ -337,8 +340,10 @@ class _StageProgress:
         text = f"{stage} {done}/{total}" if total else stage
         self._status.update(f"[bold]{text}")
 
-    def __exit__(self, *exc: object) -> None:
-        self._status.__exit__(*exc)
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self._status.__exit__(exc_type, exc, tb)
 
 
 def _print_summary(result, out: Path) -> None:
@@ -393,12 +398,18 @@ def _print_summary(result, out: Path) -> None:
         if tuning["status"] == "infeasible":
             rows.append(("paint speed tuning", "target film needs a speed the limits cannot hold"))
         else:
-            rows.append((f"paint speed {tuning['status']}", f"{tuning['old_speed']:.4g} -> {tuning['new_speed']:.4g} m/s "
-                         f"(film {tuning['old_mean_thickness_um']:.3g} -> {tuning['new_mean_thickness_um']:.3g} um, "
-                         f"target {tuning['target_thickness_um']:.3g} um)"))
+            rows.append(
+                (
+                    f"paint speed {tuning['status']}",
+                    f"{tuning['old_speed']:.4g} -> {tuning['new_speed']:.4g} m/s "
+                    f"(film {tuning['old_mean_thickness_um']:.3g} -> {tuning['new_mean_thickness_um']:.3g} um, "
+                    f"target {tuning['target_thickness_um']:.3g} um)",
+                )
+            )
     t = r["timings_s"]
     rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
-    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "tilt", "transitions", "timing", "validate")
+    stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "tilt", "transitions", "timing",
+              "validate")
     rows += [(f"  {k}", f"{1e3 * t[k]:.0f} ms") for k in stages if k in t]
     for k, v in rows:
         table.add_row(k, v)
@@ -447,7 +458,7 @@ def _on_signal(signum: int, frame: object) -> None:
 
 
 def _install_signal_handlers() -> dict[int, Any]:
-    old = {}
+    old: dict[int, Any] = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
         try:
             old[sig] = signal.signal(sig, _on_signal)

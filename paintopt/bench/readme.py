@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from paintopt.bench.suite import STAGES
 
@@ -53,8 +53,16 @@ def _result_status(q: dict[str, Any]) -> str:
     return "partial" if q.get("result_status") == "partial" else "ok"
 
 
-def _ok(x: Any) -> bool:
+def _ok(x: Any) -> TypeGuard[float]:
     return x is not None and not (isinstance(x, float) and not math.isfinite(x))
+
+
+def _at_least(m: float) -> Callable[[float], bool]:
+    return lambda v: v >= m
+
+
+def _at_most(m: float) -> Callable[[float], bool]:
+    return lambda v: v <= m
 
 
 def _case_value(c: dict, key: str) -> Any:
@@ -74,7 +82,7 @@ def _judge(
     """
     if not cases:
         return Verdict(area, target, "-", UNMEASURED, source)
-    usable = lambda c: c.get("status") == "ok" or (any_status and _ok(_case_value(c, key)))  # noqa: E731
+    usable = lambda c: c.get("status") == "ok" or (any_status and _ok(_case_value(c, key)))
     failed = [c for c in cases if not usable(c)]
     vals = [(c, _case_value(c, key)) for c in cases if usable(c)]
     vals = [(c, v) for c, v in vals if _ok(v)]
@@ -133,23 +141,30 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None, *, 
              ) -> list[Verdict]:
     """Every target of the issues, judged on the figures at hand."""
     out: list[Verdict] = []
-    ms = lambda v: f"{1e3 * v:.0f} ms"  # noqa: E731
-    deg = lambda v: f"{v:.2f} deg"  # noqa: E731
-    pct = lambda v: f"{100 * v:.2f} %"  # noqa: E731
-    sec = lambda v: f"{v:.2f} s"  # noqa: E731
+    ms = lambda v: f"{1e3 * v:.0f} ms"
+    deg = lambda v: f"{v:.2f} deg"
+    pct = lambda v: f"{100 * v:.2f} %"
+    sec = lambda v: f"{v:.2f} s"
 
     # time to result (issue 17): whole commands in fresh processes
-    ok_wall = bool(wall) and wall.get("status") == "ok"
-    rows = {r["label"]: r for r in (wall or {}).get("variants", [])} if ok_wall else {}
+    w: dict[str, Any] = wall or {}
+    ok_wall = w.get("status") == "ok"
+    rows: dict[str, dict[str, Any]] = {r["label"]: r for r in w.get("variants", [])} if ok_wall else {}
     src = "wall.json"
-    why = (wall or {}).get("error") or "not run (`paintopt bench --wall`)"
+    why = w.get("error") or "not run (`paintopt bench --wall`)"
+
+    def spread_of(r: dict[str, Any]) -> Callable[[float], str]:
+        return lambda x: f"{sec(x)} median ({r['wall_s']['min']:.2f}-{r['wall_s']['max']:.2f})"
+
+    def at_most(m: float) -> Callable[[float], bool]:
+        return lambda x: x <= m
+
     for label, limit in (("all default outputs", 2.5), ("--no-paint --no-playback --no-plots", 1.5)):
         r = rows.get(label)
         out.append(_single("time to result", f"`paintopt solve default.yaml` ({label}) wall time <= {limit:g} s",
-                           None if r is None else r["wall_s"]["median"], lambda x, m=limit: x <= m,
-                           lambda x, r=r: f"{sec(x)} median ({r['wall_s']['min']:.2f}-{r['wall_s']['max']:.2f})",
-                           src, why))
-    h = (wall or {}).get("help_wall_s") if ok_wall else None
+                           None if r is None else r["wall_s"]["median"], at_most(limit),
+                           spread_of(r) if r is not None else sec, src, why))
+    h = w.get("help_wall_s") if ok_wall else None
     out.append(_single("time to result", "`paintopt --help` <= 0.3 s", None if h is None else h["median"],
                        lambda x: x <= 0.3, sec, src, why))
 
@@ -214,9 +229,9 @@ def verdicts(bench: dict | None, scaling: dict | None, compare: dict | None, *, 
         cs = _cases(bench, problem=prob, solver="casadi") or _cases(bench, problem=prob)[:1]
         label = {"default": "sine panel (default)", "flat_panel": "flat panel", "drum": "drum"}[prob]
         out.append(_judge("paint", f"{label} coverage >= {100 * cov_min:g} %", cs, "paint_coverage",
-                          lambda v, m=cov_min: v >= m, pct, worst=min))
+                          _at_least(cov_min), pct, worst=min))
         out.append(_judge("paint", f"{label} cov <= {100 * cov_max:g} %", cs, "paint_cov",
-                          lambda v, m=cov_max: v <= m, pct))
+                          _at_most(cov_max), pct))
     out.append(_judge("paint", "paint simulation of the default problem < 1 s", default, "t:paint",
                       lambda v: v < 1.0, ms))
 
@@ -323,7 +338,8 @@ def _real_md(bench: dict) -> list[str]:
         return ["Not run (`problems/real/` reads `../shared/data/`)." + (" " + " ".join(notes) if notes else "")]
     lines = ["`problems/real/`: public scans and meshes, default planner settings, one run each in a fresh "
              f"process ({cases[0].get('solver')}). coverage = share of the faceable surface painted (every point "
-             "the spray could face); footprint = share of the planned footprint; cov = std / mean of the film over the footprint; slowed = strokes the limits slowed "
+             "the spray could face); footprint = share of the planned footprint; cov = std / mean of the film over "
+             "the footprint; slowed = strokes the limits slowed "
              "below the paint speed, the flow turned down with them (slowest speed); left out = spans the timing "
              "could not hold even so (waypoints); skipped = waypoints the IK left out; solve s = `timings_s."
              "total_with_paint`.", "",
@@ -344,9 +360,12 @@ def _real_md(bench: dict) -> list[str]:
             f"| {c['problem']} | {_result_status(q)} | {_fmt(q.get('paint_coverage'), '.3f')} | "
             f"{_fmt(q.get('paint_footprint_coverage'), '.3f')} | {_fmt(q.get('paint_cov'), '.3f')} | "
             f"{q.get('reached', '-')}/{q.get('waypoints', '-')} | "
-            f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} ({q.get('waypoints_left_out_by_timing', '-')}) | "
+            f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} "
+            f"({q.get('waypoints_left_out_by_timing', '-')}) | "
             f"{slow} | {q.get('flips_in_strokes', '-')} | {q.get('collisions', '-')} | "
-            f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | {_fmt(tw, '.1f')} |")
+            f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | "
+            f"{_fmt(tw, '.1f')} |"
+        )
     if notes:
         lines += ["", *notes]
     return lines
@@ -426,7 +445,7 @@ def render_wall(wall: dict) -> str:
 def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wall: dict | None = None) -> str:
     """The Markdown performance section (without the markers)."""
     machine = next((d.get("machine") for d in (bench, wall, scaling, compare) if d and d.get("machine")), None)
-    dates = sorted(d.get("created") for d in (bench, wall, scaling, compare) if d and d.get("created"))
+    dates = sorted(str(d["created"]) for d in (bench, wall, scaling, compare) if d and d.get("created"))
     vs = verdicts(bench, scaling, compare, wall=wall)
     n_met = sum(v.status == MET for v in vs)
     n_not = sum(v.status == NOT_MET for v in vs)

@@ -62,7 +62,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
     started = time.time()
     failed = 0
     repeats, warmup = (1, 0) if req.quick else (req.repeats, req.warmup)
-    say = lambda s: console.print(f"[dim]bench:[/dim] {s}")  # noqa: E731
+    say = lambda s: console.print(f"[dim]bench:[/dim] {s}")
     if req.suite:
         files = _suite.problem_files(req.problems)
         settings = _suite.BenchSettings(solvers=req.solvers, repeats=repeats, warmup=warmup,
@@ -146,6 +146,7 @@ def _real_suite(req: BenchRequest, say: Any) -> tuple[list[dict[str, Any]], list
     from paintopt.exceptions import PaintoptError
     from paintopt.problem import load_problem
 
+    assert req.real is not None  # only called with a real-part folder
     real = Path(req.real)
     if not real.is_dir():
         return [], [f"{real}: no such folder"]

@@ -70,7 +70,7 @@ def command_wall_times(
     out: dict[str, Any] = {"problem_file": str(problem), "repeats": repeats, "warmup": warmup, "status": "ok"}
     try:
         with tempfile.TemporaryDirectory(prefix="paintopt-wall-") as tmp:
-            rows = []
+            rows: list[dict[str, Any]] = []
             for label, flags in VARIANTS:
                 say(f"wall time: paintopt solve {Path(problem).name} {' '.join(flags)}".rstrip())
                 walls, inner, codes = [], [], []

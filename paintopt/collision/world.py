@@ -195,11 +195,11 @@ class CollisionWorld:
             i: [fcl.CollisionObject(gm, fcl.Transform()) for gm in o.pieces.geometries]
             for i, o in enumerate(self.obstacles) if o.pieces is not None
         }
-        nozzle_frames = set(nozzle_frames)
-        kinds = [_element_kind(robot, g, nozzle_frames) for g in geoms]
+        nozzle_set = set(nozzle_frames)
+        kinds = [_element_kind(robot, g, nozzle_set) for g in geoms]
         if "nozzle" not in kinds:
             log.warning("collision world: no collision element on frames %s; the nozzle rule is unused",
-                        sorted(nozzle_frames))
+                        sorted(nozzle_set))
         self._req = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
 
         nozzle_required = max(self.standoff - settings.nozzle_margin, 0.0)
@@ -271,7 +271,7 @@ class CollisionWorld:
         else:
             pin.forwardKinematics(self.model, self._data, q)
         pin.updateGeometryPlacements(self.model, self._data, self.geom_model, self._geom_data)
-        for e, (obj, m) in enumerate(zip(self._elem_obj, self._geom_data.oMg.tolist())):
+        for e, (obj, m) in enumerate(zip(self._elem_obj, self._geom_data.oMg.tolist(), strict=True)):
             rot, pos = m.rotation, m.translation
             obj.setRotation(rot)
             obj.setTranslation(pos)
@@ -337,11 +337,13 @@ class CollisionWorld:
             pieces = self.obstacles[b].pieces
             gap = np.maximum(np.maximum(pieces.lower[None] - hi[sel, None], lo[sel, None] - pieces.upper[None]), 0.0)
             lb = np.sqrt(np.einsum("kpi,kpi->kp", gap, gap))
-            for i, row in zip(pair_idx[sel].tolist(), lb):
+            for i, row in zip(pair_idx[sel].tolist(), lb, strict=True):
                 out[i] = row
         return out
 
-    def _nearest_piece(self, p: _Pair, oa: fcl.CollisionObject, lb: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    def _nearest_piece(
+        self, p: _Pair, oa: fcl.CollisionObject, lb: np.ndarray
+    ) -> tuple[float, np.ndarray | None, np.ndarray | None]:
         """Branch and bound over the pieces: an exact FCL distance only where a piece's box could
         be nearer than the best so far (``lb``: lower bound per piece). Penetrating several
         pieces, the deepest one counts (a lower bound on the union's penetration depth)."""
@@ -369,7 +371,9 @@ class CollisionWorld:
         dist, pa, pb = self._query(idx)
         return PairDistances(tuple(self.pair_names[i] for i in idx.tolist()), dist, self.required[idx], pa, pb)
 
-    def constraint(self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def constraint(
+        self, q: np.ndarray, pairs: Sequence[int] | np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``g = distance - required`` (P,) [m] and its gradient ``dg/dq`` (P, nq) [m/rad].
 
         Args:
@@ -492,9 +496,10 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
     # diagonal at the top); pieces add up to another half: within part_cell in all
     grid = height_grid(points, cell=0.5 * settings.part_cell, support_z=support)
     obstacle = heightmap_obstacle("part", "part", grid, tolerance=0.5 * settings.part_cell)
+    pieces, mesh = obstacle.pieces, obstacle.mesh
+    assert pieces is not None and mesh is not None  # a height-map obstacle has both
     log.info("collision part from %d points: %d cells in %d pieces, %d triangles (cell %.1f mm)",
-             len(points), int(grid.occupied.sum()), len(obstacle.pieces.geometries),
-             len(obstacle.mesh.triangles), 1e3 * grid.cell)
+             len(points), int(grid.occupied.sum()), len(pieces.geometries), len(mesh.triangles), 1e3 * grid.cell)
     return obstacle
 
 
@@ -509,7 +514,7 @@ def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
     """
     sc = problem.scene
     out: list[Obstacle] = []
-    center = tuple(float(v) for v in sc.table.center)
+    center = (float(sc.table.center[0]), float(sc.table.center[1]))
     if sc.ground.enabled:
         # thick enough that no link can pass through to its far side
         out.append(ground_obstacle(z=sc.ground.z, thickness=max(sc.ground.thickness, GROUND_MIN_THICKNESS),

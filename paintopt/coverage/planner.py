@@ -129,8 +129,8 @@ def _lift_segments(
         s = np.linspace(seg.s0, seg.s1, n)
         dense_s.append(s if fwd else s[::-1])
         counts.append(n)
-    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
-    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
+    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
+    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
     ss = np.concatenate(dense_s)
     uv_dense = ss[:, None] * a + ts[:, None] * b
     p_dense = surf.rough(uv_dense, hs)
@@ -149,8 +149,8 @@ def _lift_segments(
         return out_s, out_counts
 
     def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
-        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered)])
-        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered)])
+        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
+        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
         s_all = np.concatenate(s_list)
         uv_all = s_all[:, None] * a + t_all[:, None] * b
         return s_all, uv_all, *surf.project(uv_all, h_all), fp.contains(uv_all)
@@ -168,28 +168,33 @@ def _lift_segments(
     out: list[Stroke3D] = []
     start = 0
     dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
-    for (seg, fwd), m in zip(ordered, new_counts):
+    for (seg, fwd), m in zip(ordered, new_counts, strict=True):
         sl = slice(start, start + m)
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])
-        n = _bridge(normals[sl], ss[sl], in_final[sl])
+        nrm = _bridge(normals[sl], ss[sl], in_final[sl])
         # the mean step of the on-part samples; the leads are cut into as near that as fits
         # their length, so the spacing is (nearly) uniform through the part's edges
         step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
         k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
         k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
-        p = smooth_points(p, edge_weights(in_final[sl], step, 0.0), step=step, smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN))
+        p = smooth_points(
+            p,
+            edge_weights(in_final[sl], step, 0.0),
+            step=step,
+            smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN),
+        )
         # the normal made perpendicular to the trace: its tilt along the stroke from the
         # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
         if m > 2:
             tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
-            n = n - (n * tan).sum(axis=1, keepdims=True) * tan
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+            nrm = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
         # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
         # leads without data (they carry the edge's turn on, so its rate never jumps)
         weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
-        n_all = np.concatenate([np.repeat(n[:1], k_in, 0), n, np.repeat(n[-1:], k_out, 0)])
+        n_all = np.concatenate([np.repeat(nrm[:1], k_in, 0), nrm, np.repeat(nrm[-1:], k_out, 0)])
         steps = np.concatenate([
             np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
             np.full(k_out, lead_out / max(k_out, 1)),
@@ -329,7 +334,8 @@ def plan(
     if facing.sum() < MIN_POINTS:
         raise CoverageError(
             f"cloud too small: {facing.sum()} of {len(pts)} points face the raster plane ({plane_mode}, normal "
-            f"{np.round(frame.normal, 2).tolist()}) within coverage.max_surface_tilt ({coverage.max_surface_tilt:g} deg)"
+            f"{np.round(frame.normal, 2).tolist()}) "
+            f"within coverage.max_surface_tilt ({coverage.max_surface_tilt:g} deg)"
             f"{'' if floor_z is None else ' with the nozzle above the table'}: the scan sees sides, not a surface "
             "to paint from there"
         )

@@ -188,7 +188,9 @@ def revolute_mask(model: Any) -> np.ndarray:
     return mask
 
 
-def wrap_near(q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray, revolute: np.ndarray) -> np.ndarray:
+def wrap_near(
+    q: np.ndarray, q_ref: np.ndarray, lower: np.ndarray, upper: np.ndarray, revolute: np.ndarray
+) -> np.ndarray:
     """``q`` with each revolute joint shifted by a multiple of 2 pi to lie nearest ``q_ref``
     within the limits: the same pose, without a needless full turn."""
     q = np.array(q, dtype=float)
@@ -266,6 +268,7 @@ class IKSolver(ABC):
         key = np.asarray(q, dtype=float).tobytes()
         out = self._gaps_memo.get(key)
         if out is None:
+            assert self.screen is not None  # needs a world
             out = self._gaps_memo[key] = self.screen.gaps(q)
             if len(self._gaps_memo) > _MEMO_SIZE:
                 self._gaps_memo.pop(next(iter(self._gaps_memo)))
@@ -295,7 +298,9 @@ class IKSolver(ABC):
                 6-D pose; None = from ``settings.spray_axis_rotation``.
         """
 
-    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+    def solve_segment(
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+    ) -> list[IKResult]:
         """Solve consecutive waypoints (one stroke), each warm-started from the one before.
 
         Args:
@@ -345,7 +350,7 @@ class IKSolver(ABC):
                    for k in out]
         m = len(dist)
         all_reasons = ["not tried: other waypoints are out of reach"] * m
-        for k, why in zip(out, reasons):
+        for k, why in zip(out, reasons, strict=True):
             all_reasons[k] = why
         nan = np.full(m, np.nan)
         result = JointPath(q=np.tile(self.q_home, (m, 1)), status=np.full(m, STATUS_UNREACHED), position_error=nan,
@@ -394,10 +399,14 @@ class IKSolver(ABC):
             js = ", ".join(f"joint {i + 1}" for i in sorted({*out_lo, *out_hi}))
             return WaypointCheck(STATUS_LIMIT, f"outside joint limits: {js}", pos, axis, rot, clearance)
         if violated:
-            return WaypointCheck(STATUS_COLLISION, "clearance violated: " + "; ".join(violated), pos, axis, rot, clearance)
+            return WaypointCheck(
+                STATUS_COLLISION, "clearance violated: " + "; ".join(violated), pos, axis, rot, clearance
+            )
         return WaypointCheck(STATUS_OK, "", pos, axis, rot, clearance)
 
-    def solve_first(self, target: np.ndarray, q_start: np.ndarray | None = None, *, axis_only: bool | None = None) -> tuple[IKResult, WaypointCheck]:
+    def solve_first(
+        self, target: np.ndarray, q_start: np.ndarray | None = None, *, axis_only: bool | None = None
+    ) -> tuple[IKResult, WaypointCheck]:
         """Solve the first waypoint from every start seed and pick the preferred solution.
 
         Preference (lexicographic): status ok, then within limits and reached even if colliding,
@@ -443,8 +452,12 @@ class IKSolver(ABC):
             new = list(results)
             for m in range(k - 1, -1, -1):
                 r = self.solve_pose(targets[m], new[m + 1].q)
-                new[m] = replace(r, time_s=r.time_s + results[m].time_s, iterations=r.iterations + results[m].iterations,
-                                 message=f"re-solved backwards on the branch of waypoint +{k}: {r.message}")
+                new[m] = replace(
+                    r,
+                    time_s=r.time_s + results[m].time_s,
+                    iterations=r.iterations + results[m].iterations,
+                    message=f"re-solved backwards on the branch of waypoint +{k}: {r.message}",
+                )
             n_fail_old = sum(not r.success for r in results)
             n_fail_new = sum(not r.success for r in new)
             if len(flips(new)) < len(found) and n_fail_new <= n_fail_old:
@@ -531,7 +544,7 @@ class IKSolver(ABC):
         # out: the motion skips it, and the validator checks what the motion does instead.
         # With ik.allow_skip every bad waypoint is left out, and the feasibility report says
         # what surface that costs.
-        for i in np.flatnonzero(status != STATUS_OK):
+        for i in np.flatnonzero(status != STATUS_OK).tolist():
             via = stroke[i] < 0 and not spray[i] and not sprays_after[i] and status[i] == STATUS_UNREACHED
             if via or self.settings.allow_skip:
                 reasons[i] = f"{'spray-off via point' if via else 'waypoint'} left out: {reasons[i]}"

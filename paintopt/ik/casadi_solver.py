@@ -233,7 +233,7 @@ class CasadiIK(IKSolver):
         self._rng = np.random.default_rng(settings.seed)
         self._gn: dict[bool, FastFunction] = {}
         self._gn_bound: dict[int, tuple[Any, ...]] = {}  # per compiled fast path: bound call and buffers
-        self._nlp: dict[tuple[bool, int], Any] = {}
+        self._nlp: dict[tuple[bool, int, bool], Any] = {}  # (roll fixed, waypoints, collision)
         self._cb: _CollisionCallback | None = None
         #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
         self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0}
@@ -509,7 +509,11 @@ class CasadiIK(IKSolver):
                             time_s=time.perf_counter() - t0, message="fast path", rotation_error_deg=rot,
                             method="gn")
         ok = False
-        message = "fast path missed the pose" if not reached else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
+        message = (
+            "fast path missed the pose"
+            if not reached
+            else f"fast path clearance {1e3 * gap:.2f} mm{self._worst_pair(q)}"
+        )
         method = "gn"
         if self.cheap:  # after repeated misses: restarts through the fast path only, no NLP
             found, how, its = self._escalate(target, q_seed, roll_fixed=roll_fixed, axis_only=axis_only, nlp=False)
@@ -597,7 +601,9 @@ class CasadiIK(IKSolver):
                 return q_nlp[0], "nlp-restart", its
         return None, "", its
 
-    def solve_segment(self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None) -> list[IKResult]:
+    def solve_segment(
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+    ) -> list[IKResult]:
         """Waypoint by waypoint; in ``stroke`` mode the chain is then refined as one NLP.
 
         The stroke NLP (tracking as constraints, cost with the ``smoothness`` term) leaves out
@@ -619,7 +625,7 @@ class CasadiIK(IKSolver):
         t0 = time.perf_counter()
         q_all, status, its = self.run_nlp(np.asarray(targets), q_init, np.asarray(q_prev, dtype=float),
                                           roll_fixed=not axis_only, collision=False)
-        checks = [self._finish(q, t, axis_only) for q, t in zip(q_all, targets)]
+        checks = [self._finish(q, t, axis_only) for q, t in zip(q_all, targets, strict=True)]
         share = (time.perf_counter() - t0) / len(targets)
         self.stats["stroke"] += 1
         if not all(c[0] for c in checks):
@@ -629,5 +635,5 @@ class CasadiIK(IKSolver):
             IKResult(q=q, success=True, position_error=c[1], axis_error_deg=c[2], iterations=r.iterations + its,
                      time_s=r.time_s + share, message=f"stroke NLP ({len(targets)} waypoints): {status}",
                      rotation_error_deg=c[3], method="stroke")
-            for r, q, c in zip(results, q_all, checks)
+            for r, q, c in zip(results, q_all, checks, strict=True)
         ]

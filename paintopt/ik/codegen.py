@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import logging
 import os
 import shutil
 import subprocess
-import json
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -57,7 +57,9 @@ def find_compiler() -> str | None:
     return None
 
 
-def compiled_library(fn: ca.Function, *, compile_if_missing: bool = True, flags: tuple[str, ...] = ("-O2",)) -> Path | None:
+def compiled_library(
+    fn: ca.Function, *, compile_if_missing: bool = True, flags: tuple[str, ...] = ("-O2",)
+) -> Path | None:
     """Path of the cached shared library of ``fn`` (compiling it if needed and allowed).
 
     Returns None if it is not cached and cannot or may not be compiled.
@@ -121,7 +123,7 @@ class FastFunction:
         self.in_sizes = [fn.sparsity_in(i).numel() for i in range(self.n_in)]
         self.out_shapes = [fn.sparsity_out(i).shape for i in range(self.n_out)]
         #: work sizes of the generated C: sz_arg, sz_res, sz_iw, sz_w
-        self.work_sizes = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
+        self.work_sizes: tuple[int, ...] = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
         for i in range(self.n_in):
             if not fn.sparsity_in(i).is_dense():
                 raise ValueError(f"{fn.name()}: input {i} is not dense")
@@ -199,8 +201,8 @@ class FastFunction:
         sz_arg, sz_res, sz_iw, sz_w = self.work_sizes
         self._w = np.zeros(max(sz_w, 1))
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
-        self._arg = (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in self._in] + [None] * (sz_arg - self.n_in)))
-        self._res = (_P * sz_res)(*([r.ctypes.data_as(_P) for r in self._out] + [None] * (sz_res - self.n_out)))
+        self._arg = (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in self._in] + [_P()] * (sz_arg - self.n_in)))
+        self._res = (_P * sz_res)(*([r.ctypes.data_as(_P) for r in self._out] + [_P()] * (sz_res - self.n_out)))
         self._wp = self._w.ctypes.data_as(_P)
         self._iwp = self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))
 
@@ -219,12 +221,12 @@ class FastFunction:
             outs = fn(*[np.asarray(a, dtype=float).reshape(-1, order="F").reshape(fn.sparsity_in(i).shape, order="F")
                         for i, a in enumerate(args)])
             outs = outs if isinstance(outs, (list, tuple)) else [outs]
-            return [np.array(o).reshape(s, order="F") for o, s in zip(outs, self.out_shapes)]
-        for buf, a in zip(self._in, args):
+            return [np.array(o).reshape(s, order="F") for o, s in zip(outs, self.out_shapes, strict=True)]
+        for buf, a in zip(self._in, args, strict=True):
             buf[:] = np.asarray(a, dtype=float).reshape(-1, order="F")
         if self._c(self._arg, self._res, self._iwp, self._wp, 0) != 0:
             raise RuntimeError(f"compiled {self.name} returned an error")
-        return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes)]
+        return [o.reshape(s, order="F").copy() for o, s in zip(self._out, self.out_shapes, strict=True)]
 
 
 class BoundCall:
@@ -234,7 +236,9 @@ class BoundCall:
         name = fast.name
         if len(inputs) != fast.n_in or len(outputs) != fast.n_out:
             raise ValueError(f"{name}: {fast.n_in} inputs and {fast.n_out} outputs expected")
-        for a, n in zip([*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)]):
+        for a, n in zip(
+            [*inputs, *outputs], [*fast.in_sizes, *(int(np.prod(s)) for s in fast.out_shapes)], strict=True
+        ):
             if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != n:
                 raise ValueError(f"{name}: bound arrays must be float64, C-contiguous, of the right size")
         self._keep = (fast, list(inputs), list(outputs))
@@ -246,8 +250,8 @@ class BoundCall:
         self._w = np.zeros(max(sz_w, 1))
         self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
         self._args = (
-            (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [None] * (sz_arg - len(inputs)))),
-            (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [None] * (sz_res - len(outputs)))),
+            (_P * sz_arg)(*([a.ctypes.data_as(_P) for a in inputs] + [_P()] * (sz_arg - len(inputs)))),
+            (_P * sz_res)(*([r.ctypes.data_as(_P) for r in outputs] + [_P()] * (sz_res - len(outputs)))),
             self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
             self._w.ctypes.data_as(_P),
             0,

@@ -46,7 +46,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import pinocchio as pin
@@ -182,7 +182,13 @@ def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarr
     return idx[at], idx[at + 1]
 
 
-def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None) -> tuple[int, float] | tuple[int, float, int, int]:
+@overload
+def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: None = None) -> tuple[int, float]: ...
+@overload
+def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray) -> tuple[int, float, int, int]: ...
+def count_flips(
+    robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None
+) -> tuple[int, float] | tuple[int, float, int, int]:
     """Configuration flips and the largest joint step [rad] between consecutive reached waypoints.
 
     With ``stroke`` (the ToolPath's stroke index per waypoint, -1 off strokes), also the flips
@@ -305,7 +311,7 @@ def evaluate_path(
         t0 = time.perf_counter()
         jp = solver.solve(tool_path)
         data = robot.create_data()
-        err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses)])
+        err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
         pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
         ok = pos <= settings.position_tolerance
         if cfg.orientation(settings):

@@ -214,15 +214,16 @@ class PairScreen:
         self._boxed = self._pair_obstacle >= 0
         # numpy fallback: every boxed pair's obstacle boxes, padded to one slot count
         slots = max([len(lo) for _, lo, _ in self._obstacle_boxes] or [1])
-        pad = lambda b: np.vstack([b, np.full((slots - len(b), 3), _FAR)])  # noqa: E731
-        self._np_lo = np.array([pad(self._obstacle_boxes[o][1]) for o in self._pair_obstacle[self._boxed]]).reshape(-1, slots, 3)
-        self._np_hi = np.array([pad(self._obstacle_boxes[o][2]) for o in self._pair_obstacle[self._boxed]]).reshape(-1, slots, 3)
-        self._np_pose = np.array([self._obstacle_boxes[o][0] for o in self._pair_obstacle[self._boxed]]).reshape(-1, 4, 4)
+        pad = lambda b: np.vstack([b, np.full((slots - len(b), 3), _FAR)])
+        boxed = self._pair_obstacle[self._boxed]
+        self._np_lo = np.array([pad(self._obstacle_boxes[o][1]) for o in boxed]).reshape(-1, slots, 3)
+        self._np_hi = np.array([pad(self._obstacle_boxes[o][2]) for o in boxed]).reshape(-1, slots, 3)
+        self._np_pose = np.array([self._obstacle_boxes[o][0] for o in boxed]).reshape(-1, 4, 4)
         # the scene input of the compiled function: per obstacle vec(R), t, then lo, hi per box
         self._scene = np.concatenate(
             [np.concatenate([pose[:3, :3].T.ravel(), pose[:3, 3], np.hstack([lo, hi]).ravel()])
              for pose, lo, hi in self._obstacle_boxes] or [np.zeros(1)])
-        keys = sorted(combos, key=combos.get)
+        keys = sorted(combos, key=lambda c: combos[c])
         self._frame_joint = np.array([k[0] for k in keys], dtype=np.int64)
         self._moving_joint = np.array([k[1] for k in keys], dtype=np.int64)
         self._inv = np.zeros((self.model.njoints, 4, 4))
@@ -279,7 +280,7 @@ class PairScreen:
         scene = ca.SX.sym("scene", self._scene.size)
         placements = robot.casadi.joint_placements(q)
         frames = []
-        for f, m in zip(self._frame_joint.tolist(), self._moving_joint.tolist()):
+        for f, m in zip(self._frame_joint.tolist(), self._moving_joint.tolist(), strict=True):
             (pf, rf), (pm, rm) = placements[f], placements[m]
             frames.append(ca.vertcat(ca.vec(rf.T @ rm), rf.T @ (pm - pf)))
         frame = ca.horzcat(*frames)
@@ -317,10 +318,11 @@ class PairScreen:
             half = (ca.fabs(rot) @ ca.DM(e[:3]) + e[3] * ca.fabs(axis)
                     + e[4] * ca.sqrt(ca.fmax(1.0 - axis * axis, 0.0)) + e[5])
             lo_e, hi_e = c - half, c + half
-            best = None
-            for k in range(boxes.shape[1]):
-                d2 = ca.sumsqr(ca.fmax(ca.fmax(boxes[:3, k] - hi_e, lo_e - boxes[3:, k]), 0.0))
-                best = d2 if best is None else ca.fmin(best, d2)
+            d2 = [ca.sumsqr(ca.fmax(ca.fmax(boxes[:3, k] - hi_e, lo_e - boxes[3:, k]), 0.0))
+                  for k in range(boxes.shape[1])]
+            best = d2[0]
+            for d2_k in d2[1:]:
+                best = ca.fmin(best, d2_k)
             static.append(ca.if_else(best > 0.0, ca.sqrt(best), _NO_BOUND))
         return ca.Function("paintopt_pair_screen", [q, ref, scene], [frame, ca.vertcat(*out), ca.vertcat(*static)])
 
@@ -390,7 +392,7 @@ class PairScreen:
     def gaps(self, q: np.ndarray) -> PairGaps:
         q = np.asarray(q, dtype=float)
         n = len(self.names)
-        frames = None
+        frames: np.ndarray | None = None
         if self.enabled:
             frames, b, static = self._frames_and_bound(q)
             lower = np.maximum(self.gap_ref - b, static - self.required)
@@ -407,7 +409,7 @@ class PairScreen:
         d = self.world.distances(q, pairs=todo) if todo.size < n else self.world.distances(q)
         g = np.asarray(d.distance) - np.asarray(d.required)
         gap[todo], exact[todo], dist[todo] = g, True, d.distance
-        if self.enabled:
+        if self.enabled and frames is not None:  # frames are computed whenever enabled
             self.gap_ref[todo] = g
             self.ref_frame[todo] = frames[self._combo[todo]]
         self.n_queries += 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -59,7 +60,8 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
     """Spray off into and out of every skipped waypoint: the stroke ends before the gap and starts
     again after it; likewise across a configuration flip left inside a stroke (a joint step above
     :data:`paintopt.ik.base.FLIP_STEP`), where the gun's tilt changes (:mod:`paintopt.ik.tilt`),
-    and into a waypoint whose previous usable one belongs to another stroke or is a via. Returns the tool path and how many spray flags were switched off."""
+    and into a waypoint whose previous usable one belongs to another stroke or is a via. Returns the
+    tool path and how many spray flags were switched off."""
     is_skipped = np.asarray(joint_path.status) == STATUS_SKIPPED
     q = np.asarray(joint_path.q, dtype=float)
     spray = np.asarray(tool_path.spray, dtype=bool).copy()
@@ -74,7 +76,7 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
         cut = (b - a > 1) | (stroke[a] != stroke[b]) | (stroke[b] < 0)
         # where the gun's tilt changes (paintopt.ik.tilt) the TCP jumps sideways: not painted
         keys = [tilt_key(r) for r in (joint_path.reasons or [""] * len(joint_path))]
-        cut |= np.array([keys[i] != keys[j] for i, j in zip(a.tolist(), b.tolist())], dtype=bool)
+        cut |= np.array([keys[i] != keys[j] for i, j in zip(a.tolist(), b.tolist(), strict=True)], dtype=bool)
         # a configuration flip the IK left inside a stroke breaks it too: that move is planned
         # as a spray-off transition, never painted as a joint-space swing
         with np.errstate(invalid="ignore"):
@@ -189,8 +191,8 @@ def _shortcut(chk: _Checker, path: list[np.ndarray], floor: float, rng: np.rando
 
 def _densify(path: list[np.ndarray]) -> np.ndarray:
     """The interior points of ``path`` plus points every ``VIA_STEP`` along its segments."""
-    out = []
-    for a, b in zip(path[:-1], path[1:]):
+    out: list[np.ndarray] = []
+    for a, b in pairwise(path):
         n = max(int(np.ceil(np.max(np.abs(b - a)) / VIA_STEP)), 1)
         out.extend(a + t * (b - a) for t in np.linspace(0.0, 1.0, n + 1)[1:])
     return np.asarray(out[:-1])  # the last one is the move's end waypoint itself
@@ -234,7 +236,7 @@ def plan_transitions(
     inserts: list[tuple[int, np.ndarray]] = []
     replanned: list[dict[str, Any]] = []
     checked = 0
-    for a, b in zip(usable[:-1].tolist(), usable[1:].tolist()):
+    for a, b in pairwise(usable.tolist()):
         if spray[a + 1:b + 1].any():
             continue  # painting: the IK placed every waypoint of it
         checked += 1
@@ -352,7 +354,11 @@ def tighten_spray_off_moves(
         qa, qb = q_wp[a], q_wp[b]
         n = max(int(np.ceil(np.max(np.abs(qb - qa)) / (0.25 * VIA_STEP))), 4)
         inserts.append((b, qa + np.linspace(0.0, 1.0, n + 1)[1:-1, None] * (qb - qa)))
-    log.info("transitions: %d timed spray-off moves bowed off their checked line into the clearance; "
-             "tightened with vias (waypoints %s)", len(bad), ", ".join(f"{used[g]}-{used[g + 1]}" for g in sorted(bad)[:5]))
+    log.info(
+        "transitions: %d timed spray-off moves bowed off their checked line into the clearance; "
+        "tightened with vias (waypoints %s)",
+        len(bad),
+        ", ".join(f"{used[g]}-{used[g + 1]}" for g in sorted(bad)[:5]),
+    )
     tp, jp = _insert(tool_path, joint_path, inserts, robot, world)
     return tp, jp, len(bad)

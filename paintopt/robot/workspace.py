@@ -116,25 +116,25 @@ def part_box(spec: "PartSpec | None") -> np.ndarray | None:
     """
     if spec is None:
         return None
-    kind = spec.kind
-    if kind == "mesh":
+    if spec.kind == "mesh":
         from paintopt.scan.parts import make_part
 
         lo, hi = make_part(spec).bounds()
         return _box_corners(np.asarray(lo), np.asarray(hi))
-    if kind == "flat_panel":
+    ext: tuple[float, ...]
+    if spec.kind == "flat_panel":
         ext = (spec.size[0], spec.size[1], spec.thickness)
-    elif kind == "sine_panel":
+    elif spec.kind == "sine_panel":
         ext = (spec.size[0], spec.size[1], spec.thickness + 2 * spec.amplitude)
-    elif kind == "box":
+    elif spec.kind == "box":
         ext = tuple(spec.size)
-    elif kind == "hood":
+    elif spec.kind == "hood":
         ext = (spec.size[0], spec.size[1], spec.thickness + spec.crown)
-    elif kind == "cylinder":
+    elif spec.kind == "cylinder":
         d = 2 * spec.radius
         ext = {"x": (spec.length, d, d), "y": (d, spec.length, d), "z": (d, d, spec.length)}[spec.axis]
     else:  # pragma: no cover - the schema has no other kinds
-        raise ValueError(f"unknown part kind {kind!r}")
+        raise ValueError(f"unknown part kind {spec.kind!r}")
     lo = np.array([-ext[0] / 2, -ext[1] / 2, 0.0])
     hi = np.array([ext[0] / 2, ext[1] / 2, ext[2]])
     local = _box_corners(lo, hi)
@@ -319,7 +319,7 @@ def workspace_verdict(
     if check is None:
         return WorkspaceVerdict(True, f"workspace: no part box to test (real scan); plot written to {out_path}",
                                 out_path, None)
-    for lab, p, r, e in zip(check.labels, check.points, check.reachable, check.error):
+    for lab, p, r, e in zip(check.labels, check.points, check.reachable, check.error, strict=True):
         if not r:
             log.info("not reachable with the tool down: %s at %s (best error %.3f m)", lab, np.round(p, 3).tolist(), e)
     n_ok, n = int(check.reachable.sum()), len(check.reachable)

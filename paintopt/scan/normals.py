@@ -57,8 +57,8 @@ def sym3_eigvals(C: np.ndarray) -> np.ndarray:
     return np.stack([e0, e1, e2], axis=-1)
 
 
-def _weighted_cov(P: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted covariance (N, 3, 3) of neighbour sets P (N, k, 3) with weights w (N, k)."""
+def _weighted_cov(P: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted covariance (N, 3, 3) and mean (N, 3) of neighbour sets P (N, k, 3) with weights w (N, k)."""
     # einsum / batched matmul: several times faster than .sum(axis=1) over the middle axis
     S = np.maximum(w.sum(axis=1).astype(np.float64), 1e-15)
     m = np.einsum("nk,nki->ni", w, P).astype(np.float64) / S[:, None]
@@ -99,7 +99,9 @@ def local_offsets(
     return P, valid
 
 
-def robust_refine(points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iterations: int, *, offsets=None) -> np.ndarray:
+def robust_refine(
+    points: np.ndarray, normals: np.ndarray, nbr: np.ndarray, iterations: int, *, offsets=None
+) -> np.ndarray:
     """Re-fit each local plane with Tukey weights on the neighbours' distance to the current plane.
 
     Neighbours across an edge (on another face) lie far off the dominant face's plane and drop
@@ -206,7 +208,9 @@ def estimate_normals(
     if knn is not None and knn.idx.shape[1] >= settings.max_nn:
         nbr = np.empty((n_pts, settings.max_nn), knn.idx.dtype)
         for sl in blocks(n_pts, chunk):
-            nbr[sl] = np.where(knn.dist[sl, : settings.max_nn] <= settings.radius, knn.idx[sl, : settings.max_nn], n_pts)
+            nbr[sl] = np.where(
+                knn.dist[sl, : settings.max_nn] <= settings.radius, knn.idx[sl, : settings.max_nn], n_pts
+            )
     else:
         nbr = neighbours(points, settings.radius, settings.max_nn)
     padded = np.vstack([points, points[:1]])
@@ -226,7 +230,9 @@ def estimate_normals(
         # smoothing below averages like with like
         normals = orient_outward(points, normals, k=min(settings.max_nn, 16))
     if settings.smoothing_iterations > 0:
-        normals = smooth_normals(normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk)
+        normals = smooth_normals(
+            normals, nbr, settings.smoothing_iterations, settings.smoothing_max_angle_deg, chunk=chunk
+        )
     if settings.orient == "outward":
         return orient_outward(points, normals, k=min(settings.max_nn, 16)), curvature
     return orient_toward(normals, points, sensor_origin), curvature

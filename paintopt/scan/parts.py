@@ -21,6 +21,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial import Delaunay
@@ -122,7 +123,7 @@ class _Rect(_Patch):
     def closest(self, p):
         d = p - self.c
         ab = np.stack([np.clip(d @ self.u, -self.hu, self.hu), np.clip(d @ self.v, -self.hv, self.hv)], 1)
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             off = ab - (ca, cb)
             rr = np.linalg.norm(off, axis=1)
             inside = rr < r
@@ -140,7 +141,7 @@ class _Rect(_Patch):
         # Delaunay of the grid minus the holes plus a ring of points on each hole's rim
         keep = np.ones(len(ab), bool)
         rings = []
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             keep &= np.linalg.norm(ab - (ca, cb), axis=1) > r + 0.5 * res
             m = max(24, int(math.ceil(2 * math.pi * r / (0.7 * res))))
             t = np.linspace(0, 2 * math.pi, m, endpoint=False)
@@ -149,7 +150,7 @@ class _Rect(_Patch):
         tri = Delaunay(ab).simplices
         cen = ab[tri].mean(axis=1)
         inside = np.zeros(len(tri), bool)
-        for (ca, cb), r in zip(self.hole_ab, self.hole_r):
+        for (ca, cb), r in zip(self.hole_ab, self.hole_r, strict=True):
             inside |= np.linalg.norm(cen - (ca, cb), axis=1) < r
         tri = tri[~inside]
         e1, e2 = ab[tri[:, 1]] - ab[tri[:, 0]], ab[tri[:, 2]] - ab[tri[:, 0]]
@@ -194,7 +195,8 @@ class _CylWall(_Patch):
     """Cylinder wall: axis through ``c`` along ``w``, |s| <= hl; normal radially out (sign=+1) or in."""
 
     def __init__(self, c, w, r: float, hl: float, sign: float = 1.0):
-        self.c, self.w, self.r, self.hl, self.sign = np.asarray(c, float), _unit(np.asarray(w, float)), float(r), float(hl), sign
+        self.c, self.w = np.asarray(c, float), _unit(np.asarray(w, float))
+        self.r, self.hl, self.sign = float(r), float(hl), sign
         helper = np.array([1.0, 0, 0]) if abs(self.w[0]) < 0.9 else np.array([0, 1.0, 0])
         self.u = _unit(np.cross(helper, self.w))
         self.v = np.cross(self.w, self.u)
@@ -295,8 +297,8 @@ class _HeightField(_Patch):
 
     def mesh(self, res):
         nx, ny = _n_div(2 * self.ex, res), _n_div(2 * self.ey, res)
-        x, y = np.meshgrid(np.linspace(-self.ex, self.ex, nx), np.linspace(-self.ey, self.ey, ny), indexing="ij")
-        x, y = x.ravel(), y.ravel()
+        grid = np.meshgrid(np.linspace(-self.ex, self.ex, nx), np.linspace(-self.ey, self.ey, ny), indexing="ij")
+        x, y = (a.ravel() for a in grid)
         return np.stack([x, y, self.value(x, y)], 1), _grid_triangles(nx, ny)
 
 
@@ -351,7 +353,9 @@ class Part(ABC):
     def _local_closest(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     @abstractmethod
-    def _local_sample(self, spacing: float, rng: np.random.Generator, include_bottom: bool) -> tuple[np.ndarray, np.ndarray]: ...
+    def _local_sample(
+        self, spacing: float, rng: np.random.Generator, include_bottom: bool
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
     # -- world-frame API
     def mesh(self, resolution: float = DEFAULT_RESOLUTION) -> Mesh:
@@ -410,7 +414,9 @@ class Part(ABC):
         return v.min(axis=0), v.max(axis=0)
 
 
-def _sample_triangles(v: np.ndarray, t: np.ndarray, n_pts: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _sample_triangles(
+    v: np.ndarray, t: np.ndarray, n_pts: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Uniform-by-area points on a triangle set and the index of the triangle each came from."""
     tri = v[t]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
@@ -469,7 +475,7 @@ class ProceduralPart(Part):
         # sample the fine tessellation by area, then snap each point onto its own patch
         areas = self._patch_areas()
         pts, nrm = [], []
-        for pt, (v, t), a in zip(self.patches, self._meshes(DEFAULT_RESOLUTION), areas):
+        for pt, (v, t), a in zip(self.patches, self._meshes(DEFAULT_RESOLUTION), areas, strict=True):
             if pt.bottom and not include_bottom:
                 continue
             k = int(rng.poisson(a / spacing**2))
@@ -605,9 +611,8 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise ScanError(f"{path}: unsupported mesh format {path.suffix!r} (use .stl, .ply or .obj)", stage="part")
     if not path.is_file():
         raise ScanError(f"{path}: mesh file not found", stage="part")
-    from paintopt.scan import integrity
-
     from paintopt._stdio import native_stderr_to_log
+    from paintopt.scan import integrity
 
     with native_stderr_to_log("open3d"), o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         m = o3d.io.read_triangle_mesh(str(path))
@@ -717,7 +722,7 @@ def _cached_part(spec: PartSpec) -> Part:
 
 
 def _build_part(spec: PartSpec) -> Part:
-    builders = {
+    builders: dict[str, Callable[[Any], Part]] = {
         "flat_panel": _flat_panel,
         "sine_panel": _sine_panel,
         "cylinder": _cylinder,
@@ -731,7 +736,9 @@ def _build_part(spec: PartSpec) -> Part:
         if not MIN_MESH_SIZE <= size <= MAX_MESH_SIZE:
             raise ScanError(f"scene.part.scale: {spec.file} is {size:.4g} m across at scale {spec.scale:g}; "
                             f"a part to paint is {MIN_MESH_SIZE:g}-{MAX_MESH_SIZE:g} m", stage="part")
-        part: Part = MeshFilePart(spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter, name=str(spec.file))
+        part: Part = MeshFilePart(
+            spec.pose.matrix(), v, t, scale=spec.scale, recenter=spec.recenter, name=str(spec.file)
+        )
     elif spec.kind in builders:
         part = builders[spec.kind](spec)
     else:  # pragma: no cover - the schema rejects unknown kinds

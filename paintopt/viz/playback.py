@@ -21,6 +21,7 @@ import signal
 import threading
 import time
 import webbrowser
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,8 @@ def _legend_html(bar: ColorBar) -> str:
     if bar.target is not None and bar.vmin < bar.target < bar.vmax:
         ticks.append((bar.target, 100.0 * (bar.target - bar.vmin) / (bar.vmax - bar.vmin)))
     labels = "".join(
-        f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>' for val, pos in ticks
+        f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>'
+        for val, pos in ticks
     )
     return f"""<div id="paintopt-legend" style="position:absolute;left:12px;bottom:12px;z-index:10;
  background:rgba(255,255,255,0.85);padding:6px 10px 18px 10px;border-radius:4px;font:12px sans-serif;width:220px">
@@ -205,12 +207,13 @@ def read_toolpath(path: Path) -> ToolPath:
     """``toolpath.json`` via the coverage lane's ``load_toolpath``; without it, its keys
     (``standoff`` and ``waypoints: {poses, stroke, spray, arc_length, ...}``) read here."""
     _need(path)
+    loader: Callable[[Path], ToolPath] | None
     try:
-        from paintopt.coverage import load_toolpath
+        from paintopt.coverage import load_toolpath as loader
     except ImportError:
-        load_toolpath = None
-    if load_toolpath is not None:
-        return load_toolpath(path)  # raises CoverageError naming the file
+        loader = None
+    if loader is not None:
+        return loader(path)  # raises CoverageError naming the file
     d = _read_json(path)
     w = d.get("waypoints", d)
     if not isinstance(w, dict):
@@ -238,12 +241,13 @@ def read_trajectory(path: Path) -> Trajectory:
     """``trajectory.json`` via the export lane's reader; without it, its keys t, q, qd, qdd,
     spray, dt (waypoint_time optional) read here."""
     _need(path)
+    reader: Callable[[Path], tuple[Trajectory, list[str]]] | None
     try:
-        from paintopt.export import read_trajectory_json
+        from paintopt.export import read_trajectory_json as reader
     except ImportError:
-        read_trajectory_json = None
-    if read_trajectory_json is not None:
-        return read_trajectory_json(path)[0]  # raises PaintoptError naming the file
+        reader = None
+    if reader is not None:
+        return reader(path)[0]  # raises PaintoptError naming the file
     d = _read_json(path)
     t = _arr(d, "t", path)
     q = _arr(d, "q", path)
@@ -292,7 +296,9 @@ def read_thickness(path: Path, target: float | None) -> FilmThickness:
     if "positions" not in pc.point or not keys:
         raise PlaybackError(f"{path}: need vertex properties x, y, z and one of {', '.join(THICKNESS_KEYS)}")
     integrity.check_ply(path, n_vertices=len(pc.point.positions))
-    return FilmThickness(pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target)
+    return FilmThickness(
+        pc.point.positions.numpy().astype(float), pc.point[keys[0]].numpy().astype(float).ravel(), target
+    )
 
 
 def _load_run_problem(out: Path) -> Any:
@@ -339,7 +345,9 @@ def load_run(out_dir: Path | str) -> PlaybackData:
     thickness = None
     if (out / "thickness.ply").is_file():
         thickness = read_thickness(out / "thickness.ply", float(problem.spray.target_thickness_um))
-    return PlaybackData(problem.name, robot, meshes, cloud, tool_path, trajectory, thickness, float(problem.spray.width))
+    return PlaybackData(
+        problem.name, robot, meshes, cloud, tool_path, trajectory, thickness, float(problem.spray.width)
+    )
 
 
 # ----------------------------------------------------------------------------- live server
@@ -391,7 +399,10 @@ def run_play(
             spray_width=run.spray_width, thickness=run.thickness, q=run.trajectory.q[0], style=style,
         )
         anim = animate_trajectory(vis, run.robot, run.trajectory, speed=speed, play=True, style=style)
-        echo(f"paintopt play: {run.title}: {anim.duration:.1f} s trajectory, {anim.n_frames} frames at {anim.fps:.0f} fps, speed x{speed:g}")
+        echo(
+            f"paintopt play: {run.title}: {anim.duration:.1f} s trajectory, "
+            f"{anim.n_frames} frames at {anim.fps:.0f} fps, speed x{speed:g}"
+        )
         if info.color_bar is not None:
             echo(f"  cloud coloured by {info.color_bar.describe()}")
         echo(f"  Meshcat at {web_url}  (listening on {host} only; Open Controls -> Animations to replay)")

@@ -53,7 +53,7 @@ def plot_workspace(
 
     free, down = thin(ws.free_points), thin(ws.down_points)
     fig, axes = plt.subplots(1, 2, figsize=(13, 6))
-    for ax, (i, j), name in zip(axes, ((0, 1), (0, 2)), ("top view", "side view")):
+    for ax, (i, j), name in zip(axes, ((0, 1), (0, 2)), ("top view", "side view"), strict=True):
         ax.scatter(free[:, i], free[:, j], s=1, c="0.75", alpha=0.4, lw=0, label=f"free ({len(ws.free_points)})")
         ax.scatter(
             down[:, i], down[:, j], s=2, c="tab:blue", alpha=0.5, lw=0,
@@ -72,7 +72,9 @@ def plot_workspace(
             ax.plot([], [], color="darkorange", label="part box")
         if check is not None:
             ok = check.reachable
-            ax.scatter(check.points[ok, i], check.points[ok, j], s=25, c="green", marker="o", label="reached (tool down)")
+            ax.scatter(
+                check.points[ok, i], check.points[ok, j], s=25, c="green", marker="o", label="reached (tool down)"
+            )
             ax.scatter(check.points[~ok, i], check.points[~ok, j], s=40, c="red", marker="x", label="not reached")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]" if j == 1 else "z [m]")

@@ -3,6 +3,8 @@ the table, spray upward at a surface facing down (unless asked)."""
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -67,7 +69,9 @@ def test_check_tool_path_names_the_waypoint_stroke_and_xyz(rng):
 
     tp = plan(_low_wall(rng), WALL, SpraySettings())
     problem = parse_problem({"name": "t", "scene": {"part": {"kind": "box", "pose": {"xyz": [0.45, 0.0, 0.3]}}}})
-    with pytest.raises(CoverageError, match=r"under the table top; first: waypoint \d+ \((stroke \d+|a spray-off via point)\) at \["):
+    with pytest.raises(
+        CoverageError, match=r"under the table top; first: waypoint \d+ \((stroke \d+|a spray-off via point)\) at \["
+    ):
         check_tool_path(problem, tp)
 
 
@@ -137,7 +141,7 @@ def test_strokes_are_cut_where_the_nozzle_would_come_too_close_to_the_part(rng):
     # between two pieces of one raster line the TCP lifts off the surface (a spray-off via point
     # above both ends), never straight through the cut at the standoff
     ks = np.unique(tp.stroke[on])
-    for a, b in zip(ks[:-1], ks[1:]):
+    for a, b in pairwise(ks):
         end, start = np.flatnonzero(tp.stroke == a)[-1], np.flatnonzero(tp.stroke == b)[0]
         between = tcp[end + 1:start]
         assert len(between) >= 2 and not tp.spray[end + 1:start + 1].any()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 
 from paintopt.coverage import plan
@@ -18,7 +20,12 @@ def test_snake_order_alternates_and_keeps_pieces_in_travel_order():
         Segment(line=2, t=0.2, s0=0.0, s1=1.0),
     )
     order = snake_order(segs)
-    assert [(s.line, s.s0, fwd) for s, fwd in order] == [(0, 0.0, True), (1, 0.6, False), (1, 0.0, False), (2, 0.0, True)]
+    assert [(s.line, s.s0, fwd) for s, fwd in order] == [
+        (0, 0.0, True),
+        (1, 0.6, False),
+        (1, 0.0, False),
+        (2, 0.0, True),
+    ]
 
 
 def test_tool_frames_orthonormal_right_handed_x_along_travel(rng):
@@ -67,9 +74,9 @@ def test_path_structure(cloud_of):
         assert np.degrees(np.arccos(np.clip((z[1:] * z[:-1]).sum(1), -1, 1))).max() < 6.0
     # snake: consecutive strokes run in opposite directions, the tool's x keeps its sense
     # (keep_roll: no half turn of the wrist between strokes)
-    for a, b in zip(travel_dirs[:-1], travel_dirs[1:]):
+    for a, b in pairwise(travel_dirs):
         assert a @ b < 0
-    for a, b in zip(x_ends[:-1], x_ends[1:]):
+    for a, b in pairwise(x_ends):
         assert a[1] @ b[0] > 0.5
     # free waypoints: no spray, no surface point
     free = tp.stroke < 0

@@ -39,7 +39,14 @@ def test_crop_box_bounds_inclusive():
 def test_voxel_downsample_centroids():
     # two points in voxel (0,0,0), one in (1,0,0), three in (0,0,-1) for a 1 cm voxel
     p = np.array(
-        [[0.001, 0.002, 0.003], [0.009, 0.008, 0.007], [0.015, 0.005, 0.005], [0.001, 0.001, -0.001], [0.003, 0.003, -0.003], [0.005, 0.005, -0.008]]
+        [
+            [0.001, 0.002, 0.003],
+            [0.009, 0.008, 0.007],
+            [0.015, 0.005, 0.005],
+            [0.001, 0.001, -0.001],
+            [0.003, 0.003, -0.003],
+            [0.005, 0.005, -0.008],
+        ]
     )
     out = pp.voxel_downsample(p, 0.01)
     expected = np.array([[0.005, 0.005, 0.005], [0.015, 0.005, 0.005], [0.003, 0.003, -0.004]])
@@ -88,7 +95,9 @@ def test_plane_removal_keeps_flat_panel_top(ransac_n):
     p = np.vstack([table, ground, panel])
     lab = np.repeat([0, 1, 2], [len(table), len(ground), len(panel)])
     assert len(panel) > max(len(table), len(ground))
-    res = pp.remove_planes(p, PlaneRemoval(max_planes=2, min_inlier_ratio=0.1, ransac_n=ransac_n), table_height=0.3, seed=0)
+    res = pp.remove_planes(
+        p, PlaneRemoval(max_planes=2, min_inlier_ratio=0.1, ransac_n=ransac_n), table_height=0.3, seed=0
+    )
     assert res.keep[lab == 2].mean() > 0.99  # the panel top is kept
     assert res.keep[lab == 0].mean() < 0.01 and res.keep[lab == 1].mean() < 0.01
     assert len(res.removed) == 2
@@ -131,7 +140,7 @@ def test_dbscan_matches_open3d():
     ref = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p)).cluster_dbscan(0.01, 10))
     # same partition up to label names
     assert np.array_equal(ours < 0, ref < 0)
-    pairs = set(zip(ours[ours >= 0].tolist(), ref[ref >= 0].tolist()))
+    pairs = set(zip(ours[ours >= 0].tolist(), ref[ref >= 0].tolist(), strict=True))
     assert len(pairs) == len(set(ours[ours >= 0].tolist())) == len(set(ref[ref >= 0].tolist()))
 
 
@@ -150,7 +159,9 @@ def test_largest_cluster_and_error():
     assert n == 2
     assert m[:1500].mean() > 0.95 and not m[1500:].any()
     sparse = rng.uniform(0, 10, (50, 3))
-    with pytest.raises(ScanError, match=r"clustering: no DBSCAN cluster of >= 10 points within eps = 0.01 m among 50 points"):
+    with pytest.raises(
+        ScanError, match=r"clustering: no DBSCAN cluster of >= 10 points within eps = 0.01 m among 50 points"
+    ):
         pp.largest_cluster(sparse, Clustering(eps=0.01, min_points=10))
 
 
@@ -217,7 +228,7 @@ def _dbscan_knn_reference(knn, eps, min_points):
     """Plain-Python DBSCAN on the kNN graph: clusters numbered by their lowest core point; a
     border point joins the cluster of its farthest core neighbour within eps."""
     n = len(knn.idx)
-    nbrs = [[int(j) for j, d in zip(knn.idx[i], knn.dist[i]) if j < n and d <= eps] for i in range(n)]
+    nbrs = [[int(j) for j, d in zip(knn.idx[i], knn.dist[i], strict=True) if j < n and d <= eps] for i in range(n)]
     core = [len(v) >= min_points for v in nbrs]
     adj = [set() for _ in range(n)]
     for i in range(n):
