@@ -306,8 +306,6 @@ def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int,
     return tp, jp
 
 
-#: [s] spacing of the trajectory samples checked by :func:`tighten_spray_off_moves`
-TIGHTEN_DT = 0.016
 
 
 def tighten_spray_off_moves(
@@ -329,22 +327,20 @@ def tighten_spray_off_moves(
     used = np.flatnonzero(np.isfinite(wt))
     if len(used) < 2:
         return tool_path, joint_path, 0
+    from paintopt.validate.checks import collision_sweep  # the validator's own sweep: what it will see
+
     q_wp = np.asarray(joint_path.q, dtype=float)
-    t = np.arange(0.0, trajectory.duration, TIGHTEN_DT)
-    spray = np.asarray(trajectory.spray, dtype=bool)[np.clip(np.round(t / trajectory.dt).astype(int), 0,
-                                                                len(trajectory.t) - 1)]
+    t = np.asarray(trajectory.t, dtype=float)
+    off = np.flatnonzero(~np.asarray(trajectory.spray, dtype=bool))
+    hit = np.zeros(len(t), dtype=bool)
+    # the spray-off samples alone (the sweep's bounds hold between any two samples it is given)
+    hit[off] = collision_sweep(world, np.asarray(trajectory.q, dtype=float)[off], robot)[0]
     seg = np.clip(np.searchsorted(wt[used], t, side="right") - 1, 0, len(used) - 2)
-    q_t = trajectory.spline(t)[0]
-    floors: dict[int, float] = {}
     bad: set[int] = set()
-    for k in np.flatnonzero(~spray):
-        g = int(seg[k])
-        if g in bad:
-            continue
-        if g not in floors:
-            a, b = used[g], used[g + 1]
-            floors[g] = min(0.0, world.min_clearance(q_wp[a]), world.min_clearance(q_wp[b])) - 1e-4
-        if not world.is_clear(q_t[k], slack=-floors[g]):
+    for g in np.unique(seg[hit]).tolist():
+        a, b = used[g], used[g + 1]
+        # a move whose own ends are short of the clearance (the IK accepted them) is not the spline's doing
+        if world.is_clear(q_wp[a]) and world.is_clear(q_wp[b]):
             bad.add(g)
     if not bad:
         return tool_path, joint_path, 0

@@ -504,33 +504,35 @@ def pair_travel(robot, pair_names, q: np.ndarray, *, kin: BatchKinematics | None
     return np.concatenate([np.zeros((len(pair_names), 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
-def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -> tuple[int, float, str]:
-    """Clearances along the dense samples by conservative advancement, pair by pair.
+def collision_sweep(world, q: np.ndarray, robot, *, kin: BatchKinematics | None = None
+                    ) -> tuple[np.ndarray, float, dict[str, float], int]:
+    """Clearances along the configurations ``q`` (D, nq) in order, by conservative advancement,
+    pair by pair: ``(hit (D,) below a pair's required distance, smallest distance [m], the worst
+    gap [m] of each short pair, FCL calls)``.
 
-    Between dense samples i < k pair p's slack (distance - required) drops by at most
+    Between samples i < k pair p's slack (distance - required) drops by at most
     ``travel[p, k] - travel[p, i]`` (:func:`pair_travel`: how far the pair's robot points can
-    have moved, from forward kinematics of every dense sample), so after an evaluation with
-    slack s > 0 the pair is next evaluated at the first sample where that bound reaches s
-    (less FCL's own distance error, ``FCL_REL_TOL`` / ``FCL_ABS_TOL``); a pair at or below its
-    required distance (or NaN) is evaluated at the next sample. Every
-    dense sample with a negative slack is therefore evaluated: the count of colliding samples
-    is exact. Pairs due soon are evaluated along with the due ones (one forward kinematics per
-    call).
+    have moved, from forward kinematics of every sample), so after an evaluation with slack
+    s > 0 the pair is next evaluated at the first sample where that bound reaches s (less FCL's
+    own distance error, ``FCL_REL_TOL`` / ``FCL_ABS_TOL``); a pair at or below its required
+    distance (or NaN) is evaluated at the next sample. Every sample with a negative slack is
+    therefore evaluated: the hit mask is exact. Pairs due soon are evaluated along with the due
+    ones (one forward kinematics per call).
     """
-    D = len(d.t)
+    D = len(q)
     names = tuple(world.pair_names)
     P = len(names)
+    hit = np.zeros(D, dtype=bool)
+    worst_pair: dict[str, float] = {}
     if P == 0 or D == 0:
-        return 0, math.inf, ""
+        return hit, math.inf, worst_pair, 0
     required = np.asarray(world.required, dtype=float)
-    cum = np.ascontiguousarray(pair_travel(robot, names, d.q, kin=kin))  # (P, D)
+    cum = np.ascontiguousarray(pair_travel(robot, names, q, kin=kin))  # (P, D)
     # all rows in one sorted array (row p shifted by p * span) for one searchsorted per call
     span = float(cum[:, -1].max()) + 1.0
     flat = (cum + span * np.arange(P)[:, None]).ravel()
     due = np.zeros(P, dtype=np.int64)
     last = np.full(P, -1, dtype=np.int64)
-    hit = np.zeros(D, dtype=bool)
-    worst_pair: dict[str, float] = {}
     min_dist = math.inf
     n_calls = 0
     while True:
@@ -538,7 +540,7 @@ def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -
         if i >= D:
             break
         idx = np.flatnonzero(due <= i + 0.5 * (due - last))
-        pd = world.distances(d.q[i], pairs=idx)
+        pd = world.distances(q[i], pairs=idx)
         n_calls += 1
         dist = np.asarray(pd.distance, dtype=float)
         gap = dist - required[idx]
@@ -555,13 +557,20 @@ def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -
         nxt = np.searchsorted(flat, target, side="left") - D * idx
         due[idx] = np.where(clear, np.maximum(nxt, i + 1), i + 1)
         last[idx] = i
+    return hit, min_dist, worst_pair, n_calls
+
+
+def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -> tuple[int, float, str]:
+    """Clearances along the dense samples (:func:`collision_sweep`): colliding samples, smallest
+    distance and the detail naming the short pairs."""
+    hit, min_dist, worst_pair, n_calls = collision_sweep(world, d.q, robot, kin=kin)
     detail = ""
     if hit.any():
         pairs = ", ".join(
             f"{k} ({1000 * -v:.1f} mm short)" for k, v in sorted(worst_pair.items(), key=lambda kv: kv[1])
         )
         detail = f"{_fmt_idx(hit, d.t)} below the required clearance: {pairs}"
-    log.debug("collision check: %d calls for %d dense samples x %d pairs", n_calls, D, P)
+    log.debug("collision check: %d calls for %d dense samples x %d pairs", n_calls, len(d.t), len(world.pair_names))
     return int(hit.sum()), min_dist, detail
 
 

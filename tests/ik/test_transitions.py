@@ -154,7 +154,9 @@ def test_a_timed_move_that_bows_off_its_checked_line_is_tightened(ur5):
     np.testing.assert_allclose(jp2.q[1:-1], qa + f[:, None] * (qc - qa), atol=1e-12)
     assert np.all(np.diff(f) > 0)
     # a clear timed motion is left alone
-    tr_line = Trajectory(t=t, q=q, qd=q, qdd=q, spray=tr.spray, dt=0.008, waypoint_time=tr.waypoint_time,
+    q_line = qa + t[:, None] * (qc - qa)
+    tr_line = Trajectory(t=t, q=q_line, qd=q_line, qdd=q_line, spray=tr.spray, dt=0.008,
+                         waypoint_time=tr.waypoint_time,
                          spline=lambda t: (qa + np.atleast_1d(t)[:, None] * (qc - qa),) * 3)
     assert tighten_spray_off_moves(tp, jp, tr_line, ur5, world)[2] == 0
 
