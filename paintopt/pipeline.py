@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from paintopt._arrays import true_runs
 from paintopt.exceptions import ProblemError
 from paintopt.problem import Problem
 from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory
@@ -352,7 +353,7 @@ def time_leaving_out_slow_strokes(
     from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped, tighten_spray_off_moves
     from paintopt.timing import time_parameterize
 
-    left_out: list[dict[str, Any]] = []
+    rounds = 0  # of leaving spans out; the spans themselves are read off the final path
     tightened = 0
     for _ in range(MAX_LEAVE_OUT_ROUNDS + MAX_TIGHTEN_ROUNDS):
         try:
@@ -375,14 +376,14 @@ def time_leaving_out_slow_strokes(
             spray = np.asarray(tool_path.spray, dtype=bool).copy()
             reasons = list(joint_path.reasons or [""] * len(joint_path))
             reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
-            left_out.append({"stroke": -1, "reason": reason})  # rounds; the spans are read off the final path
+            rounds += 1
             spray[cut] = False
             status[cut] = STATUS_SKIPPED
             for w in np.flatnonzero(cut).tolist():
                 reasons[w] = f"{_LEFT_OUT}{int(tool_path.stroke[w])}: {reason}"
             if not spray.any():
                 raise TimingError(f"no stroke can be painted at spray.paint_speed {problem.spray.paint_speed:g} m/s "
-                                  f"(all left out in {len(left_out)} rounds): {exc}", result=exc.result) from None
+                                  f"(all left out in {rounds} rounds): {exc}", result=exc.result) from None
             log.warning("timing: %d waypoints of strokes %s left out (spray off, not followed): %s", int(cut.sum()),
                         sorted({int(tool_path.stroke[w]) for w in np.flatnonzero(cut)}), reason)
             tool_path = replace(tool_path, spray=spray)
@@ -392,7 +393,7 @@ def time_leaving_out_slow_strokes(
                 motion_log.append({"after": "leaving out slow spans", "checked": rep.checked,
                                    "replanned": len(rep.replanned), "vias": sum(r["vias"] for r in rep.replanned)})
             tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
-    raise TimingError(f"timing: still infeasible after {len(left_out)} rounds of leaving out spans of strokes")
+    raise TimingError(f"timing: still infeasible after {rounds} rounds of leaving out spans of strokes")
 
 
 _LEFT_OUT = "left out of stroke "
@@ -410,10 +411,9 @@ def _left_out_spans(tool_path: ToolPath, joint_path: JointPath) -> list[dict[str
         whole = bool(np.all(mark[mine] | (np.asarray(joint_path.status)[mine] == STATUS_SKIPPED)))
         # runs over the stroke's own waypoints (vias inserted between them do not split a span)
         idx = np.flatnonzero(mine)
-        pos = np.flatnonzero(mark[idx])
-        for a, b in _index_runs(pos):
-            first, last = int(idx[a]), int(idx[b])
-            out.append({"stroke": k, "first": first, "last": last, "waypoints": int(b - a + 1), "whole_stroke": whole,
+        for a, b in true_runs(mark[idx]):
+            first, last = int(idx[a]), int(idx[b - 1])
+            out.append({"stroke": k, "first": first, "last": last, "waypoints": int(b - a), "whole_stroke": whole,
                         "reason": reasons[first].split(": ", 1)[-1]})
     return out
 
@@ -422,16 +422,6 @@ def _left_out_spans(tool_path: ToolPath, joint_path: JointPath) -> list[dict[str
 CUT_MARGIN = 2
 #: a piece of a stroke with fewer usable waypoints than this is left out too
 MIN_PIECE = 4
-
-
-def _index_runs(idx: np.ndarray) -> list[tuple[int, int]]:
-    """(first, last) of each run of consecutive integers in sorted ``idx``."""
-    if not len(idx):
-        return []
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
-    ends = np.concatenate([idx[breaks], [idx[-1]]])
-    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 def _slow_spans(tool_path: ToolPath, status: np.ndarray, slow: list[int]) -> np.ndarray:
@@ -447,9 +437,9 @@ def _slow_spans(tool_path: ToolPath, status: np.ndarray, slow: list[int]) -> np.
         near = np.zeros(len(mine), dtype=bool)
         for j in np.flatnonzero(hit):
             near[max(j - CUT_MARGIN, 0): j + CUT_MARGIN + 1] = True
-        for a, b in _index_runs(np.flatnonzero(~near)):
-            if b - a + 1 < MIN_PIECE:
-                near[a: b + 1] = True
+        for a, b in true_runs(~near):
+            if b - a < MIN_PIECE:
+                near[a:b] = True
         cut[mine[near]] = True
     return cut
 

@@ -70,6 +70,16 @@ def _header(name: str, robot, spray: SpraySettings, trajectory: Trajectory, mode
     return lines
 
 
+def _set_flow(lines: list[str], spray: SpraySettings, flow: float, current: float) -> float:
+    """Append a ``set_standard_analog_out`` when ``flow`` differs from ``current`` by more than 1 %
+    of full flow; returns the flow now set."""
+    if abs(flow - current) <= 0.01:
+        return current
+    current = round(flow, 3)
+    lines.append(f"  set_standard_analog_out({spray.analog_output}, {current:.3f})")
+    return current
+
+
 def urscript_servoj(trajectory: Trajectory, spray: SpraySettings, *, robot=None, name: str = "paintopt_program") -> str:
     """URScript text replaying every sample with servoj at the trajectory's dt."""
     tr = trajectory
@@ -80,12 +90,11 @@ def urscript_servoj(trajectory: Trajectory, spray: SpraySettings, *, robot=None,
     lines.append(f"  movej({_vec(tr.q[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
     flow = tr.flow_fraction if tr.flow is not None else None
-    a_out, f_set = spray.analog_output, -1.0
+    f_set = -1.0
     for k in range(len(tr.t)):
         s = bool(tr.spray[k])
-        if flow is not None and s and abs(flow[k] - f_set) > 0.01:
-            f_set = round(float(flow[k]), 3)
-            lines.append(f"  set_standard_analog_out({a_out}, {f_set:.3f})")
+        if flow is not None and s:
+            f_set = _set_flow(lines, spray, float(flow[k]), f_set)
         if s != on:
             lines.append(f"  set_standard_digital_out({n}, {'True' if s else 'False'})")
             on = s
@@ -128,9 +137,7 @@ def urscript_movel(
             v = min(spray.paint_speed, max(chord / max(wt[b] - wt[a], 1e-6), 1e-3))
             ks = (tr.t >= wt[a]) & (tr.t < wt[b])
             f = float(np.mean(tr.flow_fraction[ks])) if ks.any() else 1.0
-            if abs(f - f_set) > 0.01:
-                f_set = round(f, 3)
-                lines.append(f"  set_standard_analog_out({spray.analog_output}, {f_set:.3f})")
+            f_set = _set_flow(lines, spray, f, f_set)
         nxt = bool(sp[b + 1 : idx[j + 1] + 1].any()) if j + 1 < len(idx) else s
         r = MOVEL_BLEND if (nxt == s and j + 1 < len(idx)) else 0.0
         r = min(r, 0.4 * chord)

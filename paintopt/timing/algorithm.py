@@ -330,38 +330,39 @@ class _Problem:
         where = np.searchsorted(self.path.ss, s, side="right") - 1
         return v, joint, kind, where
 
+    def waypoint_of(self, interval: np.ndarray) -> np.ndarray:
+        """The timed joint path's waypoint (index into its usable ones) each spline interval starts at."""
+        keep = np.asarray(self.path.keep, dtype=int)
+        return keep[np.clip(interval, 0, len(keep) - 1)]
+
     def slow_waypoints(self, speed: float) -> np.ndarray:
         """Indices (into the timed joint path's waypoints) near which the strokes cannot hold ``speed``."""
         v, _, _, where = self._stroke_speeds()
-        slow = np.unique(where[v < speed])
-        return np.asarray(self.path.keep, dtype=int)[np.clip(slow, 0, len(self.path.keep) - 1)]
+        return self.waypoint_of(np.unique(where[v < speed]))
 
-    def unheld_waypoints(self, speed: float) -> np.ndarray:
+    def unheld_waypoints(self, speed: float) -> tuple[np.ndarray, str]:
         """Indices (as :meth:`slow_waypoints`) where no timing can keep the strokes at
-        ``min_ratio x speed`` or faster, the stroke ends included: TOPP-RA without the lower bound
-        gives the fastest feasible speed at every gridpoint (its profile is the pointwise largest),
-        so the held gridpoints where even it falls below are the ones that bind."""
+        ``min_ratio x speed`` or faster, the stroke ends included, and a note on why: TOPP-RA
+        without the lower bound gives the fastest feasible speed at every gridpoint (its profile is
+        the pointwise largest), so the held gridpoints where even it falls below are the ones that
+        bind."""
         hold, self.hold = self.hold, False
         try:
             solved = _solve_refined(self, speed)
         finally:
             self.hold = hold
         if solved is None:
-            return np.zeros(0, dtype=int)
+            return np.zeros(0, dtype=int), ""
         _, pinned = _speed_band(self.path, self.grid, self.ramp_length)
         v = self.w * solved[0].sd
         bad = pinned & (v < self.band_lo * speed * (1.0 - 1e-3))
-        self.unheld_note = ""
-        if bad.any():
-            v_c, joint, kind, _ = self._stroke_speeds()
-            i = int(np.argmin(np.where(bad[pinned], v_c, np.inf)))
-            self.unheld_note = (
-                f"the fastest timing drops to {float(np.min(v[bad])):.3g} m/s there; at constant speed the limits "
-                f"allow {float(v_c[i]):.3g} m/s ({'velocity' if kind[i] == 0 else 'acceleration'} of joint "
-                f"{int(joint[i]) + 1})"
-            )
-        where = np.unique(np.searchsorted(self.path.ss, self.grid[bad], side="right") - 1)
-        return np.asarray(self.path.keep, dtype=int)[np.clip(where, 0, len(self.path.keep) - 1)]
+        if not bad.any():
+            return np.zeros(0, dtype=int), ""
+        v_c, joint, kind, _ = self._stroke_speeds()
+        i = int(np.argmin(np.where(bad[pinned], v_c, np.inf)))
+        note = (f"the fastest timing drops to {float(np.min(v[bad])):.3g} m/s there; at constant speed the limits "
+                f"allow {float(v_c[i]):.3g} m/s ({_limit_name(joint[i], kind[i])})")
+        return self.waypoint_of(np.unique(np.searchsorted(self.path.ss, self.grid[bad], side="right") - 1)), note
 
     def speed_limit(self) -> tuple[float, str, str]:
         """Fastest constant stroke speed the joint limits allow (analytic, strokes only)."""
@@ -370,8 +371,7 @@ class _Problem:
             return math.inf, "", ""
         k = int(np.argmin(v))
         wp = int(where_wp[k])
-        what = "velocity" if kind[k] == 0 else "acceleration"
-        where = f"joint {int(joint[k]) + 1} {what} near waypoint {int(self.path.keep[wp])}"
+        where = f"{_limit_name(joint[k], kind[k])} near waypoint {int(self.path.keep[wp])}"
         return float(v[k]), where, self._zigzag(int(joint[k]), wp)
 
     def _zigzag(self, joint: int, wp: int, half: int = 6) -> str:
@@ -388,6 +388,11 @@ class _Problem:
             f" the IK solutions are not smooth along the stroke (e.g. a free roll about the spray axis);"
             f" ik.mode: stroke smooths them"
         )
+
+
+def _limit_name(joint: int, kind: int) -> str:
+    """``"joint 3 acceleration"``: a binding limit from :func:`max_constant_speed`'s joint and kind."""
+    return f"joint {int(joint) + 1} {'velocity' if kind == 0 else 'acceleration'}"
 
 
 def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float] | None:
@@ -531,8 +536,8 @@ def time_parameterize(
         slow = [int(i) for i in idx[prob.slow_waypoints(speed * prob.min_ratio)]]
         note = ""
         if not slow and prob.hold:  # not on the strokes at constant speed: where the ends bind
-            slow = [int(i) for i in idx[prob.unheld_waypoints(speed)]]
-            note = prob.unheld_note
+            unheld, note = prob.unheld_waypoints(speed)
+            slow = [int(i) for i in idx[unheld]]
         if slow:
             w = slow[0]
             strokes = sorted({int(tool_path.stroke[i]) for i in slow if tool_path.stroke[i] >= 0})
@@ -604,17 +609,14 @@ def _slowed_strokes(prob: _Problem, profile: SProfile, speed: float, idx: np.nda
     if not slow.any():
         return []
     v_c, joint, kind, where = prob._stroke_speeds()
-    keep = np.asarray(prob.path.keep, dtype=int)
-    wp = idx[keep[np.clip(where, 0, len(keep) - 1)]]
+    wp = idx[prob.waypoint_of(where)]
     stroke = np.asarray(tool_path.stroke)[wp]
     out = []
     for k in np.unique(stroke[slow]):
         mine = stroke == k
         i = np.flatnonzero(mine)[np.argmin(np.where(slow[mine], v[mine], np.inf))]
         if v_c[i] < speed * (1.0 - _BAND):
-            cause = (
-                f"joint {int(joint[i]) + 1} {'velocity' if kind[i] == 0 else 'acceleration'} near waypoint {int(wp[i])}"
-            )
+            cause = f"{_limit_name(joint[i], kind[i])} near waypoint {int(wp[i])}"
         else:
             cause = f"speeding up into / braking out of the stroke near waypoint {int(wp[i])}"
         out.append({

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +29,6 @@ def _decimated(tr: Trajectory) -> Trajectory:
     if k <= 1:
         return tr
     idx = np.unique(np.concatenate([np.arange(0, len(tr.t), k), [len(tr.t) - 1]]))
-    from dataclasses import replace
-
     return replace(tr, t=tr.t[idx], q=tr.q[idx], qd=tr.qd[idx], qdd=tr.qdd[idx], spray=np.asarray(tr.spray)[idx],
                    dt=float(tr.dt * k), flow=None if tr.flow is None else np.asarray(tr.flow)[idx])
 
