@@ -655,8 +655,8 @@ def write_outputs(
     """Write the output folder atomically; returns its path.
 
     Files: problem.yaml, cloud.ply, part.ply (known part), toolpath.json, trajectory.csv,
-    trajectory.json, program.script, report.json, plots/*.png, thickness.ply, playback.html,
-    and the manifest ``.paintopt-output.json``.
+    trajectory.json, program.script, ros2/ (``outputs.ros2``), report.json, plots/*.png,
+    thickness.ply, playback.html, and the manifest ``.paintopt-output.json``.
 
     Args:
         out_dir: the folder (default ``outputs.dir``); ignored when ``target`` is given.
@@ -710,6 +710,10 @@ def write_outputs(
                 result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
             ))
         report = dict(result.report)
+        if problem.outputs.ros2:
+            from paintopt.export.ros2 import report_entry
+
+            report["ros2"] = report_entry(tmp, result.trajectory)
         report["timings_s"] = {**report.get("timings_s", {}),
                                "outputs": {k: round(v, 6) for k, v in clock.timings.items()}}
         write_report(tmp / "report.json", report)

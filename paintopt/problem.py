@@ -581,6 +581,7 @@ class OutputSettings(_Model):
     urscript: Literal["servoj", "movel"] = "servoj"
     plots: bool = True
     playback: bool = True
+    ros2: bool = False  # ros2/: JointTrajectory YAML + FollowJointTrajectory goal + rosbag2 (paintopt.export.ros2)
 
 
 class Problem(_Model):

@@ -20,12 +20,18 @@ def write_trajectory_files(
     outputs: OutputSettings,
 ) -> dict[str, Path]:
     """``trajectory.csv``, ``trajectory.json`` and ``program.script`` (``outputs.urscript`` style)
-    into ``out_dir`` (normally the temporary folder of :func:`atomic_output_dir`)."""
+    into ``out_dir`` (normally the temporary folder of :func:`atomic_output_dir`), and with
+    ``outputs.ros2`` the files under ``ros2/`` (:func:`paintopt.export.ros2.write_ros2`)."""
     out = Path(out_dir)
     names = getattr(robot, "joint_names", None)
-    return {
+    files = {
         "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory),
         "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names),
         "program.script": write_urscript(out / "program.script", trajectory, spray, robot=robot,
                                          tool_path=tool_path, mode=outputs.urscript),
     }
+    if outputs.ros2:
+        from paintopt.export.ros2 import write_ros2
+
+        files.update(write_ros2(out, trajectory, names).files)
+    return files
