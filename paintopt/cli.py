@@ -295,6 +295,31 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command("export", "add export files to a solve's output folder: --ros2 (JointTrajectory YAML, rosbag2 MCAP)")
+def _export_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("out_dir", type=Path, help="output folder written by `paintopt solve`")
+    p.add_argument("--ros2", action="store_true",
+                   help="ros2/: trajectory_msgs/msg/JointTrajectory YAML, FollowJointTrajectory goal YAML, "
+                        "rosbag2 (MCAP) with the trajectory and the spray switches (docs/ros2.md)")
+    p.add_argument("--force", action="store_true", help="overwrite files under ros2/ that paintopt did not write")
+
+    def run(a: argparse.Namespace) -> int:
+        if not a.ros2:
+            raise PaintoptError("nothing to export: give --ros2")
+        from paintopt.export.ros2 import MAX_ARG_BYTES, export_ros2
+
+        out, written = export_ros2(a.out_dir, force=a.force)
+        print(f"{written.points} points, {written.spray_messages} spray messages"
+              + (f", {written.flow_messages} flow messages" if written.flow_messages else "")
+              + f" -> {', '.join(str(out / k) for k in sorted(written.files))}")
+        if written.goal_bytes >= MAX_ARG_BYTES:
+            print(f"note: the goal YAML is {written.goal_bytes / 1e6:.2f} MB, more than one command-line argument "
+                  "holds (128 KiB): play the bag instead (docs/ros2.md)")
+        return EXIT_OK
+
+    p.set_defaults(run=run)
+
+
 def _force_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace a paintopt output folder even if it holds files paintopt did not write")
@@ -413,6 +438,10 @@ def _print_summary(result, out: Path) -> None:
     rows += [(f"  {k}", f"{1e3 * t[k]:.0f} ms") for k in stages if k in t]
     for k, v in rows:
         table.add_row(k, v)
+    ros2 = r.get("ros2")
+    if ros2:
+        table.add_row("ROS 2 (ros2/)", f"{ros2['points']} points, {ros2['spray_messages']} spray messages"
+                      + ("" if ros2["goal_fits_one_argument"] else "; goal too long for one argument: play the bag"))
     console = Console()
     console.print(table)
     console.print(f"outputs: {out}")
