@@ -431,6 +431,12 @@ def _print_summary(result, out: Path) -> None:
                     f"target {tuning['target_thickness_um']:.3g} um)",
                 )
             )
+    if result.problem.outputs.ros2:
+        from paintopt.export.ros2 import BAG, GOAL_YAML, MAX_ARG_BYTES, MESSAGE_YAML
+
+        long = (out / GOAL_YAML).stat().st_size >= MAX_ARG_BYTES
+        rows.append(("ROS 2 (docs/ros2.md)", f"{MESSAGE_YAML}, {GOAL_YAML}, {BAG}/"
+                     + (" (goal too long for one command-line argument: play the bag)" if long else "")))
     t = r["timings_s"]
     rows.append(("compute time (timings_s.total)", fmt(t.get("total"), " s")))
     stages = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "tilt", "transitions", "timing",
@@ -438,10 +444,6 @@ def _print_summary(result, out: Path) -> None:
     rows += [(f"  {k}", f"{1e3 * t[k]:.0f} ms") for k in stages if k in t]
     for k, v in rows:
         table.add_row(k, v)
-    ros2 = r.get("ros2")
-    if ros2:
-        table.add_row("ROS 2 (ros2/)", f"{ros2['points']} points, {ros2['spray_messages']} spray messages"
-                      + ("" if ros2["goal_fits_one_argument"] else "; goal too long for one argument: play the bag"))
     console = Console()
     console.print(table)
     console.print(f"outputs: {out}")

@@ -377,3 +377,20 @@ def test_export_command_on_a_solve_gives_the_solves_files(solved, tmp_path):
     pa, pb = a[TRAJECTORY_TOPIC][0][1].points, b[TRAJECTORY_TOPIC][0][1].points
     assert all(np.array_equal(x.positions, y.positions) and np.array_equal(x.accelerations, y.accelerations)
                for x, y in zip(pa, pb, strict=True))
+
+
+def test_outputs_ros2_key_is_read_and_checked(tmp_path):
+    from paintopt.exceptions import ProblemError
+    from paintopt.problem import load_problem
+
+    data = yaml.safe_load((ROOT / "problems" / "flat_panel.yaml").read_text())
+    assert load_problem(ROOT / "problems" / "flat_panel.yaml").outputs.ros2 is False
+    for value, ok in ((True, True), ("maybe", False)):
+        data["outputs"] = {"ros2": value}
+        f = tmp_path / "p.yaml"
+        f.write_text(yaml.safe_dump(data))
+        if ok:
+            assert load_problem(f).outputs.ros2 is True
+        else:
+            with pytest.raises(ProblemError, match="outputs.ros2"):
+                load_problem(f)
