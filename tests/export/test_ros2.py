@@ -342,8 +342,9 @@ def test_solve_yaml_matches_trajectory_json_and_csv(solved):
     # libyaml's parser with safe_load's resolver (the same YAML 1.1 rules), 3x faster on 1.5 MB
     goal = yaml.load((out / GOAL_YAML).read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     assert goal == {"trajectory": msg}
-    # the controller rejects a trajectory that does not end at rest (allow_nonzero_velocity_at_trajectory_end)
-    assert np.all(qd[-1] == 0.0)
+    # the joint trajectory controller rejects a last point faster than float epsilon (unless
+    # allow_nonzero_velocity_at_trajectory_end), and a time that does not increase
+    assert np.all(np.abs(qd[-1]) <= np.finfo(np.float32).eps) and np.all(np.diff(ns) > 0)
 
 
 @pytest.mark.slow
