@@ -301,14 +301,18 @@ def _export_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ros2", action="store_true",
                    help="ros2/: trajectory_msgs/msg/JointTrajectory YAML, FollowJointTrajectory goal YAML, "
                         "rosbag2 (MCAP) with the trajectory and the spray switches (docs/ros2.md)")
+    p.add_argument("--joint-prefix", default="", metavar="PREFIX",
+                   help="put PREFIX before every joint name (the UR driver's tf_prefix, e.g. ur_)")
     p.add_argument("--force", action="store_true", help="overwrite files under ros2/ that paintopt did not write")
 
     def run(a: argparse.Namespace) -> int:
         if not a.ros2:
             raise PaintoptError("nothing to export: give --ros2")
+        if not all(c.isascii() and (c.isalnum() or c in "_/") for c in a.joint_prefix):
+            raise PaintoptError(f"--joint-prefix: letters, digits, _ and / only, got {a.joint_prefix!r}")
         from paintopt.export.ros2 import MAX_ARG_BYTES, export_ros2
 
-        out, written = export_ros2(a.out_dir, force=a.force)
+        out, written = export_ros2(a.out_dir, force=a.force, joint_prefix=a.joint_prefix)
         print(f"{written.points} points, {written.spray_messages} spray messages"
               + (f", {written.flow_messages} flow messages" if written.flow_messages else "")
               + f" -> {', '.join(str(out / k) for k in sorted(written.files))}")

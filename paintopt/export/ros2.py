@@ -319,13 +319,14 @@ def _check_csv_agrees(folder: Path, tr: Trajectory) -> None:
                             "solve again")
 
 
-def export_ros2(out_dir: Path | str, *, force: bool = False) -> tuple[Path, Ros2Files]:
+def export_ros2(out_dir: Path | str, *, force: bool = False, joint_prefix: str = "") -> tuple[Path, Ros2Files]:
     """``paintopt export OUT_DIR --ros2``: read a solve's ``trajectory.json`` (checked against
     ``trajectory.csv``) and add ``ros2/`` to the folder, atomically; nothing else in it changes
     but the manifest, which lists the new files.
 
     Args:
         force: overwrite a file under ``ros2/`` that paintopt did not write.
+        joint_prefix: put before every joint name (the driver's ``tf_prefix``, e.g. ``"ur_"``).
 
     Returns:
         the folder and what was written.
@@ -350,6 +351,7 @@ def export_ros2(out_dir: Path | str, *, force: bool = False) -> tuple[Path, Ros2
             raise PaintoptError(f"{src}: missing; this folder holds no solved trajectory")
         tr, names = read_trajectory_json(src)
         _check_csv_agrees(target.path, tr)
+        names = [joint_prefix + x for x in names]
         with target.write() as tmp:
             written = write_ros2(tmp, tr, names)
     return target.path, dataclasses.replace(written, files={k: target.path / k for k in written.files})

@@ -395,3 +395,14 @@ def test_outputs_ros2_key_is_read_and_checked(tmp_path):
         else:
             with pytest.raises(ProblemError, match="outputs.ros2"):
                 load_problem(f)
+
+
+def test_export_joint_prefix_reaches_yaml_and_bag(tmp_path, small, capsys):
+    out = _fake_solve_output(tmp_path / "run", small)
+    assert cli.main(["export", str(out), "--ros2", "--joint-prefix", "ur_"]) == 0
+    want = ["ur_" + x for x in NAMES]
+    assert yaml.safe_load((out / MESSAGE_YAML).read_text())["joint_names"] == want
+    assert yaml.safe_load((out / GOAL_YAML).read_text())["trajectory"]["joint_names"] == want
+    assert read_bag(out / BAG)[TRAJECTORY_TOPIC][0][1].joint_names == want
+    assert cli.main(["export", str(out), "--ros2", "--joint-prefix", "ur prefix"]) == 2
+    assert "--joint-prefix: letters, digits" in capsys.readouterr().err
