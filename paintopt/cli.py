@@ -295,6 +295,105 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+def _positive(kind: type, what: str) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what}: {text!r} is not a number") from None
+        if not (v > 0 and v < 1e9):  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{what}: must be a positive finite number, got {text!r}")
+        return v
+
+    return parse
+
+
+def _engine_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default=None, help="batch folder: a folder per task, batch.csv, batch.json, index.html")
+    p.add_argument("--engine", choices=["local", "ray", "serial"], default="local",
+                   help="local: a pool of worker processes here (default); ray: Ray (a local instance, or --address)")
+    p.add_argument("--address", default=None, help="Ray cluster to join (auto, ray://host:port); with --engine ray")
+    p.add_argument("--workers", type=_positive(int, "--workers"), default=None,
+                   help="tasks at once (default: the CPUs here; on a Ray cluster: tasks in flight)")
+    p.add_argument("--timeout", type=_positive(float, "--timeout"), default=None,
+                   help="[s] stop a task running longer than this; its row says so")
+    p.add_argument("--no-plots", action="store_true", help="do not draw each task's plots/*.png")
+    p.add_argument("--force", action="store_true",
+                   help="re-run every task (default: reuse tasks whose problem and output are unchanged)")
+
+
+def _run_batch(a: argparse.Namespace, tasks: list, sweep_keys: list[str]) -> int:
+    from rich.console import Console
+
+    from paintopt.batch.engines import make_engine
+    from paintopt.batch.summary import run_batch
+
+    engine = make_engine(a.engine, workers=a.workers, timeout_s=a.timeout, address=a.address)
+    result = run_batch(tasks, engine, Path(a.out), force=a.force, plots=False if a.no_plots else None,
+                       sweep_keys=sweep_keys)
+    counts = {s: result.count(s) for s in sorted({r["status"] for r in result.rows})}
+    reused = sum(bool(r.get("reused")) for r in result.rows)
+    Console().print(f"{len(result.rows)} tasks in {result.wall_s:.1f} s on {result.engine}: "
+                    + ", ".join(f"{v} {k}" for k, v in counts.items())
+                    + (f" ({reused} reused)" if reused else "") + f"\noutputs: {result.out}")
+    for r in result.rows:
+        if r.get("error"):
+            print(f"paintopt {a.command}: {r['name']}: {r['status']}: {r['error']}", file=sys.stderr)
+    if any(r["status"] not in ("ok", "partial") for r in result.rows):
+        return EXIT_FAILED
+    return EXIT_PARTIAL if result.count("partial") else EXIT_OK
+
+
+@command("batch", "solve many problem files (or folders of them) as tasks on a process pool or Ray")
+def _batch_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("problems", nargs="+", metavar="PROBLEM", help="problem files or folders of *.yaml")
+    _engine_args(p)
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.batch.tasks import Task, problem_digest, problem_files, unique_names
+        from paintopt.problem import load_problem
+
+        files = problem_files(a.problems)
+        a.out = a.out if a.out is not None else "out/batch"
+        tasks: list[Task] = []
+        digests: dict[Path, str] = {}
+        for f, name in zip(files, unique_names(f.stem for f in files), strict=True):
+            try:
+                digest = problem_digest(load_problem(f), digests)
+            except PaintoptError:  # its task runs and its row says why
+                digest = ""
+            tasks.append(Task(name=name, problem=f, out=Path(a.out).resolve() / name, digest=digest))
+        return _run_batch(a, tasks, [])
+
+    p.set_defaults(run=run)
+
+
+@command("sweep", "solve one problem for every combination of --set values; table, trade-off plot, Pareto front")
+def _sweep_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--set", dest="sets", action="append", required=True, metavar="KEY=VALUES",
+                   help="a swept setting: spray.paint_speed=0.15,0.2,0.25 or coverage.overlap=0.3:0.5:5 (lo:hi:n)")
+    _engine_args(p)
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.batch.tasks import Task, parse_set, problem_digest, sweep_grid, sweep_name, unique_names
+        from paintopt.problem import load_problem
+
+        sets = [parse_set(s) for s in a.sets]
+        grid = sweep_grid(sets)
+        problem_file = Path(a.problem)
+        a.out = a.out if a.out is not None else f"out/sweep-{problem_file.stem}"
+        digests: dict[Path, str] = {}
+        # every combination validated before anything runs: a typo fails at once, naming the key
+        loaded = [load_problem(problem_file, combo) for combo in grid]
+        names = unique_names(sweep_name(problem_file.stem, combo) for combo in grid)
+        tasks = [Task(name=n, problem=problem_file, out=Path(a.out).resolve() / n, overrides=combo,
+                      digest=problem_digest(pr, digests)) for n, combo, pr in zip(names, grid, loaded, strict=True)]
+        return _run_batch(a, tasks, [k for k, _ in sets])
+
+    p.set_defaults(run=run)
+
+
 def _force_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true",
                    help="replace a paintopt output folder even if it holds files paintopt did not write")

@@ -1056,11 +1056,39 @@ def read_yaml(path: Path | str) -> Any:
     return data
 
 
-def load_problem(path: Path | str) -> Problem:
-    """Read, validate and resolve a problem file. Raises ProblemError on any fault."""
+def load_problem(path: Path | str, overrides: Mapping[str, Any] | None = None) -> Problem:
+    """Read, validate and resolve a problem file. Raises ProblemError on any fault.
+
+    Args:
+        overrides: dotted keys set before validation, e.g. ``{"spray.paint_speed": 0.2}`` (as
+            ``paintopt sweep --set`` gives them); each is validated like the file's own values.
+    """
     path = Path(path)
     data = read_yaml(path)
     for k in (data or {}) if isinstance(data, dict) else ():
         if not isinstance(k, str):
             raise ProblemError(path, str(k), "keys must be strings")
+    if overrides:
+        if not isinstance(data, dict):
+            raise ProblemError(path, "", f"must hold a mapping of keys, got {type(data).__name__}")
+        for key, value in overrides.items():
+            set_dotted(data, key, value, path=path)
     return parse_problem(data, path=path)
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any, *, path: Path | str = "<problem>") -> None:
+    """Set ``data["a"]["b"] = value`` for ``key = "a.b"``, creating missing mappings, in place.
+
+    Raises:
+        ProblemError: the key is not a dotted name, or a part of it holds a value, not a mapping.
+    """
+    parts = key.split(".")
+    if not key or not all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", k) for k in parts):
+        raise ProblemError(path, key, "not a dotted key such as spray.paint_speed")
+    node = data
+    for i, k in enumerate(parts[:-1]):
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ProblemError(path, ".".join(parts[: i + 1]), f"holds {_fmt_value(node)}, not a mapping, so "
+                               f"{key} cannot be set")
+    node[parts[-1]] = value

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set-up used by `make demo` and `make test`: system libraries, .venv, the package (with the
-# test and dev extras: pytest, ruff, mypy).
+# test, dev and ray extras: pytest, ruff, mypy, ray).
 #   scripts/setup.sh            venv + package (+ libusb-1.0-0 that open3d needs)
 #   scripts/setup.sh --browser  also Debian's chromium, for the playback-page test
 set -euo pipefail
@@ -39,6 +39,6 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip
 echo "setup: installing paintopt and its dependencies into .venv"
-.venv/bin/python -m pip install -q -e '.[test,dev]'
+.venv/bin/python -m pip install -q -e '.[test,dev,ray]'
 .venv/bin/python -c "import open3d, pinocchio, casadi, fcl, toppra, meshcat" \
     || { echo "setup: an import failed after install" >&2; exit 1; }
