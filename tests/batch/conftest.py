@@ -58,7 +58,8 @@ def _untimed(d):
     if isinstance(d, dict):
         clock = ("timings_s", "problem_file", "stage_cpu_s")
         return {k: _untimed(v) for k, v in d.items()
-                if k not in clock and not k.endswith(("time_s", "time_ms", "cpu_s")) or k in ("cycle_time_s", "spray_time_s")}
+                if k not in clock and not k.endswith(("time_s", "time_ms", "cpu_s"))
+                or k in ("cycle_time_s", "spray_time_s")}
     if isinstance(d, list):
         return [_untimed(v) for v in d]
     return d
