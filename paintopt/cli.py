@@ -221,6 +221,8 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
                    help="only the wall time of whole `paintopt solve` commands in fresh processes (part of the "
                         "default run and of --all)")
     p.add_argument("--no-wall", action="store_true", help="leave the wall-time runs out")
+    p.add_argument("--batch", action="store_true",
+                   help="batch throughput of the suite: solve x N, then batch on the serial, local and ray engines")
 
     def run(a: argparse.Namespace) -> int:
         from rich.console import Console
@@ -231,12 +233,12 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
         if real is None and not a.no_real and Path(a.problems).is_dir() and (Path(a.problems) / "real").is_dir():
             real = Path(a.problems) / "real"
 
-        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all or a.wall)
-        suite = a.all or not (a.scaling or a.compare or a.wall or only_readme)
+        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all or a.wall or a.batch)
+        suite = a.all or not (a.scaling or a.compare or a.wall or a.batch or only_readme)
         req = BenchRequest(
             problems=a.problems, out=a.out, solvers=parse_solvers(a.solvers), repeats=a.repeats, warmup=a.warmup,
             quick=a.quick, suite=suite, scaling=a.scaling or a.all, wall=(a.wall or suite) and not a.no_wall,
-            compare=a.compare or a.all, n_random=a.n, scaling_problem=a.scaling_problem,
+            compare=a.compare or a.all, batch=a.batch or a.all, n_random=a.n, scaling_problem=a.scaling_problem,
             cloud_sizes=None if a.cloud_sizes is None else sizes_arg(a.cloud_sizes),
             waypoint_sizes=None if a.waypoint_sizes is None else sizes_arg(a.waypoint_sizes),
             readme=a.readme or a.all, write_readme=a.write_readme, timeout_s=a.timeout,

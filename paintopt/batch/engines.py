@@ -8,17 +8,12 @@ does the work in all three); they differ in where it runs and how a task that ha
 from __future__ import annotations
 
 import abc
-import json
 import logging
 import os
 import signal
-import subprocess
-import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -83,84 +78,119 @@ class SerialEngine(Engine):
         return rows
 
 
+def _pool_init() -> None:
+    """A pool worker: SIGTERM unwinds like Ctrl-C (the task's temporary folder is removed, then
+    the worker ends and the pool starts another); the stages are imported once, here."""
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    logging.captureWarnings(True)
+    logging.getLogger("py.warnings").setLevel(logging.ERROR)
+    from paintopt.pipeline import preload
+
+    preload()
+
+
+class _Terminated(BaseException):
+    pass
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated(signum)
+
+
+def _pool_task(spec: dict[str, Any], pid_file: str) -> dict[str, Any]:
+    from paintopt.batch.run import run_task
+
+    Path(pid_file).write_text(str(os.getpid()), encoding="utf-8")
+    return run_task(spec)
+
+
 class LocalEngine(Engine):
-    """A pool of ``workers`` processes on this machine, one fresh process per task
-    (``python -m paintopt.batch.worker``): a task that overruns the timeout is sent SIGTERM
-    (its temporary folder is removed), then SIGKILL; a crash loses that task alone."""
+    """A pool of ``workers`` processes on this machine (:class:`multiprocessing.pool.Pool`,
+    spawned, each importing the stages once). A task that overruns the timeout has its worker
+    sent SIGTERM (its temporary folder is removed), then SIGKILL; the pool starts a new worker
+    and the other tasks go on. A worker that crashes loses that task alone (its row: ``lost``)."""
 
     name = "local"
 
-    def __init__(self, *, workers: int | None = None, timeout_s: float | None = None) -> None:
-        super().__init__(workers=workers, timeout_s=timeout_s)
-        self._procs: set[subprocess.Popen[bytes]] = set()
-        self._lock = threading.Lock()
-
-    def _one(self, spec: dict[str, Any], on_start: OnStart, scratch: Path) -> dict[str, Any]:
-        spec_file = scratch / f"{spec['name']}.spec.json"
-        row_file = scratch / f"{spec['name']}.row.json"
-        spec_file.write_text(json.dumps(spec), encoding="utf-8")
-        on_start(spec)
-        env = dict(os.environ)
-        # the worker imports the same paintopt as this process, wherever it is installed
-        pkg_root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
-        proc = subprocess.Popen([sys.executable, "-m", "paintopt.batch.worker", str(spec_file), str(row_file)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, start_new_session=True)
-        with self._lock:
-            self._procs.add(proc)
-        try:
-            try:
-                _, err = proc.communicate(timeout=self.timeout_s)
-            except subprocess.TimeoutExpired:
-                self._stop(proc)
-                return _timed_out(spec, float(self.timeout_s or 0), "worker process stopped")
-        finally:
-            with self._lock:
-                self._procs.discard(proc)
-        if row_file.is_file():
-            return dict(json.loads(row_file.read_text(encoding="utf-8")))
-        row = base_row(spec)
-        tail = " ".join(err.decode(errors="replace").strip().splitlines()[-1:])
-        why = f"signal {signal.Signals(-proc.returncode).name}" if proc.returncode < 0 else f"exit {proc.returncode}"
-        row.update(status="lost", error=f"worker process ended without a result ({why}){': ' + tail if tail else ''}")
-        return row
-
-    @staticmethod
-    def _stop(proc: subprocess.Popen[bytes]) -> None:
-        for sig, grace in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
-            try:
-                os.killpg(proc.pid, sig)
-            except (ProcessLookupError, PermissionError):
-                pass
-            try:
-                proc.wait(timeout=grace)
-                return
-            except subprocess.TimeoutExpired:
-                continue
-
     def run(self, specs: Sequence[dict[str, Any]], on_start: OnStart, on_done: OnDone) -> list[dict[str, Any]]:
+        import multiprocessing
+
         rows: dict[str, dict[str, Any]] = {}
-        with tempfile.TemporaryDirectory(prefix="paintopt-batch-") as scratch, \
-                ThreadPoolExecutor(max_workers=self.workers) as pool:
-            futures: dict[Future[dict[str, Any]], dict[str, Any]] = {
-                pool.submit(self._one, spec, on_start, Path(scratch)): spec for spec in specs}
+        if not specs:
+            return []
+        ctx = multiprocessing.get_context("spawn")
+        with tempfile.TemporaryDirectory(prefix="paintopt-batch-") as scratch:
+            pool = ctx.Pool(min(self.workers, len(specs)), initializer=_pool_init)
             try:
-                pending = set(futures)
+                pending = {}
+                for spec in specs:
+                    pid_file = Path(scratch) / f"{len(pending)}.pid"
+                    pending[spec["name"]] = (spec, pool.apply_async(_pool_task, (spec, str(pid_file))), pid_file)
+                started: dict[str, tuple[int, float]] = {}
                 while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in done:
-                        row = f.result()
-                        rows[row["name"]] = row
-                        on_done(row)
-            except BaseException:  # Ctrl-C or SIGTERM: stop every worker, then unwind
-                for f in futures:
-                    f.cancel()
-                with self._lock:
-                    running = list(self._procs)
-                for proc in running:
-                    self._stop(proc)
-                raise
+                    for name, (spec, res, pid_file) in list(pending.items()):
+                        if name not in started and pid_file.is_file():
+                            try:
+                                started[name] = (int(pid_file.read_text(encoding="utf-8")), time.monotonic())
+                            except ValueError:  # being written
+                                continue
+                            on_start(spec)
+                        row = None
+                        if res.ready():
+                            try:
+                                row = dict(res.get())
+                            except BaseException as exc:  # the task's exception (run_task returns rows)
+                                row = base_row(spec)
+                                row.update(status="lost", error=f"worker: {type(exc).__name__}: {exc}")
+                        elif name in started:
+                            pid, t0 = started[name]
+                            if self.timeout_s is not None and time.monotonic() - t0 > self.timeout_s:
+                                _stop_pid(pid)
+                                row = _timed_out(spec, self.timeout_s, "worker process stopped")
+                            elif not _alive(pid):
+                                time.sleep(0.2)  # a result sent just before the worker ended
+                                if not res.ready():
+                                    row = base_row(spec)
+                                    row.update(status="lost", error="worker process ended without a result (crashed)")
+                        if row is not None:
+                            del pending[name]
+                            if name not in started:
+                                on_start(spec)
+                            rows[name] = row
+                            on_done(row)
+                    time.sleep(0.05)
+            finally:
+                pool.terminate()  # SIGTERM to the workers: an interrupted batch removes its temporary folders
+                pool.join()
         return [rows[s["name"]] for s in specs]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a zombie (ended, not yet reaped by the pool) is not alive
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
+
+
+def _stop_pid(pid: int, grace_s: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL after ``grace_s`` if the process is still there."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.kill(pid, sig)
+        except ProcessLookupError:
+            return
+        t_end = time.monotonic() + grace_s
+        while time.monotonic() < t_end:
+            if not _alive(pid):
+                return
+            time.sleep(0.05)
 
 
 class RayEngine(Engine):

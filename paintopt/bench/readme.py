@@ -442,8 +442,11 @@ def render_wall(wall: dict) -> str:
     return "\n".join(lines)
 
 
-def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wall: dict | None = None) -> str:
+def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wall: dict | None = None,
+           batch: dict | None = None) -> str:
     """The Markdown performance section (without the markers)."""
+    from paintopt.bench.batch import render_batch
+
     machine = next((d.get("machine") for d in (bench, wall, scaling, compare) if d and d.get("machine")), None)
     dates = sorted(str(d["created"]) for d in (bench, wall, scaling, compare) if d and d.get("created"))
     vs = verdicts(bench, scaling, compare, wall=wall)
@@ -478,6 +481,8 @@ def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wa
         lines += ["Not run (`paintopt bench --scaling`)."]
     lines += ["", "### IK solvers", ""]
     lines += _compare_md(compare) if compare else ["Not run (`paintopt bench --compare`)."]
+    lines += ["", "### Batch throughput", ""]
+    lines += [render_batch(batch)] if batch else ["Not run (`paintopt bench --batch`)."]
     return "\n".join(lines).rstrip() + "\n"
 
 

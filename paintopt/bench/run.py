@@ -19,6 +19,7 @@ from paintopt.bench import suite as _suite
 log = logging.getLogger(__name__)
 
 BENCH_JSON, SCALING_JSON, COMPARE_JSON, WALL_JSON = "bench.json", "scaling.json", "compare.json", "wall.json"
+BATCH_JSON = "batch.json"
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class BenchRequest:
     waypoint_sizes: tuple[int, ...] | None = None
     real: Path | None = None
     wall: bool = False
+    batch: bool = False
     readme: bool = False
     write_readme: Path | None = None
     timeout_s: float = 900.0
@@ -53,7 +55,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         raise PaintoptError(f"bench: --repeats must be >= 1 and --warmup >= 0, got {req.repeats}, {req.warmup}")
     from paintopt.export.folder import check_output_dir, record_files
 
-    writes = req.suite or req.scaling or req.compare or req.wall
+    writes = req.suite or req.scaling or req.compare or req.wall or req.batch
     out = Path(req.out)
     if writes:  # never into a folder of the user's; --readme alone only reads the JSON files there
         out = check_output_dir(req.out, merge=True)
@@ -126,6 +128,19 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         else:
             console.print(_readme.render(None, None, cmp).split("### IK solvers", 1)[-1].strip())
         console.print(f"-> {path}")
+    if req.batch:
+        from paintopt.bench.batch import batch_throughput, render_batch
+
+        folder = req.problems if Path(req.problems).is_dir() else Path(req.problems).parent
+        bt = batch_throughput(folder, workers=2, timeout_s=max(req.timeout_s, 1800.0), progress=say)
+        path = _suite.write_json(out / BATCH_JSON,
+                                 {"created": _suite.now_iso(), "machine": _suite.machine_info(), **bt})
+        if bt.get("status") != "ok":
+            failed += 1
+            console.print(f"[red]batch throughput failed[/red]: {bt.get('error')}")
+        else:
+            console.print(render_batch(bt), markup=False, highlight=False)
+        console.print(f"-> {path}")
     if req.readme or req.write_readme:
         text = render_from(out)
         if req.write_readme:
@@ -167,7 +182,8 @@ def render_from(out: Path | str) -> str:
     """The README section from the JSON files in ``out`` (missing ones count as not measured)."""
     out = Path(out)
     return _readme.render(_suite.read_json(out / BENCH_JSON), _suite.read_json(out / SCALING_JSON),
-                          _suite.read_json(out / COMPARE_JSON), wall=_suite.read_json(out / WALL_JSON))
+                          _suite.read_json(out / COMPARE_JSON), wall=_suite.read_json(out / WALL_JSON),
+                          batch=_suite.read_json(out / BATCH_JSON))
 
 
 def _default_problem(problems: Path) -> Path:
