@@ -30,8 +30,8 @@ import numpy as np
 from paintopt.collision.geometry import box_obstacle, ground_obstacle, table_obstacle
 from paintopt.collision.world import CollisionWorld
 from paintopt.ik.base import FLIP_STEP, pose_errors
+from paintopt.ik.branches import count_flips
 from paintopt.ik.casadi_solver import CasadiIK
-from paintopt.ik.compare import count_flips
 from paintopt.ik.random_poses import random_pose_set
 from paintopt.problem import CollisionSettings, IKSettings, RobotSpec, Scene
 from paintopt.robot.model import load_robot

@@ -82,7 +82,7 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
         if not 1 <= a.samples <= 1_000_000:
             raise PaintoptError(f"--samples: must be in [1, 1000000], got {a.samples}")
         problem = load_problem(a.problem)
-        from paintopt.robot.workspace import workspace_verdict
+        from paintopt.app.workspace import workspace_verdict
 
         verdict = workspace_verdict(problem, out=a.out, samples=a.samples)
         print(verdict.message)
@@ -98,7 +98,7 @@ def _path_args(p: argparse.ArgumentParser) -> None:
     _force_arg(p)
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.coverage.run import run_path
+        from paintopt.app.path import run_path
         from paintopt.problem import load_problem
 
         problem = load_problem(a.problem)
@@ -171,7 +171,7 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-problems", action="store_true", help="the random-pose set only")
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.ik.compare import compare_ik, load_problems, select_configs, to_markdown, write_compare
+        from paintopt.app.compare_ik import compare_ik, load_problems, select_configs, to_markdown, write_compare
 
         if a.n < 0:
             raise PaintoptError(f"--n must be >= 0, got {a.n}")
@@ -269,12 +269,13 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             raise PaintoptError("--tune needs the paint simulation (drop --no-paint)")
         with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
             from paintopt import pipeline
+            from paintopt.app.solve import write_outputs
 
             with _StageProgress() as progress:
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
                 progress("write", 0, 0)
-                out = pipeline.write_outputs(result, playback=False if a.no_playback else None,
-                                             plots=False if a.no_plots else None, target=target)
+                out = write_outputs(result, playback=False if a.no_playback else None,
+                                    plots=False if a.no_plots else None, target=target)
         _print_summary(result, out)
         if not result.ok:
             print(

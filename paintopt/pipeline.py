@@ -1,8 +1,9 @@
 """The whole pipeline in one place: Problem -> Cloud -> ToolPath -> JointPath -> Trajectory.
 
 ``run(problem)`` computes every stage and returns a :class:`SolveResult` (no files written);
-``write_outputs(result, out_dir)`` writes the output folder atomically. The CLI's ``solve`` is
-these two calls plus progress and a summary. Each stage can be swapped from a notebook::
+``write_outputs(result, out_dir)`` writes the stages' files atomically (the plots and the
+playback page are added by :func:`paintopt.app.solve.write_outputs`, which the CLI's ``solve``
+calls). Each stage can be swapped from a notebook::
 
     problem = load_problem("problems/default.yaml")
     result = run(problem, solver="pinv")
@@ -13,10 +14,10 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,7 +26,14 @@ from paintopt.exceptions import ProblemError
 from paintopt.problem import Problem
 from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory
 
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.export.folder import OutputDir
+
 log = logging.getLogger(__name__)
+
+#: the main stage keys of ``SolveResult.timings_s``, in pipeline order, ``total`` last (the
+#: columns of the benchmark tables)
+TIMED_STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint", "total")
 
 #: Called as ``progress(stage, done, total)``; ``total`` is 0 for a stage without steps.
 ProgressFn = Callable[[str, int, int], None]
@@ -643,32 +651,40 @@ def tune_paint_speed(
     return SpeedTuned(summary, tuned, trajectory, validation, t.result)
 
 
+#: writes more files into the output folder being written: ``writer(folder)`` (the temporary
+#: folder that becomes the output folder); see :func:`write_outputs`
+OutputWriter = Callable[[Path], object]
+
+
 def write_outputs(
     result: SolveResult,
     out_dir: Path | str | None = None,
     *,
-    playback: bool | None = None,
-    plots: bool | None = None,
-    target: Any = None,
+    target: OutputDir | None = None,
     force: bool = False,
+    writers: Sequence[tuple[str, OutputWriter]] = (),
 ) -> Path:
     """Write the output folder atomically; returns its path.
 
     Files: problem.yaml, cloud.ply, part.ply (known part), toolpath.json, trajectory.csv,
-    trajectory.json, program.script, report.json, plots/*.png, thickness.ply, playback.html,
-    and the manifest ``.paintopt-output.json``.
+    trajectory.json, program.script, thickness.ply, report.json and the manifest
+    ``.paintopt-output.json``, plus what ``writers`` write. The plots and the playback page are
+    drawn by the application layer through ``writers``: :func:`paintopt.app.solve.write_outputs`
+    writes the whole folder ``paintopt solve`` writes.
 
     Args:
         out_dir: the folder (default ``outputs.dir``); ignored when ``target`` is given.
-        playback, plots: write playback.html / plots/*.png (default ``outputs.playback`` / ``outputs.plots``).
         target: an entered :class:`~paintopt.export.folder.OutputDir` (checked and locked
             before the solve, as the command line does); default one made here.
         force: replace a paintopt output that holds files paintopt did not write.
+        writers: ``(name, writer)`` pairs called in order after the stage files, before
+            report.json; each one's time is reported as ``timings_s.outputs.<name>``.
 
     Raises:
         OutputDirError: the folder may not be written (never a folder paintopt did not write).
     """
     import contextlib
+    import functools
     import shutil
 
     from paintopt.coverage import save_toolpath
@@ -678,8 +694,6 @@ def write_outputs(
     from paintopt.scan.pipeline import write_cloud_files
 
     problem = result.problem
-    playback = problem.outputs.playback if playback is None else playback
-    plots = problem.outputs.plots if plots is None else plots
     clock = _Clock()  # each writer's time goes into report.json timings_s.outputs
     with contextlib.ExitStack() as stack:
         if target is None:
@@ -699,33 +713,14 @@ def write_outputs(
             from paintopt.paint import write_paint_outputs
 
             paint = result.paint
-            clock.time("paint", lambda: write_paint_outputs(paint, tmp, plots=plots))
-        if plots:
-            clock.time("plots", lambda: _plots(result, tmp / "plots"))
-        if playback:
-            from paintopt.viz import write_playback_html
-
-            clock.time("playback", lambda: write_playback_html(
-                tmp / "playback.html", result.robot, result.scene_meshes, result.cloud, result.tool_path,
-                result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
-            ))
+            clock.time("paint", lambda: write_paint_outputs(paint, tmp))
+        for name, writer in writers:
+            clock.time(name, functools.partial(writer, tmp))
         report = dict(result.report)
         report["timings_s"] = {**report.get("timings_s", {}),
                                "outputs": {k: round(v, 6) for k, v in clock.timings.items()}}
         write_report(tmp / "report.json", report)
     return target.path
-
-
-def _plots(result: SolveResult, folder: Path) -> None:
-    from paintopt.viz.plot_toolpath import plot_toolpath
-    from paintopt.viz.plot_trajectory import plot_trajectory
-
-    folder.mkdir(parents=True, exist_ok=True)
-    plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
-    limits = result.problem.limits
-    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder,
-                    paint_speed=result.problem.spray.paint_speed, speed_tolerance=limits.speed_tolerance,
-                    reference=limits.speed_reference)
 
 
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:

@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from paintopt import pipeline
+from paintopt.app.solve import write_outputs
 from paintopt.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +44,7 @@ def solved(tmp_path_factory):
         if problem_file.name not in _SOLVED:
             out = tmp_path_factory.mktemp(problem_file.stem) / "out"
             result = pipeline.run(load_problem(problem_file))
-            pipeline.write_outputs(result, out)
+            write_outputs(result, out)
             _SOLVED[problem_file.name] = out
         return _SOLVED[problem_file.name]
 

@@ -9,7 +9,7 @@ Every measurement runs in a fresh worker process (:mod:`paintopt.bench.worker`) 
 memory is measured on its own.
 """
 
-from paintopt.bench.readme import render, verdicts, write_section
+from paintopt.app.readme import render, verdicts, write_section
 from paintopt.bench.scaling import fit_loglog, run_scaling, stage_fits, superlinear_stages
 from paintopt.bench.suite import BenchSettings, problem_files, run_compare, run_suite
 

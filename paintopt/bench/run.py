@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from paintopt.bench import readme as _readme
+from paintopt.app import readme as _readme
 from paintopt.bench import scaling as _scaling
 from paintopt.bench import suite as _suite
 
@@ -73,7 +73,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         path = _suite.write_json(out / BENCH_JSON, bench)
         from paintopt.viz.plot_bench import plot_suite
 
-        plot_suite(bench, out / "bench.png")
+        plot_suite(bench, out / "bench.png", stages=_suite.STAGES[:-1])
         console.print(_suite.suite_table(bench))
         for note in bench.get("real_notes", []):
             console.print(f"[yellow]real parts:[/yellow] {note}")

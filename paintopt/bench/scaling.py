@@ -438,4 +438,5 @@ def _f(x: Any, fmt: str) -> str:
 def write_plot(scaling: dict[str, Any], out_dir: Path | str) -> Path:
     from paintopt.viz.plot_bench import plot_scaling
 
-    return plot_scaling(scaling, Path(out_dir) / "scaling.png")
+    return plot_scaling(scaling, Path(out_dir) / "scaling.png", cloud_stages=CLOUD_STAGES,
+                        waypoint_stages=(*WAYPOINT_STAGES, "solve"))

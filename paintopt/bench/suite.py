@@ -27,10 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from paintopt.pipeline import TIMED_STAGES
+
 log = logging.getLogger(__name__)
 
-#: the stage keys of ``SolveResult.timings_s``, in pipeline order
-STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint", "total")
+#: the stage keys of ``SolveResult.timings_s`` tabulated, in pipeline order
+STAGES = TIMED_STAGES
+
 SCHEMA = "paintopt.bench/1"
 
 
@@ -80,10 +83,10 @@ def stroke_flips(robot: Any, joint_path: Any, tool_path: Any) -> tuple[int, floa
     """Configuration flips inside strokes, and the largest joint step there [rad].
 
     A flip is a change of the arm's configuration branch (shoulder, elbow, wrist; the
-    definition of :func:`paintopt.ik.compare.configuration_branch`) between consecutive reached
-    waypoints of the same stroke (:func:`paintopt.ik.compare.count_flips`).
+    definition of :func:`paintopt.ik.branches.configuration_branch`) between consecutive reached
+    waypoints of the same stroke (:func:`paintopt.ik.branches.count_flips`).
     """
-    from paintopt.ik.compare import count_flips
+    from paintopt.ik.branches import count_flips
 
     q, reached, stroke = joint_path.q, joint_path.reached, tool_path.stroke
     _, _, flips, _ = count_flips(robot, q, reached, stroke)
@@ -304,13 +307,13 @@ def override(problem: Any, updates: dict[str, Any]) -> Any:
 
 def compare_task(problems_dir: str, *, n_random: int = 10_000, seed: int = 0, out_dir: str | None = None,
                  with_problems: bool = True) -> dict[str, Any]:
-    """The collision lane's compare-IK (:func:`paintopt.ik.compare.compare_ik`) in THIS process.
+    """The collision lane's compare-IK (:func:`paintopt.app.compare_ik.compare_ik`) in THIS process.
 
     Runs every solver configuration on every loadable problem's path and on the random-pose
     set of ``n_random`` targets (reference problem ``default`` if present); with ``out_dir``
     also writes its json/csv/md/png there. Returns ``report.to_dict()`` with the status.
     """
-    from paintopt.ik.compare import compare_ik, load_problems, write_compare
+    from paintopt.app.compare_ik import compare_ik, load_problems, write_compare
 
     problems, notes = load_problems(problems_dir)
     if not problems:

@@ -106,12 +106,7 @@ def paint_problem(
     return res
 
 
-def write_paint_outputs(result: PaintResult, out_dir: Path | str, *, plots: bool = True) -> list[Path]:
-    """``thickness.ply`` (+ ``thickness.npy``) and, with ``plots``, ``plots/thickness.png`` in ``out_dir``."""
-    out_dir = Path(out_dir)
-    written = [write_thickness_ply(out_dir / "thickness.ply", result)]
-    if plots:
-        from paintopt.viz.plot_paint import plot_thickness
-
-        written.append(plot_thickness(result, out_dir / "plots" / "thickness.png"))
-    return written
+def write_paint_outputs(result: PaintResult, out_dir: Path | str) -> list[Path]:
+    """``thickness.ply`` (+ ``thickness.npy``) in ``out_dir`` (the film plot is
+    :func:`paintopt.viz.plot_paint.plot_thickness`, drawn by the application layer)."""
+    return [write_thickness_ply(Path(out_dir) / "thickness.ply", result)]

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from paintopt.bench.scaling import CLOUD_STAGES, WAYPOINT_STAGES
-from paintopt.bench.suite import STAGES
 
 
 def _plt():
@@ -48,16 +46,19 @@ def _sweep(ax, rows: list[dict[str, Any]], size_key: str, stages: tuple[str, ...
     ax.legend(fontsize=7)
 
 
-def plot_scaling(scaling: dict[str, Any], path: Path | str) -> Path:
+def plot_scaling(scaling: dict[str, Any], path: Path | str, *, cloud_stages: Sequence[str],
+                 waypoint_stages: Sequence[str]) -> Path:
     """Log-log time against size for the cloud sweep and the waypoint sweep, with the fitted
-    slopes in the legend (super-linear stages drawn thicker), and peak memory of the cloud sweep."""
+    slopes in the legend (super-linear stages drawn thicker), and peak memory of the cloud sweep.
+
+    ``cloud_stages``, ``waypoint_stages``: the timed stages drawn for each sweep, in order."""
     plt = _plt()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.2))
-    _sweep(axes[0], scaling["cloud"]["rows"], "rays", CLOUD_STAGES, scaling.get("cloud_fits", {}), "lidar rays")
+    _sweep(axes[0], scaling["cloud"]["rows"], "rays", tuple(cloud_stages), scaling.get("cloud_fits", {}), "lidar rays")
     axes[0].set_title("cloud size")
-    _sweep(axes[1], scaling["waypoints"]["rows"], "waypoints", (*WAYPOINT_STAGES, "solve"),
+    _sweep(axes[1], scaling["waypoints"]["rows"], "waypoints", tuple(waypoint_stages),
            scaling.get("waypoint_fits", {}), "waypoints")
     axes[1].set_title(f"waypoints ({scaling.get('solver')})")
     ok = sorted((r for r in scaling["cloud"]["rows"] if r.get("status") == "ok"), key=lambda r: r["rays"])
@@ -81,8 +82,9 @@ def plot_scaling(scaling: dict[str, Any], path: Path | str) -> Path:
     return path
 
 
-def plot_suite(bench: dict[str, Any], path: Path | str) -> Path:
-    """Stacked bars of the median stage times per (problem, solver) case; failed cases marked."""
+def plot_suite(bench: dict[str, Any], path: Path | str, *, stages: Sequence[str]) -> Path:
+    """Stacked bars of the median times of ``stages`` per (problem, solver) case, with a whisker
+    on the total; failed cases marked."""
     plt = _plt()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -91,7 +93,7 @@ def plot_suite(bench: dict[str, Any], path: Path | str) -> Path:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(cases) + 2), 5))
     x = np.arange(len(cases))
     bottom = np.zeros(len(cases))
-    for s in STAGES[:-1]:
+    for s in stages:
         h = np.array([(c.get("timings_s") or {}).get(s, {}).get("median") or 0.0 for c in cases], float)
         ax.bar(x, h, 0.7, bottom=bottom, label=s)
         bottom += h

@@ -2,14 +2,36 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from paintopt.ik.compare import CompareReport
+
+class CompareRow(Protocol):
+    """What the plot reads of one row (``paintopt.app.compare_ik.SolverStats``): times [ms]."""
+
+    @property
+    def case(self) -> str: ...
+    @property
+    def solver(self) -> str: ...
+    @property
+    def success_rate(self) -> float: ...
+    @property
+    def time_median_ms(self) -> float: ...
+    @property
+    def time_p95_ms(self) -> float: ...
 
 
-def plot_compare_ik(report: CompareReport, path: Path | str) -> Path:
+class CompareTable(Protocol):
+    """A compare-ik report (``paintopt.app.compare_ik.CompareReport``): its rows."""
+
+    @property
+    def rows(self) -> Sequence[CompareRow]: ...
+
+
+def plot_compare_ik(report: CompareTable, path: Path | str) -> Path:
     """Write a PNG with two grouped bar charts: success rate [%] and median solve time [ms]
     (log scale, whiskers to the 95th percentile), one group per case, one bar per solver."""
     import matplotlib

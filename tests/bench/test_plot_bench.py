@@ -20,15 +20,18 @@ def _scaling():
 
 
 def test_plots_write_pngs(tmp_path):
+    from paintopt.bench.scaling import CLOUD_STAGES, WAYPOINT_STAGES
+    from paintopt.bench.suite import STAGES
     from paintopt.viz.plot_bench import plot_scaling, plot_suite
 
-    p = plot_scaling(_scaling(), tmp_path / "scaling.png")
+    p = plot_scaling(_scaling(), tmp_path / "scaling.png", cloud_stages=CLOUD_STAGES,
+                     waypoint_stages=(*WAYPOINT_STAGES, "solve"))
     bench = {"cases": [
         {"problem": "a", "solver": "casadi", "status": "ok",
          "timings_s": {"scan": {"median": 0.2}, "ik": {"median": 0.5},
                        "total": {"median": 0.8, "min": 0.7, "max": 0.9}}},
         {"problem": "b", "solver": "pinv", "status": "failed", "error": "x"}]}
-    q = plot_suite(bench, tmp_path / "bench.png")
+    q = plot_suite(bench, tmp_path / "bench.png", stages=STAGES[:-1])
     for f in (p, q):
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

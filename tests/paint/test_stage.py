@@ -65,7 +65,8 @@ def test_paint_problem_and_outputs(robot, tmp_path):
     res = paint_problem(prob, _sweep(robot, 30), robot, surface=surf)
     assert res.extra["shadows"] is True
     files = write_paint_outputs(res, tmp_path)
-    assert all(f.exists() for f in files) and (tmp_path / "plots" / "thickness.png").exists()
+    assert [f.name for f in files] == ["thickness.ply"] and all(f.exists() for f in files)
+    assert (tmp_path / "thickness.npy").exists() and not (tmp_path / "plots").exists()  # plots: the app layer
     d = res.to_report_dict()
     assert set(["coverage", "mean_thickness_um", "cov", "overspray", "uncovered_regions"]) <= set(d)
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from paintopt.app.workspace import workspace_verdict
 from paintopt.problem import FlatPanel, Pose, parse_problem
-from paintopt.robot.workspace import check_reach, part_box, sample_workspace, workspace_verdict
+from paintopt.robot.workspace import check_reach, part_box, sample_workspace
 
 D = [0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823]
 A = [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0]

@@ -17,9 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeGuard
 
-from paintopt.bench.suite import STAGES
+from paintopt.pipeline import TIMED_STAGES
 
 log = logging.getLogger(__name__)
+
+#: the stage keys of ``SolveResult.timings_s`` tabulated, in pipeline order
+STAGES = TIMED_STAGES
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 MET, NOT_MET, UNMEASURED = "met", "NOT met", "not measured"
@@ -398,7 +401,7 @@ def _scaling_md(scaling: dict) -> list[str]:
 def _compare_md(compare: dict) -> list[str]:
     if compare.get("status") != "ok":
         return [f"compare-IK failed: {compare.get('error')}"]
-    lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets "
+    lines = [f"`paintopt.app.compare_ik`: random-pose set of {compare.get('n_random')} targets "
              f"(seed {compare.get('seed')}) and every problem's path; times per pose or waypoint.", "",
              "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
              "| limit viol. | collisions | flips in strokes / on transitions |",

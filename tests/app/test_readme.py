@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from paintopt.bench.readme import END, MET, NOT_MET, START, UNMEASURED, render, verdicts, write_section
+from paintopt.app.readme import END, MET, NOT_MET, START, UNMEASURED, render, verdicts, write_section
 
 
 def _case(problem, solver="casadi", status="ok", **quality):
@@ -134,7 +134,7 @@ def test_path_targets_prefer_compare_rows():
 
 
 def test_a_case_that_paints_too_little_shows_as_partial():
-    from paintopt.bench.readme import _result_status
+    from paintopt.app.readme import _result_status
 
     assert _result_status({"result_status": "partial", "validation_ok": True}) == "partial"
     assert _result_status({"result_status": "ok", "validation_ok": True}) == "ok"
