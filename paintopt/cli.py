@@ -250,7 +250,8 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
 @command("solve", "scan -> normals -> path -> IK -> timing -> validation -> paint; write the output folder")
 def _solve_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
-    p.add_argument("--solver", choices=["casadi", "pinv"], default=None, help="IK solver (default ik.solver)")
+    p.add_argument("--solver", default=None,
+                   help="IK solver: casadi, pinv, another registered name or module.path:ClassName (default ik.solver)")
     p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
     p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
     p.add_argument("--tune", action="store_true",
@@ -267,6 +268,13 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
         problem = load_problem(a.problem)
         if a.tune and a.no_paint:
             raise PaintoptError("--tune needs the paint simulation (drop --no-paint)")
+        if a.solver is not None:
+            from paintopt.ik.registry import resolve_solver
+
+            try:
+                resolve_solver(a.solver)
+            except PaintoptError as exc:
+                raise PaintoptError(f"--solver: {exc}") from None
         with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
             from paintopt import pipeline
             from paintopt.app.solve import write_outputs

@@ -176,7 +176,7 @@ def preload() -> None:
     ``timings_s`` measure compute, not imports."""
     import importlib
 
-    from paintopt.ik.base import BUILTIN_SOLVERS
+    from paintopt.ik.registry import BUILTIN_SOLVERS
 
     solvers = tuple(target.split(":")[0] for target in BUILTIN_SOLVERS.values())
     for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "casadi",

@@ -508,7 +508,10 @@ class IKWeights(_Model):
 
 
 class IKSettings(_Model):
-    solver: Literal["casadi", "pinv"] = "casadi"
+    solver: str = Field(
+        default="casadi", description="a registered IK solver (paintopt.ik.register_solver; casadi and pinv are "
+        "built in) or module.path:ClassName of an IKSolver subclass (registered when the problem loads)"
+    )
     mode: Literal["waypoint", "stroke"] = "waypoint"
     position_tolerance: Pos = 1.0e-5
     axis_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 0.5
@@ -541,6 +544,17 @@ class IKSettings(_Model):
     pair_screening: bool = Field(
         default=True, description="skip FCL queries of pairs certified far from their limit (gaps exact below 5 mm)"
     )
+
+    @field_validator("solver")
+    @classmethod
+    def _known_solver(cls, v: str) -> str:
+        from paintopt.exceptions import IKError
+        from paintopt.ik.registry import resolve_solver
+
+        try:
+            return resolve_solver(v)
+        except IKError as exc:
+            raise ValueError(str(exc)) from None
 
 
 # ----------------------------------------------------------------------------- limits, outputs

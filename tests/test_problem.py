@@ -61,7 +61,7 @@ def test_problem_is_frozen(tmp_path):
         ({"coverage": {"standof": 0.1}}, "coverage.standof: unknown key"),
         ({"spray": {"width": "wide"}}, "spray.width: input should be a valid number"),
         ({"spray": {"paint_speed": 0}}, "spray.paint_speed: must be in (0, 10], got 0"),
-        ({"ik": {"solver": "kdl"}}, "ik.solver: must be one of 'casadi' or 'pinv', got 'kdl'"),
+        ({"ik": {"solver": "kdl"}}, "ik.solver: unknown IK solver 'kdl'; known: casadi, pinv, or module.path:"),
         ({"scene": {"part": {"kind": "teapot"}}}, "scene.part.kind: must be one of"),
         ({"scene": {"part": {"kind": "sine_panel", "amplitude": -1}}}, "scene.part.amplitude: must be >= 0"),
         ({"scene": {"sensor": {"range": [5, 1]}}}, "scene.sensor.range: min must be below max"),

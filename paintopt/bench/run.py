@@ -179,15 +179,19 @@ def _default_problem(problems: Path) -> Path:
 
 
 def parse_solvers(text: str) -> tuple[str, ...]:
-    """``"casadi,pinv"`` -> ("casadi", "pinv"), checked against the solver registry."""
+    """``"casadi,pinv"`` -> ("casadi", "pinv"), checked against the solver registry (a
+    ``module.path:ClassName`` is imported and registered)."""
     from paintopt.exceptions import PaintoptError
-    from paintopt.ik import solver_names
+    from paintopt.ik.registry import resolve_solver, solver_names
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    known = solver_names()
-    bad = [s for s in names if s not in known]
-    if not names or bad:
-        raise PaintoptError(f"bench: --solvers: unknown solver {bad[0] if bad else text!r}; known: {', '.join(known)}")
+    if not names:
+        raise PaintoptError(f"bench: --solvers: unknown solver {text!r}; known: {', '.join(solver_names())}")
+    for s in names:
+        try:
+            resolve_solver(s)
+        except PaintoptError:
+            raise PaintoptError(f"bench: --solvers: unknown solver {s!r}; known: {', '.join(solver_names())}") from None
     return names
 
 

@@ -30,7 +30,6 @@ If any waypoint is not ``ok`` and ``settings.allow_skip`` is false, :meth:`solve
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 import time
@@ -41,7 +40,11 @@ from typing import Any, ClassVar
 import numpy as np
 import pinocchio as pin
 
-from paintopt.exceptions import IKError, NoSolutionFound
+from paintopt.exceptions import NoSolutionFound
+from paintopt.ik.registry import BUILTIN_SOLVERS as BUILTIN_SOLVERS
+from paintopt.ik.registry import make_solver as make_solver
+from paintopt.ik.registry import register_solver as register_solver
+from paintopt.ik.registry import solver_names as solver_names
 from paintopt.ik.screen import PairGaps, PairScreen
 from paintopt.problem import IKSettings
 from paintopt.types import (
@@ -598,34 +601,3 @@ def _remedy(tool_path: ToolPath, failed: list[int]) -> str:
             out += (f"; they lie on surfaces tilted {np.median(tilt):.0f} deg (median): a lower "
                     "coverage.max_surface_tilt leaves such sides out of the path")
     return out
-
-
-# ----------------------------------------------------------------------------- registry
-
-#: the solvers paintopt ships, ``name -> "module.path:ClassName"``
-BUILTIN_SOLVERS: dict[str, str] = {
-    "casadi": "paintopt.ik.casadi_solver:CasadiIK",
-    "pinv": "paintopt.ik.pinv:PinvIK",
-}
-_REGISTRY: dict[str, str] = dict(BUILTIN_SOLVERS)
-
-
-def register_solver(name: str, target: str) -> None:
-    """Register ``name`` -> ``"module.path:ClassName"`` (imported lazily by :func:`make_solver`)."""
-    _REGISTRY[name] = target
-
-
-def solver_names() -> list[str]:
-    return sorted(_REGISTRY)
-
-
-def make_solver(name: str, robot: Any, settings: IKSettings, world: Any = None) -> IKSolver:
-    """Build the solver registered as ``name`` (``"casadi"``, ``"pinv"``, ...)."""
-    if name not in _REGISTRY:
-        raise IKError(f"unknown IK solver {name!r}; known: {', '.join(solver_names())}")
-    module, cls = _REGISTRY[name].split(":")
-    try:
-        klass = getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError) as exc:
-        raise IKError(f"IK solver {name!r} ({_REGISTRY[name]}) is not available: {exc}") from exc
-    return klass(robot, settings=settings, world=world)

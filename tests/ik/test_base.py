@@ -183,9 +183,9 @@ def test_unreachable_spray_off_via_point_is_left_out_not_raised(robot):
 
 
 def test_registry(robot, monkeypatch):
-    from paintopt.ik import base
+    from paintopt.ik import registry
 
-    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))  # registrations end with the test
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))  # registrations end with the test
     register_solver("test-dls", f"{__name__}:DLSSolver")
     assert type(make_solver("test-dls", robot, IKSettings())).__name__ == "DLSSolver"
     with pytest.raises(IKError, match="unknown IK solver"):
