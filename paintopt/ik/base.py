@@ -47,6 +47,7 @@ from paintopt.ik.registry import register_solver as register_solver
 from paintopt.ik.registry import solver_names as solver_names
 from paintopt.ik.screen import PairGaps, PairScreen
 from paintopt.problem import IKSettings
+from paintopt.robot.joints import revolute_mask
 from paintopt.types import (
     STATUS_COLLISION,
     STATUS_LIMIT,
@@ -179,16 +180,6 @@ def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
     u /= n
     d = a - (a @ u) * u
     return bool(d @ up > 0.0)
-
-
-def revolute_mask(model: Any) -> np.ndarray:
-    """(nq,) True for revolute joints (2 pi periodic in the configuration)."""
-    mask = np.zeros(model.nq, dtype=bool)
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq == 1 and (jm.shortname().startswith("JointModelR") and "Unbounded" not in jm.shortname()):
-            mask[jm.idx_q] = True
-    return mask
 
 
 def wrap_near(

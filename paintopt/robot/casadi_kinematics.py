@@ -25,11 +25,10 @@ import numpy as np
 import pinocchio as pin
 
 from paintopt.exceptions import RobotModelError
+from paintopt.robot.joints import joint_kinds
 
 log = logging.getLogger(__name__)
 
-_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-_PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -64,28 +63,16 @@ def _axis_rotation(axis: np.ndarray, angle: ca.SX | ca.MX) -> ca.SX | ca.MX:
 def _parse_joints(model: pin.Model) -> dict[int, _Joint]:
     """Every joint by its index (1 .. njoints - 1; 0, the universe, has none)."""
     joints: dict[int, _Joint] = {}
-    for i in range(1, model.njoints):
-        jm = model.joints[i]
-        name = jm.shortname()
-        if name in _REVOLUTE_AXES:
-            kind, axis = "R", np.array(_REVOLUTE_AXES[name])
-        elif name in _PRISMATIC_AXES:
-            kind, axis = "P", np.array(_PRISMATIC_AXES[name])
-        elif name == "JointModelRevoluteUnaligned":
-            kind, axis = "R", np.asarray(jm.extract().axis, dtype=float)
-        elif name == "JointModelPrismaticUnaligned":
-            kind, axis = "P", np.asarray(jm.extract().axis, dtype=float)
-        else:
+    for i, k in enumerate(joint_kinds(model)):
+        if i == 0:
+            continue
+        if k.kind is None or k.axis is None:
             raise RobotModelError(
-                f"joint {model.names[i]!r} has type {name}, which CasadiKinematics does not support "
+                f"joint {model.names[i]!r} has type {k.type_name}, which CasadiKinematics does not support "
                 "(only 1-DoF revolute with limits and prismatic joints, any axis)"
             )
-        if jm.nq != 1 or jm.nv != 1:
-            raise RobotModelError(f"joint {model.names[i]!r}: expected nq = nv = 1, got {jm.nq}, {jm.nv}")
-        n = np.linalg.norm(axis)
-        if n < 1e-12:
-            raise RobotModelError(f"joint {model.names[i]!r} has a zero axis")
-        joints[i] = _Joint(kind, axis / n, int(jm.idx_q), int(model.parents[i]), pin.SE3(model.jointPlacements[i]))
+        jm = model.joints[i]
+        joints[i] = _Joint(k.kind, k.axis, int(jm.idx_q), int(model.parents[i]), pin.SE3(model.jointPlacements[i]))
     return joints
 
 

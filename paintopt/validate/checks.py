@@ -23,6 +23,7 @@ from scipy.interpolate import CubicHermiteSpline
 from paintopt._arrays import span_count
 from paintopt.collision.geometry import bounding_radius
 from paintopt.problem import LimitSettings, SpraySettings
+from paintopt.robot.joints import joint_kinds
 from paintopt.types import ToolPath, Trajectory, Validation, ValidationCheck
 from paintopt.validate.kinematics import BatchKinematics
 
@@ -381,8 +382,7 @@ def pair_rates(robot, pair_names) -> np.ndarray:
     model = robot.model
     geoms = {g.name: g for g in robot.collision_model.geometryObjects}
     nq = robot.nq
-    revolute = [model.joints[j].shortname().startswith("JointModelR") and model.joints[j].nq == 1
-                for j in range(model.njoints)]
+    revolute = [k.revolute for k in joint_kinds(model)]
     link = [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(model.njoints)]
 
     def chain(k: int) -> list[int]:  # joints from k up to the root, k first

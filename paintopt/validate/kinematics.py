@@ -15,18 +15,15 @@ import logging
 import numpy as np
 import pinocchio as pin
 
-log = logging.getLogger(__name__)
+from paintopt.robot.joints import joint_kind
 
-_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+log = logging.getLogger(__name__)
 
 
 def _joint_kind(joint) -> tuple[str, np.ndarray] | None:
     """("R" | "P", unit axis) of a one-dof joint about / along a coordinate axis, else None."""
-    name = joint.shortname()
-    if joint.nq == 1 and len(name) == len("JointModelRX") and name[:-2] == "JointModel" and name[-2] in "RP" \
-            and name[-1] in _AXES:
-        return name[-2], _AXES[name[-1]]
-    return None
+    k = joint_kind(joint)
+    return (k.kind, k.axis) if k.kind is not None and k.axis is not None and k.aligned else None
 
 
 def _lincomb(A: np.ndarray, w) -> np.ndarray:
