@@ -23,11 +23,16 @@ import numpy as np
 
 from paintopt._arrays import true_runs
 from paintopt.exceptions import ProblemError
-from paintopt.problem import Problem
-from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory
+from paintopt.problem import Problem, SpraySettings
+from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory, Validation
 
 if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
     from paintopt.export.folder import OutputDir
+    from paintopt.ik.feasibility import FeasibilityReport
+    from paintopt.paint.metrics import PaintResult
+    from paintopt.paint.stage import PaintSurface
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -49,14 +54,15 @@ class SolveResult:
 
     problem: Problem
     solver: str
-    robot: Any
+    robot: Robot
     cloud: Cloud
     tool_path: ToolPath
     joint_path: JointPath
-    feasibility: Any
+    feasibility: FeasibilityReport
     trajectory: Trajectory
-    validation: Any
-    paint: Any
+    validation: Validation
+    #: the simulated film; None with ``run(paint=False)``
+    paint: PaintResult | None
     scene_meshes: dict[str, Mesh]
     timings_s: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
@@ -145,7 +151,7 @@ def check_tool_path(problem: Problem, tool_path: ToolPath, *, clearance: float =
         )
 
 
-def check_start(problem: Problem, robot: Any, world: Any) -> None:
+def check_start(problem: Problem, robot: Robot, world: CollisionWorld) -> None:
     """Refuse a robot whose start configuration (``robot.q_home``, where every motion begins and
     every IK is seeded) already touches the table, the ground or the part: a base placed inside
     the table, an upside-down base, a home pose through the part. Minutes of IK would end the same.
@@ -289,8 +295,9 @@ def run(
     tuning = None
     if tune and paint_result is not None:
         say("tune", 0, 0)
+        simulated = paint_result
         tuned = clock.time(
-            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result,
+            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, simulated,
                                              surface=surface)
         )
         tuning = tuned.summary
@@ -332,7 +339,7 @@ MAX_TIGHTEN_ROUNDS = 3
 
 
 def time_leaving_out_slow_strokes(
-    problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath, world: Any = None,
+    problem: Problem, robot: Robot, tool_path: ToolPath, joint_path: JointPath, world: CollisionWorld | None = None,
     motion_log: list[dict[str, Any]] | None = None,
 ) -> tuple[ToolPath, JointPath, Trajectory, list[dict[str, Any]]]:
     """TOPP-RA; where the strokes cannot hold the paint speed (at the lowest flow, with
@@ -474,8 +481,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         "ik_median_time_ms": float(np.median(jp.solve_time) * 1e3) if len(jp) else None,
         **timing_part,
         "scan": result.cloud.report.to_dict(),
-        "feasibility": result.feasibility.to_dict() if hasattr(result.feasibility, "to_dict") else None,
-        "validation": result.validation.to_dict() if hasattr(result.validation, "to_dict") else None,
+        "feasibility": result.feasibility.to_dict(),
+        "validation": result.validation.to_dict(),
         "timings_s": {k: round(v, 6) for k, v in result.timings_s.items()},
     }
     if partial:
@@ -492,7 +499,7 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     return rep
 
 
-def paint_use(trajectory: Trajectory, spray: Any, paint: Any = None) -> dict[str, Any]:
+def paint_use(trajectory: Trajectory, spray: SpraySettings, paint: PaintResult | None = None) -> dict[str, Any]:
     """Paint used and cycle time from the timed trajectory: the valve-open time, the
     full-flow-equivalent spray time (the flow integrated over it), liquid paint and solids used at
     ``spray.flow_ml_min`` and ``spray.solids``, and with a paint simulation the film volume on the
@@ -527,7 +534,7 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     simulation, spray waypoints left out by the IK (``ik.allow_skip``)."""
     tp = result.tool_path
     # the feasibility report saw the spray flags before the spray was switched off around skips
-    left_out = len(result.feasibility.spray_problems) if result.feasibility is not None else 0
+    left_out = len(result.feasibility.spray_problems)
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
     spans = result.strokes_left_out
@@ -578,20 +585,20 @@ class SpeedTuned:
     summary: dict[str, Any]
     problem: Problem
     trajectory: Trajectory | None = None
-    validation: Any = None
-    paint: Any = None
+    validation: Validation | None = None
+    paint: PaintResult | None = None
 
 
 def tune_paint_speed(
     problem: Problem,
-    robot: Any,
+    robot: Robot,
     tool_path: ToolPath,
     joint_path: JointPath,
-    world: Any,
+    world: CollisionWorld,
     cloud: Cloud,
-    paint_result: Any,
+    paint_result: PaintResult,
     *,
-    surface: Any = None,
+    surface: PaintSurface | None = None,
     tolerance: float = 0.01,
 ) -> SpeedTuned:
     """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.

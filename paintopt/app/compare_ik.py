@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,6 +46,10 @@ from paintopt.exceptions import PaintoptError
 from paintopt.ik.base import CLEARANCE_TOLERANCE, LIMIT_TOLERANCE, make_solver, pose_errors
 from paintopt.ik.branches import count_flips
 from paintopt.problem import IKSettings, Problem
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -167,12 +171,12 @@ def _stats(case: str, label: str, times_s: np.ndarray, success: np.ndarray, pos:
     )
 
 
-def _outside_limits(robot: Any, q: np.ndarray) -> np.ndarray:
+def _outside_limits(robot: Robot, q: np.ndarray) -> np.ndarray:
     q = np.atleast_2d(q)
     return np.any((q < robot.lower - LIMIT_TOLERANCE) | (q > robot.upper + LIMIT_TOLERANCE), axis=1)
 
 
-def _colliding(world: Any, q: np.ndarray) -> np.ndarray:
+def _colliding(world: CollisionWorld | None, q: np.ndarray) -> np.ndarray:
     if world is None:
         return np.zeros(len(q), dtype=bool)
     return np.array([world.min_clearance(qi) < -CLEARANCE_TOLERANCE for qi in q])
@@ -183,12 +187,12 @@ RANDOM_RESTARTS = 200
 
 
 def evaluate_pose_set(
-    robot: Any,
+    robot: Robot,
     pose_set: Any,
     configs: Sequence[SolverConfig],
     base: IKSettings,
     *,
-    world: Any = None,
+    world: CollisionWorld | None = None,
     make: Callable[..., Any] = make_solver,
     q_seed: np.ndarray | None = None,
 ) -> list[SolverStats]:
@@ -233,12 +237,12 @@ def evaluate_pose_set(
 
 def evaluate_path(
     case: str,
-    robot: Any,
+    robot: Robot,
     tool_path: Any,
     configs: Sequence[SolverConfig],
     base: IKSettings,
     *,
-    world: Any = None,
+    world: CollisionWorld | None = None,
     make: Callable[..., Any] = make_solver,
 ) -> list[SolverStats]:
     """Solve one ToolPath with every config (the shared warm-started path loop)."""

@@ -23,11 +23,14 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from paintopt.pipeline import TIMED_STAGES
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +82,7 @@ def stage_spread(samples: Sequence[dict[str, float]]) -> dict[str, dict[str, flo
 # ----------------------------------------------------------------------------- quality
 
 
-def stroke_flips(robot: Any, joint_path: Any, tool_path: Any) -> tuple[int, float]:
+def stroke_flips(robot: Robot, joint_path: Any, tool_path: Any) -> tuple[int, float]:
     """Configuration flips inside strokes, and the largest joint step there [rad].
 
     A flip is a change of the arm's configuration branch (shoulder, elbow, wrist; the

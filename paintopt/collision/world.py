@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import fcl
 import numpy as np
@@ -57,6 +57,9 @@ from paintopt.collision.geometry import (
 from paintopt.exceptions import PaintoptError
 from paintopt.problem import CollisionSettings
 from paintopt.types import Cloud
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +128,7 @@ def _is_bvh(geometry: Any) -> bool:
     return isinstance(geometry, fcl.BVHModel)
 
 
-def _element_kind(robot: Any, g: Any, nozzle_frames: set[str]) -> str:
+def _element_kind(robot: Robot, g: Any, nozzle_frames: set[str]) -> str:
     if robot.model.frames[g.parentFrame].name in nozzle_frames:
         return "nozzle"
     return {0: "base", 1: "shoulder"}.get(int(g.parentJoint), "arm")
@@ -145,7 +148,7 @@ class CollisionWorld:
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         obstacles: Sequence[Obstacle],
         *,
         settings: CollisionSettings,
@@ -246,7 +249,7 @@ class CollisionWorld:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_problem(cls, robot: Any, problem: Any, cloud: Cloud | None = None) -> "CollisionWorld":
+    def from_problem(cls, robot: Robot, problem: Any, cloud: Cloud | None = None) -> "CollisionWorld":
         """The world of a problem: ground and table boxes, and the part.
 
         The part comes from ``cloud`` (a height-map solid, see

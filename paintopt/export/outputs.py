@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from paintopt.export.trajectory_io import write_trajectory_csv, write_trajectory_json
 from paintopt.export.urscript import write_urscript
 from paintopt.problem import OutputSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory
 
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
+
 
 def write_trajectory_files(
     out_dir: Path | str,
     trajectory: Trajectory,
     *,
-    robot,
+    robot: Robot,
     tool_path: ToolPath,
     spray: SpraySettings,
     outputs: OutputSettings,
@@ -22,7 +26,7 @@ def write_trajectory_files(
     """``trajectory.csv``, ``trajectory.json`` and ``program.script`` (``outputs.urscript`` style)
     into ``out_dir`` (normally the temporary folder of :func:`atomic_output_dir`)."""
     out = Path(out_dir)
-    names = getattr(robot, "joint_names", None)
+    names = robot.joint_names
     return {
         "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory),
         "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names),

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -31,6 +32,9 @@ from scipy.spatial.transform import Rotation
 from paintopt.exceptions import PaintoptError
 from paintopt.problem import SpraySettings
 from paintopt.types import ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +55,7 @@ def _pose(T: np.ndarray) -> str:
     return "p[" + ", ".join(f"{round(float(x), 6) + 0.0:.6f}" for x in (*T[:3, 3], *rv)) + "]"
 
 
-def _header(name: str, robot, spray: SpraySettings, trajectory: Trajectory, mode: str) -> list[str]:
+def _header(name: str, robot: Robot | None, spray: SpraySettings, trajectory: Trajectory, mode: str) -> list[str]:
     tcp_off = robot.fk_base(trajectory.q[0], "tool0") if robot is not None else None
     lines = [
         f"def {name}():",
@@ -63,7 +67,7 @@ def _header(name: str, robot, spray: SpraySettings, trajectory: Trajectory, mode
     ]
     if trajectory.flow is not None:
         lines.append(f"  # gun flow on standard analog output {spray.analog_output} (0..1 = none..full flow)")
-    if tcp_off is not None:
+    if tcp_off is not None and robot is not None:
         flange_tcp = np.linalg.inv(tcp_off) @ robot.fk_base(trajectory.q[0])
         lines.append(f"  set_tcp({_pose(flange_tcp)})")
     lines.append(f"  set_standard_digital_out({spray.digital_output}, False)")
@@ -80,7 +84,9 @@ def _set_flow(lines: list[str], spray: SpraySettings, flow: float, current: floa
     return current
 
 
-def urscript_servoj(trajectory: Trajectory, spray: SpraySettings, *, robot=None, name: str = "paintopt_program") -> str:
+def urscript_servoj(
+    trajectory: Trajectory, spray: SpraySettings, *, robot: Robot | None = None, name: str = "paintopt_program"
+) -> str:
     """URScript text replaying every sample with servoj at the trajectory's dt."""
     tr = trajectory
     if len(tr.t) == 0:

@@ -35,7 +35,7 @@ import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -57,6 +57,10 @@ from paintopt.types import (
     JointPath,
     ToolPath,
 )
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +85,7 @@ STOP_AFTER_FAILURES = 8
 CHEAP_AFTER_FAILURES = 2
 
 
-def reach_bound(robot: Any) -> tuple[np.ndarray, float] | None:
+def reach_bound(robot: Robot) -> tuple[np.ndarray, float] | None:
     """(origin, radius): no configuration puts the tcp farther than ``radius`` [m] from
     ``origin`` (the first joint's origin in world): the sum of the lengths of every joint
     placement after the first and of the tcp's placement (triangle inequality). None if a
@@ -147,7 +151,7 @@ def pose_errors(achieved: np.ndarray, target: np.ndarray) -> tuple[float, float,
     return pos, math.degrees(math.acos(min(1.0, max(-1.0, cz)))), math.degrees(math.acos(min(1.0, max(-1.0, ct))))
 
 
-def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
+def elbow_up(robot: Robot, q: np.ndarray, *, data: Any = None) -> bool:
     """True if the arm's elbow is above the shoulder-wrist line at ``q``.
 
     Geometric, so it holds for any arm with a shoulder-elbow-wrist chain, independent of joint
@@ -226,7 +230,7 @@ class IKSolver(ABC):
     #: registry name, e.g. ``"casadi"``
     name: ClassVar[str] = ""
 
-    def __init__(self, robot: Any, *, settings: IKSettings, world: Any = None) -> None:
+    def __init__(self, robot: Robot, *, settings: IKSettings, world: CollisionWorld | None = None) -> None:
         self.robot = robot
         self.settings = settings
         self.world = world if settings.collision.enabled else None

@@ -14,13 +14,16 @@ the joints move by a few milliradians, which is no reconfiguration.
 from __future__ import annotations
 
 import math
-from typing import Any, overload
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 import pinocchio as pin
 
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
-def configuration_branch(robot: Any, q: np.ndarray, *, data: Any = None) -> tuple[int, int, int]:
+
+def configuration_branch(robot: Robot, q: np.ndarray, *, data: Any = None) -> tuple[int, int, int]:
     """``(shoulder, elbow, wrist)`` branch signs (+1 / -1) of ``q`` (see the module docstring)."""
     model = robot.model
     data = data if data is not None else model.createData()
@@ -36,7 +39,7 @@ def configuration_branch(robot: Any, q: np.ndarray, *, data: Any = None) -> tupl
     return shoulder, elbow, wrist
 
 
-def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def flip_steps(robot: Robot, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Indices ``(i, j)`` of consecutive reached waypoints whose configuration branch differs."""
     idx = np.flatnonzero(reached)
     if idx.size < 2:
@@ -48,11 +51,13 @@ def flip_steps(robot: Any, q: np.ndarray, reached: np.ndarray) -> tuple[np.ndarr
 
 
 @overload
-def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: None = None) -> tuple[int, float]: ...
+def count_flips(robot: Robot, q: np.ndarray, reached: np.ndarray, stroke: None = None) -> tuple[int, float]: ...
 @overload
-def count_flips(robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray) -> tuple[int, float, int, int]: ...
 def count_flips(
-    robot: Any, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None
+    robot: Robot, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray
+) -> tuple[int, float, int, int]: ...
+def count_flips(
+    robot: Robot, q: np.ndarray, reached: np.ndarray, stroke: np.ndarray | None = None
 ) -> tuple[int, float] | tuple[int, float, int, int]:
     """Configuration flips and the largest joint step [rad] between consecutive reached waypoints.
 

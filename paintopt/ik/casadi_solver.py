@@ -41,7 +41,7 @@ import logging
 import math
 import time
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -56,6 +56,10 @@ from paintopt.ik.tasks import (
     weight_of,
 )
 from paintopt.problem import IKSettings
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +104,7 @@ class _CollisionCallback(ca.Callback):
     zero gradient (a satisfied constant constraint).
     """
 
-    def __init__(self, name: str, world: Any, nq: int) -> None:
+    def __init__(self, name: str, world: CollisionWorld, nq: int) -> None:
         ca.Callback.__init__(self)
         self.world = world
         self.nq = nq
@@ -215,10 +219,10 @@ class CasadiIK(IKSolver):
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         *,
         settings: IKSettings,
-        world: Any = None,
+        world: CollisionWorld | None = None,
         jit: bool | None = None,
         compile_if_missing: bool = True,
         restarts: int | None = None,

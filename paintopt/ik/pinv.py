@@ -22,13 +22,17 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from paintopt.ik.base import IKResult, IKSolver, pose_errors
 from paintopt.problem import IKSettings
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +52,7 @@ class PinvIK(IKSolver):
 
     name = "pinv"
 
-    def __init__(self, robot: Any, *, settings: IKSettings, world: Any = None) -> None:
+    def __init__(self, robot: Robot, *, settings: IKSettings, world: CollisionWorld | None = None) -> None:
         super().__init__(robot, settings=settings, world=world)
         self.gain = float(settings.pinv_gain)
         self.orientation = bool(settings.pinv_orientation)

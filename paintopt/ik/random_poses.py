@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -35,10 +39,10 @@ class PoseSet:
 
 
 def random_pose_set(
-    robot: Any,
+    robot: Robot,
     n: int,
     rng: np.random.Generator,
-    world: Any = None,
+    world: CollisionWorld | None = None,
     *,
     max_draws: int | None = None,
 ) -> PoseSet:
@@ -70,6 +74,6 @@ def random_pose_set(
                 if len(kept) == n:
                     break
     qs = np.asarray(kept)
-    poses = robot.fk_batch(qs) if hasattr(robot, "fk_batch") else np.stack([robot.fk(q) for q in qs])
+    poses = robot.fk_batch(qs)
     log.debug("random pose set: %d targets, %d colliding draws rejected", n, draws - n)
     return PoseSet(q=qs, poses=poses, rejected=draws - n)

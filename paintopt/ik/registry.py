@@ -9,13 +9,15 @@ imported, checked to be an :class:`~paintopt.ik.base.IKSolver`, and registered u
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from paintopt.exceptions import IKError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
     from paintopt.ik.base import IKSolver
     from paintopt.problem import IKSettings
+    from paintopt.robot.model import Robot
 
 BUILTIN_SOLVERS: dict[str, str] = {
     "casadi": "paintopt.ik.casadi_solver:CasadiIK",
@@ -66,7 +68,7 @@ def resolve_solver(name: str) -> str:
     return name
 
 
-def make_solver(name: str, robot: Any, settings: IKSettings, world: Any = None) -> IKSolver:
+def make_solver(name: str, robot: Robot, settings: IKSettings, world: CollisionWorld | None = None) -> IKSolver:
     """Build the solver registered as ``name`` (``"casadi"``, ``"pinv"``, ``"module.path:ClassName"``, ...)."""
     name = resolve_solver(name)
     return _load(name, _REGISTRY[name])(robot, settings=settings, world=world)

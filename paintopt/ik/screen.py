@@ -48,12 +48,16 @@ import hashlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
 from paintopt.collision.geometry import PRIMITIVE_SHAPES, bounding_radius
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +138,7 @@ class PairScreen:
             compiler: numpy (same numbers, slower).
     """
 
-    def __init__(self, robot: Any, world: Any, *, jit: bool = True) -> None:
+    def __init__(self, robot: Robot, world: CollisionWorld, *, jit: bool = True) -> None:
         self.world = world
         self.model = robot.model
         self._data = robot.model.createData()
@@ -188,7 +192,7 @@ class PairScreen:
         self._pair_obstacle = np.full(n, -1, dtype=np.int64)
         self._obstacle_boxes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (pose, lo, hi)
         slot = {}
-        for o in getattr(world, "obstacles", ()) if self.enabled else ():
+        for o in world.obstacles if self.enabled else ():
             if o.pieces is not None:
                 lo = np.full((MAX_BOXES, 3), _FAR)
                 hi = np.full((MAX_BOXES, 3), _FAR)
@@ -254,7 +258,7 @@ class PairScreen:
             self._fast = _COMPILED[key].bind([self._q, self.ref_frame, self._scene],
                                              [self._out_frames, self._out_bound, self._out_static])
 
-    def _structure_key(self, robot: Any) -> str:
+    def _structure_key(self, robot: Robot) -> str:
         """Everything the compiled function depends on (not the scene's numbers, an input), and
         the code that builds it."""
         h = hashlib.sha256(robot.casadi.fingerprint().encode())
@@ -270,7 +274,7 @@ class PairScreen:
         """Forget every reference (the next :meth:`gaps` queries every pair)."""
         self.gap_ref[:] = -np.inf
 
-    def _bound_function(self, robot: Any) -> Any:
+    def _bound_function(self, robot: Robot) -> Any:
         """``bound(q, ref (12, P), scene) -> (frames (12, K), bound (P,), static (P,))`` as a
         CasADi function (``scene``: :attr:`_scene`)."""
         import casadi as ca

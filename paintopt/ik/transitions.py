@@ -14,14 +14,18 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, replace
 from itertools import pairwise
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from paintopt.exceptions import NoSolutionFound
 from paintopt.ik.base import FLIP_STEP
 from paintopt.ik.tilt import tilt_key
-from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
+from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -98,7 +102,7 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
 class _Checker:
     """Clearance along joint-space segments, the endpoints' own clearance as the floor."""
 
-    def __init__(self, world: Any, lower: np.ndarray, upper: np.ndarray) -> None:
+    def __init__(self, world: CollisionWorld, lower: np.ndarray, upper: np.ndarray) -> None:
         self.world = world
         self.lower, self.upper = lower, upper
         self.calls = 0
@@ -201,8 +205,8 @@ def _densify(path: list[np.ndarray]) -> np.ndarray:
 def plan_transitions(
     tool_path: ToolPath,
     joint_path: JointPath,
-    robot: Any,
-    world: Any,
+    robot: Robot,
+    world: CollisionWorld | None,
     *,
     rng: np.random.Generator | None = None,
 ) -> tuple[ToolPath, JointPath, TransitionReport]:
@@ -266,8 +270,8 @@ def plan_transitions(
     return tool_path, joint_path, TransitionReport(checked, tuple(replanned), gaps)
 
 
-def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int, np.ndarray]], robot: Any,
-            world: Any) -> tuple[ToolPath, JointPath]:
+def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int, np.ndarray]], robot: Robot,
+            world: CollisionWorld) -> tuple[ToolPath, JointPath]:
     """Via waypoints (configurations ``vias``) before waypoint ``b``, for each (b, vias)."""
     if not inserts:
         return tool_path, joint_path
@@ -309,7 +313,7 @@ def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int,
 
 
 def tighten_spray_off_moves(
-    tool_path: ToolPath, joint_path: JointPath, trajectory: Any, robot: Any, world: Any,
+    tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot, world: CollisionWorld | None,
 ) -> tuple[ToolPath, JointPath, int]:
     """Check the *timed* spray-off motion, not only the straight joint moves
     :func:`plan_transitions` checked: the spline joins a stroke's end tangent to the next move and

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -26,6 +26,9 @@ from paintopt.paint.metrics import PaintResult, compute_metrics
 from paintopt.paint.models import SprayModel, make_model
 from paintopt.problem import SpraySettings
 from paintopt.types import Mesh, ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -362,7 +365,7 @@ def simulate_toolpath(
 
 
 def trajectory_tcp_poses(
-    trajectory: Trajectory, robot: Any, *, times: np.ndarray | None = None
+    trajectory: Trajectory, robot: Robot, *, times: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """TCP world poses by forward kinematics along a trajectory: ``(poses (K,4,4), t (K,), flow (K,))``,
     flow = ``trajectory.flow_fraction`` (1 / 0 for spray on / off at full flow).
@@ -383,16 +386,13 @@ def trajectory_tcp_poses(
         k = np.clip(np.searchsorted(trajectory.t, t, side="right") - 1, 0, len(trajectory.t) - 1)
         spray = trajectory.flow_fraction[k]
     data = robot.create_data()
-    if hasattr(robot, "fk_batch"):
-        poses = robot.fk_batch(np.asarray(q), data=data)
-    else:
-        poses = np.stack([robot.fk(qi, data=data) for qi in np.asarray(q)])
+    poses = robot.fk_batch(np.asarray(q), data=data)
     return poses, t, spray
 
 
 def simulate_trajectory(
     trajectory: Trajectory,
-    robot: Any,
+    robot: Robot,
     surface_points: np.ndarray,
     surface_normals: np.ndarray,
     settings: SpraySettings,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,6 +14,9 @@ from paintopt.paint.deposit import estimate_point_area, simulate_trajectory
 from paintopt.paint.metrics import PaintResult, write_thickness_ply
 from paintopt.problem import Problem
 from paintopt.types import Cloud, Mesh, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +75,7 @@ def paint_surface(problem: Problem, cloud: Cloud | None = None, *, spacing: floa
 def paint_problem(
     problem: Problem,
     trajectory: Trajectory,
-    robot: Any,
+    robot: Robot,
     *,
     cloud: Cloud | None = None,
     surface: PaintSurface | None = None,

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import toppra.algorithm as ta
@@ -35,6 +36,9 @@ from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.timing.constraints import JointLimits, TcpSpeedBand, max_constant_speed, tcp_rate
 from paintopt.timing.path import JointSpline, build_joint_spline
 from paintopt.types import STATUS_SKIPPED, JointPath, ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -469,7 +473,7 @@ def _infeasible(prob: _Problem, speed: float, limits: LimitSettings) -> TimingEr
 def time_parameterize(
     joint_path: JointPath,
     tool_path: ToolPath,
-    robot,
+    robot: Robot,
     limits: LimitSettings,
     spray: SpraySettings,
     *,
@@ -582,7 +586,7 @@ def time_parameterize(
                       flow=flow, slowed=tuple(slowed))
 
 
-def _tracking_flow(robot, q: np.ndarray, spray: np.ndarray, dt: float, speed: float, offset: float,
+def _tracking_flow(robot: Robot, q: np.ndarray, spray: np.ndarray, dt: float, speed: float, offset: float,
                    min_flow: float) -> np.ndarray:
     """(K,) flow fraction per sample, sample-and-hold on ``[t_k, t_k+1)``: the mean speed of the
     paint-speed reference point (TCP, or ``offset`` [m] ahead on the spray axis) over the interval

@@ -12,12 +12,16 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 import toppra.constraint as tc
 
 from paintopt.problem import LimitSettings
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +41,7 @@ class JointLimits:
     upper: np.ndarray
 
     @classmethod
-    def from_robot(cls, robot, limits: LimitSettings) -> "JointLimits":
+    def from_robot(cls, robot: Robot, limits: LimitSettings) -> "JointLimits":
         """The robot's limits (from its limits YAML) times ``limits.velocity_scale`` / ``acceleration_scale``."""
         return cls(
             velocity=np.asarray(robot.velocity_limit, dtype=float) * limits.velocity_scale,
@@ -88,7 +92,7 @@ class TcpSpeedBand(tc.LinearConstraint):
         return None, None, None, None, None, None, xbound
 
 
-def tcp_rate(robot, q: np.ndarray, dq_ds: np.ndarray, *, offset: float = 0.0) -> np.ndarray:
+def tcp_rate(robot: Robot, q: np.ndarray, dq_ds: np.ndarray, *, offset: float = 0.0) -> np.ndarray:
     """Speed of the reference point per unit path speed, ``|J_r(q_i) q'_i|`` [m/m].
 
     The reference point is ``offset`` [m] ahead of the TCP along its +z (the spray axis):

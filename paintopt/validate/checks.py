@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
@@ -26,6 +28,10 @@ from paintopt.problem import LimitSettings, SpraySettings
 from paintopt.robot.joints import joint_kinds
 from paintopt.types import ToolPath, Trajectory, Validation, ValidationCheck
 from paintopt.validate.kinematics import BatchKinematics
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -73,12 +79,12 @@ def _interpolator(traj: Trajectory):
     return f
 
 
-def _tcp_poses(robot, q: np.ndarray, kin: BatchKinematics | None = None) -> np.ndarray:
+def _tcp_poses(robot: Robot, q: np.ndarray, kin: BatchKinematics | None = None) -> np.ndarray:
     kin = BatchKinematics(robot.model) if kin is None else kin
     return kin.frame(q, robot.frame_id(robot.tcp_frame))
 
 
-def densify(traj: Trajectory, robot, *, kin: BatchKinematics | None = None) -> Dense:
+def densify(traj: Trajectory, robot: Robot, *, kin: BatchKinematics | None = None) -> Dense:
     """Resample so that dense neighbours are <= 1 mm TCP and <= 0.5 deg per joint apart.
 
     Each sample interval is subdivided uniformly in time by its own factor (from its TCP chord
@@ -145,7 +151,7 @@ def _inside(t: np.ndarray, iv: np.ndarray) -> np.ndarray:
 
 def speed_share(
     trajectory: Trajectory,
-    robot,
+    robot: Robot,
     tool_path: ToolPath,
     *,
     paint_speed: float,
@@ -212,12 +218,12 @@ def _fmt_idx(mask: np.ndarray, t: np.ndarray) -> str:
 
 def validate(
     trajectory: Trajectory,
-    robot,
+    robot: Robot,
     tool_path: ToolPath,
     limits: LimitSettings,
     spray: SpraySettings,
     *,
-    world=None,
+    world: CollisionWorld | None = None,
     reached: np.ndarray | None = None,
 ) -> Validation:
     """Check a trajectory independently of the code that made it.
@@ -369,7 +375,7 @@ def _result(checks, tr, n_dense, n_joint, n_coll, min_clear, share, pos_err, axi
     )
 
 
-def pair_rates(robot, pair_names) -> np.ndarray:
+def pair_rates(robot: Robot, pair_names: Sequence[str]) -> np.ndarray:
     """(P, nq) bounds ``w[p, j]`` [m/rad] with ``|d g_p / dt| <= sum_j w[p, j] |qd_j|``.
 
     ``g_p`` is the distance of pair ``"<element>:<obstacle or element>"``. Its rate is bounded by
@@ -444,7 +450,9 @@ def _at(R: np.ndarray, p: np.ndarray, c: np.ndarray) -> np.ndarray:
     return p + R[:, 0] * c[0] + R[:, 1] * c[1] + R[:, 2] * c[2]
 
 
-def pair_travel(robot, pair_names, q: np.ndarray, *, kin: BatchKinematics | None = None) -> np.ndarray:
+def pair_travel(
+    robot: Robot, pair_names: Sequence[str], q: np.ndarray, *, kin: BatchKinematics | None = None
+) -> np.ndarray:
     """(P, D) cumulative bound on the decrease of each pair's distance from ``q[0]`` to ``q[k]``.
 
     A point ``x = p + R l`` of an element (``|l| <= r``, its bounding radius about its origin)
@@ -504,7 +512,7 @@ def pair_travel(robot, pair_names, q: np.ndarray, *, kin: BatchKinematics | None
     return np.concatenate([np.zeros((len(pair_names), 1)), np.cumsum(steps, axis=1)], axis=1)
 
 
-def collision_sweep(world, q: np.ndarray, robot, *, kin: BatchKinematics | None = None
+def collision_sweep(world: CollisionWorld, q: np.ndarray, robot: Robot, *, kin: BatchKinematics | None = None
                     ) -> tuple[np.ndarray, float, dict[str, float], int]:
     """Clearances along the configurations ``q`` (D, nq) in order, by conservative advancement,
     pair by pair: ``(hit (D,) below a pair's required distance, smallest distance [m], the worst
@@ -560,7 +568,9 @@ def collision_sweep(world, q: np.ndarray, robot, *, kin: BatchKinematics | None 
     return hit, min_dist, worst_pair, n_calls
 
 
-def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -> tuple[int, float, str]:
+def _collisions(
+    world: CollisionWorld, d: Dense, robot: Robot, *, kin: BatchKinematics | None = None
+) -> tuple[int, float, str]:
     """Clearances along the dense samples (:func:`collision_sweep`): colliding samples, smallest
     distance and the detail naming the short pairs."""
     hit, min_dist, worst_pair, n_calls = collision_sweep(world, d.q, robot, kin=kin)
@@ -574,7 +584,7 @@ def _collisions(world, d: Dense, robot, *, kin: BatchKinematics | None = None) -
     return int(hit.sum()), min_dist, detail
 
 
-def _path_errors(robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin: BatchKinematics | None = None
+def _path_errors(robot: Robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin: BatchKinematics | None = None
                  ) -> tuple[float, float, str, str]:
     wt = np.asarray(tr.waypoint_time, dtype=float)
     ok = np.isfinite(wt) if reached is None else (np.asarray(reached, dtype=bool) & np.isfinite(wt))

@@ -21,7 +21,7 @@ import html as _html
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import meshcat
 import meshcat.geometry as mg
@@ -31,6 +31,9 @@ from meshcat.animation import Animation, AnimationClip, AnimationTrack
 from meshcat.servers.tree import SceneTree, find_node, walk
 
 from paintopt.types import Cloud, Mesh, ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -382,7 +385,7 @@ class _RobotVisual:
     placement: np.ndarray  # joint <- geometry, including the shape's own transform
 
 
-def robot_visuals(robot: Any, style: SceneStyle) -> list[_RobotVisual]:
+def robot_visuals(robot: Robot, style: SceneStyle) -> list[_RobotVisual]:
     """Every drawable geometry of ``robot.visual_model``, attached to its parent joint."""
     model = robot.model
     out: list[_RobotVisual] = []
@@ -400,7 +403,7 @@ def robot_visuals(robot: Any, style: SceneStyle) -> list[_RobotVisual]:
     return out
 
 
-def joint_placements(robot: Any, qs: np.ndarray, joints: list[int]) -> dict[int, np.ndarray]:
+def joint_placements(robot: Robot, qs: np.ndarray, joints: list[int]) -> dict[int, np.ndarray]:
     """World placements (K, 4, 4) of the given joints for each configuration in ``qs`` (K, nq)."""
     import pinocchio as pin
 
@@ -413,7 +416,7 @@ def joint_placements(robot: Any, qs: np.ndarray, joints: list[int]) -> dict[int,
     return out
 
 
-def tcp_placements(robot: Any, qs: np.ndarray) -> np.ndarray:
+def tcp_placements(robot: Robot, qs: np.ndarray) -> np.ndarray:
     """(K, 4, 4) world poses of the robot's tcp frame."""
     return np.stack([robot.fk(np.asarray(q, float)) for q in qs]) if len(qs) else np.empty((0, 4, 4))
 
@@ -466,7 +469,7 @@ def _lines(points: np.ndarray, rgb: Rgb) -> Any:
     return mg.LineSegments(mg.PointsGeometry(points, col), mg.LineBasicMaterial(vertexColors=True, linewidth=2))
 
 
-def scene_target(robot: Any, scene_meshes: dict[str, Mesh], cloud: Cloud | None) -> np.ndarray:
+def scene_target(robot: Robot, scene_meshes: dict[str, Mesh], cloud: Cloud | None) -> np.ndarray:
     """Camera target: midpoint of the robot base and the part (or cloud) centre, raised 0.1 m."""
     base = robot.model.jointPlacements[1].translation if robot.model.njoints > 1 else np.zeros(3)
     if "part" in scene_meshes:
@@ -482,7 +485,7 @@ def scene_target(robot: Any, scene_meshes: dict[str, Mesh], cloud: Cloud | None)
 
 def build_scene(
     vis: meshcat.Visualizer,
-    robot: Any,
+    robot: Robot,
     scene_meshes: dict[str, Mesh],
     cloud: Cloud | None,
     tool_path: ToolPath | None,
@@ -606,7 +609,7 @@ def _track(name: str, jstype: str, frames: np.ndarray, values: np.ndarray) -> An
 
 def animate_trajectory(
     vis: meshcat.Visualizer,
-    robot: Any,
+    robot: Robot,
     trajectory: Trajectory,
     *,
     speed: float = 1.0,

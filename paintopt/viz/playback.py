@@ -24,7 +24,7 @@ import webbrowser
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from paintopt.viz.meshcat_scene import (
     build_scene,
     recording_visualizer,
 )
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +96,7 @@ window.paintopt = {{
 
 
 def playback_html(
-    robot: Any,
+    robot: Robot,
     scene_meshes: dict[str, Mesh],
     cloud: Cloud | None,
     tool_path: ToolPath | None,
@@ -119,7 +122,7 @@ def playback_html(
 
 def write_playback_html(
     path: Path | str,
-    robot: Any,
+    robot: Robot,
     scene_meshes: dict[str, Mesh],
     cloud: Cloud | None,
     tool_path: ToolPath | None,
@@ -169,7 +172,7 @@ class PlaybackData:
     """What ``paintopt play`` shows, read back from an output folder."""
 
     title: str
-    robot: Any
+    robot: Robot
     scene_meshes: dict[str, Mesh]
     cloud: Cloud | None
     tool_path: ToolPath | None

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from paintopt.types import ToolPath, Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 
 def _figure(nrows: int, ncols: int, size: tuple[float, float]):
@@ -35,7 +39,7 @@ def _decimated(tr: Trajectory) -> Trajectory:
 
 def plot_trajectory(
     trajectory: Trajectory,
-    robot,
+    robot: Robot,
     tool_path: ToolPath,
     out_dir: Path | str,
     *,
@@ -88,9 +92,9 @@ def plot_trajectory(
 
     vlim = np.asarray(robot.velocity_limit if velocity_limit is None else velocity_limit, dtype=float)
     plt, fig, ax = _figure(2, 1, (11, 7))
-    names = getattr(robot, "joint_names", None) or [f"q{i + 1}" for i in range(tr.q.shape[1])]
+    joint_names = robot.joint_names
     for j in range(tr.q.shape[1]):
-        ax[0, 0].plot(tr.t, np.degrees(tr.q[:, j]), lw=1, label=names[j])
+        ax[0, 0].plot(tr.t, np.degrees(tr.q[:, j]), lw=1, label=joint_names[j])
         ax[1, 0].plot(tr.t, np.degrees(tr.qd[:, j]), lw=1)
     ax[1, 0].axhline(np.degrees(vlim.min()), color="k", ls="--", lw=0.8, label="velocity limit")
     ax[1, 0].axhline(-np.degrees(vlim.min()), color="k", ls="--", lw=0.8)
