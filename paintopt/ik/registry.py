@@ -42,8 +42,8 @@ def _load(name: str, target: str) -> type[IKSolver]:
     what = f"IK solver {name!r}" + (f" ({target})" if target != name else "")
     try:
         klass = getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError, ValueError) as exc:
-        raise IKError(f"{what} is not available: {exc}") from exc
+    except Exception as exc:  # not importable, no such class, or the module itself fails: the user's code
+        raise IKError(f"{what} is not available: {type(exc).__name__}: {exc}") from exc
     if not (isinstance(klass, type) and issubclass(klass, IKSolver)):
         raise IKError(f"{what} is not an IKSolver subclass (paintopt.ik.base.IKSolver)")
     return klass

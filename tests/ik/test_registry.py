@@ -81,9 +81,11 @@ def test_a_registered_name_is_selected_from_yaml(ur5, tmp_path):
     ("solver", "reason"),
     [
         ("kdl", "unknown IK solver 'kdl'; known: casadi, pinv"),
-        ("paintopt.no_such_module:X", "is not available: No module named 'paintopt.no_such_module'"),
+        ("paintopt.no_such_module:X", "not available: ModuleNotFoundError: No module named 'paintopt.no_such_module'"),
         (f"{__name__}:Absent", "is not available"),
         (f"{__name__}:NotASolver", "is not an IKSolver subclass"),
+        (".relative:X", "is not available: TypeError"),
+        ("a..b:X", "is not available"),
     ],
 )
 def test_an_unknown_solver_is_refused_naming_file_field_and_known_ones(tmp_path, solver, reason):
