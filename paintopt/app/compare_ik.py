@@ -49,7 +49,9 @@ from paintopt.problem import IKSettings, Problem
 
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.collision.world import CollisionWorld
+    from paintopt.ik.random_poses import PoseSet
     from paintopt.robot.model import Robot
+    from paintopt.types import ToolPath
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +190,7 @@ RANDOM_RESTARTS = 200
 
 def evaluate_pose_set(
     robot: Robot,
-    pose_set: Any,
+    pose_set: PoseSet,
     configs: Sequence[SolverConfig],
     base: IKSettings,
     *,
@@ -238,7 +240,7 @@ def evaluate_pose_set(
 def evaluate_path(
     case: str,
     robot: Robot,
-    tool_path: Any,
+    tool_path: ToolPath,
     configs: Sequence[SolverConfig],
     base: IKSettings,
     *,

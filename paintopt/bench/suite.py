@@ -30,7 +30,10 @@ import numpy as np
 from paintopt.pipeline import TIMED_STAGES
 
 if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.pipeline import SolveResult
+    from paintopt.problem import Problem
     from paintopt.robot.model import Robot
+    from paintopt.types import Cloud, JointPath, ToolPath
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +85,7 @@ def stage_spread(samples: Sequence[dict[str, float]]) -> dict[str, dict[str, flo
 # ----------------------------------------------------------------------------- quality
 
 
-def stroke_flips(robot: Robot, joint_path: Any, tool_path: Any) -> tuple[int, float]:
+def stroke_flips(robot: Robot, joint_path: JointPath, tool_path: ToolPath) -> tuple[int, float]:
     """Configuration flips inside strokes, and the largest joint step there [rad].
 
     A flip is a change of the arm's configuration branch (shoulder, elbow, wrist; the
@@ -124,7 +127,7 @@ def validation_figures(val: Any) -> dict[str, Any]:
     }
 
 
-def quality_figures(result: Any) -> dict[str, Any]:
+def quality_figures(result: SolveResult) -> dict[str, Any]:
     """The quality figures of one ``pipeline.SolveResult``: reach, errors, clearance, timing,
     speed share, paint film and perception accuracy."""
     from paintopt.types import STATUS_COLLISION, STATUS_LIMIT
@@ -167,7 +170,7 @@ def quality_figures(result: Any) -> dict[str, Any]:
     return q
 
 
-def scan_figures(cloud: Any) -> dict[str, Any]:
+def scan_figures(cloud: Cloud) -> dict[str, Any]:
     rep = cloud.report
     ne = rep.normal_error_deg or {}
     return {
@@ -244,7 +247,6 @@ def bench_case(
         preload()  # every stage's libraries: the RSS taken next is their share, before any data
         out["rss_after_import_mb"] = rss_now_mb()
         samples: list[dict[str, float]] = []
-        result = None
         for i in range(warmup + max(1, repeats)):
             marks.clear()
             result = run(problem, solver=solver, paint=paint, progress=mark)
@@ -252,7 +254,7 @@ def bench_case(
                 samples.append(dict(result.timings_s))
         out["samples_s"] = samples
         out["timings_s"] = stage_spread(samples)
-        out["quality"] = quality_figures(result)
+        out["quality"] = quality_figures(result)  # the loop runs at least once
     except Exception as exc:  # a failing problem is a result of the bench, reported with its cause
         out.update(status="failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__)
         out["quality"] = failure_figures(exc)
@@ -263,7 +265,7 @@ def bench_case(
     return out
 
 
-def _scan_only(problem: Any) -> dict[str, Any]:
+def _scan_only(problem: Problem) -> dict[str, Any]:
     """Perception figures from a scan alone (it does not depend on the later stage that failed)."""
     from paintopt.scan import scan
 

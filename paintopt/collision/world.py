@@ -55,7 +55,7 @@ from paintopt.collision.geometry import (
     table_obstacle,
 )
 from paintopt.exceptions import PaintoptError
-from paintopt.problem import CollisionSettings
+from paintopt.problem import CollisionSettings, Problem
 from paintopt.types import Cloud
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -249,7 +249,7 @@ class CollisionWorld:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_problem(cls, robot: Robot, problem: Any, cloud: Cloud | None = None) -> "CollisionWorld":
+    def from_problem(cls, robot: Robot, problem: Problem, cloud: Cloud | None = None) -> "CollisionWorld":
         """The world of a problem: ground and table boxes, and the part.
 
         The part comes from ``cloud`` (a height-map solid, see
@@ -470,7 +470,7 @@ class CollisionWorld:
 # ----------------------------------------------------------------------------- scene
 
 
-def support_height(problem: Any, floor_z: float) -> Any:
+def support_height(problem: Problem, floor_z: float) -> Any:
     """``support_z(xy)``: table top where ``xy`` is over the table, else the ground, else ``floor_z``."""
     sc = problem.scene
     ground_z = sc.ground.z if sc.ground.enabled else float(floor_z)
@@ -488,7 +488,7 @@ def support_height(problem: Any, floor_z: float) -> Any:
     return support
 
 
-def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
+def part_obstacle(problem: Problem, points: np.ndarray) -> Obstacle:
     """The part as a height-map solid (:func:`~paintopt.collision.geometry.height_grid`) in convex
     pieces, built from surface points [m] (the scanned cloud, or samples of a known part)."""
     if len(points) == 0:
@@ -506,7 +506,7 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
     return obstacle
 
 
-def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
+def scene_obstacles(problem: Problem, cloud: Cloud | None = None) -> list[Obstacle]:
     """Ground and table boxes (as in ``paintopt.scan.scene_meshes``) and the part, if known.
 
     The ground box is at least ``GROUND_MIN_THICKNESS`` thick (the scene's ``ground.thickness``
@@ -524,7 +524,7 @@ def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
                                    size=sc.ground.size, center_xy=center))
     if sc.table.enabled:
         bottom = sc.ground.z if sc.ground.enabled else 0.0
-        out.append(table_obstacle(center_xy=center, size_xy=tuple(sc.table.size), top_z=sc.table.height,
+        out.append(table_obstacle(center_xy=center, size_xy=sc.table.size, top_z=sc.table.height,
                                   bottom_z=bottom, yaw=np.radians(sc.table.yaw)))
     if cloud is not None:
         out.append(part_obstacle(problem, cloud.points))

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.ik.base import IKSolver
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +68,7 @@ def tilted_pose(pose: np.ndarray, standoff: float, tilt_deg: float, azimuth: flo
 
 
 def tilt_failed_waypoints(
-    ik: Any, tool_path: ToolPath, joint_path: JointPath, *, max_tilt_deg: float,
+    ik: IKSolver, tool_path: ToolPath, joint_path: JointPath, *, max_tilt_deg: float,
 ) -> tuple[ToolPath, JointPath, TiltReport]:
     """Re-solve the stroke waypoints the IK left out (status ``skipped``, stroke >= 0) with the
     spray axis tilted (see the module docstring).
@@ -130,7 +133,7 @@ def tilt_key(reason: str) -> str:
     return reason.split(" (", 1)[0] if reason.startswith(TILTED) else ""
 
 
-def _tilt_one(ik: Any, w: int, q: np.ndarray, poses: np.ndarray, ok: np.ndarray, stroke: np.ndarray,
+def _tilt_one(ik: IKSolver, w: int, q: np.ndarray, poses: np.ndarray, ok: np.ndarray, stroke: np.ndarray,
               standoff: float, steps: list[float], azimuths: np.ndarray) -> tuple | None:
     """The smallest tilt (nearest the seed among the accepted ones) that places waypoint ``w``."""
     # seed: the nearest placed waypoint of the same stroke (before it first), else of any
