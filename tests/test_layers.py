@@ -1,10 +1,12 @@
 """The layers do not loop: the stages never import the drawing, application or benchmark layers,
 and the drawing layer imports neither of the two above it. Every ``import`` statement counts,
-inside functions and ``TYPE_CHECKING`` blocks too, relative ones resolved."""
+inside functions and ``TYPE_CHECKING`` blocks too, relative ones resolved, and so does a module
+path written as text (what ``importlib.import_module`` would be given)."""
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "paintopt"
 STAGES = ("scan", "coverage", "robot", "collision", "ik", "timing", "validate", "paint", "export")
 CORE_MODULES = ("pipeline.py", "problem.py", "types.py", "exceptions.py", "resources.py", "_arrays.py", "_stdio.py",
                 "__init__.py")
+_MODULE_TEXT = re.compile(r"^paintopt(\.\w+)+(:\w+)?$")
 #: layer -> the layers it must not import
 FORBIDDEN = {"stages": ("viz", "app", "bench"), "viz": ("app", "bench"), "app": ("bench",)}
 
@@ -43,6 +46,9 @@ def imported_modules(path: Path, root: Path = PACKAGE.parent) -> list[tuple[int,
                 mod = node.module or ""
             out.append((node.lineno, mod))
             out += [(node.lineno, f"{mod}.{a.name}") for a in node.names]
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and _MODULE_TEXT.match(node.value):
+            # a module named in text, as importlib.import_module or a registry's "module:Class" takes it
+            out.append((node.lineno, node.value.partition(":")[0]))
     return out
 
 
@@ -85,6 +91,8 @@ def test_the_check_sees_imports_inside_functions_and_relative_ones(tmp_path):
         "from typing import TYPE_CHECKING\n"
         "if TYPE_CHECKING:\n    from paintopt.app.solve import write_outputs\n"
         "def f():\n    import paintopt.viz.plot_paint\n    from ..bench import run\n    return run\n"
+        "def g():\n    import importlib\n    return importlib.import_module('paintopt.viz.playback')\n"
     )
     mods = {m for _, m in imported_modules(pkg / "mod.py", tmp_path)}
-    assert {"paintopt.app.solve", "paintopt.viz.plot_paint", "paintopt.bench", "paintopt.bench.run"} <= mods
+    assert {"paintopt.app.solve", "paintopt.viz.plot_paint", "paintopt.bench", "paintopt.bench.run",
+            "paintopt.viz.playback"} <= mods
