@@ -82,7 +82,7 @@ def _workspace_args(p: argparse.ArgumentParser) -> None:
         if not 1 <= a.samples <= 1_000_000:
             raise PaintoptError(f"--samples: must be in [1, 1000000], got {a.samples}")
         problem = load_problem(a.problem)
-        from paintopt.robot.workspace import workspace_verdict
+        from paintopt.app.workspace import workspace_verdict
 
         verdict = workspace_verdict(problem, out=a.out, samples=a.samples)
         print(verdict.message)
@@ -98,7 +98,7 @@ def _path_args(p: argparse.ArgumentParser) -> None:
     _force_arg(p)
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.coverage.run import run_path
+        from paintopt.app.path import run_path
         from paintopt.problem import load_problem
 
         problem = load_problem(a.problem)
@@ -171,7 +171,7 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-problems", action="store_true", help="the random-pose set only")
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.ik.compare import compare_ik, load_problems, select_configs, to_markdown, write_compare
+        from paintopt.app.compare_ik import compare_ik, load_problems, select_configs, to_markdown, write_compare
 
         if a.n < 0:
             raise PaintoptError(f"--n must be >= 0, got {a.n}")
@@ -252,7 +252,8 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
 @command("solve", "scan -> normals -> path -> IK -> timing -> validation -> paint; write the output folder")
 def _solve_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
-    p.add_argument("--solver", choices=["casadi", "pinv"], default=None, help="IK solver (default ik.solver)")
+    p.add_argument("--solver", default=None,
+                   help="IK solver: casadi, pinv, another registered name or module.path:ClassName (default ik.solver)")
     p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
     p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
     p.add_argument("--tune", action="store_true",
@@ -269,14 +270,22 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
         problem = load_problem(a.problem)
         if a.tune and a.no_paint:
             raise PaintoptError("--tune needs the paint simulation (drop --no-paint)")
+        if a.solver is not None:
+            from paintopt.ik.registry import resolve_solver
+
+            try:
+                resolve_solver(a.solver)
+            except PaintoptError as exc:
+                raise PaintoptError(f"--solver: {exc}") from None
         with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
             from paintopt import pipeline
+            from paintopt.app.solve import write_outputs
 
             with _StageProgress() as progress:
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
                 progress("write", 0, 0)
-                out = pipeline.write_outputs(result, playback=False if a.no_playback else None,
-                                             plots=False if a.no_plots else None, target=target)
+                out = write_outputs(result, playback=False if a.no_playback else None,
+                                    plots=False if a.no_plots else None, target=target)
         _print_summary(result, out)
         if not result.ok:
             print(

@@ -1,8 +1,9 @@
 """The whole pipeline in one place: Problem -> Cloud -> ToolPath -> JointPath -> Trajectory.
 
 ``run(problem)`` computes every stage and returns a :class:`SolveResult` (no files written);
-``write_outputs(result, out_dir)`` writes the output folder atomically. The CLI's ``solve`` is
-these two calls plus progress and a summary. Each stage can be swapped from a notebook::
+``write_outputs(result, out_dir)`` writes the stages' files atomically (the plots and the
+playback page are added by :func:`paintopt.app.solve.write_outputs`, which the CLI's ``solve``
+calls). Each stage can be swapped from a notebook::
 
     problem = load_problem("problems/default.yaml")
     result = run(problem, solver="pinv")
@@ -13,19 +14,31 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from paintopt._arrays import true_runs
 from paintopt.exceptions import ProblemError
-from paintopt.problem import Problem
-from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory
+from paintopt.problem import Problem, SpraySettings
+from paintopt.types import STATUS_SKIPPED, Cloud, JointPath, Mesh, ToolPath, Trajectory, Validation
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.export.folder import OutputDir
+    from paintopt.ik.feasibility import FeasibilityReport
+    from paintopt.paint.metrics import PaintResult
+    from paintopt.paint.stage import PaintSurface
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
+
+#: the main stage keys of ``SolveResult.timings_s``, in pipeline order, ``total`` last (the
+#: columns of the benchmark tables)
+TIMED_STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint", "total")
 
 #: Called as ``progress(stage, done, total)``; ``total`` is 0 for a stage without steps.
 ProgressFn = Callable[[str, int, int], None]
@@ -41,14 +54,15 @@ class SolveResult:
 
     problem: Problem
     solver: str
-    robot: Any
+    robot: Robot
     cloud: Cloud
     tool_path: ToolPath
     joint_path: JointPath
-    feasibility: Any
+    feasibility: FeasibilityReport
     trajectory: Trajectory
-    validation: Any
-    paint: Any
+    validation: Validation
+    #: the simulated film; None with ``run(paint=False)``
+    paint: PaintResult | None
     scene_meshes: dict[str, Mesh]
     timings_s: dict[str, float]
     report: dict[str, Any] = field(default_factory=dict)
@@ -137,7 +151,7 @@ def check_tool_path(problem: Problem, tool_path: ToolPath, *, clearance: float =
         )
 
 
-def check_start(problem: Problem, robot: Any, world: Any) -> None:
+def check_start(problem: Problem, robot: Robot, world: CollisionWorld) -> None:
     """Refuse a robot whose start configuration (``robot.q_home``, where every motion begins and
     every IK is seeded) already touches the table, the ground or the part: a base placed inside
     the table, an upside-down base, a home pose through the part. Minutes of IK would end the same.
@@ -168,7 +182,7 @@ def preload() -> None:
     ``timings_s`` measure compute, not imports."""
     import importlib
 
-    from paintopt.ik.base import BUILTIN_SOLVERS
+    from paintopt.ik.registry import BUILTIN_SOLVERS
 
     solvers = tuple(target.split(":")[0] for target in BUILTIN_SOLVERS.values())
     for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "casadi",
@@ -281,8 +295,9 @@ def run(
     tuning = None
     if tune and paint_result is not None:
         say("tune", 0, 0)
+        simulated = paint_result
         tuned = clock.time(
-            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, paint_result,
+            "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, simulated,
                                              surface=surface)
         )
         tuning = tuned.summary
@@ -324,7 +339,7 @@ MAX_TIGHTEN_ROUNDS = 3
 
 
 def time_leaving_out_slow_strokes(
-    problem: Problem, robot: Any, tool_path: ToolPath, joint_path: JointPath, world: Any = None,
+    problem: Problem, robot: Robot, tool_path: ToolPath, joint_path: JointPath, world: CollisionWorld | None = None,
     motion_log: list[dict[str, Any]] | None = None,
 ) -> tuple[ToolPath, JointPath, Trajectory, list[dict[str, Any]]]:
     """TOPP-RA; where the strokes cannot hold the paint speed (at the lowest flow, with
@@ -466,8 +481,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
         "ik_median_time_ms": float(np.median(jp.solve_time) * 1e3) if len(jp) else None,
         **timing_part,
         "scan": result.cloud.report.to_dict(),
-        "feasibility": result.feasibility.to_dict() if hasattr(result.feasibility, "to_dict") else None,
-        "validation": result.validation.to_dict() if hasattr(result.validation, "to_dict") else None,
+        "feasibility": result.feasibility.to_dict(),
+        "validation": result.validation.to_dict(),
         "timings_s": {k: round(v, 6) for k, v in result.timings_s.items()},
     }
     if partial:
@@ -484,7 +499,7 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     return rep
 
 
-def paint_use(trajectory: Trajectory, spray: Any, paint: Any = None) -> dict[str, Any]:
+def paint_use(trajectory: Trajectory, spray: SpraySettings, paint: PaintResult | None = None) -> dict[str, Any]:
     """Paint used and cycle time from the timed trajectory: the valve-open time, the
     full-flow-equivalent spray time (the flow integrated over it), liquid paint and solids used at
     ``spray.flow_ml_min`` and ``spray.solids``, and with a paint simulation the film volume on the
@@ -519,7 +534,7 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     simulation, spray waypoints left out by the IK (``ik.allow_skip``)."""
     tp = result.tool_path
     # the feasibility report saw the spray flags before the spray was switched off around skips
-    left_out = len(result.feasibility.spray_problems) if result.feasibility is not None else 0
+    left_out = len(result.feasibility.spray_problems)
     minimum = result.problem.coverage.min_coverage
     paint = result.paint
     spans = result.strokes_left_out
@@ -570,20 +585,20 @@ class SpeedTuned:
     summary: dict[str, Any]
     problem: Problem
     trajectory: Trajectory | None = None
-    validation: Any = None
-    paint: Any = None
+    validation: Validation | None = None
+    paint: PaintResult | None = None
 
 
 def tune_paint_speed(
     problem: Problem,
-    robot: Any,
+    robot: Robot,
     tool_path: ToolPath,
     joint_path: JointPath,
-    world: Any,
+    world: CollisionWorld,
     cloud: Cloud,
-    paint_result: Any,
+    paint_result: PaintResult,
     *,
-    surface: Any = None,
+    surface: PaintSurface | None = None,
     tolerance: float = 0.01,
 ) -> SpeedTuned:
     """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.
@@ -643,32 +658,40 @@ def tune_paint_speed(
     return SpeedTuned(summary, tuned, trajectory, validation, t.result)
 
 
+#: writes more files into the output folder being written: ``writer(folder)`` (the temporary
+#: folder that becomes the output folder); see :func:`write_outputs`
+OutputWriter = Callable[[Path], object]
+
+
 def write_outputs(
     result: SolveResult,
     out_dir: Path | str | None = None,
     *,
-    playback: bool | None = None,
-    plots: bool | None = None,
-    target: Any = None,
+    target: OutputDir | None = None,
     force: bool = False,
+    writers: Sequence[tuple[str, OutputWriter]] = (),
 ) -> Path:
     """Write the output folder atomically; returns its path.
 
     Files: problem.yaml, cloud.ply, part.ply (known part), toolpath.json, trajectory.csv,
-    trajectory.json, program.script, ros2/ (``outputs.ros2``), report.json, plots/*.png,
-    thickness.ply, playback.html, and the manifest ``.paintopt-output.json``.
+    trajectory.json, program.script, ros2/ (``outputs.ros2``), thickness.ply, report.json and the
+    manifest ``.paintopt-output.json``, plus what ``writers`` write. The plots and the playback page
+    are drawn by the application layer through ``writers``: :func:`paintopt.app.solve.write_outputs`
+    writes the whole folder ``paintopt solve`` writes.
 
     Args:
         out_dir: the folder (default ``outputs.dir``); ignored when ``target`` is given.
-        playback, plots: write playback.html / plots/*.png (default ``outputs.playback`` / ``outputs.plots``).
         target: an entered :class:`~paintopt.export.folder.OutputDir` (checked and locked
             before the solve, as the command line does); default one made here.
         force: replace a paintopt output that holds files paintopt did not write.
+        writers: ``(name, writer)`` pairs called in order after the stage files, before
+            report.json; each one's time is reported as ``timings_s.outputs.<name>``.
 
     Raises:
         OutputDirError: the folder may not be written (never a folder paintopt did not write).
     """
     import contextlib
+    import functools
     import shutil
 
     from paintopt.coverage import save_toolpath
@@ -678,8 +701,6 @@ def write_outputs(
     from paintopt.scan.pipeline import write_cloud_files
 
     problem = result.problem
-    playback = problem.outputs.playback if playback is None else playback
-    plots = problem.outputs.plots if plots is None else plots
     clock = _Clock()  # each writer's time goes into report.json timings_s.outputs
     with contextlib.ExitStack() as stack:
         if target is None:
@@ -699,16 +720,9 @@ def write_outputs(
             from paintopt.paint import write_paint_outputs
 
             paint = result.paint
-            clock.time("paint", lambda: write_paint_outputs(paint, tmp, plots=plots))
-        if plots:
-            clock.time("plots", lambda: _plots(result, tmp / "plots"))
-        if playback:
-            from paintopt.viz import write_playback_html
-
-            clock.time("playback", lambda: write_playback_html(
-                tmp / "playback.html", result.robot, result.scene_meshes, result.cloud, result.tool_path,
-                result.trajectory, spray_width=problem.spray.width, thickness=result.paint, title=problem.name,
-            ))
+            clock.time("paint", lambda: write_paint_outputs(paint, tmp))
+        for name, writer in writers:
+            clock.time(name, functools.partial(writer, tmp))
         report = dict(result.report)
         if problem.outputs.ros2:
             from paintopt.export.ros2 import report_entry
@@ -718,18 +732,6 @@ def write_outputs(
                                "outputs": {k: round(v, 6) for k, v in clock.timings.items()}}
         write_report(tmp / "report.json", report)
     return target.path
-
-
-def _plots(result: SolveResult, folder: Path) -> None:
-    from paintopt.viz.plot_toolpath import plot_toolpath
-    from paintopt.viz.plot_trajectory import plot_trajectory
-
-    folder.mkdir(parents=True, exist_ok=True)
-    plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
-    limits = result.problem.limits
-    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder,
-                    paint_speed=result.problem.spray.paint_speed, speed_tolerance=limits.speed_tolerance,
-                    reference=limits.speed_reference)
 
 
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:

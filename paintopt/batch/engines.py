@@ -123,7 +123,7 @@ class LocalEngine(Engine):
         with tempfile.TemporaryDirectory(prefix="paintopt-batch-") as scratch:
             pool = ctx.Pool(min(self.workers, len(specs)), initializer=_pool_init)
             try:
-                pending = {}
+                pending: dict[str, tuple[dict[str, Any], Any, Path]] = {}
                 for spec in specs:
                     pid_file = Path(scratch) / f"{len(pending)}.pid"
                     pending[spec["name"]] = (spec, pool.apply_async(_pool_task, (spec, str(pid_file))), pid_file)

@@ -77,9 +77,10 @@ def run_task(spec: dict[str, Any]) -> dict[str, Any]:
         with OutputDir(spec["out"], problem_file=problem.source, force=bool(spec.get("force")),
                        command="batch") as target:
             from paintopt import pipeline
+            from paintopt.app.solve import write_outputs
 
             result = pipeline.run(problem)
-            out = pipeline.write_outputs(result, plots=spec.get("plots"), target=target)
+            out = write_outputs(result, plots=spec.get("plots"), target=target)
         row.update(figures(result.report))
         row["status"] = result.report.get("status") or ("ok" if result.ok else "failed_validation")
         row["out_bytes"] = sum(f.stat().st_size for f in Path(out).rglob("*") if f.is_file())

@@ -98,24 +98,3 @@ def _input_bytes(problem: Path) -> int:
     files = [problem] + [Path(f) for f in (getattr(p.scene.part, "file", None), p.scan.file if p.scan.source == "file"
                                            else None) if f]
     return sum(f.stat().st_size for f in files if f.is_file())
-
-
-def render_batch(data: dict[str, Any]) -> str:
-    """The batch-throughput table (Markdown) from ``batch.json`` of the bench."""
-    if data.get("status") != "ok":
-        return f"Batch throughput runs failed: {data.get('error')}"
-    lines = [f"The problem suite ({data['rows'][0]['tasks']} problems, default outputs) as one batch, each way a whole "
-             "command in a fresh process timed from outside. Overhead per task = (wall x workers - the tasks' own "
-             "solve time) / tasks: process start, imports, scheduling and idle workers at the tail.", "",
-             "| way | workers | wall s | tasks/min | speed-up vs solve x N | overhead per task s |",
-             "|---|---|---|---|---|---|"]
-    for r in data["rows"]:
-        lines.append(f"| `{r['way']}` | {r['workers']} | {r['wall_s']:.1f} | {r['tasks_per_min']:.1f} | "
-                     f"{r['speedup']:.2f}x | {r['overhead_per_task_s']:.2f} |")
-    t = data.get("per_task") or {}
-    if t:
-        lines += ["", f"One task (median over the suite, local engine): {t['cpu_s']:.1f} CPU s, peak memory of a "
-                  f"worker {t['peak_rss_mb']:.0f} MB (largest {t['max_peak_rss_mb']:.0f} MB), "
-                  f"{t['input_bytes'] / 1e3:.0f} kB in (problem file, scan or mesh), "
-                  f"{t['out_bytes'] / 1e6:.1f} MB out (the task's folder)."]
-    return "\n".join(lines)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from paintopt.bench import readme as _readme
+from paintopt.app import readme as _readme
 from paintopt.bench import scaling as _scaling
 from paintopt.bench import suite as _suite
 
@@ -75,7 +75,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         path = _suite.write_json(out / BENCH_JSON, bench)
         from paintopt.viz.plot_bench import plot_suite
 
-        plot_suite(bench, out / "bench.png")
+        plot_suite(bench, out / "bench.png", stages=_suite.STAGES[:-1])
         console.print(_suite.suite_table(bench))
         for note in bench.get("real_notes", []):
             console.print(f"[yellow]real parts:[/yellow] {note}")
@@ -129,7 +129,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
             console.print(_readme.render(None, None, cmp).split("### IK solvers", 1)[-1].strip())
         console.print(f"-> {path}")
     if req.batch:
-        from paintopt.bench.batch import batch_throughput, render_batch
+        from paintopt.bench.batch import batch_throughput
 
         folder = req.problems if Path(req.problems).is_dir() else Path(req.problems).parent
         bt = batch_throughput(folder, workers=2, timeout_s=max(req.timeout_s, 1800.0), progress=say)
@@ -139,7 +139,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
             failed += 1
             console.print(f"[red]batch throughput failed[/red]: {bt.get('error')}")
         else:
-            console.print(render_batch(bt), markup=False, highlight=False)
+            console.print(_readme.render_batch(bt), markup=False, highlight=False)
         console.print(f"-> {path}")
     if req.readme or req.write_readme:
         text = render_from(out)
@@ -195,15 +195,19 @@ def _default_problem(problems: Path) -> Path:
 
 
 def parse_solvers(text: str) -> tuple[str, ...]:
-    """``"casadi,pinv"`` -> ("casadi", "pinv"), checked against the solver registry."""
+    """``"casadi,pinv"`` -> ("casadi", "pinv"), checked against the solver registry (a
+    ``module.path:ClassName`` is imported and registered)."""
     from paintopt.exceptions import PaintoptError
-    from paintopt.ik import solver_names
+    from paintopt.ik.registry import resolve_solver, solver_names
 
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    known = solver_names()
-    bad = [s for s in names if s not in known]
-    if not names or bad:
-        raise PaintoptError(f"bench: --solvers: unknown solver {bad[0] if bad else text!r}; known: {', '.join(known)}")
+    if not names:
+        raise PaintoptError(f"bench: --solvers: unknown solver {text!r}; known: {', '.join(solver_names())}")
+    for s in names:
+        try:
+            resolve_solver(s)
+        except PaintoptError:
+            raise PaintoptError(f"bench: --solvers: unknown solver {s!r}; known: {', '.join(solver_names())}") from None
     return names
 
 

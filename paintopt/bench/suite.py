@@ -23,14 +23,23 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from paintopt.pipeline import TIMED_STAGES
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.pipeline import SolveResult
+    from paintopt.problem import Problem
+    from paintopt.robot.model import Robot
+    from paintopt.types import Cloud, JointPath, ToolPath
+
 log = logging.getLogger(__name__)
 
-#: the stage keys of ``SolveResult.timings_s``, in pipeline order
-STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", "timing", "validate", "paint", "total")
+#: the stage keys of ``SolveResult.timings_s`` tabulated, in pipeline order
+STAGES = TIMED_STAGES
+
 SCHEMA = "paintopt.bench/1"
 
 
@@ -76,14 +85,14 @@ def stage_spread(samples: Sequence[dict[str, float]]) -> dict[str, dict[str, flo
 # ----------------------------------------------------------------------------- quality
 
 
-def stroke_flips(robot: Any, joint_path: Any, tool_path: Any) -> tuple[int, float]:
+def stroke_flips(robot: Robot, joint_path: JointPath, tool_path: ToolPath) -> tuple[int, float]:
     """Configuration flips inside strokes, and the largest joint step there [rad].
 
     A flip is a change of the arm's configuration branch (shoulder, elbow, wrist; the
-    definition of :func:`paintopt.ik.compare.configuration_branch`) between consecutive reached
-    waypoints of the same stroke (:func:`paintopt.ik.compare.count_flips`).
+    definition of :func:`paintopt.ik.branches.configuration_branch`) between consecutive reached
+    waypoints of the same stroke (:func:`paintopt.ik.branches.count_flips`).
     """
-    from paintopt.ik.compare import count_flips
+    from paintopt.ik.branches import count_flips
 
     q, reached, stroke = joint_path.q, joint_path.reached, tool_path.stroke
     _, _, flips, _ = count_flips(robot, q, reached, stroke)
@@ -118,7 +127,7 @@ def validation_figures(val: Any) -> dict[str, Any]:
     }
 
 
-def quality_figures(result: Any) -> dict[str, Any]:
+def quality_figures(result: SolveResult) -> dict[str, Any]:
     """The quality figures of one ``pipeline.SolveResult``: reach, errors, clearance, timing,
     speed share, paint film and perception accuracy."""
     from paintopt.types import STATUS_COLLISION, STATUS_LIMIT
@@ -161,7 +170,7 @@ def quality_figures(result: Any) -> dict[str, Any]:
     return q
 
 
-def scan_figures(cloud: Any) -> dict[str, Any]:
+def scan_figures(cloud: Cloud) -> dict[str, Any]:
     rep = cloud.report
     ne = rep.normal_error_deg or {}
     return {
@@ -238,7 +247,6 @@ def bench_case(
         preload()  # every stage's libraries: the RSS taken next is their share, before any data
         out["rss_after_import_mb"] = rss_now_mb()
         samples: list[dict[str, float]] = []
-        result = None
         for i in range(warmup + max(1, repeats)):
             marks.clear()
             result = run(problem, solver=solver, paint=paint, progress=mark)
@@ -246,7 +254,7 @@ def bench_case(
                 samples.append(dict(result.timings_s))
         out["samples_s"] = samples
         out["timings_s"] = stage_spread(samples)
-        out["quality"] = quality_figures(result)
+        out["quality"] = quality_figures(result)  # the loop runs at least once
     except Exception as exc:  # a failing problem is a result of the bench, reported with its cause
         out.update(status="failed", error=f"{type(exc).__name__}: {exc}", error_type=type(exc).__name__)
         out["quality"] = failure_figures(exc)
@@ -257,7 +265,7 @@ def bench_case(
     return out
 
 
-def _scan_only(problem: Any) -> dict[str, Any]:
+def _scan_only(problem: Problem) -> dict[str, Any]:
     """Perception figures from a scan alone (it does not depend on the later stage that failed)."""
     from paintopt.scan import scan
 
@@ -304,13 +312,13 @@ def override(problem: Any, updates: dict[str, Any]) -> Any:
 
 def compare_task(problems_dir: str, *, n_random: int = 10_000, seed: int = 0, out_dir: str | None = None,
                  with_problems: bool = True) -> dict[str, Any]:
-    """The collision lane's compare-IK (:func:`paintopt.ik.compare.compare_ik`) in THIS process.
+    """The collision lane's compare-IK (:func:`paintopt.app.compare_ik.compare_ik`) in THIS process.
 
     Runs every solver configuration on every loadable problem's path and on the random-pose
     set of ``n_random`` targets (reference problem ``default`` if present); with ``out_dir``
     also writes its json/csv/md/png there. Returns ``report.to_dict()`` with the status.
     """
-    from paintopt.ik.compare import compare_ik, load_problems, write_compare
+    from paintopt.app.compare_ik import compare_ik, load_problems, write_compare
 
     problems, notes = load_problems(problems_dir)
     if not problems:

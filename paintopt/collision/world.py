@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import fcl
 import numpy as np
@@ -55,8 +55,11 @@ from paintopt.collision.geometry import (
     table_obstacle,
 )
 from paintopt.exceptions import PaintoptError
-from paintopt.problem import CollisionSettings
+from paintopt.problem import CollisionSettings, Problem
 from paintopt.types import Cloud
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -125,7 +128,7 @@ def _is_bvh(geometry: Any) -> bool:
     return isinstance(geometry, fcl.BVHModel)
 
 
-def _element_kind(robot: Any, g: Any, nozzle_frames: set[str]) -> str:
+def _element_kind(robot: Robot, g: Any, nozzle_frames: set[str]) -> str:
     if robot.model.frames[g.parentFrame].name in nozzle_frames:
         return "nozzle"
     return {0: "base", 1: "shoulder"}.get(int(g.parentJoint), "arm")
@@ -145,7 +148,7 @@ class CollisionWorld:
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         obstacles: Sequence[Obstacle],
         *,
         settings: CollisionSettings,
@@ -246,7 +249,7 @@ class CollisionWorld:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_problem(cls, robot: Any, problem: Any, cloud: Cloud | None = None) -> "CollisionWorld":
+    def from_problem(cls, robot: Robot, problem: Problem, cloud: Cloud | None = None) -> "CollisionWorld":
         """The world of a problem: ground and table boxes, and the part.
 
         The part comes from ``cloud`` (a height-map solid, see
@@ -467,7 +470,7 @@ class CollisionWorld:
 # ----------------------------------------------------------------------------- scene
 
 
-def support_height(problem: Any, floor_z: float) -> Any:
+def support_height(problem: Problem, floor_z: float) -> Any:
     """``support_z(xy)``: table top where ``xy`` is over the table, else the ground, else ``floor_z``."""
     sc = problem.scene
     ground_z = sc.ground.z if sc.ground.enabled else float(floor_z)
@@ -485,7 +488,7 @@ def support_height(problem: Any, floor_z: float) -> Any:
     return support
 
 
-def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
+def part_obstacle(problem: Problem, points: np.ndarray) -> Obstacle:
     """The part as a height-map solid (:func:`~paintopt.collision.geometry.height_grid`) in convex
     pieces, built from surface points [m] (the scanned cloud, or samples of a known part)."""
     if len(points) == 0:
@@ -503,7 +506,7 @@ def part_obstacle(problem: Any, points: np.ndarray) -> Obstacle:
     return obstacle
 
 
-def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
+def scene_obstacles(problem: Problem, cloud: Cloud | None = None) -> list[Obstacle]:
     """Ground and table boxes (as in ``paintopt.scan.scene_meshes``) and the part, if known.
 
     The ground box is at least ``GROUND_MIN_THICKNESS`` thick (the scene's ``ground.thickness``
@@ -521,7 +524,7 @@ def scene_obstacles(problem: Any, cloud: Cloud | None = None) -> list[Obstacle]:
                                    size=sc.ground.size, center_xy=center))
     if sc.table.enabled:
         bottom = sc.ground.z if sc.ground.enabled else 0.0
-        out.append(table_obstacle(center_xy=center, size_xy=tuple(sc.table.size), top_z=sc.table.height,
+        out.append(table_obstacle(center_xy=center, size_xy=sc.table.size, top_z=sc.table.height,
                                   bottom_z=bottom, yaw=np.radians(sc.table.yaw)))
     if cloud is not None:
         out.append(part_obstacle(problem, cloud.points))

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from paintopt.export.trajectory_io import write_trajectory_csv, write_trajectory_json
 from paintopt.export.urscript import write_urscript
 from paintopt.problem import OutputSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory
 
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.robot.model import Robot
+
 
 def write_trajectory_files(
     out_dir: Path | str,
     trajectory: Trajectory,
     *,
-    robot,
+    robot: Robot,
     tool_path: ToolPath,
     spray: SpraySettings,
     outputs: OutputSettings,
@@ -23,7 +27,7 @@ def write_trajectory_files(
     into ``out_dir`` (normally the temporary folder of :func:`atomic_output_dir`), and with
     ``outputs.ros2`` the files under ``ros2/`` (:func:`paintopt.export.ros2.write_ros2`)."""
     out = Path(out_dir)
-    names = getattr(robot, "joint_names", None)
+    names = robot.joint_names
     files = {
         "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory),
         "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names),

@@ -30,20 +30,24 @@ If any waypoint is not ``ok`` and ``settings.allow_skip`` is false, :meth:`solve
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
 
-from paintopt.exceptions import IKError, NoSolutionFound
+from paintopt.exceptions import NoSolutionFound
+from paintopt.ik.registry import BUILTIN_SOLVERS as BUILTIN_SOLVERS
+from paintopt.ik.registry import make_solver as make_solver
+from paintopt.ik.registry import register_solver as register_solver
+from paintopt.ik.registry import solver_names as solver_names
 from paintopt.ik.screen import PairGaps, PairScreen
 from paintopt.problem import IKSettings
+from paintopt.robot.joints import revolute_mask
 from paintopt.types import (
     STATUS_COLLISION,
     STATUS_LIMIT,
@@ -53,6 +57,10 @@ from paintopt.types import (
     JointPath,
     ToolPath,
 )
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.collision.world import CollisionWorld
+    from paintopt.robot.model import Robot
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +85,7 @@ STOP_AFTER_FAILURES = 8
 CHEAP_AFTER_FAILURES = 2
 
 
-def reach_bound(robot: Any) -> tuple[np.ndarray, float] | None:
+def reach_bound(robot: Robot) -> tuple[np.ndarray, float] | None:
     """(origin, radius): no configuration puts the tcp farther than ``radius`` [m] from
     ``origin`` (the first joint's origin in world): the sum of the lengths of every joint
     placement after the first and of the tcp's placement (triangle inequality). None if a
@@ -143,7 +151,7 @@ def pose_errors(achieved: np.ndarray, target: np.ndarray) -> tuple[float, float,
     return pos, math.degrees(math.acos(min(1.0, max(-1.0, cz)))), math.degrees(math.acos(min(1.0, max(-1.0, ct))))
 
 
-def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
+def elbow_up(robot: Robot, q: np.ndarray, *, data: Any = None) -> bool:
     """True if the arm's elbow is above the shoulder-wrist line at ``q``.
 
     Geometric, so it holds for any arm with a shoulder-elbow-wrist chain, independent of joint
@@ -176,16 +184,6 @@ def elbow_up(robot: Any, q: np.ndarray, *, data: Any = None) -> bool:
     u /= n
     d = a - (a @ u) * u
     return bool(d @ up > 0.0)
-
-
-def revolute_mask(model: Any) -> np.ndarray:
-    """(nq,) True for revolute joints (2 pi periodic in the configuration)."""
-    mask = np.zeros(model.nq, dtype=bool)
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.nq == 1 and (jm.shortname().startswith("JointModelR") and "Unbounded" not in jm.shortname()):
-            mask[jm.idx_q] = True
-    return mask
 
 
 def wrap_near(
@@ -232,7 +230,7 @@ class IKSolver(ABC):
     #: registry name, e.g. ``"casadi"``
     name: ClassVar[str] = ""
 
-    def __init__(self, robot: Any, *, settings: IKSettings, world: Any = None) -> None:
+    def __init__(self, robot: Robot, *, settings: IKSettings, world: CollisionWorld | None = None) -> None:
         self.robot = robot
         self.settings = settings
         self.world = world if settings.collision.enabled else None
@@ -598,34 +596,3 @@ def _remedy(tool_path: ToolPath, failed: list[int]) -> str:
             out += (f"; they lie on surfaces tilted {np.median(tilt):.0f} deg (median): a lower "
                     "coverage.max_surface_tilt leaves such sides out of the path")
     return out
-
-
-# ----------------------------------------------------------------------------- registry
-
-#: the solvers paintopt ships, ``name -> "module.path:ClassName"``
-BUILTIN_SOLVERS: dict[str, str] = {
-    "casadi": "paintopt.ik.casadi_solver:CasadiIK",
-    "pinv": "paintopt.ik.pinv:PinvIK",
-}
-_REGISTRY: dict[str, str] = dict(BUILTIN_SOLVERS)
-
-
-def register_solver(name: str, target: str) -> None:
-    """Register ``name`` -> ``"module.path:ClassName"`` (imported lazily by :func:`make_solver`)."""
-    _REGISTRY[name] = target
-
-
-def solver_names() -> list[str]:
-    return sorted(_REGISTRY)
-
-
-def make_solver(name: str, robot: Any, settings: IKSettings, world: Any = None) -> IKSolver:
-    """Build the solver registered as ``name`` (``"casadi"``, ``"pinv"``, ...)."""
-    if name not in _REGISTRY:
-        raise IKError(f"unknown IK solver {name!r}; known: {', '.join(solver_names())}")
-    module, cls = _REGISTRY[name].split(":")
-    try:
-        klass = getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError) as exc:
-        raise IKError(f"IK solver {name!r} ({_REGISTRY[name]}) is not available: {exc}") from exc
-    return klass(robot, settings=settings, world=world)

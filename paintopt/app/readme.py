@@ -17,9 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeGuard
 
-from paintopt.bench.suite import STAGES
+from paintopt.pipeline import TIMED_STAGES
 
 log = logging.getLogger(__name__)
+
+#: the stage keys of ``SolveResult.timings_s`` tabulated, in pipeline order
+STAGES = TIMED_STAGES
 
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 MET, NOT_MET, UNMEASURED = "met", "NOT met", "not measured"
@@ -398,7 +401,7 @@ def _scaling_md(scaling: dict) -> list[str]:
 def _compare_md(compare: dict) -> list[str]:
     if compare.get("status") != "ok":
         return [f"compare-IK failed: {compare.get('error')}"]
-    lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets "
+    lines = [f"`paintopt.app.compare_ik`: random-pose set of {compare.get('n_random')} targets "
              f"(seed {compare.get('seed')}) and every problem's path; times per pose or waypoint.", "",
              "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
              "| limit viol. | collisions | flips in strokes / on transitions |",
@@ -442,10 +445,30 @@ def render_wall(wall: dict) -> str:
     return "\n".join(lines)
 
 
+def render_batch(data: dict[str, Any]) -> str:
+    """The batch-throughput table (Markdown) from ``batch.json`` of the bench."""
+    if data.get("status") != "ok":
+        return f"Batch throughput runs failed: {data.get('error')}"
+    lines = [f"The problem suite ({data['rows'][0]['tasks']} problems, default outputs) as one batch, each way a whole "
+             "command in a fresh process timed from outside. Overhead per task = (wall x workers - the tasks' own "
+             "solve time) / tasks: process start, imports, scheduling and idle workers at the tail.", "",
+             "| way | workers | wall s | tasks/min | speed-up vs solve x N | overhead per task s |",
+             "|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        lines.append(f"| `{r['way']}` | {r['workers']} | {r['wall_s']:.1f} | {r['tasks_per_min']:.1f} | "
+                     f"{r['speedup']:.2f}x | {r['overhead_per_task_s']:.2f} |")
+    t = data.get("per_task") or {}
+    if t:
+        lines += ["", f"One task (median over the suite, local engine): {t['cpu_s']:.1f} CPU s, peak memory of a "
+                  f"worker {t['peak_rss_mb']:.0f} MB (largest {t['max_peak_rss_mb']:.0f} MB), "
+                  f"{t['input_bytes'] / 1e3:.0f} kB in (problem file, scan or mesh), "
+                  f"{t['out_bytes'] / 1e6:.1f} MB out (the task's folder)."]
+    return "\n".join(lines)
+
+
 def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wall: dict | None = None,
            batch: dict | None = None) -> str:
     """The Markdown performance section (without the markers)."""
-    from paintopt.bench.batch import render_batch
 
     machine = next((d.get("machine") for d in (bench, wall, scaling, compare) if d and d.get("machine")), None)
     dates = sorted(str(d["created"]) for d in (bench, wall, scaling, compare) if d and d.get("created"))
