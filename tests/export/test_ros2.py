@@ -283,8 +283,8 @@ def solved(tmp_path_factory):
     assert result.ok
     with_ros2 = dataclasses.replace(
         result, problem=problem.model_copy(update={"outputs": problem.outputs.model_copy(update={"ros2": True})}))
-    a = pipeline.write_outputs(with_ros2, base / "with_ros2", playback=False, plots=False)
-    b = pipeline.write_outputs(result, base / "without", playback=False, plots=False)
+    a = pipeline.write_outputs(with_ros2, base / "with_ros2")
+    b = pipeline.write_outputs(result, base / "without")
     return a, b
 
 
