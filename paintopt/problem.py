@@ -432,6 +432,10 @@ class CoverageSettings(_Model):
 # ----------------------------------------------------------------------------- spray
 
 
+#: [s] longest valve delay accepted: real guns switch in 10-150 ms; a second is surely a unit slip
+MAX_TRIGGER_DELAY = 1.0
+
+
 class SpraySettings(_Model):
     """Spray gun and film. Model and sources: ``paintopt/paint/models.py``, docs/problem-format.md#spray.
 
@@ -474,6 +478,14 @@ class SpraySettings(_Model):
     )
     target_thickness_um: Annotated[float, Field(gt=0, le=1e5)] = 50.0
     digital_output: Annotated[int, Field(ge=0, le=7)] = 0
+    trigger_on_s: Annotated[float, Field(ge=0, le=MAX_TRIGGER_DELAY)] = Field(
+        default=0.05, description="the gun valve opens this long after its output is switched on [s]; the output "
+        "is switched on that much earlier than the paint is wanted (on the trajectory's sample grid)"
+    )
+    trigger_off_s: Annotated[float, Field(ge=0, le=MAX_TRIGGER_DELAY)] = Field(
+        default=0.05, description="the gun valve closes this long after its output is switched off [s]; the "
+        "output is switched off that much earlier"
+    )
 
 
 # ----------------------------------------------------------------------------- ik

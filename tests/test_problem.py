@@ -67,6 +67,10 @@ def test_problem_is_frozen(tmp_path):
         ({"scene": {"sensor": {"range": [5, 1]}}}, "scene.sensor.range: min must be below max"),
         ({"limits": {"velocity_scale": 2}}, "limits.velocity_scale: must be in (0, 1], got 2"),
         ({"scan": {"source": "file"}}, "scan.file: required when source is 'file'"),
+        ({"spray": {"trigger_on_s": -0.01}}, "spray.trigger_on_s: must be in [0, 1], got -0.01"),
+        ({"spray": {"trigger_off_s": 2.5}}, "spray.trigger_off_s: must be in [0, 1], got 2.5"),
+        ({"spray": {"trigger_on_s": float("nan")}}, "spray.trigger_on_s:"),
+        ({"spray": {"trigger_off_s": float("inf")}}, "spray.trigger_off_s:"),
     ],
 )
 def test_bad_values_name_file_and_key(tmp_path, patch, expected):

@@ -24,8 +24,8 @@ def write_trajectory_files(
     out = Path(out_dir)
     names = getattr(robot, "joint_names", None)
     return {
-        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory),
-        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names),
+        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory, spray=spray),
+        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names, spray=spray),
         "program.script": write_urscript(out / "program.script", trajectory, spray, robot=robot,
                                          tool_path=tool_path, mode=outputs.urscript),
     }

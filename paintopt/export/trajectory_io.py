@@ -1,9 +1,12 @@
 """trajectory.csv and trajectory.json: writers and readers.
 
-``trajectory.csv``: header ``t,q1..qn,qd1..qdn,spray``; [s], [rad], [rad/s], spray 0/1.
+``trajectory.csv``: header ``t,q1..qn,qd1..qdn,spray[,spray_command][,flow]``; [s], [rad], [rad/s],
+spray 0/1 (the gun valve state wanted: paint on), spray_command 0/1 (the valve output, led by the
+gun's trigger delays; written when ``spray.trigger_on_s`` or ``trigger_off_s`` is not 0), flow
+(fraction of full flow; with ``spray.flow: track_speed``).
 ``trajectory.json``: ``{"format": "paintopt.trajectory", "version": 1, "dt", "joint_names", "t",
-"q", "qd", "qdd", "spray", "waypoint_time", "units"}``; NaN waypoint times (waypoints left out)
-are written as null.
+"q", "qd", "qdd", "spray", "waypoint_time", "units"}`` (+ ``spray_command``, ``flow`` as in the
+CSV); NaN waypoint times (waypoints left out) are written as null.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from paintopt.exceptions import PaintoptError
+from paintopt.problem import SpraySettings
 from paintopt.types import Trajectory
 
 FORMAT = "paintopt.trajectory"
@@ -30,15 +34,31 @@ def _names(n: int, joint_names) -> list[str]:
     return names
 
 
-def write_trajectory_csv(path: Path | str, trajectory: Trajectory) -> Path:
-    """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample), plus ``flow`` (fraction of full
-    flow) when the trajectory has one."""
+def _command(trajectory: Trajectory, spray: SpraySettings | None) -> np.ndarray | None:
+    """The valve output led by the trigger delays, None when there are none (or no settings)."""
+    if spray is None or not (spray.trigger_on_s or spray.trigger_off_s):
+        return None
+    from paintopt.paint.trigger import spray_command
+
+    return spray_command(trajectory.spray, trajectory.dt, trigger_on_s=spray.trigger_on_s,
+                         trigger_off_s=spray.trigger_off_s)
+
+
+def write_trajectory_csv(path: Path | str, trajectory: Trajectory, *, spray: SpraySettings | None = None) -> Path:
+    """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample), plus ``spray_command`` (the valve
+    output) when ``spray`` has trigger delays and ``flow`` (fraction of full flow) when the
+    trajectory has one."""
     path = Path(path)
     tr = trajectory
     n = tr.q.shape[1]
     header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["spray"]
     cols = [tr.t, tr.q, tr.qd, np.asarray(tr.spray, dtype=int)]
     fmt = ["%.6f"] + ["%.9f"] * (2 * n) + ["%d"]
+    command = _command(tr, spray)
+    if command is not None:
+        header.append("spray_command")
+        cols.append(command.astype(int))
+        fmt.append("%d")
     if tr.flow is not None:
         header.append("flow")
         cols.append(tr.flow_fraction)
@@ -61,9 +81,12 @@ def read_trajectory_csv(path: Path | str) -> Trajectory:
         raise PaintoptError(f"{path}: cannot read trajectory CSV: {exc}") from None
     has_flow = bool(header) and header[-1] == "flow"
     cols = header[:-1] if has_flow else header
+    # the valve output is derived from spray and the trigger delays: read past it
+    cols = cols[:-1] if cols and cols[-1] == "spray_command" else cols
     n = (len(cols) - 2) // 2
-    if cols[0] != "t" or cols[-1] != "spray" or len(cols) != 2 * n + 2 or data.shape[1] != len(header):
-        raise PaintoptError(f"{path}: header must be t,q1..qn,qd1..qdn,spray[,flow], got {','.join(header)}")
+    if not cols or cols[0] != "t" or cols[-1] != "spray" or len(cols) != 2 * n + 2 or data.shape[1] != len(header):
+        raise PaintoptError(f"{path}: header must be t,q1..qn,qd1..qdn,spray[,spray_command][,flow], "
+                            f"got {','.join(header)}")
     t, q, qd = data[:, 0], data[:, 1 : 1 + n], data[:, 1 + n : 1 + 2 * n]
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     qdd = np.gradient(qd, t, axis=0) if len(t) > 2 else np.zeros_like(qd)
@@ -71,8 +94,11 @@ def read_trajectory_csv(path: Path | str) -> Trajectory:
                       flow=data[:, -1].copy() if has_flow else None)
 
 
-def trajectory_to_dict(trajectory: Trajectory, joint_names=None) -> dict[str, Any]:
+def trajectory_to_dict(
+    trajectory: Trajectory, joint_names=None, *, spray: SpraySettings | None = None
+) -> dict[str, Any]:
     tr = trajectory
+    command = _command(tr, spray)
     wt = [None if not math.isfinite(x) else float(x) for x in np.asarray(tr.waypoint_time, dtype=float)]
     return {
         "format": FORMAT,
@@ -85,15 +111,18 @@ def trajectory_to_dict(trajectory: Trajectory, joint_names=None) -> dict[str, An
         "qd": tr.qd.tolist(),
         "qdd": tr.qdd.tolist(),
         "spray": [bool(s) for s in tr.spray],
+        **({"spray_command": [bool(s) for s in command]} if command is not None else {}),
         "waypoint_time": wt,
         **({"flow": tr.flow_fraction.tolist()} if tr.flow is not None else {}),
     }
 
 
-def write_trajectory_json(path: Path | str, trajectory: Trajectory, joint_names=None) -> Path:
-    """Write trajectory.json (full precision, JSON floats round-trip exactly)."""
+def write_trajectory_json(path: Path | str, trajectory: Trajectory, joint_names=None, *,
+                          spray: SpraySettings | None = None) -> Path:
+    """Write trajectory.json (full precision, JSON floats round-trip exactly); ``spray_command``
+    as in :func:`write_trajectory_csv`."""
     path = Path(path)
-    path.write_text(json.dumps(trajectory_to_dict(trajectory, joint_names)) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(trajectory_to_dict(trajectory, joint_names, spray=spray)) + "\n", encoding="utf-8")
     return path
 
 

@@ -12,12 +12,15 @@ Modes (``outputs.urscript``):
   ``servoj(q, 0, 0, dt, 0.1, 300)`` per sample at the trajectory's dt (0.008 s = 125 Hz), which
   replays the timed trajectory exactly; the spray valve is switched with
   ``set_standard_digital_out(N, True/False)`` just before the first sample of each on/off
-  stretch; with a flow that tracks the speed (``spray.flow: track_speed``) the flow is set with
+  stretch of the valve command (``paintopt.paint.trigger.spray_command``: the spray flags led by
+  ``spray.trigger_on_s`` / ``trigger_off_s``, rounded to the nearest sample); with a flow that
+  tracks the speed (``spray.flow: track_speed``) the flow is set with
   ``set_standard_analog_out(spray.analog_output, f)`` (0..1 = none..full flow) whenever it
   changes by more than 1 % of full flow.
 * ``movel``: ``movej`` to the first waypoint, then one ``movel`` per waypoint at the interval's
   mean TCP speed from the timed trajectory (the paint speed on strokes), blending where the spray
-  does not switch. The controller then does its own timing; use it for teach-pendant review.
+  does not switch. The controller then does its own timing; use it for teach-pendant review. The
+  valve output switches at the waypoints: the trigger delays are not compensated in this mode.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from paintopt.exceptions import PaintoptError
+from paintopt.paint.trigger import flow_level, spray_command
 from paintopt.problem import SpraySettings
 from paintopt.types import ToolPath, Trajectory
 
@@ -87,12 +91,17 @@ def urscript_servoj(trajectory: Trajectory, spray: SpraySettings, *, robot=None,
         raise PaintoptError("cannot write URScript for an empty trajectory")
     n = spray.digital_output
     lines = _header(name, robot, spray, tr, "servoj")
+    if spray.trigger_on_s or spray.trigger_off_s:
+        lines.append(f"  # valve output switched {spray.trigger_on_s:g} s before the paint is wanted on and "
+                     f"{spray.trigger_off_s:g} s before it is wanted off (spray.trigger_on_s / trigger_off_s)")
     lines.append(f"  movej({_vec(tr.q[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
-    flow = tr.flow_fraction if tr.flow is not None else None
+    # the output leads the valve state wanted (tr.spray) by the gun's trigger delays
+    command = spray_command(tr.spray, tr.dt, trigger_on_s=spray.trigger_on_s, trigger_off_s=spray.trigger_off_s)
+    flow = flow_level(tr.spray, tr.flow_fraction) if tr.flow is not None else None
     f_set = -1.0
     for k in range(len(tr.t)):
-        s = bool(tr.spray[k])
+        s = bool(command[k])
         if flow is not None and s:
             f_set = _set_flow(lines, spray, float(flow[k]), f_set)
         if s != on:
@@ -121,6 +130,11 @@ def urscript_movel(
     n = spray.digital_output
     sp = np.asarray(tool_path.spray, dtype=bool)
     lines = _header(name, robot, spray, tr, "movel")
+    if spray.trigger_on_s or spray.trigger_off_s:
+        # no time base to lead on: the controller times the movel segments itself
+        log.warning("outputs.urscript movel: the valve output switches at the waypoints; the trigger delays "
+                    "(spray.trigger_on_s / trigger_off_s) are compensated in servoj mode only")
+        lines.append("  # valve output switched at the waypoints: spray trigger delays not compensated (movel mode)")
     lines.append(f"  movej({_vec(q_wp[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
     f_set = -1.0

@@ -400,6 +400,40 @@ def simulate_trajectory(
     standoff: float,
     **kwargs: Any,
 ) -> PaintResult:
-    """:func:`simulate` with the TCP poses from FK of ``trajectory`` on ``robot`` (keyword args pass through)."""
-    poses, t, spray = trajectory_tcp_poses(trajectory, robot)
+    """:func:`simulate` with the TCP poses from FK of ``trajectory`` on ``robot`` (keyword args pass through).
+
+    The spray is the gun valve's actual state (:func:`paintopt.paint.trigger.valve_flow`): the
+    trajectory's spray flags as the output commanded ``settings.trigger_on_s`` /
+    ``trigger_off_s`` earlier switches them, its switch times added to the samples.
+    """
+    poses, t, spray = trajectory_valve_poses(trajectory, robot, settings)
     return simulate(poses, t, spray, surface_points, surface_normals, settings, standoff=standoff, **kwargs)
+
+
+def trajectory_valve_poses(
+    trajectory: Trajectory, robot: Any, settings: SpraySettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(poses (K',4,4), t (K',), flow (K',))``: :func:`trajectory_tcp_poses` on the time base of the
+    valve's actual state (the trajectory's samples and the valve's switch times), flow 0 while closed.
+
+    Between samples ``q`` comes from ``trajectory.spline``, or linearly between the two samples for
+    a trajectory read from file.
+    """
+    from paintopt.paint.trigger import valve_flow
+
+    t0 = np.asarray(trajectory.t, dtype=float)
+    tt, flow = valve_flow(t0, trajectory.spray, trajectory.flow, dt=float(trajectory.dt),
+                          trigger_on_s=settings.trigger_on_s, trigger_off_s=settings.trigger_off_s)
+    if len(tt) == len(t0):
+        poses, _, _ = trajectory_tcp_poses(trajectory, robot)
+        return poses, t0, flow
+    if trajectory.spline is not None:
+        q = np.asarray(trajectory.spline(tt)[0])
+    else:
+        qa = np.asarray(trajectory.q, dtype=float)
+        q = np.column_stack([np.interp(tt, t0, qa[:, j]) for j in range(qa.shape[1])])
+    data = robot.create_data()
+    if hasattr(robot, "fk_batch"):
+        return robot.fk_batch(q, data=data), tt, flow
+    poses = np.stack([robot.fk(x, data=data) for x in q])
+    return poses, tt, flow

@@ -95,7 +95,7 @@ def test_json_reader_rejects_bad_files(tmp_path):
 
 
 def test_urscript_servoj(traj, ur5):
-    spray = SpraySettings(digital_output=3)
+    spray = SpraySettings(digital_output=3, trigger_on_s=0.0, trigger_off_s=0.0)
     text = urscript_servoj(traj, spray, robot=ur5)
     lines = text.splitlines()
     assert lines[0] == "def paintopt_program():" and lines[-1] == "end"
@@ -222,3 +222,48 @@ def test_flow_round_trips_and_drives_the_analog_output(tmp_path, traj, ur5):
     assert script.index("set_standard_analog_out(1,") < first_on
     assert len(sets) >= int((flow[traj.spray].max() - flow[traj.spray].min()) / 0.01) // 2
     assert "set_standard_analog_out" not in urscript_servoj(traj, SpraySettings(), robot=ur5)
+
+
+def _switch_samples(text: str, n: int = 0) -> tuple[list[int], list[int]]:
+    """Sample indices whose servoj follows a valve output switch on / off (the initial off left out)."""
+    lines = text.splitlines()
+    servo = [i for i, ln in enumerate(lines) if ln.strip().startswith("servoj(")]
+    sample_of = {li: k for k, li in enumerate(servo)}
+    first = servo[0]
+    on = [sample_of[i + 1] for i, ln in enumerate(lines) if ln.strip() == f"set_standard_digital_out({n}, True)"]
+    off = [sample_of[i + 1] for i, ln in enumerate(lines)
+           if i > first and ln.strip() == f"set_standard_digital_out({n}, False)" and i + 1 in sample_of]
+    return on, off
+
+
+def test_urscript_output_leads_the_valve_by_the_trigger_delays(traj, ur5, tmp_path):
+    # traj wants paint on samples 30-79 and 120-169 (switch-offs before samples 80 and 170)
+    zero = SpraySettings(trigger_on_s=0.0, trigger_off_s=0.0)
+    assert _switch_samples(urscript_servoj(traj, zero, robot=ur5)) == ([30, 120], [80, 170])
+    # 0.04 s = 5 samples of 0.008 s, 0.024 s = 3: the switch times are exactly that much earlier
+    led = SpraySettings(trigger_on_s=0.04, trigger_off_s=0.024)
+    text = urscript_servoj(traj, led, robot=ur5)
+    on, off = _switch_samples(text)
+    assert on == [25, 115] and off == [77, 167]
+    assert (np.array(on) - [30, 120]) * traj.dt == pytest.approx([-0.04, -0.04])
+    assert (np.array(off) - [80, 170]) * traj.dt == pytest.approx([-0.024, -0.024])
+    # zero delays: the program of a gun without them, line for line but for the delay comment
+    assert "trigger" not in urscript_servoj(traj, zero, robot=ur5)
+    stripped = [ln for ln in text.splitlines() if "trigger" not in ln and "set_standard_digital_out" not in ln]
+    plain = [ln for ln in urscript_servoj(traj, zero, robot=ur5).splitlines() if "set_standard_digital_out" not in ln]
+    assert stripped == plain
+    # the trajectory files: spray stays the valve state wanted, spray_command is the output
+    csv_led = write_trajectory_csv(tmp_path / "led.csv", traj, spray=led)
+    header = csv_led.read_text().splitlines()[0].split(",")
+    assert header[-2:] == ["spray", "spray_command"]
+    data = np.loadtxt(csv_led, delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(data[:, -2] > 0.5, traj.spray)
+    assert np.flatnonzero(np.diff(data[:, -1]) > 0).tolist() == [24, 114]  # rises into samples 25, 115
+    back = read_trajectory_csv(csv_led)
+    np.testing.assert_array_equal(back.spray, traj.spray)
+    d = json.loads(write_trajectory_json(tmp_path / "led.json", traj, spray=led).read_text())
+    assert d["spray_command"] == [bool(x) for x in data[:, -1]]
+    # zero delays: the files of before, byte for byte
+    assert (write_trajectory_csv(tmp_path / "zero.csv", traj, spray=zero).read_bytes()
+            == write_trajectory_csv(tmp_path / "none.csv", traj).read_bytes())
+    assert "spray_command" not in json.loads(write_trajectory_json(tmp_path / "z.json", traj, spray=zero).read_text())

@@ -49,8 +49,10 @@ def test_simulate_trajectory_uses_pinocchio_fk(robot):
     S1, S2 = np.meshgrid(s, s)
     pts = c + S1.reshape(-1, 1) * e1 + S2.reshape(-1, 1) * e2
     nrm = np.tile(n, (len(pts), 1))
-    got = simulate_trajectory(traj, robot, pts, nrm, SpraySettings(), standoff=0.15, point_area=2.5e-5)
-    want = simulate(poses, traj.t, traj.spray, pts, nrm, SpraySettings(), standoff=0.15, point_area=2.5e-5)
+    # no trigger delays: the valve is the flags (tests/paint/test_trigger.py has the delays)
+    s0 = SpraySettings(trigger_on_s=0.0, trigger_off_s=0.0)
+    got = simulate_trajectory(traj, robot, pts, nrm, s0, standoff=0.15, point_area=2.5e-5)
+    want = simulate(poses, traj.t, traj.spray, pts, nrm, s0, standoff=0.15, point_area=2.5e-5)
     assert got.thickness_um.max() > 1.0
     np.testing.assert_allclose(got.thickness_um, want.thickness_um, rtol=1e-9, atol=1e-9)
 
