@@ -127,6 +127,31 @@ def _play_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command("calibrate", "fit the spray model to film profiles measured across painted stripes; write its spray: YAML")
+def _calibrate_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("stripes", nargs="+", type=Path, help="stripe CSV files (docs/calibration.md)")
+    p.add_argument("--model", choices=("beta", "gaussian"), default="beta", help="spray model family to fit")
+    p.add_argument("--out", type=Path, default=None, help="YAML file for the spray: section (default: print it)")
+    p.add_argument("--speed", type=float, default=None, help="[m/s] stripes painted at (files without speed_m_s)")
+    p.add_argument("--standoff", type=float, default=None, help="[m] stripes painted at (files without standoff_m)")
+    p.add_argument("--reference-standoff", type=float, default=None,
+                   help="[m] standoff the fitted pattern is defined on (coverage.standoff; default the stripes')")
+    p.add_argument("--noise-um", type=float, default=None, help="measurement noise [um] (default: estimated)")
+    p.add_argument("--length", type=float, default=0.04, help="[m] held beta length when no stripe is 'along'")
+    p.add_argument("--beta2", type=float, default=1.5, help="held beta2 when no stripe is 'along'")
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.paint.calibrate import run_calibrate, summary
+
+        cal, text = run_calibrate(a.stripes, model=a.model, out=a.out, speed=a.speed, standoff=a.standoff,
+                                  reference_standoff=a.reference_standoff, noise_um=a.noise_um, length=a.length,
+                                  beta2=a.beta2)
+        print(summary(cal) + (f"\n-> {a.out}" if a.out is not None else "\n" + text), end="\n" if a.out else "")
+        return EXIT_FAILED if cal.misfit else EXIT_OK
+
+    p.set_defaults(run=run)
+
+
 @command("spray", "print the spray pattern's flat-panel film: mean, cov, speed for the target, best overlap")
 def _spray_args(p: argparse.ArgumentParser) -> None:
     _problem_arg(p)
