@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from paintopt.exceptions import PaintError
+from paintopt.paint.history import HISTORY_PAINTED_SHARE, HistoryRecorder
 from paintopt.paint.metrics import PaintResult, compute_metrics
 from paintopt.paint.models import SprayModel, make_model
 from paintopt.problem import SpraySettings
@@ -73,10 +75,18 @@ def substeps(
         standoff: [m], to turn rotation into pattern motion.
         max_step: largest pattern motion per sub-step [m].
     """
+    gun, rot, dt, _ = _substeps(tcp_poses, t, spray, standoff=standoff, max_step=max_step)
+    return gun, rot, dt
+
+
+def _substeps(
+    tcp_poses: np.ndarray, t: np.ndarray, spray: np.ndarray, *, standoff: float, max_step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`substeps` and each sub-step's midpoint time [s]."""
     flow = np.asarray(spray, dtype=float)
     on = np.flatnonzero((flow[:-1] > 0) & (np.diff(t) > 0)) if len(t) >= 2 else np.zeros(0, int)
     if on.size == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0)
+        return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(0)
     p0, p1 = tcp_poses[on, :3, 3], tcp_poses[on + 1, :3, 3]
     r0 = Rotation.from_matrix(tcp_poses[on, :3, :3])
     r1 = Rotation.from_matrix(tcp_poses[on + 1, :3, :3])
@@ -90,7 +100,8 @@ def substeps(
     gun = p0[seg] + frac[:, None] * (p1 - p0)[seg]
     rot = (r0[seg] * Rotation.from_rotvec(frac[:, None] * rel[seg])).as_matrix()
     dt = ((t[on + 1] - t[on]) * flow[on])[seg] / m[seg]  # full-flow-equivalent time
-    return gun, rot, dt
+    t_mid = t[on][seg] + frac * (t[on + 1] - t[on])[seg]
+    return gun, rot, dt, t_mid
 
 
 class _Shadows:
@@ -153,6 +164,7 @@ def simulate(
     footprint_scale: float = 1.0,
     max_normal_angle_deg: float = 85.0,
     coverage_threshold: float = 0.5,
+    history: bool = False,
 ) -> PaintResult:
     """Film thickness on the surface points after the gun follows ``tcp_poses`` over ``t``.
 
@@ -183,6 +195,8 @@ def simulate(
             mean reversed spray axis, and it is in a sample's footprint only if the spray from the
             gun meets it within this of its normal (no grazing incidence) [deg].
         coverage_threshold: covered = thickness >= this x target.
+        history: also record when each point's film built up (``result.history``,
+            :class:`~paintopt.paint.history.FilmHistory`; for the playback page's film over time).
     """
     tcp_poses = np.asarray(tcp_poses, dtype=float)
     t = np.asarray(t, dtype=float)
@@ -202,7 +216,8 @@ def simulate(
     radius = math.hypot(depth, r_max * (standoff + depth) / standoff)
 
     cos_incidence = math.cos(math.radians(max_normal_angle_deg))
-    gun, rot, dt = substeps(tcp_poses, t, spray, standoff=standoff, max_step=max_step_fraction * eb)
+    gun, rot, dt, t_mid = _substeps(tcp_poses, t, spray, standoff=standoff, max_step=max_step_fraction * eb)
+    recorder = HistoryRecorder(n, t_mid) if history else None
     thickness = np.zeros(n)
     footprint = np.zeros(n, dtype=bool)
     use_shadows = (mesh is not None) if shadows is None else bool(shadows)
@@ -233,6 +248,8 @@ def simulate(
                         rate = np.where(vis, rate, 0.0)
                         in_fp &= vis
                 thickness += np.bincount(jj, weights=rate * dt[ii], minlength=n)
+                if recorder is not None:
+                    recorder.add(ii, jj, rate * dt[ii])
                 footprint[jj[in_fp]] = True
 
     spray_time = float(dt.sum())
@@ -255,7 +272,7 @@ def simulate(
         if paintable_mask.shape != (n,):
             raise PaintError(f"paintable: expected shape ({n},), got {paintable_mask.shape}")
     log.debug("paint: %d sub-steps, %d points, reach radius %.3f m", len(dt), n, radius)
-    return compute_metrics(
+    result = compute_metrics(
         points=pts,
         normals=nrm,
         thickness_um=thickness,
@@ -270,6 +287,10 @@ def simulate(
         extra={"footprint_scale": footprint_scale, "shadows": use_shadows},
         faceable=faces if paintable is None else None,
     )
+    if recorder is not None:
+        result = replace(result, history=recorder.finish(painted_um=HISTORY_PAINTED_SHARE
+                                                          * settings.target_thickness_um))
+    return result
 
 
 

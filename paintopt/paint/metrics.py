@@ -94,6 +94,8 @@ class PaintResult:
         n_samples: time sub-samples integrated.
         model: spray model name.
         extra: anything else worth reporting.
+        history: when each point's film built up (:class:`~paintopt.paint.history.FilmHistory`),
+            if the simulation recorded it; not part of :meth:`to_dict`.
     """
 
     points: np.ndarray
@@ -119,6 +121,7 @@ class PaintResult:
     n_samples: int
     model: str
     extra: dict[str, Any] = field(default_factory=dict)
+    history: Any = field(default=None, repr=False)
 
     @property
     def paintable_area(self) -> float:

@@ -78,10 +78,12 @@ def paint_problem(
     surface: PaintSurface | None = None,
     shadows: bool = True,
     rng: np.random.Generator | None = None,
+    history: bool = True,
     **kwargs: Any,
 ) -> PaintResult:
     """Film on the part after ``trajectory``: TCP poses by FK, the problem's spray settings and standoff.
 
+    ``history``: record when the film built up (``result.history``, for the playback page).
     Keyword arguments pass to :func:`paintopt.paint.simulate` (e.g. ``footprint_scale``).
     """
     surface = surface if surface is not None else paint_surface(problem, cloud, rng=rng)
@@ -97,6 +99,7 @@ def paint_problem(
         shadows=use_shadows,
         shadow_tolerance=surface.shadow_tolerance,
         point_area=surface.area,
+        history=history,
         **kwargs,
     )
     log.info(

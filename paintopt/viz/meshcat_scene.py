@@ -81,6 +81,8 @@ class SceneStyle:
     fps: float = 30.0
     max_frames: int = 3600
     colormap: str = "viridis"
+    #: cloud points with no film yet (playback page, film over time): a colour the colour map lacks
+    unpainted_color: Rgb = (1.0, 0.62, 0.62)
     camera_offset: tuple[float, float, float] = (0.40, -1.10, 0.80)
 
 
@@ -92,11 +94,14 @@ class FilmThickness:
         points: (N, 3) surface points [m], world frame.
         values: (N,) thickness [um].
         target: target thickness [um] (centres the colour bar), or None.
+        history: when the film of each point built up (``paintopt.paint.history.FilmHistory``), or
+            None; the playback page then shows the film accumulated up to the current time.
     """
 
     points: np.ndarray
     values: np.ndarray
     target: float | None = None
+    history: Any = None
 
 
 @dataclass(frozen=True)
@@ -127,6 +132,7 @@ class SceneInfo:
     n_normals: int
     n_robot_geometries: int
     color_bar: ColorBar | None
+    film_timeline: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -275,14 +281,62 @@ def color_bar_for(thickness: FilmThickness, colormap: str) -> ColorBar:
     return ColorBar(colormap=colormap, vmin=0.0, vmax=max(vmax, 1e-9), target=thickness.target)
 
 
-def thickness_colors(points: np.ndarray, thickness: FilmThickness, bar: ColorBar) -> np.ndarray:
-    """(N, 3) colours of ``points`` from the nearest thickness sample (exact if the same points)."""
+def nearest_sample(points: np.ndarray, thickness: FilmThickness) -> np.ndarray:
+    """(N,) index of the thickness sample nearest each of ``points``."""
     from scipy.spatial import cKDTree
 
-    src = np.asarray(thickness.points, dtype=float)
+    _, idx = cKDTree(np.asarray(thickness.points, dtype=float)).query(points, k=1)
+    return np.asarray(idx, dtype=np.int64)
+
+
+def thickness_colors(points: np.ndarray, thickness: FilmThickness, bar: ColorBar,
+                     idx: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) colours of ``points`` from the nearest thickness sample (exact if the same points);
+    ``idx``: that sample's index per point if already known."""
     vals = np.nan_to_num(np.asarray(thickness.values, dtype=float), nan=0.0)
-    _, idx = cKDTree(src).query(points, k=1)
+    idx = nearest_sample(points, thickness) if idx is None else idx
     return _cmap(bar.colormap, (vals[idx] - bar.vmin) / (bar.vmax - bar.vmin))
+
+
+#: film-timeline times are stored as uint16 counts of this [s] (or longer for long trajectories)
+TIMELINE_UNIT = 1.0 / 30.0
+_NEVER = 65535
+
+
+def film_timeline(thickness: FilmThickness, idx: np.ndarray, bar: ColorBar, style: SceneStyle) -> dict[str, Any] | None:
+    """What the playback page needs to colour the drawn points by the film so far (None without a history).
+
+    One little-endian uint16 array, base64: the final film of each drawn point on the colour
+    bar (0..65535 = vmin..vmax), the time it was painted, then the time it reached each share in
+    ``levels`` of its final film, in ``unit`` [s] (rounded up; 65535 = never). A 256-entry
+    colour map (uint8 RGB, base64) and the unpainted colour go with it.
+    """
+    h = thickness.history
+    if h is None:
+        return None
+    vals = np.nan_to_num(np.asarray(thickness.values, dtype=float), nan=0.0)[idx]
+    finite = np.concatenate([np.asarray(h.painted, float)[idx], np.asarray(h.times, float)[idx].ravel()])
+    finite = finite[np.isfinite(finite)]
+    t_max = float(finite.max()) if finite.size else 0.0
+    unit = max(TIMELINE_UNIT, t_max / (_NEVER - 2))
+
+    def ticks(t: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(t), np.minimum(np.ceil(np.nan_to_num(t, posinf=0.0) / unit - 1e-9), _NEVER - 1),
+                        _NEVER).astype(np.uint16)
+
+    final = np.round(np.clip((vals - bar.vmin) / (bar.vmax - bar.vmin), 0.0, 1.0) * 65535).astype(np.uint16)
+    times = np.asarray(h.times, dtype=float)[idx]
+    data = np.concatenate([final, ticks(np.asarray(h.painted, float)[idx]), ticks(times.T.ravel())]).astype("<u2")
+    lut = np.round(255 * _cmap(bar.colormap, np.linspace(0.0, 1.0, 256))).astype(np.uint8)
+    return {
+        "n": int(len(idx)),
+        "unit": unit,
+        "levels": [float(x) for x in h.levels],
+        "data": base64.b64encode(data.tobytes()).decode("ascii"),
+        "lut": base64.b64encode(lut.tobytes()).decode("ascii"),
+        "unpainted": [float(c) for c in style.unpainted_color],
+        "painted_um": float(h.painted_um),
+    }
 
 
 def _first_attr(obj: Any, names: tuple[str, ...]) -> Any:
@@ -306,7 +360,8 @@ def as_film_thickness(obj: Any) -> FilmThickness | None:
         )
     target = _first_attr(obj, ("target_thickness_um", "target"))
     return FilmThickness(
-        np.asarray(pts, float), np.asarray(vals, float).ravel(), None if target is None else float(target)
+        np.asarray(pts, float), np.asarray(vals, float).ravel(), None if target is None else float(target),
+        history=getattr(obj, "history", None),
     )
 
 
@@ -519,13 +574,16 @@ def build_scene(
     film = as_film_thickness(thickness)
     bar = color_bar_for(film, style.colormap) if film is not None else None
     n_pts = n_nrm = 0
+    timeline = None
     shown = cloud if cloud is not None and len(cloud) > 0 else None  # the cloud, if it has points
     source = shown.points if shown is not None else (
         np.asarray(film.points, float) if film is not None else np.empty((0, 3)))
     if len(source):
         pts = source[subsample_indices(len(source), style.max_cloud_points)]
         if film is not None and bar is not None:  # bar is set whenever film is
-            col = thickness_colors(pts, film, bar)
+            idx = nearest_sample(pts, film)
+            col = thickness_colors(pts, film, bar, idx)
+            timeline = film_timeline(film, idx, bar, style)
         else:
             col = np.tile(np.asarray(style.cloud_color), (len(pts), 1))
         geom = mg.PointsGeometry(pts.T.astype(np.float32), col.T.astype(np.float32))
@@ -575,7 +633,7 @@ def build_scene(
     vis["/Cameras/default"].set_transform(cam)
     dx, dy, dz = style.camera_offset
     vis["/Cameras/default/rotated/<object>"].set_property("position", [dx, dz, -dy])  # y-up frame
-    return SceneInfo(n_pts, n_nrm, len(visuals), bar)
+    return SceneInfo(n_pts, n_nrm, len(visuals), bar, timeline)
 
 
 # ----------------------------------------------------------------------------- animation

@@ -51,7 +51,7 @@ class PlaybackError(PaintoptError):
 # ----------------------------------------------------------------------------- the page
 
 
-def _legend_html(bar: ColorBar) -> str:
+def _legend_html(bar: ColorBar, timeline: dict[str, Any] | None = None) -> str:
     ticks = [(bar.vmin, 0.0), (bar.vmax, 100.0)]
     if bar.target is not None and bar.vmin < bar.target < bar.vmax:
         ticks.append((bar.target, 100.0 * (bar.target - bar.vmin) / (bar.vmax - bar.vmin)))
@@ -59,11 +59,19 @@ def _legend_html(bar: ColorBar) -> str:
         f'<span style="position:absolute;left:{pos:.1f}%;transform:translateX(-50%)">{val:.0f}</span>'
         for val, pos in ticks
     )
+    heading = ("film so far" if timeline else "film thickness") + " [&micro;m]" + (
+        f" (target {bar.target:.0f})" if bar.target is not None else "")
+    unpainted = ""
+    if timeline:
+        rgb = "#" + "".join(f"{int(round(255 * c)):02x}" for c in timeline["unpainted"])
+        unpainted = (f'\n <div style="margin-top:6px"><span style="display:inline-block;width:10px;height:10px;'
+                     f'background:{rgb};vertical-align:middle"></span> no film yet '
+                     f'(&lt; {timeline["painted_um"]:.2g} &micro;m)</div>')
     return f"""<div id="paintopt-legend" style="position:absolute;left:12px;bottom:12px;z-index:10;
  background:rgba(255,255,255,0.85);padding:6px 10px 18px 10px;border-radius:4px;font:12px sans-serif;width:220px">
- <div>film thickness [&micro;m]{' (target ' + f'{bar.target:.0f}' + ')' if bar.target is not None else ''}</div>
+ <div>{heading}</div>
  <div style="height:12px;margin-top:4px;background:{bar.css_gradient()}"></div>
- <div style="position:relative;height:12px">{labels}</div>
+ <div style="position:relative;height:12px">{labels}</div>{unpainted}
 </div>"""
 
 
@@ -72,6 +80,51 @@ def _info_html(title: str, anim: AnimationInfo) -> str:
  max-width:calc(100% - 280px);color:#fff;font:12px sans-serif;text-shadow:0 0 3px #000">{_html.escape(title)} &mdash;
  {anim.duration:.1f} s, {anim.n_frames} frames at {anim.fps:.0f} fps
  (Open Controls &rarr; Animations for play/pause/time; URL <code>#t=SECONDS</code> pauses there)</div>"""
+
+
+def _film_script(timeline: dict[str, Any]) -> str:
+    """Recolour the cloud with the film accumulated up to the animation's time (see
+    :func:`~paintopt.viz.meshcat_scene.film_timeline` for the data): unpainted points in the
+    unpainted colour, painted ones by the final film times the largest share of it reached, the
+    final colour once done. Hooked on the animator's progress display, which both playing and
+    seeking call."""
+    return f"""
+(function () {{
+  var F = {json.dumps(timeline)};
+  function bytes(b64) {{
+    var s = atob(b64), b = new Uint8Array(s.length);
+    for (var i = 0; i < s.length; i++) b[i] = s.charCodeAt(i);
+    return b;
+  }}
+  var node = viewer.scene_tree.find(["meshcat", "cloud", "points", "<object>"]);
+  var obj = node && node.object;
+  if (!obj || !obj.geometry || !obj.geometry.attributes.color) return;
+  var col = obj.geometry.attributes.color, c = col.array, done = c.slice();
+  var n = F.n, L = F.levels.length, d = new Uint16Array(bytes(F.data).buffer), lut = bytes(F.lut);
+  if (c.length !== 3 * n || d.length !== (2 + L) * n) return;
+  var last = -1;
+  function show(t) {{
+    var f = Math.floor(t / F.unit + 1e-6);
+    if (f === last) return;
+    last = f;
+    for (var i = 0; i < n; i++) {{
+      var o = 3 * i;
+      if (d[n + i] > f) {{ c[o] = F.unpainted[0]; c[o + 1] = F.unpainted[1]; c[o + 2] = F.unpainted[2]; continue; }}
+      var k = 0;
+      while (k < L && d[(2 + k) * n + i] <= f) k++;
+      if (k === L) {{ c[o] = done[o]; c[o + 1] = done[o + 1]; c[o + 2] = done[o + 2]; continue; }}
+      var x = 3 * Math.round(255 * (k ? F.levels[k - 1] : 0) * d[i] / 65535);
+      c[o] = lut[x] / 255; c[o + 1] = lut[x + 1] / 255; c[o + 2] = lut[x + 2] / 255;
+    }}
+    col.needsUpdate = true;
+    viewer.set_dirty();
+  }}
+  var a = viewer.animator, shown = a.display_progress.bind(a);
+  a.display_progress = function (t) {{ shown(t); show(t); }};
+  window.paintopt_film = {{ show: show, n: n }};
+  show(a.time || 0);
+}})();
+"""
 
 
 def _seek_script(anim: AnimationInfo) -> str:
@@ -112,8 +165,10 @@ def playback_html(
         q=np.asarray(trajectory.q[0]) if len(trajectory.q) else None, style=style,
     )
     anim = animate_trajectory(vis, robot, trajectory, speed=1.0, play=True, style=style)
-    body = _info_html(title, anim) + (_legend_html(info.color_bar) if info.color_bar is not None else "")
-    page = window.static_html(title=title, body=body, script=_seek_script(anim))
+    body = _info_html(title, anim) + (
+        _legend_html(info.color_bar, info.film_timeline) if info.color_bar is not None else "")
+    script = (_film_script(info.film_timeline) if info.film_timeline is not None else "") + _seek_script(anim)
+    page = window.static_html(title=title, body=body, script=script)
     return page, info, anim
 
 

@@ -55,6 +55,13 @@ def test_simulate_trajectory_uses_pinocchio_fk(robot):
     want = simulate(poses, traj.t, traj.spray, pts, nrm, s0, standoff=0.15, point_area=2.5e-5)
     assert got.thickness_um.max() > 1.0
     np.testing.assert_allclose(got.thickness_um, want.thickness_um, rtol=1e-9, atol=1e-9)
+    # with the history: the same film; painted points got it during the sweep, done after painted
+    hist = simulate_trajectory(traj, robot, pts, nrm, s0, standoff=0.15, point_area=2.5e-5, history=True)
+    np.testing.assert_array_equal(hist.thickness_um, got.thickness_um)
+    h = hist.history
+    on = got.thickness_um >= h.painted_um
+    assert on.sum() > 10 and np.all(np.isinf(h.painted[~on]))
+    assert np.all((h.painted[on] >= 0) & (h.times[on, -1] >= h.painted[on]) & (h.times[on, -1] <= traj.t[-1] + 0.02))
 
 
 def test_paint_problem_and_outputs(robot, tmp_path):
@@ -66,6 +73,9 @@ def test_paint_problem_and_outputs(robot, tmp_path):
     assert surf.area.sum() == pytest.approx(0.2 * 0.15 + 2 * (0.2 + 0.15) * prob.scene.part.thickness, rel=0.02)
     res = paint_problem(prob, _sweep(robot, 30), robot, surface=surf)
     assert res.extra["shadows"] is True
+    # the build-up is recorded by default (for the playback page)
+    assert res.history is not None and res.history.times.shape[0] == len(res.points)
+    assert paint_problem(prob, _sweep(robot, 30), robot, surface=surf, history=False).history is None
     files = write_paint_outputs(res, tmp_path)
     assert all(f.exists() for f in files) and (tmp_path / "plots" / "thickness.png").exists()
     d = res.to_report_dict()

@@ -71,3 +71,31 @@ def test_page_draws_robot_and_part_and_arm_moves(
     ra, pa, _ = masks(screenshot(page, tmp_path / "autoplay.png", size=size, budget_ms=2500))
     assert pa.sum() > 0.003 * n and ra.sum() > 0.003 * n
     assert (r0 ^ ra).sum() > 0.3 * min(r0.sum(), ra.sum())
+
+
+def test_cloud_shows_the_film_so_far(tmp_path, viz_robot, viz_meshes, viz_cloud, viz_trajectory):
+    # left half of the panel painted at 1.2 s, right half at 1.8 s: red (unpainted) points on the
+    # whole panel before, on the right half between, none after (but the legend's swatch)
+    from paintopt.paint.history import FilmHistory
+    from paintopt.viz.meshcat_scene import FilmThickness
+
+    pts = viz_cloud.points
+    t_p = np.where(pts[:, 0] < 0.55, 1.2, 1.8)
+    hist = FilmHistory(levels=(0.25, 0.5, 0.75, 0.995), times=np.stack([t_p + 0.05 * k for k in range(1, 5)], 1),
+                       painted=t_p, painted_um=0.5)
+    film = FilmThickness(pts, np.full(len(pts), 50.0), target=50.0, history=hist)
+    style = SceneStyle(robot_color=(1.0, 0.0, 1.0), mesh_colors=STYLE.mesh_colors, cloud_point_size=0.02,
+                       n_normals=0, cone_opacity=0.0, unpainted_color=(1.0, 0.0, 0.0))
+    page = write_playback_html(tmp_path / "playback.html", viz_robot, viz_meshes, viz_cloud, None, viz_trajectory,
+                               thickness=film, style=style)
+    red = []
+    for t in (0.5, 1.5, 2.5):
+        from PIL import Image
+
+        shot = screenshot(page, tmp_path / f"film{t}.png", t=t, size=(400, 300), budget_ms=1000)
+        a = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+        red.append(int(((a[..., 0] > 200) & (a[..., 1] < 60) & (a[..., 2] < 60)).sum()))
+    swatch = 10 * 10
+    assert red[0] > 4 * swatch, red
+    assert 0.25 * (red[0] - swatch) < red[1] - swatch < 0.75 * (red[0] - swatch), red
+    assert red[2] <= 1.5 * swatch, red

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import re
 import socket
 
@@ -187,3 +188,36 @@ def test_relative_problem_files_resolve_via_report(
     (out / "report.json").write_text(json.dumps({"problem_file": str(src / "prob.yaml")}), encoding="utf-8")
     run = load_run(out)
     assert "part" in run.scene_meshes
+
+
+def test_page_carries_the_film_timeline(viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory):
+    from paintopt.paint.history import FilmHistory
+
+    rng = np.random.default_rng(5)
+    n = len(viz_cloud)
+    painted = np.where(rng.random(n) < 0.2, np.inf, rng.uniform(0.5, 2.5, n))  # a fifth never painted
+    times = painted[:, None] + np.array([0.1, 0.2, 0.3, 0.4])
+    vals = np.where(np.isfinite(painted), 60.0, 0.0)
+    hist = FilmHistory(levels=(0.25, 0.5, 0.75, 0.995), times=times, painted=painted, painted_um=0.5)
+    page, info, _ = playback_html(viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory,
+                                  thickness=FilmThickness(viz_cloud.points, vals, target=50.0, history=hist))
+    tl = info.film_timeline
+    assert tl is not None and tl["n"] == info.n_cloud_points == n  # every point drawn, in order
+    assert "film so far" in page and "no film yet" in page and "paintopt_film" in page
+    F = json.loads(re.search(r"var F = (\{.*?\});\n", page).group(1))
+    assert F == tl
+    d = np.frombuffer(base64.b64decode(F["data"]), dtype="<u2")
+    assert len(d) == (2 + 4) * n
+    final, when, lv = d[:n], d[n : 2 * n], d[2 * n :].reshape(4, n)
+    # the final film on the colour bar [0, 100] um, times in frames rounded up, never = 65535
+    np.testing.assert_array_equal(final, np.round(vals / 100.0 * 65535))
+    unit = F["unit"]
+    assert unit == pytest.approx(1 / 30)
+    fin = np.isfinite(painted)
+    np.testing.assert_array_equal(when[~fin], 65535)
+    np.testing.assert_array_equal(when[fin], np.ceil(painted[fin] / unit - 1e-9))
+    np.testing.assert_array_equal(lv[2][fin], np.ceil(times[fin, 2] / unit - 1e-9))
+    # without a history: the final film only, as before
+    page0, info0, _ = playback_html(viz_robot, viz_meshes, viz_cloud, viz_tool_path, viz_trajectory,
+                                    thickness=FilmThickness(viz_cloud.points, vals, target=50.0))
+    assert info0.film_timeline is None and "paintopt_film" not in page0 and "film thickness" in page0
