@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from scipy import integrate
+from scipy.optimize import minimize_scalar
 
 from paintopt.paint import simulate
 from paintopt.paint.deposit import simulate_trajectory
@@ -175,3 +176,88 @@ def test_valve_flow_keeps_the_flow_setting_and_is_zero_while_closed():
     assert held.sum() == pytest.approx(0.5 * (t_close - t_open), rel=1e-9)
     assert np.all(f[(tt < t_open - 1e-12) | (tt >= t_close - 1e-12)] == 0.0)
     assert math.isclose(f[np.searchsorted(tt, t_open)], 0.5)
+
+
+@pytest.mark.slow
+def test_flat_panel_solve_paints_from_where_the_spray_is_wanted():
+    """A whole solve of problems/flat_panel.yaml without lead-ins (the spray starts at the panel's
+    edge) and the default trigger delays: the output leads every switch by round(0.05 / 0.008) = 6
+    samples in the files and the program, and the film along a stroke's centre line rises like the
+    pattern swept over it from where the trajectory's spray turns on (within 1 mm)."""
+    import yaml
+
+    from paintopt.export.urscript import urscript_servoj
+    from paintopt.pipeline import run
+    from paintopt.problem import PACKAGE_ROOT, parse_problem
+
+    data = yaml.safe_load((PACKAGE_ROOT / "problems" / "flat_panel.yaml").read_text())
+    data.setdefault("coverage", {}).update({"lead_in": 0.0, "lead_out": 0.0})
+    # the paint speed held from the edge on (the film ramp of one speed), slow enough for every stroke
+    data["spray"] = {"flow": "constant", "paint_speed": 0.1}
+    # held at the spray spot: the gun still turns a little as a stroke starts, and the film follows the spot
+    data["limits"] = {"speed_reference": "surface"}
+    problem = parse_problem(data)
+    s = problem.spray
+    assert (s.trigger_on_s, s.trigger_off_s) == (0.05, 0.05)
+    res = run(problem)
+    tr = res.trajectory
+    on = np.asarray(tr.spray, bool)
+    cmd = spray_command(on, tr.dt, trigger_on_s=0.05, trigger_off_s=0.05)
+    rises, falls = np.flatnonzero(~on[:-1] & on[1:]) + 1, np.flatnonzero(on[:-1] & ~on[1:]) + 1
+    c_rises, c_falls = np.flatnonzero(~cmd[:-1] & cmd[1:]) + 1, np.flatnonzero(cmd[:-1] & ~cmd[1:]) + 1
+    assert len(rises) >= 3
+    np.testing.assert_array_equal(c_rises, rises - 6)
+    np.testing.assert_array_equal(c_falls, falls - 6)
+    lines = urscript_servoj(tr, s, robot=res.robot).splitlines()
+    servo = [i for i, ln in enumerate(lines) if ln.strip().startswith("servoj(")]
+    sample_of = {li: k for k, li in enumerate(servo)}
+    do_on = [sample_of[i + 1] for i, ln in enumerate(lines) if ln.strip() == "set_standard_digital_out(0, True)"]
+    assert do_on == list(c_rises)
+    assert not res.strokes_left_out
+
+    paint = res.paint
+    top = paint.normals[:, 2] > 0.99
+    gun_xy = res.robot.fk_batch(tr.q[on])[:, :2, 3]
+    run_of = np.cumsum(np.r_[0, np.diff(on.astype(int)) > 0])[on]  # spray run of each spray-on sample
+
+    def site(k: int):
+        """The stroke starting at sample k: gun pose, direction, speed, and the panel points near
+        its centre line from 5 mm before to 35 mm into it, if it runs straight along the
+        pattern's length and no other stroke passes within the pattern's half-width of them
+        (the outer strokes follow the scanned edge and wander)."""
+        T = res.robot.fk_batch(tr.q[k : k + 41])
+        spot = T[:, :3, 3] + problem.coverage.standoff * T[:, :3, 2]  # the spray spot on the panel
+        d = spot[40] - spot[20]
+        v = float(np.linalg.norm(d)) / (20 * tr.dt)
+        d /= np.linalg.norm(d)
+        axis = T[0, :3, 2]
+        rel = paint.points - spot[0]
+        along, side = rel @ d, rel @ np.cross(axis, d)
+        near = top & (np.abs(side) < 0.006) & (along > -0.005) & (along < 0.035)
+        others = gun_xy[run_of != run_of[np.searchsorted(np.flatnonzero(on), k)]]
+        clear = near.any() and np.min(np.linalg.norm(others[:, None] - paint.points[near][None, :, :2], axis=2)) > (
+            s.width / 2 + 0.002)
+        straight = np.degrees(np.arccos(d @ T[0, :3, 0])) < 2.0
+        return (straight and clear), T[0], v, along, side, near
+
+    k = next(int(r) for r in rises if site(int(r))[0])
+    _, T0, v, along, side, near = site(k)
+    assert v == pytest.approx(s.paint_speed, rel=0.01)
+    assert near.sum() > 10
+    b = s.length / 2
+    # valve open time as the simulation has it (output + lead), from the spray-on sample's time
+    iv = valve_intervals(cmd, tr.t, trigger_on_s=0.05, trigger_off_s=0.05)
+    t_open = min(iv, key=lambda x: abs(x[0] - tr.t[k]))[0]
+    assert abs(t_open - tr.t[k]) <= tr.dt / 2
+
+    def want(x, shift):
+        u = side[near]
+        return np.array([integrate.quad(lambda w, ui=ui: _hand_rate(ui, w, s), -b, min(b, xi - shift))[0] / v
+                         if xi - shift > -b else 0.0 for xi, ui in zip(x, u, strict=True)])
+
+    x = along[near]
+    fit = minimize_scalar(lambda sh: float(np.sum((paint.thickness_um[near] - want(x, sh)) ** 2)),
+                          bounds=(-0.01, 0.01), method="bounded")
+    assert abs(fit.x) < 1e-3, fit.x  # the film's edge within 1 mm of the spray-on position
+    steady = integrate.quad(lambda w: _hand_rate(0.0, w, s), -b, b)[0] / v
+    assert np.max(np.abs(paint.thickness_um[near] - want(x, fit.x))) < 0.03 * steady
