@@ -1,8 +1,9 @@
 """Playback-page figures: time to write ``playback.html`` and its size, by trajectory length.
 
 Inputs: the default problem's scene, its simulated scan (the real cloud) and a sine-panel film
-thickness; the arm motion is made up (a smooth sweep between two configurations, spraying in the
-middle third) because only its length matters here. Optionally screenshots the page in headless
+thickness with a made-up build-up over time (the page's film over time); the arm motion is made
+up (a smooth sweep between two configurations, spraying in the middle third) because only its
+length matters here. Optionally screenshots the page in headless
 chromium and reports that time too.
 
 Run: ``.venv/bin/python benchmarks/bench_playback.py [--durations 10 60 300] [--shot]``
@@ -13,10 +14,12 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from paintopt.paint.history import HISTORY_LEVELS, FilmHistory
 from paintopt.problem import PACKAGE_ROOT, load_problem
 from paintopt.robot.model import load_robot
 from paintopt.scan import make_part, scan, scene_meshes
@@ -61,8 +64,14 @@ def main() -> None:
         for d in a.durations:
             tr = sweep(d)
             path = Path(tmp) / f"p{d:g}.html"
+            # film over time: painted across the sprayed middle third, left to right
+            x = (pts[:, 0] - pts[:, 0].min()) / max(np.ptp(pts[:, 0]), 1e-9)
+            t_p = d / 3 + x * d / 3
+            hist = FilmHistory(levels=HISTORY_LEVELS, painted=t_p, painted_um=0.5,
+                               times=t_p[:, None] + np.linspace(0.05, 0.2, len(HISTORY_LEVELS)))
             t1 = time.perf_counter()
-            page, _, anim = playback_html(robot, meshes, cloud, None, tr, thickness=film, title=problem.name)
+            page, _, anim = playback_html(robot, meshes, cloud, None, tr, thickness=replace(film, history=hist),
+                                          title=problem.name)
             path.write_text(page, encoding="utf-8")
             t_write = time.perf_counter() - t1
             line = f"{d:12.0f} {anim.n_frames:7d} {anim.fps:5.1f} {t_write:9.2f} {path.stat().st_size / 1e6:9.2f}"

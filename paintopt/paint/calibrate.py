@@ -61,6 +61,8 @@ MIN_POINTS = 3
 MISFIT_RATIO = 2.0
 #: a fitted parameter whose one-sigma uncertainty exceeds this share of its value is flagged
 POORLY_DETERMINED = 0.2
+#: a profile whose first or last point has more than this share of its peak film is cut short
+EDGE_SHARE = 0.1
 _HEADER_KEYS = ("speed_m_s", "standoff_m", "direction")
 _KEY_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(.*?)\s*$")
 _BETA_BOUNDS = (1.0, 100.0)  # as spray.beta1 / beta2 accept
@@ -493,6 +495,11 @@ def calibrate(
         if np.isclose(x[i], fam.lower[i], rtol=1e-6) or np.isclose(x[i], fam.upper[i], rtol=1e-6):
             warnings.append(f"{n} ended at its bound {x[i]:.6g}: the fit wants it beyond, its uncertainty is not "
                             "meaningful")
+    for st in stripes:
+        edge = max(float(st.film[0]), float(st.film[-1]))
+        if edge > EDGE_SHARE * float(st.film.max()):
+            warnings.append(f"{st.path.name}: the profile ends at {edge:.3g} um ({100 * edge / st.film.max():.0f} % "
+                            "of its peak): measure out to bare panel on both sides, the fit needs the pattern's edges")
     for i, n in enumerate(fam.names):
         if sd[i] > POORLY_DETERMINED * abs(x[i]):
             warnings.append(f"{n} is poorly determined ({_num(x[i])} +- {sd[i]:.2g}, {100 * sd[i] / abs(x[i]):.0f} %)"

@@ -150,6 +150,16 @@ def test_gaussian_recovered_and_beta_stripes_are_a_reported_misfit():
     assert "# WARNING: misfit" in to_yaml(bad)
 
 
+def test_a_profile_cut_short_is_flagged():
+    m = _beta()
+    full = _stripe(m, "across", seed=14)
+    keep = np.abs(full.position) < 0.025  # inside the 40 mm half-width
+    cut = Stripe(Path("cut.csv"), full.position[keep], full.film[keep], full.speed, full.standoff)
+    cal = calibrate([cut])
+    assert any(w.startswith("cut.csv: the profile ends at") for w in cal.warnings)
+    assert not any("profile ends" in w for w in calibrate([full]).warnings)
+
+
 def test_scatter_noise_estimate():
     rng = np.random.default_rng(10)
     x = np.sort(rng.uniform(-0.05, 0.05, 1500))  # uneven spacing
