@@ -124,12 +124,16 @@ def valve_flow(
         return t, np.where(on, level, 0.0)
     cmd = spray_command(on, dt, trigger_on_s=trigger_on_s, trigger_off_s=trigger_off_s)
     iv = valve_intervals(cmd, t, trigger_on_s=trigger_on_s, trigger_off_s=trigger_off_s)
+    if not iv:
+        return t, np.zeros(len(t))
     edges = np.array([x for pair in iv for x in pair], dtype=float)
     # switch times that fall on a sample (to round-off) are that sample
-    near = np.abs(edges[:, None] - t[None, :]).min(axis=1) > 1e-9 if len(edges) else np.zeros(0, bool)
-    tt = np.union1d(t, edges[near])
-    opened = np.zeros(len(tt), dtype=bool)
-    for t_open, t_close in iv:
-        opened |= (tt >= t_open - 1e-9) & (tt < t_close - 1e-9)
+    j = np.clip(np.searchsorted(t, edges), 1, max(len(t) - 1, 1)) if len(t) > 1 else np.zeros(len(edges), int)
+    gap = np.minimum(np.abs(edges - t[j]), np.abs(edges - t[j - 1])) if len(t) > 1 else np.abs(edges - t[0])
+    tt = np.union1d(t, edges[gap > 1e-9])
+    opens = np.array([a for a, _ in iv])
+    closes = np.array([b for _, b in iv])
+    i = np.searchsorted(opens - 1e-9, tt, side="right") - 1  # the last interval opened by then
+    opened = (i >= 0) & (tt < closes[np.maximum(i, 0)] - 1e-9)
     k = np.clip(np.searchsorted(t, tt + 1e-9, side="right") - 1, 0, len(t) - 1)
     return tt, np.where(opened, level[k], 0.0)

@@ -100,10 +100,12 @@ def _film_edge(points_x: np.ndarray, film: np.ndarray, level: float, *, rising: 
     return float(points_x[j] + (level - film[j]) * (points_x[i] - points_x[j]) / (film[i] - film[j]))
 
 
-@pytest.mark.parametrize("lead,lag", [(0.05, 0.05), (0.045, 0.07), (0.0, 0.0)])
-def test_film_starts_and_stops_where_the_paint_is_wanted(lead, lag):
+@pytest.mark.parametrize("lead,lag,spline", [(0.05, 0.05, True), (0.045, 0.07, True), (0.045, 0.07, False),
+                                             (0.0, 0.0, True)])
+def test_film_starts_and_stops_where_the_paint_is_wanted(lead, lag, spline):
+    # spline False: a trajectory read from file, q between samples interpolated linearly
     s = SpraySettings(trigger_on_s=lead, trigger_off_s=lag)
-    tr = _stroke_trajectory(-0.05, 0.06)
+    tr = _stroke_trajectory(-0.05, 0.06, spline=spline)
     on = np.flatnonzero(tr.spray)
     x_start, x_stop = float(tr.q[on[0], 0]), float(tr.q[on[-1] + 1, 0])  # where the wanted spray begins / ends
     xs = np.arange(-0.1, 0.11, 0.0005)
