@@ -146,7 +146,11 @@ def _calibrate_args(p: argparse.ArgumentParser) -> None:
         cal, text = run_calibrate(a.stripes, model=a.model, out=a.out, speed=a.speed, standoff=a.standoff,
                                   reference_standoff=a.reference_standoff, noise_um=a.noise_um, length=a.length,
                                   beta2=a.beta2)
-        print(summary(cal) + (f"\n-> {a.out}" if a.out is not None else "\n" + text), end="\n" if a.out else "")
+        if a.out is not None:
+            print(f"{summary(cal)}\n-> {a.out}")
+        else:  # stdout is the YAML alone (> spray.yaml), the summary goes beside it
+            print(summary(cal), file=sys.stderr)
+            print(text, end="")
         return EXIT_FAILED if cal.misfit else EXIT_OK
 
     p.set_defaults(run=run)

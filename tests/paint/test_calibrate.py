@@ -186,6 +186,10 @@ def test_cli_writes_a_spray_section_a_problem_accepts(tmp_path, capsys):
                  "--out", str(tmp_path / "g.yaml")]) == 1
     assert "warning: misfit" in capsys.readouterr().out
     assert yaml.safe_load((tmp_path / "g.yaml").read_text())["spray"]["model"] == "gaussian"
+    # without --out: stdout is the YAML alone, the summary on stderr
+    assert main(["calibrate", str(a), "--speed", "0.2", "--standoff", "0.15"]) == 0
+    got = capsys.readouterr()
+    assert yaml.safe_load(got.out)["spray"]["model"] == "beta" and "RMS residual" in got.err
 
 
 @pytest.mark.parametrize(
