@@ -726,8 +726,9 @@ def write_outputs(
         report = dict(result.report)
         if problem.outputs.ros2:
             from paintopt.export.ros2 import report_entry
+            from paintopt.export.trajectory_io import valve_command
 
-            report["ros2"] = report_entry(tmp, result.trajectory)
+            report["ros2"] = report_entry(tmp, result.trajectory, valve_command(result.trajectory, problem.spray))
         report["timings_s"] = {**report.get("timings_s", {}),
                                "outputs": {k: round(v, 6) for k, v in clock.timings.items()}}
         write_report(tmp / "report.json", report)

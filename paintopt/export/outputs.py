@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from paintopt.export.trajectory_io import write_trajectory_csv, write_trajectory_json
+from paintopt.export.trajectory_io import valve_command, write_trajectory_csv, write_trajectory_json
 from paintopt.export.urscript import write_urscript
 from paintopt.problem import OutputSettings, SpraySettings
 from paintopt.types import ToolPath, Trajectory
@@ -29,13 +29,13 @@ def write_trajectory_files(
     out = Path(out_dir)
     names = robot.joint_names
     files = {
-        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory),
-        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names),
+        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory, spray=spray),
+        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names, spray=spray),
         "program.script": write_urscript(out / "program.script", trajectory, spray, robot=robot,
                                          tool_path=tool_path, mode=outputs.urscript),
     }
     if outputs.ros2:
         from paintopt.export.ros2 import write_ros2
 
-        files.update(write_ros2(out, trajectory, names).files)
+        files.update(write_ros2(out, trajectory, names, spray_command=valve_command(trajectory, spray)).files)
     return files

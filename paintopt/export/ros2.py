@@ -213,7 +213,7 @@ def write_bag(path: Path | str, trajectory: Trajectory, joint_names: Sequence[st
     return _bag(Path(path), trajectory, joint_names_for(np.asarray(trajectory.q).shape[1], joint_names))
 
 
-def _bag(path: Path, tr: Trajectory, names: list[str]) -> tuple[int, int]:
+def _bag(path: Path, tr: Trajectory, names: list[str], valve: np.ndarray | None = None) -> tuple[int, int]:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -230,7 +230,8 @@ def _bag(path: Path, tr: Trajectory, names: list[str]) -> tuple[int, int]:
               for i in range(len(ns))]
     msg = T["trajectory_msgs/msg/JointTrajectory"](
         header=T["std_msgs/msg/Header"](stamp=Time(sec=0, nanosec=0), frame_id=""), joint_names=names, points=points)
-    spray = switch_events(ns, np.asarray(tr.spray, dtype=bool))
+    # the valve output (led by the trigger delays) is what a relay node switches the gun with
+    spray = switch_events(ns, np.asarray(tr.spray if valve is None else valve, dtype=bool))
     flow = switch_events(ns, np.asarray(tr.flow_fraction, dtype=float)) if tr.flow is not None else []
     if flow and not all(math.isfinite(v) for _, v in flow):
         raise PaintoptError("ROS 2 export: the flow holds NaN or inf")
@@ -248,9 +249,15 @@ def _bag(path: Path, tr: Trajectory, names: list[str]) -> tuple[int, int]:
     return len(spray), len(flow)
 
 
-def write_ros2(out_dir: Path | str, trajectory: Trajectory, joint_names: Sequence[str] | None = None) -> Ros2Files:
+def write_ros2(out_dir: Path | str, trajectory: Trajectory, joint_names: Sequence[str] | None = None, *,
+               spray_command: np.ndarray | None = None) -> Ros2Files:
     """Write ``ros2/`` (the two YAML files and the bag) into ``out_dir`` (normally the temporary
-    folder of an :class:`~paintopt.export.folder.OutputDir`)."""
+    folder of an :class:`~paintopt.export.folder.OutputDir`).
+
+    Args:
+        spray_command: the valve output per sample, led by ``spray.trigger_on_s``/``trigger_off_s``
+            (the ``spray_command`` column); None: the spray state itself (no trigger delays).
+    """
     out = Path(out_dir)
     tr = trajectory
     names = joint_names_for(np.asarray(tr.q).shape[1], joint_names)
@@ -262,7 +269,9 @@ def write_ros2(out_dir: Path | str, trajectory: Trajectory, joint_names: Sequenc
                                    encoding="utf-8")
     goal_text = _header("control_msgs/action/FollowJointTrajectory goal", names, tr) + goal
     files[GOAL_YAML].write_text(goal_text, encoding="utf-8")
-    n_spray, n_flow = _bag(out / BAG, tr, names)
+    if spray_command is not None and len(spray_command) != len(tr.t):
+        raise PaintoptError(f"ROS 2 export: {len(spray_command)} valve commands for {len(tr.t)} samples")
+    n_spray, n_flow = _bag(out / BAG, tr, names, spray_command)
     for f in sorted((out / BAG).iterdir()):
         files[f"{BAG}/{f.name}"] = f
     size = len(goal_text.encode())
@@ -272,7 +281,7 @@ def write_ros2(out_dir: Path | str, trajectory: Trajectory, joint_names: Sequenc
     return Ros2Files(files=files, points=len(tr.t), spray_messages=n_spray, flow_messages=n_flow, goal_bytes=size)
 
 
-def report_entry(folder: Path | str, trajectory: Trajectory) -> dict[str, Any]:
+def report_entry(folder: Path | str, trajectory: Trajectory, spray_command: np.ndarray | None = None) -> dict[str, Any]:
     """The ``report.json`` ``ros2`` entry of an output folder (or its temporary folder) whose
     ``ros2/`` was written from ``trajectory``: files, topics, message counts, goal size."""
     folder = Path(folder)
@@ -285,7 +294,8 @@ def report_entry(folder: Path | str, trajectory: Trajectory) -> dict[str, Any]:
         "points": len(ns),
         "trajectory_topic": TRAJECTORY_TOPIC,
         "spray_topic": SPRAY_TOPIC,
-        "spray_messages": len(switch_events(ns, np.asarray(trajectory.spray, dtype=bool))),
+        "spray_messages": len(switch_events(ns, np.asarray(
+            trajectory.spray if spray_command is None else spray_command, dtype=bool))),
         **({"flow_topic": FLOW_TOPIC, "flow_messages": n_flow} if n_flow else {}),
         "goal_bytes": size,
         "goal_fits_one_argument": size < MAX_ARG_BYTES,
@@ -352,6 +362,22 @@ def export_ros2(out_dir: Path | str, *, force: bool = False, joint_prefix: str =
         tr, names = read_trajectory_json(src)
         _check_csv_agrees(target.path, tr)
         names = [joint_prefix + x for x in names]
+        command = _valve_command(src, len(tr.t))
         with target.write() as tmp:
-            written = write_ros2(tmp, tr, names)
+            written = write_ros2(tmp, tr, names, spray_command=command)
     return target.path, dataclasses.replace(written, files={k: target.path / k for k in written.files})
+
+
+def _valve_command(path: Path, n: int) -> np.ndarray | None:
+    """``spray_command`` of a trajectory.json (written when trigger delays lead the valve), or None."""
+    import json
+
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8")).get("spray_command")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if raw is None:
+        return None
+    if not isinstance(raw, list) or len(raw) != n or not all(isinstance(v, (bool, int)) for v in raw):
+        raise PaintoptError(f"{path}: spray_command must list one 0/1 per sample ({n})")
+    return np.asarray(raw, dtype=bool)

@@ -130,6 +130,17 @@ def test_bag_holds_the_message_and_the_switches(tmp_path, small):
     assert meta["storage_identifier"] == "mcap" and meta["message_count"] == 1 + 4 + 5
 
 
+def test_spray_topic_follows_the_led_valve_command(tmp_path, small):
+    # the valve output switches earlier than the spray state (trigger delays): the gun is driven by it
+    command = np.array([0, 1, 1, 1, 0, 1, 1], dtype=bool)
+    write_ros2(tmp_path, small, NAMES, spray_command=command)
+    bag = read_bag(tmp_path / BAG)
+    assert [(s, m.data) for s, m in bag[SPRAY_TOPIC]] == [
+        (0, False), (8_000_000, True), (2_000_000_001, False), (2_500_000_000, True)]
+    with pytest.raises(PaintoptError, match="6 valve commands for 7 samples"):
+        write_ros2(tmp_path / "x", small, NAMES, spray_command=command[:6])
+
+
 def test_no_flow_topic_without_a_flow(tmp_path, small):
     write_ros2(tmp_path, dataclasses.replace(small, flow=None), NAMES)
     assert FLOW_TOPIC not in read_bag(tmp_path / BAG)
