@@ -298,14 +298,23 @@ class IKSolver(ABC):
                 6-D pose; None = from ``settings.spray_axis_rotation``.
         """
 
+    def plan_path(self, tool_path: ToolPath, q_start: np.ndarray) -> np.ndarray | None:
+        """(m, nq) a seed per waypoint chosen over the whole path before the waypoint loop (NaN
+        rows: none, warm start from the previous waypoint), or None: every waypoint is
+        warm-started. Solvers that can enumerate IK branches override this."""
+        return None
+
     def solve_segment(
-        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None,
+        seeds: np.ndarray | None = None,
     ) -> list[IKResult]:
         """Solve consecutive waypoints (one stroke), each warm-started from the one before.
 
         Args:
             targets: (k, 4, 4) tcp poses in order.
             q_prev: (nq,) configuration of the waypoint before the segment [rad].
+            seeds: (k, nq) planned seeds (:meth:`plan_path`); a finite row replaces the warm
+                start of its waypoint.
 
         Solvers with a whole-stroke mode override this.
         """
@@ -314,9 +323,12 @@ class IKSolver(ABC):
         budget = getattr(self, "_failure_budget", None)
         misses = 0
         try:
-            for t in targets:
+            for k, t in enumerate(targets):
                 self.cheap = misses >= CHEAP_AFTER_FAILURES
-                r = self.solve_pose(t, q, axis_only=axis_only)
+                seed = q
+                if seeds is not None and bool(np.all(np.isfinite(seeds[k]))):
+                    seed = seeds[k]
+                r = self.solve_pose(t, seed, axis_only=axis_only)
                 out.append(r)
                 if r.success:
                     q = r.q
@@ -509,7 +521,13 @@ class IKSolver(ABC):
         # without allow_skip any waypoint out of reach fails the path; with it, only all of them
         self._refuse_out_of_reach(tool_path, stroke, spray | sprays_after | (stroke >= 0),
                                   only_if_all=self.settings.allow_skip)
-        r0, c0 = self.solve_first(tool_path.poses[0], q_start)
+        plan = self.plan_path(tool_path, self.q_home if q_start is None else np.asarray(q_start, dtype=float))
+        r0 = c0 = None
+        if plan is not None and bool(np.all(np.isfinite(plan[0]))):
+            r0 = self.solve_pose(tool_path.poses[0], plan[0])
+            c0 = self.check(r0.q, tool_path.poses[0])
+        if r0 is None or c0 is None or c0.status != STATUS_OK:
+            r0, c0 = self.solve_first(tool_path.poses[0], q_start)
         record(0, r0, c0)
         q_last = r0.q
         # segments: runs of equal stroke index after the first waypoint
@@ -523,7 +541,8 @@ class IKSolver(ABC):
             self._failure_budget = (STOP_AFTER_FAILURES - failed
                                     if not self.settings.allow_skip and stroke[i] >= 0 else None)
             try:
-                results = self.solve_segment(tool_path.poses[i:j], q_last)
+                results = self.solve_segment(tool_path.poses[i:j], q_last,
+                                             seeds=None if plan is None else plan[i:j])
             finally:
                 self._failure_budget = None
             if stroke[i] >= 0 and len(results) == j - i:

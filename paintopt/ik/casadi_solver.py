@@ -46,7 +46,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from paintopt.ik.base import CLEARANCE_TOLERANCE, IKResult, IKSolver, pose_errors, wrap_near
+from paintopt.ik.analytic import URClosedForm
+from paintopt.ik.base import CLEARANCE_TOLERANCE, FLIP_STEP, IKResult, IKSolver, pose_errors, wrap_near
+from paintopt.ik.ladder import LadderResult, plan_branches
 from paintopt.ik.codegen import FastFunction
 from paintopt.ik.tasks import (
     CostSum,
@@ -235,8 +237,14 @@ class CasadiIK(IKSolver):
         self._gn_bound: dict[int, tuple[Any, ...]] = {}  # per compiled fast path: bound call and buffers
         self._nlp: dict[tuple[bool, int, bool], Any] = {}  # (roll fixed, waypoints, collision)
         self._cb: _CollisionCallback | None = None
-        #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
-        self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0}
+        #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts;
+        #: closed form (alone, and refined by the NLP)
+        self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0, "closed-form": 0,
+                      "closed-form+nlp": 0}
+        #: the closed-form IK of this arm (``ik.branches: auto`` on a UR arm), else None
+        self.closed_form = URClosedForm.detect(robot) if settings.branches == "auto" else None
+        #: the last path's branch plan (:meth:`plan_path`)
+        self.ladder: LadderResult | None = None
 
     # ------------------------------------------------------------------ building
 
@@ -500,6 +508,10 @@ class CasadiIK(IKSolver):
         target = np.asarray(target, dtype=float)
         q_seed = np.asarray(q_seed, dtype=float)
         t0 = time.perf_counter()
+        if self.closed_form is not None:
+            closed = self._closed_form_pose(target, q_seed, axis_only, t0)
+            if closed is not None:
+                return closed
         q, reached, iterations = self.run_gn(target, q_seed, roll_fixed=roll_fixed)
         gap = self.min_gap(q) if reached else -math.inf
         if reached and gap >= -CLEARANCE_TOLERANCE:
@@ -566,6 +578,69 @@ class CasadiIK(IKSolver):
         return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
                         time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
 
+    def _closed_form_pose(self, target: np.ndarray, q_seed: np.ndarray, axis_only: bool,
+                          t0: float) -> IKResult | None:
+        """The closed-form solutions of ``target``, nearest ``q_seed`` first: the first one the
+        independent check accepts (limits, tolerance, clearance), else the NLP with its collision
+        constraints from the least-colliding ones; None if that finds nothing either (or the
+        closed form has no solution, or cannot free the roll): the numeric stages then run as
+        without a closed form."""
+        cf = self.closed_form
+        assert cf is not None
+        if axis_only and not cf.roll_is_last_joint:
+            return None
+
+        def result(q: np.ndarray, method: str, message: str, iterations: int = 0) -> IKResult:
+            ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
+            self.stats[method] += 1
+            return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
+                            time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
+
+        # a planned seed (:meth:`plan_path`) is already one of the solutions
+        if self.within_limits(q_seed) and self._finish(q_seed, target, axis_only)[0]:
+            return result(q_seed.copy(), "closed-form", "closed form (the seed)")
+        sols = cf.solve(target, q_seed, roll_free=axis_only)
+        if not len(sols):
+            return None
+        order = np.argsort(np.sum((sols.q - q_seed) ** 2, axis=1))
+        colliding: list[tuple[float, np.ndarray]] = []
+        for i in order:
+            ok, _, _, _, gap = self._finish(sols.q[i], target, axis_only)
+            if ok:
+                return result(sols.q[i], "closed-form", f"closed form ({len(sols)} solutions, branch {sols.branch[i]})")
+            if gap > -math.inf:
+                colliding.append((gap, sols.q[i]))
+        if self.cheap or not colliding:
+            return None
+        its = 0
+        for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:
+            q_nlp, status, n = self.run_nlp(target[None], q0, q_seed, roll_fixed=not axis_only)
+            its += n
+            if self._finish(q_nlp[0], target, axis_only)[0]:
+                self.stats["nlp"] += 1
+                return result(q_nlp[0], "closed-form+nlp", f"closed form, cleared by the NLP: {status}", its)
+        return None
+
+    def within_limits(self, q: np.ndarray) -> bool:
+        return bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
+
+    def plan_path(self, tool_path: Any, q_start: np.ndarray) -> np.ndarray | None:
+        """With the closed form: every branch of every waypoint, and the branch sequence of least
+        joint motion and clearance penalty without flips inside strokes (:mod:`paintopt.ik.ladder`);
+        each waypoint is then solved from its planned configuration."""
+        cf = self.closed_form
+        axis_only = self.axis_only_default
+        if cf is None or (axis_only and not cf.roll_is_last_joint) or len(tool_path) == 0:
+            return None
+        sols = [cf.solve(t, q_start, roll_free=axis_only) for t in tool_path.poses]
+        gap = self.min_gap if self.screen is not None and len(self.screen.names) else None
+        self.ladder = plan_branches([(s.q, s.branch) for s in sols], np.asarray(tool_path.stroke), start=q_start,
+                                    lower=self.lower, upper=self.upper, flip_step=FLIP_STEP, gap=gap)
+        log.info("branch plan: %d of %d waypoints with a closed-form solution, joint motion %.2f rad, %d flips "
+                 "inside strokes, %d clearance queries, %.0f ms", int((self.ladder.branch >= 0).sum()), len(sols),
+                 self.ladder.motion, self.ladder.flips_in_strokes, self.ladder.evaluated, 1e3 * self.ladder.time_s)
+        return self.ladder.q
+
     def _worst_pair(self, q: np.ndarray) -> str:
         """`` (PAIR)``: the pair furthest inside its required clearance at ``q`` ("" without a world)."""
         if self.screen is None or not len(self.screen.names):
@@ -602,7 +677,8 @@ class CasadiIK(IKSolver):
         return None, "", its
 
     def solve_segment(
-        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None,
+        seeds: np.ndarray | None = None,
     ) -> list[IKResult]:
         """Waypoint by waypoint; in ``stroke`` mode the chain is then refined as one NLP.
 
@@ -613,7 +689,7 @@ class CasadiIK(IKSolver):
         like any other; a stroke whose refinement fails or comes closer than required keeps
         the per-waypoint solutions (the message says so).
         """
-        results = super().solve_segment(targets, q_prev, axis_only=axis_only)
+        results = super().solve_segment(targets, q_prev, axis_only=axis_only, seeds=seeds)
         if self.settings.mode != "stroke" or len(targets) < 2:
             return results
         if not all(r.success for r in results):

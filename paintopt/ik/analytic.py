@@ -1,0 +1,196 @@
+"""Closed-form IK of Universal Robots arms, for a robot model that is one.
+
+The UR arms (a spherical-offset wrist: joints 4-6 meet no common point, but joints 2-4 are
+parallel) have up to 8 closed-form solutions per tool pose: shoulder (two pan angles), elbow
+(two bends) and wrist (two signs of joint 5). They come from the ``ur-analytic-ik`` package
+(C++ with Python bindings), which implements the DH kinematics of the UR3/5/10 and e-series.
+
+:meth:`URClosedForm.detect` decides whether a loaded :class:`~paintopt.robot.model.Robot` is
+one of these arms by its kinematics, not by names: the model's tcp pose relative to its base
+frame must equal the library's flange FK times one constant offset (tool0 -> tcp) on a fixed set
+of configurations, to :data:`DETECT_TOLERANCE`. Any other URDF gets None, and the solvers stay
+numeric-only.
+
+Every solution is labelled with its branch (:data:`N_BRANCHES` codes, ``4 * shoulder + 2 *
+elbow + wrist`` with bits: shoulder = the pan angle's side of the wrist centre, elbow = sign of
+``sin(elbow)``, wrist = sign of ``sin(wrist_2)``) and mapped into the joint limits: each joint
+angle is shifted by the multiple of 2 pi nearest a reference configuration that lies within the
+limits; a solution with no such representative for some joint is dropped.
+
+Units: [m], [rad].
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from paintopt.ik.base import LIMIT_TOLERANCE, revolute_mask
+
+log = logging.getLogger(__name__)
+
+#: the library's arms tried by :meth:`URClosedForm.detect`, with their DH d6 [m] (flange offset
+#: from the wrist-2 axis; the shoulder branch label needs it)
+MODELS: dict[str, float] = {
+    "ur5": 0.0823, "ur3": 0.0819, "ur10": 0.0922, "ur5e": 0.0996, "ur3e": 0.0921, "ur10e": 0.11655,
+}
+#: largest element difference between the model's FK and the library's (times the offset) that
+#: still counts as the same arm (the shipped UR5 URDF agrees to ~1e-11)
+DETECT_TOLERANCE = 1e-9
+#: number of branch codes (shoulder x elbow x wrist)
+N_BRANCHES = 8
+_TWO_PI = 2.0 * math.pi
+
+
+def _probe_configs() -> np.ndarray:
+    """Fixed configurations the detection compares FK on (zero, and generic ones)."""
+    rng = np.random.default_rng(12345)
+    return np.vstack([np.zeros(6), rng.uniform(-math.pi, math.pi, size=(7, 6))])
+
+
+def _import_library() -> Any:
+    try:
+        import ur_analytic_ik
+    except ImportError:  # optional at run time: the numeric solvers cover every arm
+        log.debug("ur-analytic-ik not installed: no closed-form IK")
+        return None
+    return ur_analytic_ik
+
+
+def wrap_pi(a: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi) [rad]."""
+    return (np.asarray(a, dtype=float) + math.pi) % _TWO_PI - math.pi
+
+
+@dataclass(frozen=True)
+class Solutions:
+    """The closed-form solutions of one pose.
+
+    Attributes:
+        q: (n, 6) configurations within the joint limits [rad].
+        branch: (n,) branch codes (0 .. N_BRANCHES - 1).
+    """
+
+    q: np.ndarray
+    branch: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.branch.size)
+
+
+class URClosedForm:
+    """Closed-form IK of one robot model that :meth:`detect` found to be a UR arm.
+
+    Attributes:
+        model_name: the library's arm (``"ur5"``, ...).
+        tcp_offset: (4, 4) flange (DH frame 6, ``tool0``) -> tcp.
+        base_world: (4, 4) world <- the model's base frame (DH frame 0).
+        roll_is_last_joint: the tcp's z axis is the last joint's axis, so a roll about the spray
+            axis is a change of the last joint alone (5-D tasks: that joint is free).
+    """
+
+    def __init__(self, robot: Any, model_name: str, module: Any, tcp_offset: np.ndarray) -> None:
+        self.robot = robot
+        self.model_name = model_name
+        self._ik = module.inverse_kinematics
+        self._fk = module.forward_kinematics
+        self.d6 = MODELS[model_name]
+        self.tcp_offset = np.asarray(tcp_offset, dtype=float)
+        self._off_inv = np.linalg.inv(self.tcp_offset)
+        base_world = robot.fk(robot.q_home, robot.base_frame)
+        self.base_world = base_world
+        self._base_inv = np.linalg.inv(base_world)
+        self.lower = np.asarray(robot.lower, dtype=float)
+        self.upper = np.asarray(robot.upper, dtype=float)
+        off = self.tcp_offset
+        self.roll_is_last_joint = bool(np.allclose(off[:3, 2], [0, 0, 1], atol=1e-9)
+                                       and np.allclose(off[:2, 3], 0.0, atol=1e-9))
+
+    # ------------------------------------------------------------------ detection
+
+    @classmethod
+    def detect(cls, robot: Any) -> URClosedForm | None:
+        """The closed form for ``robot`` if its kinematics (base frame -> tcp) are a UR arm's
+        flange FK times a constant offset, else None (see the module docstring)."""
+        lib = _import_library()
+        if lib is None or robot.nq != 6 or not bool(np.all(revolute_mask(robot.model))):
+            return None
+        probes = _probe_configs()
+        data = robot.create_data()
+        model_poses = np.array([robot.fk_base(q, data=data) for q in probes])
+        for name in MODELS:
+            module = getattr(lib, name, None)
+            if module is None:
+                continue
+            lib_poses = np.array([module.forward_kinematics(*q) for q in probes])
+            offset = np.linalg.inv(lib_poses[0]) @ model_poses[0]
+            err = float(np.max(np.abs(lib_poses @ offset - model_poses)))
+            if err <= DETECT_TOLERANCE:
+                log.debug("robot %r matches the closed form of %s (FK within %.1e)", robot, name, err)
+                return cls(robot, name, module, offset)
+        return None
+
+    # ------------------------------------------------------------------ solving
+
+    def flange_target(self, target: np.ndarray) -> np.ndarray:
+        """The flange pose (4, 4) in the base frame that puts the tcp at ``target`` (world)."""
+        return np.ascontiguousarray(self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv)
+
+    def raw(self, target: np.ndarray) -> Solutions:
+        """Every solution of the world tcp pose ``target``, angles as the library gives them
+        (in [-pi, pi]), not yet mapped into the limits."""
+        flange = self.flange_target(target)
+        sols = self._ik(flange)
+        if not sols:
+            return Solutions(np.zeros((0, 6)), np.zeros(0, dtype=int))
+        q = np.array(sols, dtype=float)
+        p5 = flange[:3, 3] - self.d6 * flange[:3, 2]  # wrist-2 centre: its side sets the pan angle
+        phi = math.atan2(p5[0], -p5[1])
+        shoulder = wrap_pi(q[:, 0] - phi) >= 0.0
+        elbow = np.sin(q[:, 2]) >= 0.0
+        wrist = np.sin(q[:, 4]) >= 0.0
+        return Solutions(q, (4 * shoulder + 2 * elbow + wrist).astype(int))
+
+    def into_limits(self, q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(q', ok)``: each joint of each row of ``q`` (n, 6) shifted by the multiple of 2 pi
+        nearest ``q_ref`` that lies within the limits; ``ok`` (n,) False where some joint has no
+        representative within them."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        ref = np.broadcast_to(np.asarray(q_ref, dtype=float), q.shape)
+        k0 = np.round((ref - q) / _TWO_PI)
+        best = np.full(q.shape, np.nan)
+        best_d = np.full(q.shape, np.inf)
+        for dk in (0.0, -1.0, 1.0, -2.0, 2.0):
+            cand = q + _TWO_PI * (k0 + dk)
+            inside = (cand >= self.lower - LIMIT_TOLERANCE) & (cand <= self.upper + LIMIT_TOLERANCE)
+            d = np.where(inside, np.abs(cand - ref), np.inf)
+            better = d < best_d
+            best = np.where(better, cand, best)
+            best_d = np.where(better, d, best_d)
+        ok = np.all(np.isfinite(best_d), axis=1)
+        return np.clip(np.nan_to_num(best), self.lower, self.upper), ok
+
+    def solve(self, target: np.ndarray, q_ref: np.ndarray, *, roll_free: bool = False) -> Solutions:
+        """Every solution of ``target`` within the limits, each joint nearest ``q_ref`` [rad].
+
+        With ``roll_free`` (a 5-D task, the roll about the spray axis free) and
+        :attr:`roll_is_last_joint`, the last joint takes ``q_ref``'s value: the same spray axis,
+        no wrist-3 motion.
+        """
+        s = self.raw(target)
+        if not len(s):
+            return s
+        q = s.q
+        if roll_free and self.roll_is_last_joint:
+            q = q.copy()
+            q[:, 5] = q_ref[5]
+        q, ok = self.into_limits(q, q_ref)
+        return Solutions(q[ok], s.branch[ok])
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """World tcp pose (4, 4) by the library's FK (for checks against Pinocchio)."""
+        return self.base_world @ self._fk(*np.asarray(q, dtype=float)) @ self.tcp_offset

@@ -1,0 +1,323 @@
+"""The IK branch of every waypoint, by a shortest path through the ladder graph.
+
+The graph (the "ladder graph" of ROS-Industrial Descartes): one layer per waypoint, one node per
+closed-form IK solution of its pose (:mod:`paintopt.ik.analytic`: up to 8 per pose, one per
+branch code), an edge between every node of a layer and every node of the next. A path picks one
+solution per waypoint; its cost is
+
+* the joint motion of each edge: ``sum_j w_j |dq_j|`` (``w``: per-joint weights; a joint whose
+  range spans two full turns or more is measured as an angle, the shorter way round, since the
+  turn it takes is resolved afterwards, see below);
+* a flip penalty on an edge that changes the branch code or moves a joint by more than
+  ``flip_step``: :data:`FLIP_INSIDE` (in effect forbidden, yet a path always exists) between two
+  waypoints of the same stroke, ``flip_cost`` on transitions (approach, links, retreat);
+* a node cost: a clearance below ``margin`` [m] costs ``clearance_weight`` per metre short of
+  it, a collision (gap below zero) :data:`COLLISION_COST` more.
+
+Waypoints with no solution are left out of the graph (their neighbours are joined directly, the
+edge still inside the stroke if both are). The shortest path is found by dynamic programming over
+the layers (exact: every path through the layers is a sequence of one node per layer). Node costs
+from the collision world are evaluated lazily: the path is found with the costs known so far (0
+for the others, a lower bound), the nodes on it are evaluated, and where one costs more than 0
+every node of its segment is evaluated and the search repeated; the result is then the exact
+optimum over the whole graph.
+
+The representatives of the chosen angles (each joint may sit a full turn apart within +-2 pi
+limits) are fixed afterwards, per segment (a run of waypoints with the same stroke index, or one
+off-stroke waypoint): the turn that keeps the whole segment within the limits and starts nearest
+the previous configuration.
+
+Units: [rad], [m].
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from paintopt.ik.analytic import N_BRANCHES, wrap_pi
+
+log = logging.getLogger(__name__)
+
+#: cost of a flip between two waypoints of the same stroke (forbidden in effect) [rad-equivalent]
+FLIP_INSIDE = 1.0e6
+#: default extra cost of a flip on a transition [rad-equivalent]
+FLIP_COST = 1.0
+#: default clearance margin below which a node costs (distance - required) [m]
+MARGIN = 0.005
+#: default cost per metre of clearance below the margin [rad/m]
+CLEARANCE_WEIGHT = 100.0
+#: extra cost of a node in collision (gap below zero) [rad-equivalent]
+COLLISION_COST = 1.0e3
+#: lazy node-cost rounds at most (each evaluates at least one new segment)
+MAX_ROUNDS = 50
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """The graph: ``nodes[k, b]`` is the solution of branch code ``b`` at waypoint ``k`` (NaN if
+    that branch has none within the limits).
+
+    Attributes:
+        nodes: (m, N_BRANCHES, nq) [rad].
+        inside: (m,) bool: waypoint k and the waypoint before it are on the same stroke
+            (``inside[0]`` is False).
+        segment: (m,) int: index of the segment (run of one stroke, or one off-stroke waypoint).
+    """
+
+    nodes: np.ndarray
+    inside: np.ndarray
+    segment: np.ndarray
+
+    @property
+    def present(self) -> np.ndarray:
+        """(m, N_BRANCHES) True where the node exists."""
+        return np.all(np.isfinite(self.nodes), axis=2)
+
+
+@dataclass(frozen=True)
+class LadderResult:
+    """The chosen branches.
+
+    Attributes:
+        q: (m, nq) chosen configuration per waypoint, within the limits [rad]; NaN rows where
+            the waypoint has no closed-form solution.
+        branch: (m,) chosen branch code, -1 where none.
+        cost: total cost of the path (motion + penalties) on the ladder's measure.
+        motion: the weighted joint motion of the resolved path ``q`` [rad].
+        flips_in_strokes: flip edges inside strokes on the chosen path (0 unless unavoidable).
+        evaluated: node costs evaluated (clearance queries).
+        time_s: wall time of the search [s].
+    """
+
+    q: np.ndarray
+    branch: np.ndarray
+    cost: float
+    motion: float
+    flips_in_strokes: int
+    evaluated: int
+    time_s: float
+
+
+def build_ladder(solutions: list[tuple[np.ndarray, np.ndarray]], stroke: np.ndarray, nq: int) -> Ladder:
+    """The Ladder of per-waypoint solutions ``(q (n, nq), branch codes (n,))`` and the
+    ToolPath's stroke indices (-1 off strokes)."""
+    m = len(solutions)
+    nodes = np.full((m, N_BRANCHES, nq), np.nan)
+    for k, (q, b) in enumerate(solutions):
+        if len(b):
+            nodes[k, np.asarray(b, dtype=int)] = q
+    stroke = np.asarray(stroke)
+    inside = np.zeros(m, dtype=bool)
+    inside[1:] = (stroke[1:] == stroke[:-1]) & (stroke[1:] >= 0)
+    segment = np.cumsum(~inside) - 1
+    return Ladder(nodes=nodes, inside=inside, segment=segment)
+
+
+def joint_distance(a: np.ndarray, b: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """``|b - a|`` per joint (broadcast), the shorter way round for ``periodic`` joints [rad]."""
+    d = b - a
+    return np.abs(np.where(periodic, wrap_pi(d), d))
+
+
+def edge_costs(prev: np.ndarray, nxt: np.ndarray, inside: bool, *, weights: np.ndarray, periodic: np.ndarray,
+               flip_step: float, flip_cost: float) -> np.ndarray:
+    """(N, N) cost of every edge from the nodes ``prev`` (N, nq) to ``nxt`` (N, nq); inf where
+    either node is missing."""
+    d = joint_distance(prev[:, None, :], nxt[None, :, :], periodic)
+    motion = d @ weights
+    n = prev.shape[0]
+    flip = (np.max(d, axis=2) > flip_step) | ~np.eye(n, dtype=bool)
+    cost = motion + np.where(flip, FLIP_INSIDE if inside else flip_cost, 0.0)
+    return np.where(np.isnan(cost), np.inf, cost)
+
+
+def shortest_path(ladder: Ladder, node_cost: np.ndarray, *, weights: np.ndarray, periodic: np.ndarray,
+                  flip_step: float, flip_cost: float, start: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Dynamic programming over the layers: ``(branch per waypoint (m,), -1 where none; total cost)``.
+
+    Args:
+        node_cost: (m, N_BRANCHES) cost of each node (ignored where the node is missing).
+        start: (nq,) configuration before the first waypoint; with it the first edge (start ->
+            first node) is costed like a transition.
+    """
+    present = ladder.present
+    layers = np.flatnonzero(present.any(axis=1))
+    m = ladder.nodes.shape[0]
+    choice = np.full(m, -1, dtype=int)
+    if layers.size == 0:
+        return choice, 0.0
+    nodes = ladder.nodes
+    # a left-out waypoint joins its neighbours; the edge is inside a stroke if every step it
+    # replaces is (the same stroke on both sides)
+    inside_cum = np.cumsum(~ladder.inside)
+    k0 = int(layers[0])
+    acc = np.where(present[k0], node_cost[k0], np.inf)
+    if start is not None:
+        d = joint_distance(np.asarray(start, dtype=float)[None, :], nodes[k0], periodic)
+        acc = acc + np.where(present[k0], np.nan_to_num(d) @ weights, 0.0)
+    back: list[np.ndarray] = []
+    for a, b in zip(layers[:-1], layers[1:], strict=True):
+        inside = bool(inside_cum[b] == inside_cum[a])
+        e = edge_costs(nodes[a], nodes[b], inside, weights=weights, periodic=periodic, flip_step=flip_step,
+                       flip_cost=flip_cost)
+        tot = acc[:, None] + e
+        arg = np.argmin(tot, axis=0)
+        acc = tot[arg, np.arange(tot.shape[1])] + np.where(present[b], node_cost[b], np.inf)
+        back.append(arg)
+    j = int(np.argmin(acc))
+    total = float(acc[j])
+    choice[layers[-1]] = j
+    for i in range(len(back) - 1, -1, -1):
+        j = int(back[i][j])
+        choice[layers[i]] = j
+    return choice, total
+
+
+def path_cost(ladder: Ladder, choice: np.ndarray, node_cost: np.ndarray, *, weights: np.ndarray,
+              periodic: np.ndarray, flip_step: float, flip_cost: float, start: np.ndarray | None = None) -> float:
+    """The cost of one path ``choice`` (branch per waypoint, -1 = left out) on the ladder's
+    measure: what :func:`shortest_path` minimises (used to check it against brute force)."""
+    inside_cum = np.cumsum(~ladder.inside)
+    ks = [k for k in range(len(choice)) if choice[k] >= 0]
+    total = 0.0
+    prev: int | None = None
+    for k in ks:
+        q = ladder.nodes[k, choice[k]]
+        if not np.all(np.isfinite(q)):
+            return math.inf
+        total += float(node_cost[k, choice[k]])
+        if prev is None:
+            if start is not None:
+                total += float(joint_distance(np.asarray(start, dtype=float), q, periodic) @ weights)
+        else:
+            p = ladder.nodes[prev, choice[prev]]
+            d = joint_distance(p, q, periodic)
+            total += float(d @ weights)
+            if choice[k] != choice[prev] or float(np.max(d)) > flip_step:
+                total += FLIP_INSIDE if inside_cum[k] == inside_cum[prev] else flip_cost
+        prev = k
+    return total
+
+
+def resolve_turns(ladder: Ladder, choice: np.ndarray, start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                  periodic: np.ndarray) -> np.ndarray:
+    """(m, nq) the chosen angles as configurations within the limits: within a segment each
+    periodic joint moves the shorter way round; per segment the full turns are the ones that keep
+    it within the limits and start nearest the configuration before it (``start`` for the first)."""
+    m, _, nq = ladder.nodes.shape
+    q = np.full((m, nq), np.nan)
+    ks = np.flatnonzero(choice >= 0)
+    if ks.size == 0:
+        return q
+    theta = ladder.nodes[ks, choice[ks]]
+    seg = ladder.segment[ks]
+    prev = np.asarray(start, dtype=float)
+    i = 0
+    while i < ks.size:
+        j = i + 1
+        while j < ks.size and seg[j] == seg[i]:
+            j += 1
+        run = theta[i:j]
+        steps = np.where(periodic, wrap_pi(np.diff(run, axis=0)), np.diff(run, axis=0))
+        rel = np.vstack([np.zeros((1, nq)), np.cumsum(steps, axis=0)])  # offsets from the run's first angle
+        lo_need = lower - rel.min(axis=0)  # bounds on the first angle that keep the run within limits
+        hi_need = upper - rel.max(axis=0)
+        first = run[0].copy()
+        for jn in np.flatnonzero(periodic):
+            k_near = np.round((prev[jn] - first[jn]) / (2 * np.pi))
+            cands = first[jn] + 2 * np.pi * (k_near + np.arange(-2, 3))
+            fits = cands[(cands >= lo_need[jn] - 1e-9) & (cands <= hi_need[jn] + 1e-9)]
+            if fits.size:
+                first[jn] = fits[np.argmin(np.abs(fits - prev[jn]))]
+            else:  # the run turns more than the range: the nearest turn inside the limits, clipped below
+                inl = cands[(cands >= lower[jn]) & (cands <= upper[jn])]
+                first[jn] = inl[np.argmin(np.abs(inl - prev[jn]))] if inl.size else first[jn]
+        q[ks[i:j]] = np.clip(first + rel, lower, upper)
+        prev = q[ks[j - 1]]
+        i = j
+    return q
+
+
+def plan_branches(
+    solutions: list[tuple[np.ndarray, np.ndarray]],
+    stroke: np.ndarray,
+    *,
+    start: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    weights: np.ndarray | None = None,
+    flip_step: float = 0.5,
+    flip_cost: float = FLIP_COST,
+    gap: Callable[[np.ndarray], float] | None = None,
+    margin: float = MARGIN,
+    clearance_weight: float = CLEARANCE_WEIGHT,
+) -> LadderResult:
+    """The branch sequence of least cost (see the module docstring).
+
+    Args:
+        solutions: per waypoint ``(q (n, nq), branch codes (n,))`` within the limits.
+        stroke: (m,) the ToolPath's stroke indices (-1 off strokes).
+        start: (nq,) configuration before the first waypoint [rad].
+        lower, upper: joint limits (nq,) [rad].
+        weights: (nq,) per-joint weights of the motion cost (default 1).
+        flip_step: a joint step above this is a flip [rad].
+        flip_cost: extra cost of a flip on a transition.
+        gap: ``q -> distance - required`` [m] of the collision world, or None (no node cost).
+        margin, clearance_weight: the clearance penalty (see the module docstring).
+    """
+    t0 = time.perf_counter()
+    nq = int(np.asarray(start).size)
+    w = np.ones(nq) if weights is None else np.asarray(weights, dtype=float)
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    periodic = (upper - lower) >= 4 * np.pi - 1e-6  # a full turn either way from anywhere
+    ladder = build_ladder(solutions, stroke, nq)
+    present = ladder.present
+    m = present.shape[0]
+    node_cost = np.zeros((m, N_BRANCHES))
+    known = ~present  # missing nodes need no evaluation
+    evaluated = 0
+    kw = {"weights": w, "periodic": periodic, "flip_step": flip_step, "flip_cost": flip_cost, "start": start}
+
+    def evaluate(k: int, b: int) -> None:
+        nonlocal evaluated
+        assert gap is not None
+        g = float(gap(ladder.nodes[k, b]))
+        short = max(0.0, margin - g)
+        node_cost[k, b] = clearance_weight * short + (COLLISION_COST if g < 0.0 else 0.0)
+        known[k, b] = True
+        evaluated += 1
+
+    choice, total = shortest_path(ladder, node_cost, **kw)
+    for _ in range(MAX_ROUNDS if gap is not None else 0):
+        ks = np.flatnonzero(choice >= 0)
+        todo = [(int(k), int(choice[k])) for k in ks if not known[k, choice[k]]]
+        if not todo:
+            break
+        for k, b in todo:
+            evaluate(k, b)
+        bad_segments = {int(ladder.segment[k]) for k, b in todo if node_cost[k, b] > 0.0}
+        for s in bad_segments:  # a costly node on the path: its whole segment is evaluated
+            for k in np.flatnonzero(ladder.segment == s):
+                for b in np.flatnonzero(~known[k]):
+                    evaluate(int(k), int(b))
+        choice, total = shortest_path(ladder, node_cost, **kw)
+    q = resolve_turns(ladder, choice, start, lower, upper, periodic)
+    ks = np.flatnonzero(choice >= 0)
+    motion = float(np.sum(np.abs(np.diff(np.vstack([start, q[ks]]), axis=0)) @ w)) if ks.size else 0.0
+    inside_cum = np.cumsum(~ladder.inside)
+    flips = 0
+    for a, b in zip(ks[:-1], ks[1:], strict=True):
+        if inside_cum[a] == inside_cum[b] and (choice[a] != choice[b] or float(np.max(np.abs(q[b] - q[a]))) > flip_step):
+            flips += 1
+    res = LadderResult(q=q, branch=choice, cost=total, motion=motion, flips_in_strokes=flips, evaluated=evaluated,
+                       time_s=time.perf_counter() - t0)
+    log.debug("ladder: %d waypoints, %d with a solution, cost %.3f, %d flips in strokes, %d clearance queries, "
+              "%.1f ms", m, ks.size, total, flips, evaluated, 1e3 * res.time_s)
+    return res
