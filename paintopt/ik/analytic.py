@@ -160,19 +160,14 @@ class URClosedForm:
         nearest ``q_ref`` that lies within the limits; ``ok`` (n,) False where some joint has no
         representative within them."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        ref = np.broadcast_to(np.asarray(q_ref, dtype=float), q.shape)
-        k0 = np.round((ref - q) / _TWO_PI)
-        best = np.full(q.shape, np.nan)
-        best_d = np.full(q.shape, np.inf)
-        for dk in (0.0, -1.0, 1.0, -2.0, 2.0):
-            cand = q + _TWO_PI * (k0 + dk)
-            inside = (cand >= self.lower - LIMIT_TOLERANCE) & (cand <= self.upper + LIMIT_TOLERANCE)
-            d = np.where(inside, np.abs(cand - ref), np.inf)
-            better = d < best_d
-            best = np.where(better, cand, best)
-            best_d = np.where(better, d, best_d)
-        ok = np.all(np.isfinite(best_d), axis=1)
-        return np.clip(np.nan_to_num(best), self.lower, self.upper), ok
+        ref = np.asarray(q_ref, dtype=float)
+        lo, hi = self.lower - LIMIT_TOLERANCE, self.upper + LIMIT_TOLERANCE
+        cand = q + _TWO_PI * np.round((ref - q) / _TWO_PI)  # the turn nearest the reference
+        # beyond a limit: the next turn inward is the nearest one within the limits (if any)
+        cand = np.where(cand > hi, cand - _TWO_PI, cand)
+        cand = np.where(cand < lo, cand + _TWO_PI, cand)
+        ok = np.all((cand >= lo) & (cand <= hi), axis=1)
+        return np.clip(cand, self.lower, self.upper), ok
 
     def solve(self, target: np.ndarray, q_ref: np.ndarray, *, roll_free: bool = False) -> Solutions:
         """Every solution of ``target`` within the limits, each joint nearest ``q_ref`` [rad].

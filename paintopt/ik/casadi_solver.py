@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from paintopt.ik.analytic import URClosedForm
-from paintopt.ik.base import CLEARANCE_TOLERANCE, FLIP_STEP, IKResult, IKSolver, pose_errors, wrap_near
+from paintopt.ik.base import _MEMO_SIZE, CLEARANCE_TOLERANCE, FLIP_STEP, IKResult, IKSolver, pose_errors, wrap_near
 from paintopt.ik.ladder import LadderResult, plan_branches
 from paintopt.ik.codegen import FastFunction
 from paintopt.ik.tasks import (
@@ -633,9 +633,39 @@ class CasadiIK(IKSolver):
         if cf is None or (axis_only and not cf.roll_is_last_joint) or len(tool_path) == 0:
             return None
         sols = [cf.solve(t, q_start, roll_free=axis_only) for t in tool_path.poses]
-        gap = self.min_gap if self.screen is not None and len(self.screen.names) else None
-        self.ladder = plan_branches([(s.q, s.branch) for s in sols], np.asarray(tool_path.stroke), start=q_start,
-                                    lower=self.lower, upper=self.upper, flip_step=FLIP_STEP, gap=gap)
+        screen = self.screen if self.screen is not None and len(self.screen.names) else None
+        gap = None
+        if screen is not None:
+            # one screen state (per-pair references) per branch: each branch's queries then follow
+            # its own motion along the path, and the solver's state is put back afterwards
+            own = (screen.gap_ref.copy(), screen.ref_frame.copy())
+            states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+            current = [-1]
+            found: dict[bytes, Any] = {}  # node -> its PairGaps, handed to the waypoint loop below
+
+            def gap(q: np.ndarray, b: int) -> float:
+                if current[0] != b:
+                    if current[0] >= 0:
+                        states[current[0]] = (screen.gap_ref.copy(), screen.ref_frame.copy())
+                    ref, frames = states.get(b, own)
+                    screen.gap_ref[:], screen.ref_frame[:] = ref, frames
+                    current[0] = b
+                pg = found[q.tobytes()] = screen.gaps(q)
+                return float(np.min(pg.gap))
+
+        try:
+            self.ladder = plan_branches([(s.q, s.branch) for s in sols], np.asarray(tool_path.stroke),
+                                        start=q_start, lower=self.lower, upper=self.upper, flip_step=FLIP_STEP,
+                                        gap=gap)
+        finally:
+            if screen is not None:
+                screen.gap_ref[:], screen.ref_frame[:] = own
+        if screen is not None:  # the chosen nodes' gaps (a full turn changes no geometry)
+            ladder = self.ladder
+            for k in np.flatnonzero(ladder.branch >= 0)[:_MEMO_SIZE]:
+                pg = found.get(sols[k].q[sols[k].branch == ladder.branch[k]][0].tobytes())
+                if pg is not None:
+                    self._gaps_memo[ladder.q[k].tobytes()] = pg
         log.info("branch plan: %d of %d waypoints with a closed-form solution, joint motion %.2f rad, %d flips "
                  "inside strokes, %d clearance queries, %.0f ms", int((self.ladder.branch >= 0).sum()), len(sols),
                  self.ladder.motion, self.ladder.flips_in_strokes, self.ladder.evaluated, 1e3 * self.ladder.time_s)

@@ -18,9 +18,10 @@ Waypoints with no solution are left out of the graph (their neighbours are joine
 edge still inside the stroke if both are). The shortest path is found by dynamic programming over
 the layers (exact: every path through the layers is a sequence of one node per layer). Node costs
 from the collision world are evaluated lazily: the path is found with the costs known so far (0
-for the others, a lower bound), the nodes on it are evaluated, and where one costs more than 0
-every node of its segment is evaluated and the search repeated; the result is then the exact
-optimum over the whole graph.
+for the others, a lower bound), the nodes on it are evaluated, and while one of them costs more
+than 0 the search is repeated (a segment's evaluation stops at its first costly node, since the next
+search may leave that branch); once every node on the path is known it is the exact optimum
+over the whole graph (up to :data:`MAX_ROUNDS` rounds).
 
 The representatives of the chosen angles (each joint may sit a full turn apart within +-2 pi
 limits) are fixed afterwards, per segment (a run of waypoints with the same stroke index, or one
@@ -37,6 +38,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -54,8 +56,8 @@ MARGIN = 0.005
 CLEARANCE_WEIGHT = 100.0
 #: extra cost of a node in collision (gap below zero) [rad-equivalent]
 COLLISION_COST = 1.0e3
-#: lazy node-cost rounds at most (each evaluates at least one new segment)
-MAX_ROUNDS = 50
+#: lazy node-cost rounds at most (each evaluates at least one new node)
+MAX_ROUNDS = 100
 
 
 @dataclass(frozen=True)
@@ -125,57 +127,61 @@ def joint_distance(a: np.ndarray, b: np.ndarray, periodic: np.ndarray) -> np.nda
     return np.abs(np.where(periodic, wrap_pi(d), d))
 
 
-def edge_costs(prev: np.ndarray, nxt: np.ndarray, inside: bool, *, weights: np.ndarray, periodic: np.ndarray,
-               flip_step: float, flip_cost: float) -> np.ndarray:
-    """(N, N) cost of every edge from the nodes ``prev`` (N, nq) to ``nxt`` (N, nq); inf where
-    either node is missing."""
-    d = joint_distance(prev[:, None, :], nxt[None, :, :], periodic)
-    motion = d @ weights
-    n = prev.shape[0]
-    flip = (np.max(d, axis=2) > flip_step) | ~np.eye(n, dtype=bool)
-    cost = motion + np.where(flip, FLIP_INSIDE if inside else flip_cost, 0.0)
-    return np.where(np.isnan(cost), np.inf, cost)
+def layer_edges(ladder: Ladder, *, weights: np.ndarray, periodic: np.ndarray, flip_step: float,
+                flip_cost: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(layers, E)``: the waypoints that have a node (L,), and the cost of every edge between
+    consecutive ones (L - 1, N, N) (inf where a node is missing), all at once."""
+    present = ladder.present
+    layers = np.flatnonzero(present.any(axis=1))
+    nodes = ladder.nodes[layers]
+    # a left-out waypoint joins its neighbours; the edge is inside a stroke if every step it
+    # replaces is (the same stroke on both sides)
+    inside_cum = np.cumsum(~ladder.inside)[layers]
+    inside = inside_cum[1:] == inside_cum[:-1]
+    d = joint_distance(nodes[:-1, :, None, :], nodes[1:, None, :, :], periodic)
+    n = nodes.shape[1]
+    with np.errstate(invalid="ignore"):
+        flip = (np.max(d, axis=3) > flip_step) | ~np.eye(n, dtype=bool)[None]
+    penalty = np.where(inside, FLIP_INSIDE, flip_cost)[:, None, None]
+    cost = d @ weights + np.where(flip, penalty, 0.0)
+    return layers, np.where(np.isnan(cost), np.inf, cost)
 
 
 def shortest_path(ladder: Ladder, node_cost: np.ndarray, *, weights: np.ndarray, periodic: np.ndarray,
-                  flip_step: float, flip_cost: float, start: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+                  flip_step: float, flip_cost: float, start: np.ndarray | None = None,
+                  edges: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, float]:
     """Dynamic programming over the layers: ``(branch per waypoint (m,), -1 where none; total cost)``.
 
     Args:
         node_cost: (m, N_BRANCHES) cost of each node (ignored where the node is missing).
         start: (nq,) configuration before the first waypoint; with it the first edge (start ->
-            first node) is costed like a transition.
+            first node) is costed by its motion.
+        edges: :func:`layer_edges` of this ladder, if already computed.
     """
-    present = ladder.present
-    layers = np.flatnonzero(present.any(axis=1))
+    layers, e = edges if edges is not None else layer_edges(
+        ladder, weights=weights, periodic=periodic, flip_step=flip_step, flip_cost=flip_cost)
     m = ladder.nodes.shape[0]
     choice = np.full(m, -1, dtype=int)
     if layers.size == 0:
         return choice, 0.0
-    nodes = ladder.nodes
-    # a left-out waypoint joins its neighbours; the edge is inside a stroke if every step it
-    # replaces is (the same stroke on both sides)
-    inside_cum = np.cumsum(~ladder.inside)
-    k0 = int(layers[0])
-    acc = np.where(present[k0], node_cost[k0], np.inf)
+    present = ladder.present[layers]
+    cost = np.where(present, node_cost[layers], np.inf)
+    acc = cost[0].copy()
     if start is not None:
-        d = joint_distance(np.asarray(start, dtype=float)[None, :], nodes[k0], periodic)
-        acc = acc + np.where(present[k0], np.nan_to_num(d) @ weights, 0.0)
-    back: list[np.ndarray] = []
-    for a, b in zip(layers[:-1], layers[1:], strict=True):
-        inside = bool(inside_cum[b] == inside_cum[a])
-        e = edge_costs(nodes[a], nodes[b], inside, weights=weights, periodic=periodic, flip_step=flip_step,
-                       flip_cost=flip_cost)
-        tot = acc[:, None] + e
+        d = joint_distance(np.asarray(start, dtype=float)[None, :], ladder.nodes[layers[0]], periodic)
+        acc = acc + np.nan_to_num(d) @ weights
+    back = np.zeros((layers.size, e.shape[-1]), dtype=int)
+    cols = np.arange(e.shape[-1])
+    for i in range(layers.size - 1):
+        tot = acc[:, None] + e[i]
         arg = np.argmin(tot, axis=0)
-        acc = tot[arg, np.arange(tot.shape[1])] + np.where(present[b], node_cost[b], np.inf)
-        back.append(arg)
+        back[i + 1] = arg
+        acc = tot[arg, cols] + cost[i + 1]
     j = int(np.argmin(acc))
     total = float(acc[j])
-    choice[layers[-1]] = j
-    for i in range(len(back) - 1, -1, -1):
-        j = int(back[i][j])
+    for i in range(layers.size - 1, -1, -1):
         choice[layers[i]] = j
+        j = int(back[i, j])
     return choice, total
 
 
@@ -254,7 +260,7 @@ def plan_branches(
     weights: np.ndarray | None = None,
     flip_step: float = 0.5,
     flip_cost: float = FLIP_COST,
-    gap: Callable[[np.ndarray], float] | None = None,
+    gap: Callable[[np.ndarray, int], float] | None = None,
     margin: float = MARGIN,
     clearance_weight: float = CLEARANCE_WEIGHT,
 ) -> LadderResult:
@@ -268,7 +274,8 @@ def plan_branches(
         weights: (nq,) per-joint weights of the motion cost (default 1).
         flip_step: a joint step above this is a flip [rad].
         flip_cost: extra cost of a flip on a transition.
-        gap: ``q -> distance - required`` [m] of the collision world, or None (no node cost).
+        gap: ``(q, branch code) -> distance - required`` [m] of the collision world, or None (no
+            node cost); called in path order per branch.
         margin, clearance_weight: the clearance penalty (see the module docstring).
     """
     t0 = time.perf_counter()
@@ -283,30 +290,36 @@ def plan_branches(
     node_cost = np.zeros((m, N_BRANCHES))
     known = ~present  # missing nodes need no evaluation
     evaluated = 0
-    kw = {"weights": w, "periodic": periodic, "flip_step": flip_step, "flip_cost": flip_cost, "start": start}
+    kw: dict[str, Any] = {"weights": w, "periodic": periodic, "flip_step": flip_step, "flip_cost": flip_cost,
+                          "start": start}
 
     def evaluate(k: int, b: int) -> None:
         nonlocal evaluated
         assert gap is not None
-        g = float(gap(ladder.nodes[k, b]))
+        g = float(gap(ladder.nodes[k, b], b))
         short = max(0.0, margin - g)
         node_cost[k, b] = clearance_weight * short + (COLLISION_COST if g < 0.0 else 0.0)
         known[k, b] = True
         evaluated += 1
 
+    kw["edges"] = layer_edges(ladder, weights=w, periodic=periodic, flip_step=flip_step, flip_cost=flip_cost)
     choice, total = shortest_path(ladder, node_cost, **kw)
     for _ in range(MAX_ROUNDS if gap is not None else 0):
         ks = np.flatnonzero(choice >= 0)
         todo = [(int(k), int(choice[k])) for k in ks if not known[k, choice[k]]]
         if not todo:
             break
+        # in path order, so that each branch's queries follow its own motion (the collision
+        # world's screen certifies far pairs by the motion since their last query); a segment's
+        # evaluation stops at its first costly node: the next search may leave its branch there
+        stopped: set[int] = set()
         for k, b in todo:
+            seg = int(ladder.segment[k])
+            if seg in stopped:
+                continue
             evaluate(k, b)
-        bad_segments = {int(ladder.segment[k]) for k, b in todo if node_cost[k, b] > 0.0}
-        for s in bad_segments:  # a costly node on the path: its whole segment is evaluated
-            for k in np.flatnonzero(ladder.segment == s):
-                for b in np.flatnonzero(~known[k]):
-                    evaluate(int(k), int(b))
+            if node_cost[k, b] > 0.0:
+                stopped.add(seg)
         choice, total = shortest_path(ladder, node_cost, **kw)
     q = resolve_turns(ladder, choice, start, lower, upper, periodic)
     ks = np.flatnonzero(choice >= 0)
