@@ -401,8 +401,8 @@ def _compare_md(compare: dict) -> list[str]:
     lines = [f"`paintopt.ik.compare`: random-pose set of {compare.get('n_random')} targets "
              f"(seed {compare.get('seed')}) and every problem's path; times per pose or waypoint.", "",
              "| case | solver | n | success | median ms | mean ms | p95 ms | max pos error m | max axis deg "
-             "| limit viol. | collisions | flips in strokes / on transitions |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| limit viol. | collisions | flips in strokes / on transitions | x closed form |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in compare.get("rows", []):
         rate = r.get("success_rate")
         fin, ftr = r.get("flips_in_strokes"), r.get("flips_on_transitions")
@@ -412,7 +412,7 @@ def _compare_md(compare: dict) -> list[str]:
             f"{_fmt(r.get('time_median_ms'), '.3f')} | {_fmt(r.get('time_mean_ms'), '.3f')} | "
             f"{_fmt(r.get('time_p95_ms'), '.3f')} | {_fmt(r.get('max_position_error_m'), '.1e')} | "
             f"{_fmt(r.get('max_axis_error_deg'), '.3f')} | {r.get('joint_limit_violations')} | {r.get('collisions')} | "
-            f"{'-' if flips is None else flips} |")
+            f"{'-' if flips is None else flips} | {_fmt(r.get('time_ratio_closed_form'), '.2f')} |")
     return lines
 
 

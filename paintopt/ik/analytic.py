@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,6 +107,9 @@ class URClosedForm:
         self._base_inv = np.linalg.inv(base_world)
         self.lower = np.asarray(robot.lower, dtype=float)
         self.upper = np.asarray(robot.upper, dtype=float)
+        self._lo_tol = self.lower - LIMIT_TOLERANCE
+        self._hi_tol = self.upper + LIMIT_TOLERANCE
+        self._lo_list, self._hi_list = self._lo_tol.tolist(), self._hi_tol.tolist()
         off = self.tcp_offset
         self.roll_is_last_joint = bool(np.allclose(off[:3, 2], [0, 0, 1], atol=1e-9)
                                        and np.allclose(off[:2, 3], 0.0, atol=1e-9))
@@ -138,7 +142,7 @@ class URClosedForm:
 
     def flange_target(self, target: np.ndarray) -> np.ndarray:
         """The flange pose (4, 4) in the base frame that puts the tcp at ``target`` (world)."""
-        return np.ascontiguousarray(self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv)
+        return self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv
 
     def raw(self, target: np.ndarray) -> Solutions:
         """Every solution of the world tcp pose ``target``, angles as the library gives them
@@ -148,26 +152,25 @@ class URClosedForm:
         if not sols:
             return Solutions(np.zeros((0, 6)), np.zeros(0, dtype=int))
         q = np.array(sols, dtype=float)
-        p5 = flange[:3, 3] - self.d6 * flange[:3, 2]  # wrist-2 centre: its side sets the pan angle
-        phi = math.atan2(p5[0], -p5[1])
-        shoulder = wrap_pi(q[:, 0] - phi) >= 0.0
-        elbow = np.sin(q[:, 2]) >= 0.0
-        wrist = np.sin(q[:, 4]) >= 0.0
-        return Solutions(q, (4 * shoulder + 2 * elbow + wrist).astype(int))
+        # the wrist-2 centre's side of the pan angle (the library's two theta1 = atan2 +- H2)
+        f = flange.tolist()
+        phi = math.atan2(f[0][3] - self.d6 * f[0][2], self.d6 * f[1][2] - f[1][3])
+        s = np.sin(q[:, 2::2])  # elbow, wrist
+        shoulder = (q[:, 0] - phi + math.pi) % _TWO_PI >= math.pi
+        return Solutions(q, 4 * shoulder + 2 * (s[:, 0] >= 0.0) + (s[:, 1] >= 0.0))
 
     def into_limits(self, q: np.ndarray, q_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(q', ok)``: each joint of each row of ``q`` (n, 6) shifted by the multiple of 2 pi
         nearest ``q_ref`` that lies within the limits; ``ok`` (n,) False where some joint has no
         representative within them."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        ref = np.asarray(q_ref, dtype=float)
-        lo, hi = self.lower - LIMIT_TOLERANCE, self.upper + LIMIT_TOLERANCE
-        cand = q + _TWO_PI * np.round((ref - q) / _TWO_PI)  # the turn nearest the reference
+        lo, hi = self._lo_tol, self._hi_tol
+        cand = q + _TWO_PI * np.rint((q_ref - q) * (1.0 / _TWO_PI))  # the turn nearest the reference
         # beyond a limit: the next turn inward is the nearest one within the limits (if any)
-        cand = np.where(cand > hi, cand - _TWO_PI, cand)
-        cand = np.where(cand < lo, cand + _TWO_PI, cand)
-        ok = np.all((cand >= lo) & (cand <= hi), axis=1)
-        return np.clip(cand, self.lower, self.upper), ok
+        cand -= _TWO_PI * (cand > hi)
+        cand += _TWO_PI * (cand < lo)
+        ok = ((cand >= lo) & (cand <= hi)).all(axis=1)
+        return np.clip(cand, self.lower, self.upper, out=cand), ok
 
     def solve(self, target: np.ndarray, q_ref: np.ndarray, *, roll_free: bool = False) -> Solutions:
         """Every solution of ``target`` within the limits, each joint nearest ``q_ref`` [rad].
@@ -181,10 +184,69 @@ class URClosedForm:
             return s
         q = s.q
         if roll_free and self.roll_is_last_joint:
-            q = q.copy()
             q[:, 5] = q_ref[5]
-        q, ok = self.into_limits(q, q_ref)
+        q, ok = self.into_limits(q, np.asarray(q_ref, dtype=float))
+        if ok.all():
+            return Solutions(q, s.branch)
         return Solutions(q[ok], s.branch[ok])
+
+    def nearest(self, target: np.ndarray, q_ref: np.ndarray, *, roll_free: bool = False) -> Iterator[np.ndarray]:
+        """The solutions of ``target`` within the limits, nearest ``q_ref`` first (joint travel,
+        ``sum_j |q_j - q_ref_j|``), each joint at its turn nearest ``q_ref`` (as :meth:`solve`,
+        without the branch labels). In plain floats, the arrays made as they are taken: a single
+        pose costs little more than the library call."""
+        sols = self._ik(self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv)
+        ref = np.asarray(q_ref, dtype=float).tolist()
+        lo, hi = self._lo_list, self._hi_list
+        free = roll_free and self.roll_is_last_joint
+        found: list[tuple[float, list[float]]] = []  # (joint travel from q_ref, q)
+        for sol in sols:
+            v = sol.tolist()
+            if free:
+                v[5] = ref[5]
+            travel = 0.0
+            for j in range(6):
+                d = (v[j] - ref[j] + math.pi) % _TWO_PI - math.pi  # to the nearest turn ...
+                x = ref[j] + d
+                if x > hi[j]:  # ... or the next one inward
+                    x -= _TWO_PI
+                elif x < lo[j]:
+                    x += _TWO_PI
+                if not lo[j] <= x <= hi[j]:
+                    break
+                v[j] = x
+                travel += abs(x - ref[j])
+            else:
+                found.append((travel, v))
+        found.sort(key=lambda t: t[0])
+        return (np.clip(np.array(v), self.lower, self.upper) for _, v in found)
+
+    def solve_many(self, targets: np.ndarray, q_ref: np.ndarray, *, roll_free: bool = False) -> np.ndarray:
+        """(m, N_BRANCHES, 6): the solution of each branch code for each world tcp pose of
+        ``targets`` (m, 4, 4), within the limits at the turn nearest ``q_ref``; NaN where that
+        branch has none (as :meth:`solve`, pose by pose, labelled and mapped all at once)."""
+        targets = np.asarray(targets, dtype=float)
+        m = targets.shape[0]
+        flanges = np.ascontiguousarray(self._base_inv @ targets @ self._off_inv)
+        raw = np.full((m, N_BRANCHES, 6), np.nan)
+        for k in range(m):
+            sols = self._ik(flanges[k])
+            if sols:
+                raw[k, :len(sols)] = sols
+        valid = np.isfinite(raw).all(axis=2)
+        phi = np.arctan2(flanges[:, 0, 3] - self.d6 * flanges[:, 0, 2], self.d6 * flanges[:, 1, 2] - flanges[:, 1, 3])
+        with np.errstate(invalid="ignore"):
+            shoulder = (raw[:, :, 0] - phi[:, None] + math.pi) % _TWO_PI >= math.pi
+            s = np.sin(raw[:, :, 2::2])
+            code = 4 * shoulder + 2 * (s[..., 0] >= 0.0) + (s[..., 1] >= 0.0)
+        ks, js = np.nonzero(valid)
+        q = raw[ks, js]
+        if roll_free and self.roll_is_last_joint:
+            q[:, 5] = q_ref[5]
+        q, ok = self.into_limits(q, np.asarray(q_ref, dtype=float))
+        out = np.full((m, N_BRANCHES, 6), np.nan)
+        out[ks[ok], code[ks, js][ok]] = q[ok]
+        return out
 
     def fk(self, q: np.ndarray) -> np.ndarray:
         """World tcp pose (4, 4) by the library's FK (for checks against Pinocchio)."""

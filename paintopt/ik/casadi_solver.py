@@ -243,8 +243,9 @@ class CasadiIK(IKSolver):
                       "closed-form+nlp": 0}
         #: the closed-form IK of this arm (``ik.branches: auto`` on a UR arm), else None
         self.closed_form = URClosedForm.detect(robot) if settings.branches == "auto" else None
-        #: the last path's branch plan (:meth:`plan_path`)
+        #: the last path's branch plan (:meth:`plan_path`), and its configurations (as bytes)
         self.ladder: LadderResult | None = None
+        self._planned: set[bytes] = set()
 
     # ------------------------------------------------------------------ building
 
@@ -590,39 +591,36 @@ class CasadiIK(IKSolver):
         if axis_only and not cf.roll_is_last_joint:
             return None
 
-        def result(q: np.ndarray, method: str, message: str, iterations: int = 0) -> IKResult:
-            ok, pos, axis, rot, _ = self._finish(q, target, axis_only)
+        def result(q: np.ndarray, fin: tuple[bool, float, float, float, float], method: str, message: str,
+                   iterations: int = 0) -> IKResult:
             self.stats[method] += 1
-            return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
-                            time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
+            return IKResult(q=q, success=bool(fin[0]), position_error=fin[1], axis_error_deg=fin[2],
+                            iterations=iterations, time_s=time.perf_counter() - t0, message=message,
+                            rotation_error_deg=fin[3], method=method)
 
         # a planned seed (:meth:`plan_path`) is already one of the solutions
-        if self.within_limits(q_seed) and self._finish(q_seed, target, axis_only)[0]:
-            return result(q_seed.copy(), "closed-form", "closed form (the seed)")
-        sols = cf.solve(target, q_seed, roll_free=axis_only)
-        if not len(sols):
-            return None
-        order = np.argsort(np.sum((sols.q - q_seed) ** 2, axis=1))
+        if q_seed.tobytes() in self._planned:
+            fin = self._finish(q_seed, target, axis_only)
+            if fin[0]:
+                return result(q_seed.copy(), fin, "closed-form", "closed form (planned branch)")
         colliding: list[tuple[float, np.ndarray]] = []
-        for i in order:
-            ok, _, _, _, gap = self._finish(sols.q[i], target, axis_only)
-            if ok:
-                return result(sols.q[i], "closed-form", f"closed form ({len(sols)} solutions, branch {sols.branch[i]})")
-            if gap > -math.inf:
-                colliding.append((gap, sols.q[i]))
+        for i, q in enumerate(cf.nearest(target, q_seed, roll_free=axis_only)):
+            fin = self._finish(q, target, axis_only)
+            if fin[0]:
+                return result(q, fin, "closed-form", f"closed form ({i + 1}. nearest solution)")
+            if fin[4] > -math.inf:
+                colliding.append((fin[4], q))
         if self.cheap or not colliding:
             return None
         its = 0
         for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:
             q_nlp, status, n = self.run_nlp(target[None], q0, q_seed, roll_fixed=not axis_only)
             its += n
-            if self._finish(q_nlp[0], target, axis_only)[0]:
+            fin = self._finish(q_nlp[0], target, axis_only)
+            if fin[0]:
                 self.stats["nlp"] += 1
-                return result(q_nlp[0], "closed-form+nlp", f"closed form, cleared by the NLP: {status}", its)
+                return result(q_nlp[0], fin, "closed-form+nlp", f"closed form, cleared by the NLP: {status}", its)
         return None
-
-    def within_limits(self, q: np.ndarray) -> bool:
-        return bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
 
     def plan_path(self, tool_path: Any, q_start: np.ndarray) -> np.ndarray | None:
         """With the closed form: every branch of every waypoint, and the branch sequence of least
@@ -632,7 +630,7 @@ class CasadiIK(IKSolver):
         axis_only = self.axis_only_default
         if cf is None or (axis_only and not cf.roll_is_last_joint) or len(tool_path) == 0:
             return None
-        sols = [cf.solve(t, q_start, roll_free=axis_only) for t in tool_path.poses]
+        nodes = cf.solve_many(tool_path.poses, q_start, roll_free=axis_only)
         screen = self.screen if self.screen is not None and len(self.screen.names) else None
         gap = None
         if screen is not None:
@@ -654,20 +652,21 @@ class CasadiIK(IKSolver):
                 return float(np.min(pg.gap))
 
         try:
-            self.ladder = plan_branches([(s.q, s.branch) for s in sols], np.asarray(tool_path.stroke),
+            self.ladder = plan_branches(nodes, np.asarray(tool_path.stroke),
                                         start=q_start, lower=self.lower, upper=self.upper, flip_step=FLIP_STEP,
                                         gap=gap)
         finally:
             if screen is not None:
                 screen.gap_ref[:], screen.ref_frame[:] = own
+        self._planned = {q.tobytes() for q in self.ladder.q if np.all(np.isfinite(q))}
         if screen is not None:  # the chosen nodes' gaps (a full turn changes no geometry)
             ladder = self.ladder
             for k in np.flatnonzero(ladder.branch >= 0)[:_MEMO_SIZE]:
-                pg = found.get(sols[k].q[sols[k].branch == ladder.branch[k]][0].tobytes())
+                pg = found.get(nodes[k, ladder.branch[k]].tobytes())
                 if pg is not None:
                     self._gaps_memo[ladder.q[k].tobytes()] = pg
         log.info("branch plan: %d of %d waypoints with a closed-form solution, joint motion %.2f rad, %d flips "
-                 "inside strokes, %d clearance queries, %.0f ms", int((self.ladder.branch >= 0).sum()), len(sols),
+                 "inside strokes, %d clearance queries, %.0f ms", int((self.ladder.branch >= 0).sum()), len(nodes),
                  self.ladder.motion, self.ladder.flips_in_strokes, self.ladder.evaluated, 1e3 * self.ladder.time_s)
         return self.ladder.q
 

@@ -122,6 +122,8 @@ class SolverStats:
     iterations_median: float
     flips_in_strokes: int | None = None
     flips_on_transitions: int | None = None
+    #: mean time over the case's closed-form row's (:mod:`paintopt.ik.branch_compare`)
+    time_ratio_closed_form: float | None = None
 
 
 @dataclass(frozen=True)
@@ -252,8 +254,10 @@ def evaluate_pose_set(
     world: Any = None,
     make: Callable[..., Any] = make_solver,
     q_seed: np.ndarray | None = None,
+    closed_form: bool = False,
 ) -> list[SolverStats]:
-    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config.
+    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config;
+    with ``closed_form``, also the rows of :mod:`paintopt.ik.branch_compare`.
 
     The solvers run without collision constraints, as in the TRAC-IK protocol (pure IK of
     reachable poses); ``world`` only counts the solutions that collide.
@@ -289,6 +293,10 @@ def evaluate_pose_set(
                            None, None))
         log.info("compare-ik random/%s: %.1f %% of %d in %.1f s", cfg.label, 100 * rows[-1].success_rate, n,
                  time.perf_counter() - t0)
+    if closed_form:  # the closed-form reference and the branch-planned rows (UR arms only)
+        from paintopt.ik.branch_compare import pose_set_rows
+
+        rows += pose_set_rows(robot, pose_set, base, _stats, world=world, q_seed=seed)
     return rows
 
 
@@ -301,8 +309,10 @@ def evaluate_path(
     *,
     world: Any = None,
     make: Callable[..., Any] = make_solver,
+    closed_form: bool = False,
 ) -> list[SolverStats]:
-    """Solve one ToolPath with every config (the shared warm-started path loop)."""
+    """Solve one ToolPath with every config (the shared warm-started path loop); with
+    ``closed_form``, also the rows of :mod:`paintopt.ik.branch_compare`."""
     rows = []
     axis_only = base.spray_axis_rotation == "free"
     for cfg in configs:
@@ -323,6 +333,10 @@ def evaluate_path(
                            jp.iterations, step, flips, inside, between))
         log.info("compare-ik %s/%s: %.1f %% of %d waypoints in %.1f s", case, cfg.label,
                  100 * rows[-1].success_rate, len(tool_path), time.perf_counter() - t0)
+    if closed_form:
+        from paintopt.ik.branch_compare import path_rows, with_ratios
+
+        rows = with_ratios(rows + path_rows(case, robot, tool_path, base, _stats, world=world))
     return rows
 
 
@@ -334,6 +348,7 @@ def compare_ik(
     configs: Sequence[SolverConfig] = DEFAULT_CONFIGS,
     random_problem: Problem | None = None,
     make: Callable[..., Any] = make_solver,
+    closed_form: bool = True,
 ) -> CompareReport:
     """Run every config on every problem (scan -> plan -> IK) and on the random-pose set.
 
@@ -345,6 +360,8 @@ def compare_ik(
         random_problem: whose robot, ``ik`` settings and collision world (true part, no scan)
             the random set uses; default the first problem.
         make: the solver factory (``make_solver``); tests may pass their own.
+        closed_form: add the closed-form reference and the branch-planned CasADi rows
+            (:mod:`paintopt.ik.branch_compare`) where the closed form covers the robot.
     """
     from paintopt.collision.world import CollisionWorld
     from paintopt.coverage import plan_for_problem
@@ -365,7 +382,8 @@ def compare_ik(
             log.warning("compare-ik: problem %s skipped: %s", problem.name, exc)
             continue
         world = CollisionWorld.from_problem(robot, problem, cloud) if problem.ik.collision.enabled else None
-        rows += evaluate_path(problem.name, robot, tool_path, configs, problem.ik, world=world, make=make)
+        rows += evaluate_path(problem.name, robot, tool_path, configs, problem.ik, world=world, make=make,
+                              closed_form=closed_form)
     if n_random > 0:
         ref = random_problem if random_problem is not None else (problems[0] if problems else None)
         if ref is None:
@@ -376,7 +394,7 @@ def compare_ik(
         pose_set = random_pose_set(robot, n_random, rng, world)
         notes.append(f"random set: {n_random} targets from problem {ref.name!r}, "
                      f"{pose_set.rejected} colliding draws rejected, seed {seed}, one seed q_home")
-        rows += evaluate_pose_set(robot, pose_set, configs, ref.ik, world=world, make=make)
+        rows += evaluate_pose_set(robot, pose_set, configs, ref.ik, world=world, make=make, closed_form=closed_form)
     return CompareReport(rows=tuple(rows), n_random=n_random, seed=seed, configs=tuple(configs),
                          problems=tuple(p.name for p in problems), notes=tuple(notes),
                          wall_time_s=time.perf_counter() - t0)

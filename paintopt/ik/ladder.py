@@ -106,19 +106,24 @@ class LadderResult:
     time_s: float
 
 
-def build_ladder(solutions: list[tuple[np.ndarray, np.ndarray]], stroke: np.ndarray, nq: int) -> Ladder:
-    """The Ladder of per-waypoint solutions ``(q (n, nq), branch codes (n,))`` and the
-    ToolPath's stroke indices (-1 off strokes)."""
-    m = len(solutions)
-    nodes = np.full((m, N_BRANCHES, nq), np.nan)
+def nodes_from_solutions(solutions: list[tuple[np.ndarray, np.ndarray]], nq: int) -> np.ndarray:
+    """(m, N_BRANCHES, nq) node array of per-waypoint solutions ``(q (n, nq), branch codes (n,))``."""
+    nodes = np.full((len(solutions), N_BRANCHES, nq), np.nan)
     for k, (q, b) in enumerate(solutions):
         if len(b):
             nodes[k, np.asarray(b, dtype=int)] = q
+    return nodes
+
+
+def build_ladder(nodes: np.ndarray, stroke: np.ndarray) -> Ladder:
+    """The Ladder of the solutions ``nodes`` (m, N_BRANCHES, nq; NaN: none) and the ToolPath's
+    stroke indices (-1 off strokes)."""
+    m = nodes.shape[0]
     stroke = np.asarray(stroke)
     inside = np.zeros(m, dtype=bool)
     inside[1:] = (stroke[1:] == stroke[:-1]) & (stroke[1:] >= 0)
     segment = np.cumsum(~inside) - 1
-    return Ladder(nodes=nodes, inside=inside, segment=segment)
+    return Ladder(nodes=np.asarray(nodes, dtype=float), inside=inside, segment=segment)
 
 
 def joint_distance(a: np.ndarray, b: np.ndarray, periodic: np.ndarray) -> np.ndarray:
@@ -251,7 +256,7 @@ def resolve_turns(ladder: Ladder, choice: np.ndarray, start: np.ndarray, lower: 
 
 
 def plan_branches(
-    solutions: list[tuple[np.ndarray, np.ndarray]],
+    nodes: np.ndarray,
     stroke: np.ndarray,
     *,
     start: np.ndarray,
@@ -267,7 +272,8 @@ def plan_branches(
     """The branch sequence of least cost (see the module docstring).
 
     Args:
-        solutions: per waypoint ``(q (n, nq), branch codes (n,))`` within the limits.
+        nodes: (m, N_BRANCHES, nq) the solution of each branch code per waypoint, within the
+            limits; NaN where none (:meth:`URClosedForm.solve_many`, :func:`nodes_from_solutions`).
         stroke: (m,) the ToolPath's stroke indices (-1 off strokes).
         start: (nq,) configuration before the first waypoint [rad].
         lower, upper: joint limits (nq,) [rad].
@@ -284,7 +290,7 @@ def plan_branches(
     lower = np.asarray(lower, dtype=float)
     upper = np.asarray(upper, dtype=float)
     periodic = (upper - lower) >= 4 * np.pi - 1e-6  # a full turn either way from anywhere
-    ladder = build_ladder(solutions, stroke, nq)
+    ladder = build_ladder(nodes, stroke)
     present = ladder.present
     m = present.shape[0]
     node_cost = np.zeros((m, N_BRANCHES))

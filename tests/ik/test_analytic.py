@@ -128,3 +128,25 @@ def test_turns_nearest_the_reference_within_limits(ur5):
     # the elbow (+-pi): a reference beyond its range changes nothing
     assert np.isclose(qq[2, 2], 0.0)
     assert np.all(qq >= lo - 1e-9)
+
+
+def test_batch_and_nearest_agree_with_the_pose_by_pose_solutions(ur5):
+    cf = URClosedForm.detect(ur5)
+    assert cf is not None
+    rng = np.random.default_rng(5)
+    targets = np.array([ur5.fk(rng.uniform(ur5.lower, ur5.upper)) for _ in range(50)])
+    ref = np.array([1.0, -2.0, 0.5, 4.0, -1.0, 5.5])
+    nodes = cf.solve_many(targets, ref)
+    for k, t in enumerate(targets):
+        s = cf.solve(t, ref)
+        expect = np.full((N_BRANCHES, 6), np.nan)
+        expect[s.branch] = s.q
+        assert np.allclose(nodes[k], expect, atol=1e-12, equal_nan=True)
+        near = list(cf.nearest(t, ref))
+        travel = np.sum(np.abs(s.q - ref), axis=1)
+        assert len(near) == len(s)
+        # nearest first (by joint travel), and the same set of solutions
+        assert np.allclose([np.sum(np.abs(q - ref)) for q in near], np.sort(travel), atol=1e-9)
+        for q in near:
+            assert np.min(np.max(np.abs(s.q - q), axis=1)) < 1e-9
+

@@ -9,7 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from paintopt.ik.ladder import COLLISION_COST, FLIP_INSIDE, build_ladder, plan_branches, shortest_path
+from paintopt.ik.ladder import (
+    COLLISION_COST,
+    FLIP_INSIDE,
+    build_ladder,
+    nodes_from_solutions,
+    plan_branches,
+    shortest_path,
+)
 
 N = 8
 NQ = 6
@@ -69,7 +76,7 @@ def test_dynamic_programming_equals_brute_force_on_random_ladders(seed):
     start = rng.uniform(-np.pi, np.pi, NQ)
     solutions = [(layer[np.isfinite(layer).all(axis=1)], np.flatnonzero(np.isfinite(layer).all(axis=1)))
                  for layer in nodes]
-    ladder = build_ladder(solutions, stroke, NQ)
+    ladder = build_ladder(nodes_from_solutions(solutions, NQ), stroke)
     choice, total = shortest_path(ladder, node_cost, weights=weights, periodic=PERIODIC, flip_step=STEP,
                                   flip_cost=FLIP, start=start)
     best, arg = _brute(nodes, stroke, node_cost, weights, start)
@@ -96,7 +103,7 @@ def test_lazy_clearance_costs_give_the_eager_optimum():
         k = next(i for i in range(m) if np.allclose(nodes[i][b], q))
         return -0.01 if (k, b) == (2, 3) else (0.002 if (k, b) == (4, 5) else 0.1)
 
-    res = plan_branches([(layer, np.arange(N)) for layer in nodes], stroke, start=start, lower=LOWER, upper=UPPER,
+    res = plan_branches(np.array(nodes), stroke, start=start, lower=LOWER, upper=UPPER,
                         gap=gap)
     cost = np.zeros((m, N))
     for k, b in blocked:
@@ -115,7 +122,8 @@ def test_turns_resolved_continuously_within_limits():
     theta = np.linspace(0.0, 3 * np.pi, m)
     nodes = np.zeros((m, NQ))
     nodes[:, 0] = (theta + np.pi) % (2 * np.pi) - np.pi
-    res = plan_branches([(nodes[k][None], np.array([0])) for k in range(m)], np.zeros(m, dtype=int),
+    res = plan_branches(nodes_from_solutions([(nodes[k][None], np.array([0])) for k in range(m)], NQ),
+                        np.zeros(m, dtype=int),
                         start=np.zeros(NQ), lower=LOWER, upper=UPPER)
     assert res.flips_in_strokes == 0
     assert np.max(np.abs(np.diff(res.q[:, 0]))) < 0.3
@@ -145,8 +153,8 @@ def test_ur5_short_strokes_pick_the_least_joint_travel(ur5):
     sols = [cf.solve(t, ur5.q_home) for t in poses]
     assert all(len(s) >= 4 for s in sols)
     lower, upper = np.asarray(ur5.lower), np.asarray(ur5.upper)
-    res = plan_branches([(s.q, s.branch) for s in sols], stroke, start=np.asarray(ur5.q_home), lower=lower,
-                        upper=upper)
+    res = plan_branches(nodes_from_solutions([(s.q, s.branch) for s in sols], NQ), stroke,
+                        start=np.asarray(ur5.q_home), lower=lower, upper=upper)
     nodes = [np.full((N, NQ), np.nan) for _ in poses]
     for k, s in enumerate(sols):
         nodes[k][s.branch] = s.q

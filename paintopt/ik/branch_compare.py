@@ -1,0 +1,136 @@
+"""Comparison rows of the closed-form IK and the branch-planned CasADi IK (``ik.branches: auto``),
+for :mod:`paintopt.ik.compare`, side by side with its other rows in the same run.
+
+Rows (only where the closed form covers the robot, :meth:`URClosedForm.detect`):
+
+* ``closed-form``: the reference: ``ur-analytic-ik``'s every solution of each pose (mapped into the
+  limits, branches labelled); success = some solution reaches the target by Pinocchio FK within
+  :data:`POSITION_TOL` / :data:`ROTATION_TOL`;
+* random set, ``casadi-default``: :meth:`CasadiIK.solve_pose` with the problem's settings as they
+  are (``ik.branches: off``: numeric only), and ``casadi+branches``: the same with
+  ``ik.branches: auto`` (the single-pose API: closed form nearest the seed, CasADi where it
+  cannot satisfy the task); success at the same strict tolerances;
+* each path, ``casadi+branches``: :meth:`IKSolver.solve` with ``ik.branches: auto`` (ladder plan,
+  then the waypoint loop); its times include the plan, spread over the waypoints.
+
+``time_ratio_closed_form`` of every row of a case is its mean time over the ``closed-form``
+row's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from paintopt.ik.analytic import URClosedForm
+from paintopt.ik.base import make_solver, pose_errors
+from paintopt.problem import IKSettings
+
+#: success tolerances of these rows: position [m], rotation [rad]
+POSITION_TOL = 1e-5
+ROTATION_TOL = 1e-4
+CLOSED_FORM = "closed-form"
+
+
+def _reached(robot: Any, q: np.ndarray, target: np.ndarray, data: Any, *, axis_only: bool = False) -> tuple[
+        bool, float, float]:
+    pos, axis, rot = pose_errors(robot.fk(q, data=data), target)
+    ang = math.radians(axis if axis_only else rot)
+    return pos <= POSITION_TOL and ang <= ROTATION_TOL, pos, axis
+
+
+def _closed_form_row(case: str, robot: Any, cf: URClosedForm, poses: np.ndarray, stats: Any, *,
+                     axis_only: bool = False) -> Any:
+    """Every solution of each pose; success if one reaches it (checked by Pinocchio FK)."""
+    n = len(poses)
+    times, ok = np.zeros(n), np.zeros(n, dtype=bool)
+    pos, axis = np.full(n, np.nan), np.full(n, np.nan)
+    counts = np.zeros(n)
+    q_ref = np.asarray(robot.q_home, dtype=float)
+    data = robot.create_data()
+    for k, target in enumerate(poses):
+        t0 = time.perf_counter()
+        sols = cf.solve(target, q_ref)
+        times[k] = time.perf_counter() - t0
+        counts[k] = len(sols)
+        for q in sols.q:
+            good, p, a = _reached(robot, q, target, data, axis_only=axis_only)
+            if good:
+                ok[k], pos[k], axis[k] = True, p, a
+                break
+    return stats(case, CLOSED_FORM, times, ok, pos, axis, 0, 0, counts, None, None)
+
+
+def pose_set_rows(robot: Any, pose_set: Any, base: IKSettings, stats: Any, *, world: Any = None,
+                  q_seed: np.ndarray | None = None) -> list[Any]:
+    """Rows of the random-pose set (see the module docstring); [] if the closed form does not
+    cover ``robot``. ``stats`` is ``paintopt.ik.compare._stats``."""
+    from paintopt.ik.compare import RANDOM_CASE, _colliding, _outside_limits
+
+    cf = URClosedForm.detect(robot)
+    if cf is None:
+        return []
+    rows = [_closed_form_row(RANDOM_CASE, robot, cf, pose_set.poses, stats)]
+    seed = np.asarray(robot.q_home if q_seed is None else q_seed, dtype=float)
+    data = robot.create_data()
+    for label, branches in (("casadi-default", "off"), ("casadi+branches", "auto")):
+        settings = base.model_copy(update={"branches": branches, "allow_skip": True})
+        solver = make_solver("casadi", robot, settings, None)
+        n = len(pose_set)
+        q, times, iters = np.zeros((n, robot.nq)), np.zeros(n), np.zeros(n)
+        ok = np.zeros(n, dtype=bool)
+        pos, axis = np.zeros(n), np.zeros(n)
+        for k, target in enumerate(pose_set.poses):
+            r = solver.solve_pose(target, seed, axis_only=False)
+            q[k], times[k], iters[k] = r.q, r.time_s, r.iterations
+            ok[k], pos[k], axis[k] = _reached(robot, r.q, target, data)
+        lim = _outside_limits(robot, q)
+        ok &= ~lim
+        col = _colliding(world, q)
+        rows.append(stats(RANDOM_CASE, label, times, ok, pos, axis, int(lim.sum()), int(col.sum()), iters, None,
+                          None))
+    return with_ratios(rows)
+
+
+def path_rows(case: str, robot: Any, tool_path: Any, base: IKSettings, stats: Any, *,
+              world: Any = None) -> list[Any]:
+    """Rows of one problem's path (see the module docstring); [] if the closed form does not
+    cover ``robot``."""
+    from paintopt.ik.compare import _colliding, _outside_limits, count_flips
+
+    cf = URClosedForm.detect(robot)
+    if cf is None or len(tool_path) == 0:
+        return []
+    axis_only = base.spray_axis_rotation == "free"
+    rows = [_closed_form_row(case, robot, cf, tool_path.poses, stats, axis_only=axis_only)]
+    settings = base.model_copy(update={"branches": "auto", "allow_skip": True})
+    solver = make_solver("casadi", robot, settings, world)
+    jp = solver.solve(tool_path)
+    plan = getattr(solver, "ladder", None)
+    times = np.asarray(jp.solve_time, dtype=float) + (0.0 if plan is None else plan.time_s / len(tool_path))
+    data = robot.create_data()
+    tol = settings
+    err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
+    pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
+    ok = (pos <= tol.position_tolerance) & ((axis if axis_only else np.maximum(axis, rot)) <= tol.axis_tolerance_deg)
+    lim = _outside_limits(robot, jp.q)
+    col = _colliding(world, jp.q)
+    flips, step, inside, between = count_flips(robot, jp.q, ok & ~lim, tool_path.stroke)
+    rows.append(stats(case, "casadi+branches", times, ok, pos, axis, int(lim.sum()), int(col.sum()), jp.iterations,
+                      step, flips, inside, between))
+    return rows
+
+
+def with_ratios(rows: Sequence[Any]) -> list[Any]:
+    """``rows`` with ``time_ratio_closed_form`` set per case (where the case has a closed-form row)."""
+    ref = {r.case: r.time_mean_ms for r in rows if r.solver == CLOSED_FORM}
+    out = []
+    for r in rows:
+        t = ref.get(r.case)
+        out.append(replace(r, time_ratio_closed_form=r.time_mean_ms / t) if t else r)
+    return out
