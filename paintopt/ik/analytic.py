@@ -144,6 +144,12 @@ class URClosedForm:
         """The flange pose (4, 4) in the base frame that puts the tcp at ``target`` (world)."""
         return self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv
 
+    def library_solutions(self, target: np.ndarray) -> list[np.ndarray]:
+        """The library's call alone: every solution of the world tcp pose ``target`` (angles in
+        [-pi, pi], not labelled, not mapped into the limits); what the benchmark's closed-form
+        reference times."""
+        return list(self._ik(self._base_inv @ np.asarray(target, dtype=float) @ self._off_inv))
+
     def raw(self, target: np.ndarray) -> Solutions:
         """Every solution of the world tcp pose ``target``, angles as the library gives them
         (in [-pi, pi]), not yet mapped into the limits."""

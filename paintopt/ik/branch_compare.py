@@ -3,15 +3,17 @@ for :mod:`paintopt.ik.compare`, side by side with its other rows in the same run
 
 Rows (only where the closed form covers the robot, :meth:`URClosedForm.detect`):
 
-* ``closed-form``: the reference: ``ur-analytic-ik``'s every solution of each pose (mapped into the
-  limits, branches labelled); success = some solution reaches the target by Pinocchio FK within
-  :data:`POSITION_TOL` / :data:`ROTATION_TOL`;
+* ``closed-form``: the reference: ``ur-analytic-ik``'s call for every solution of each pose (the
+  time of the library call with the base and tcp transforms); success = some solution, mapped
+  into the limits, reaches the target by Pinocchio FK within :data:`POSITION_TOL` /
+  :data:`ROTATION_TOL`;
 * random set, ``casadi-default``: :meth:`CasadiIK.solve_pose` with the problem's settings as they
   are (``ik.branches: off``: numeric only), and ``casadi+branches``: the same with
   ``ik.branches: auto`` (the single-pose API: closed form nearest the seed, CasADi where it
   cannot satisfy the task); success at the same strict tolerances;
 * each path, ``casadi+branches``: :meth:`IKSolver.solve` with ``ik.branches: auto`` (ladder plan,
-  then the waypoint loop); its times include the plan, spread over the waypoints.
+  then the waypoint loop, collisions on as in the other path rows); its times include the plan,
+  spread over the waypoints; success by the problem's tolerances, as the other path rows.
 
 ``time_ratio_closed_form`` of every row of a case is its mean time over the ``closed-form``
 row's.
@@ -45,18 +47,24 @@ def _reached(robot: Any, q: np.ndarray, target: np.ndarray, data: Any, *, axis_o
 
 
 def _closed_form_row(case: str, robot: Any, cf: URClosedForm, poses: np.ndarray, stats: Any, *,
-                     axis_only: bool = False) -> Any:
-    """Every solution of each pose; success if one reaches it (checked by Pinocchio FK)."""
+                     times: np.ndarray | None = None, axis_only: bool = False) -> Any:
+    """The reference row: every solution of each pose; success if one of them, mapped into the
+    limits, reaches it (Pinocchio FK). Timed: the library call (:meth:`URClosedForm.library_solutions`),
+    here unless ``times`` [s] were taken alongside another row's."""
     n = len(poses)
-    times, ok = np.zeros(n), np.zeros(n, dtype=bool)
+    ok = np.zeros(n, dtype=bool)
     pos, axis = np.full(n, np.nan), np.full(n, np.nan)
     counts = np.zeros(n)
+    if times is None:
+        times = np.zeros(n)
+        for k, target in enumerate(poses):
+            t0 = time.perf_counter()
+            cf.library_solutions(target)
+            times[k] = time.perf_counter() - t0
     q_ref = np.asarray(robot.q_home, dtype=float)
     data = robot.create_data()
     for k, target in enumerate(poses):
-        t0 = time.perf_counter()
         sols = cf.solve(target, q_ref)
-        times[k] = time.perf_counter() - t0
         counts[k] = len(sols)
         for q in sols.q:
             good, p, a = _reached(robot, q, target, data, axis_only=axis_only)
@@ -69,23 +77,30 @@ def _closed_form_row(case: str, robot: Any, cf: URClosedForm, poses: np.ndarray,
 def pose_set_rows(robot: Any, pose_set: Any, base: IKSettings, stats: Any, *, world: Any = None,
                   q_seed: np.ndarray | None = None) -> list[Any]:
     """Rows of the random-pose set (see the module docstring); [] if the closed form does not
-    cover ``robot``. ``stats`` is ``paintopt.ik.compare._stats``."""
+    cover ``robot``. ``stats`` is ``paintopt.ik.compare._stats``. The closed-form reference is
+    timed pose by pose alongside ``casadi+branches`` (the same poses, interleaved, so that a
+    change of the machine's load hits both alike)."""
     from paintopt.ik.compare import RANDOM_CASE, _colliding, _outside_limits
 
     cf = URClosedForm.detect(robot)
     if cf is None:
         return []
-    rows = [_closed_form_row(RANDOM_CASE, robot, cf, pose_set.poses, stats)]
     seed = np.asarray(robot.q_home if q_seed is None else q_seed, dtype=float)
     data = robot.create_data()
+    n = len(pose_set)
+    ref_times = np.zeros(n)
+    rows = []
     for label, branches in (("casadi-default", "off"), ("casadi+branches", "auto")):
         settings = base.model_copy(update={"branches": branches, "allow_skip": True})
         solver = make_solver("casadi", robot, settings, None)
-        n = len(pose_set)
         q, times, iters = np.zeros((n, robot.nq)), np.zeros(n), np.zeros(n)
         ok = np.zeros(n, dtype=bool)
         pos, axis = np.zeros(n), np.zeros(n)
         for k, target in enumerate(pose_set.poses):
+            if branches == "auto":
+                t0 = time.perf_counter()
+                cf.library_solutions(target)
+                ref_times[k] = time.perf_counter() - t0
             r = solver.solve_pose(target, seed, axis_only=False)
             q[k], times[k], iters[k] = r.q, r.time_s, r.iterations
             ok[k], pos[k], axis[k] = _reached(robot, r.q, target, data)
@@ -94,6 +109,7 @@ def pose_set_rows(robot: Any, pose_set: Any, base: IKSettings, stats: Any, *, wo
         col = _colliding(world, q)
         rows.append(stats(RANDOM_CASE, label, times, ok, pos, axis, int(lim.sum()), int(col.sum()), iters, None,
                           None))
+    rows.insert(0, _closed_form_row(RANDOM_CASE, robot, cf, pose_set.poses, stats, times=ref_times))
     return with_ratios(rows)
 
 

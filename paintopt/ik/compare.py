@@ -294,9 +294,9 @@ def evaluate_pose_set(
         log.info("compare-ik random/%s: %.1f %% of %d in %.1f s", cfg.label, 100 * rows[-1].success_rate, n,
                  time.perf_counter() - t0)
     if closed_form:  # the closed-form reference and the branch-planned rows (UR arms only)
-        from paintopt.ik.branch_compare import pose_set_rows
+        from paintopt.ik.branch_compare import pose_set_rows, with_ratios
 
-        rows += pose_set_rows(robot, pose_set, base, _stats, world=world, q_seed=seed)
+        rows = with_ratios(rows + pose_set_rows(robot, pose_set, base, _stats, world=world, q_seed=seed))
     return rows
 
 
