@@ -48,8 +48,8 @@ import numpy as np
 
 from paintopt.ik.analytic import URClosedForm
 from paintopt.ik.base import _MEMO_SIZE, CLEARANCE_TOLERANCE, FLIP_STEP, IKResult, IKSolver, pose_errors, wrap_near
-from paintopt.ik.ladder import LadderResult, plan_branches
 from paintopt.ik.codegen import FastFunction
+from paintopt.ik.ladder import LadderResult, plan_branches
 from paintopt.ik.tasks import (
     CostSum,
     PoseParams,

@@ -333,7 +333,8 @@ def plan_branches(
     inside_cum = np.cumsum(~ladder.inside)
     flips = 0
     for a, b in zip(ks[:-1], ks[1:], strict=True):
-        if inside_cum[a] == inside_cum[b] and (choice[a] != choice[b] or float(np.max(np.abs(q[b] - q[a]))) > flip_step):
+        jump = float(np.max(np.abs(q[b] - q[a])))
+        if inside_cum[a] == inside_cum[b] and (choice[a] != choice[b] or jump > flip_step):
             flips += 1
     res = LadderResult(q=q, branch=choice, cost=total, motion=motion, flips_in_strokes=flips, evaluated=evaluated,
                        time_s=time.perf_counter() - t0)
