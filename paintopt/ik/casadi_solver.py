@@ -241,8 +241,8 @@ class CasadiIK(IKSolver):
         #: closed form (alone, and refined by the NLP)
         self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0, "closed-form": 0,
                       "closed-form+nlp": 0}
-        #: the closed-form IK of this arm (``ik.branches: auto`` on a UR arm), else None
-        self.closed_form = URClosedForm.detect(robot) if settings.branches == "auto" else None
+        #: the closed-form IK of this arm (``ik.branches: auto | nearest`` on a UR arm), else None
+        self.closed_form = URClosedForm.detect(robot) if settings.branches != "off" else None
         #: the last path's branch plan (:meth:`plan_path`), and its configurations (as bytes)
         self.ladder: LadderResult | None = None
         self._planned: set[bytes] = set()
@@ -583,9 +583,9 @@ class CasadiIK(IKSolver):
                           t0: float) -> IKResult | None:
         """The closed-form solutions of ``target``, nearest ``q_seed`` first: the first one the
         independent check accepts (limits, tolerance, clearance), else the NLP with its collision
-        constraints from the least-colliding ones; None if that finds nothing either (or the
-        closed form has no solution, or cannot free the roll): the numeric stages then run as
-        without a closed form."""
+        constraints from the nearest and the least-colliding ones, else a failed result (the
+        least-colliding solution). None where the closed form has no solution within the limits
+        (or cannot free the roll): the numeric stages then run as without a closed form."""
         cf = self.closed_form
         assert cf is not None
         if axis_only and not cf.roll_is_last_joint:
@@ -610,17 +610,26 @@ class CasadiIK(IKSolver):
                 return result(q, fin, "closed-form", f"closed form ({i + 1}. nearest solution)")
             if fin[4] > -math.inf:
                 colliding.append((fin[4], q))
-        if self.cheap or not colliding:
-            return None
+        if not colliding:
+            return None  # none within the limits: the numeric stages may still meet it within tolerance
         its = 0
-        for _, q0 in sorted(colliding, key=lambda t: -t[0])[:3]:
+        # the NLP (clearances as constraints, the axis free within tolerance) from the nearest
+        # solution and the two least-colliding others
+        starts = [colliding[0][1]] + [q for _, q in sorted(colliding[1:], key=lambda t: -t[0])[:2]]
+        for q0 in starts if not self.cheap else []:
             q_nlp, status, n = self.run_nlp(target[None], q0, q_seed, roll_fixed=not axis_only)
             its += n
+            self.stats["nlp"] += 1
             fin = self._finish(q_nlp[0], target, axis_only)
             if fin[0]:
-                self.stats["nlp"] += 1
                 return result(q_nlp[0], fin, "closed-form+nlp", f"closed form, cleared by the NLP: {status}", its)
-        return None
+        # every branch is too close and the NLP cleared none: the numeric stages would search the
+        # same branches again
+        gap, q = max(colliding, key=lambda t: t[0])
+        fin = self._finish(q, target, axis_only)
+        tried = f"; the NLP from {len(starts)} of them failed" if not self.cheap else ""
+        return result(q, fin, "closed-form", f"closed form: all {len(colliding)} solutions closer than required "
+                      f"(best {1e3 * gap:.2f} mm{self._worst_pair(q)}){tried}", its)
 
     def plan_path(self, tool_path: Any, q_start: np.ndarray) -> np.ndarray | None:
         """With the closed form: every branch of every waypoint, and the branch sequence of least
@@ -628,7 +637,8 @@ class CasadiIK(IKSolver):
         each waypoint is then solved from its planned configuration."""
         cf = self.closed_form
         axis_only = self.axis_only_default
-        if cf is None or (axis_only and not cf.roll_is_last_joint) or len(tool_path) == 0:
+        if (cf is None or self.settings.branches != "auto" or (axis_only and not cf.roll_is_last_joint)
+                or len(tool_path) == 0):
             return None
         nodes = cf.solve_many(tool_path.poses, q_start, roll_free=axis_only)
         screen = self.screen if self.screen is not None and len(self.screen.names) else None

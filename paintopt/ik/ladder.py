@@ -11,8 +11,9 @@ solution per waypoint; its cost is
 * a flip penalty on an edge that changes the branch code or moves a joint by more than
   ``flip_step``: :data:`FLIP_INSIDE` (in effect forbidden, yet a path always exists) between two
   waypoints of the same stroke, ``flip_cost`` on transitions (approach, links, retreat);
-* a node cost: a clearance below ``margin`` [m] costs ``clearance_weight`` per metre short of
-  it, a collision (gap below zero) :data:`COLLISION_COST` more.
+* a node cost: a gap (distance - required, the required distance holding the collision
+  margin) below ``margin`` [m] costs ``clearance_weight`` per metre short of it, a gap below
+  zero (closer than required) :data:`COLLISION_COST` more.
 
 Waypoints with no solution are left out of the graph (their neighbours are joined directly, the
 edge still inside the stroke if both are). The shortest path is found by dynamic programming over
@@ -48,10 +49,11 @@ log = logging.getLogger(__name__)
 
 #: cost of a flip between two waypoints of the same stroke (forbidden in effect) [rad-equivalent]
 FLIP_INSIDE = 1.0e6
-#: default extra cost of a flip on a transition [rad-equivalent]
-FLIP_COST = 1.0
-#: default clearance margin below which a node costs (distance - required) [m]
-MARGIN = 0.005
+#: default extra cost of a flip on a transition (on top of its joint travel) [rad-equivalent]
+FLIP_COST = math.pi
+#: default extra margin below which a node costs, on top of the world's required distances
+#: (which already hold ``collision.margin``): gap = distance - required [m]
+MARGIN = 0.0
 #: default cost per metre of clearance below the margin [rad/m]
 CLEARANCE_WEIGHT = 100.0
 #: extra cost of a node in collision (gap below zero) [rad-equivalent]

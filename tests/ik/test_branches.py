@@ -44,6 +44,11 @@ def _path(poses: np.ndarray, stroke: np.ndarray) -> ToolPath:
 def test_off_is_numeric_only_and_auto_finds_the_closed_form(ur5):
     assert _solver(ur5, OFF).closed_form is None
     assert _solver(ur5, AUTO).closed_form is not None
+    nearest = _solver(ur5, IKSettings(collision={"enabled": False}, branches="nearest"))
+    assert nearest.closed_form is not None
+    path = _path(np.array([_pose([0.45, y, 0.5]) for y in (0.0, 0.02, 0.04)]), np.zeros(3, dtype=int))
+    jp = nearest.solve(path, ur5.q_home)
+    assert (jp.status == STATUS_OK).all() and nearest.ladder is None  # pose by pose, no plan
 
 
 def test_another_arm_stays_numeric(tmp_path, ur5):

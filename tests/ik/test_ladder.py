@@ -104,7 +104,7 @@ def test_lazy_clearance_costs_give_the_eager_optimum():
         return -0.01 if (k, b) == (2, 3) else (0.002 if (k, b) == (4, 5) else 0.1)
 
     res = plan_branches(np.array(nodes), stroke, start=start, lower=LOWER, upper=UPPER,
-                        gap=gap)
+                        gap=gap, margin=0.005)
     cost = np.zeros((m, N))
     for k, b in blocked:
         g = gap(nodes[k][b], b)
