@@ -167,21 +167,30 @@ def _compare_ik_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n", type=int, default=1000, help="random-pose targets (10000 = full protocol, 0 = none)")
     p.add_argument("--out", type=Path, default=Path("out") / "compare_ik", help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of the random-pose set")
-    p.add_argument("--solvers", default="", help="comma list of casadi, pinv-ref, pinv-pose (default all)")
+    p.add_argument("--solvers", default="", help="comma list of casadi, pinv-ref, pinv-pose, branches (the "
+                   "closed form and the branch-planned CasADi rows); default all")
     p.add_argument("--no-problems", action="store_true", help="the random-pose set only")
 
     def run(a: argparse.Namespace) -> int:
-        from paintopt.ik.compare import compare_ik, load_problems, select_configs, to_markdown, write_compare
+        from paintopt.ik.compare import (
+            compare_ik,
+            load_problems,
+            select_configs,
+            to_markdown,
+            with_branch_rows,
+            write_compare,
+        )
 
         if a.n < 0:
             raise PaintoptError(f"--n must be >= 0, got {a.n}")
-        configs = select_configs([s.strip() for s in a.solvers.split(",") if s.strip()])
+        labels = [s.strip() for s in a.solvers.split(",") if s.strip()]
+        configs = select_configs(labels)
         problems, notes = load_problems(a.problems)
         if not problems:
             raise PaintoptError(f"no loadable problem in {a.problems} (the random set needs one)")
         ref = next((q for q in problems if q.name == "default"), problems[0])
         report = compare_ik([] if a.no_problems else problems, n_random=a.n, seed=a.seed, configs=configs,
-                            random_problem=ref)
+                            random_problem=ref, closed_form=with_branch_rows(labels))
         for note in (*notes, *report.notes):
             print(f"note: {note}")
         print(to_markdown(report))

@@ -15,7 +15,11 @@ into a :class:`~paintopt.types.JointPath` the same way for every solver:
    stroke at once by overriding :meth:`IKSolver.solve_segment`. If a waypoint inside a stroke
    could only be solved on another IK branch (a joint step above :data:`FLIP_STEP`), the
    stroke's earlier waypoints are re-solved backwards on that branch
-   (:meth:`IKSolver.avoid_flips`), so the reconfiguration falls before the stroke.
+   (:meth:`IKSolver.avoid_flips`), so the reconfiguration falls before the stroke. A solver may
+   instead plan a seed for every waypoint over the whole path first (:meth:`IKSolver.plan_path`;
+   CasADi with ``ik.branches: auto`` on a UR arm: the closed-form branches chosen by
+   :mod:`paintopt.ik.ladder`); a planned waypoint is then solved from its seed, and its first
+   waypoint from the plan instead of the multi-start search (which stays the fallback).
 3. Each waypoint is checked independently of the solver (numeric Pinocchio FK, the robot's
    limits, the collision world) and classified ``ok`` / ``unreached`` / ``limit`` /
    ``collision`` with a reason. ``JointPath.min_clearance`` is the smallest

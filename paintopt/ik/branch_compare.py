@@ -12,8 +12,10 @@ Rows (only where the closed form covers the robot, :meth:`URClosedForm.detect`):
   ``ik.branches: auto`` (the single-pose API: closed form nearest the seed, CasADi where it
   cannot satisfy the task); success at the same strict tolerances;
 * each path, ``casadi+branches``: :meth:`IKSolver.solve` with ``ik.branches: auto`` (ladder plan,
-  then the waypoint loop, collisions on as in the other path rows); its times include the plan,
-  spread over the waypoints; success by the problem's tolerances, as the other path rows.
+  then the waypoint loop, collisions on as in the other path rows); its times are the path's
+  wall time spread over the waypoints (the plan included); success by the problem's
+  tolerances, as the other path rows; ``casadi+branches-noworld``: the same without the
+  collision world (the IK alone; its collisions are still counted against the world).
 
 ``time_ratio_closed_form`` of every row of a case is its mean time over the ``closed-form``
 row's.
@@ -125,20 +127,29 @@ def path_rows(case: str, robot: Any, tool_path: Any, base: IKSettings, stats: An
     axis_only = base.spray_axis_rotation == "free"
     rows = [_closed_form_row(case, robot, cf, tool_path.poses, stats, axis_only=axis_only)]
     settings = base.model_copy(update={"branches": "auto", "allow_skip": True})
-    solver = make_solver("casadi", robot, settings, world)
-    jp = solver.solve(tool_path)
-    plan = getattr(solver, "ladder", None)
-    times = np.asarray(jp.solve_time, dtype=float) + (0.0 if plan is None else plan.time_s / len(tool_path))
-    data = robot.create_data()
     tol = settings
-    err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
-    pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
-    ok = (pos <= tol.position_tolerance) & ((axis if axis_only else np.maximum(axis, rot)) <= tol.axis_tolerance_deg)
-    lim = _outside_limits(robot, jp.q)
-    col = _colliding(world, jp.q)
-    flips, step, inside, between = count_flips(robot, jp.q, ok & ~lim, tool_path.stroke)
-    rows.append(stats(case, "casadi+branches", times, ok, pos, axis, int(lim.sum()), int(col.sum()), jp.iterations,
-                      step, flips, inside, between))
+    data = robot.create_data()
+    # with the problem's collision world as the other path rows, and without one (the IK alone)
+    for label, w in (("casadi+branches", world), ("casadi+branches-noworld", None)):
+        if label.endswith("noworld") and world is None:
+            continue
+        solver = make_solver("casadi", robot, settings, w)
+        t0 = time.perf_counter()
+        jp = solver.solve(tool_path)
+        wall = time.perf_counter() - t0
+        plan = getattr(solver, "ladder", None)
+        times = np.asarray(jp.solve_time, dtype=float)
+        # the plan and the loop's own checks, spread over the waypoints: the path's wall time
+        times = times + max(0.0, wall - float(times.sum())) / len(tool_path) if plan is not None else times
+        err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
+        pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
+        ok = (pos <= tol.position_tolerance) & (
+            (axis if axis_only else np.maximum(axis, rot)) <= tol.axis_tolerance_deg)
+        lim = _outside_limits(robot, jp.q)
+        col = _colliding(world, jp.q)
+        flips, step, inside, between = count_flips(robot, jp.q, ok & ~lim, tool_path.stroke)
+        rows.append(stats(case, label, times, ok, pos, axis, int(lim.sum()), int(col.sum()), jp.iterations,
+                          step, flips, inside, between))
     return rows
 
 

@@ -27,6 +27,13 @@ and it is solved in stages, cheapest first (:meth:`CasadiIK.solve_pose`):
    nearest the seed wins. A 5-D task leaves a UR5 no continuous freedom that moves the arm
    (the roll is the last joint), so clearing an obstacle often needs another IK branch.
 
+With ``ik.branches: auto | nearest`` on a UR arm (:mod:`paintopt.ik.analytic`), a closed-form stage
+comes first (:meth:`CasadiIK._closed_form_pose`): the planned seed if it passes the check, else the
+clear closed-form solution nearest the seed (**closed-form**), else the NLP above from the
+nearest and the least-colliding solutions (**closed-form+nlp**); the numeric stages run only
+where the closed form has no solution within the limits. With ``auto``, :meth:`CasadiIK.plan_path`
+chooses every waypoint's branch over the whole path first (:mod:`paintopt.ik.ladder`).
+
 :attr:`IKResult.method` says which stage produced each result, :attr:`CasadiIK.stats` counts them.
 The damping follows Sugihara (2011), ``lambda = mu * |r|^2 + lambda0``: large far from the
 solution (robust), down to ``lambda0`` near it (fast convergence). With ``ik.mode: stroke`` every

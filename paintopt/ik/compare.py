@@ -464,15 +464,27 @@ def load_problems(folder: Path | str) -> tuple[list[Problem], list[str]]:
     return out, notes
 
 
+#: the label that selects the closed-form reference and the branch-planned rows
+#: (:mod:`paintopt.ik.branch_compare`)
+BRANCH_ROWS = "branches"
+
+
 def select_configs(labels: Sequence[str] | None) -> tuple[SolverConfig, ...]:
-    """The default configs, or those named in ``labels``."""
+    """The default configs, or those named in ``labels`` (:data:`BRANCH_ROWS` is no config:
+    see :func:`with_branch_rows`)."""
     if not labels:
         return DEFAULT_CONFIGS
     known = {c.label: c for c in DEFAULT_CONFIGS}
-    bad = [x for x in labels if x not in known]
+    bad = [x for x in labels if x not in known and x != BRANCH_ROWS]
     if bad:
-        raise PaintoptError(f"compare-ik: unknown solver {bad[0]!r}; known: {', '.join(known)}")
-    return tuple(known[x] for x in labels)
+        raise PaintoptError(f"compare-ik: unknown solver {bad[0]!r}; known: {', '.join([*known, BRANCH_ROWS])}")
+    return tuple(known[x] for x in labels if x != BRANCH_ROWS)
+
+
+def with_branch_rows(labels: Sequence[str] | None) -> bool:
+    """Whether ``labels`` (as for :func:`select_configs`) ask for the closed-form rows: by
+    default, or when named."""
+    return not labels or BRANCH_ROWS in labels
 
 
 def write_compare(report: CompareReport, out_dir: Path | str) -> list[Path]:

@@ -17,6 +17,7 @@ from paintopt.ik.compare import (
     count_flips,
     evaluate_path,
     select_configs,
+    with_branch_rows,
 )
 from paintopt.problem import PACKAGE_ROOT, IKSettings
 from paintopt.types import ToolPath
@@ -139,3 +140,23 @@ def test_cli_tiny_n_writes_files_with_the_right_columns(tmp_path, capsys) -> Non
 def test_cli_bad_folder_is_one_line_error(tmp_path, capsys) -> None:
     assert main(["compare-ik", "--problems", str(tmp_path / "missing"), "--n", "1"]) == 2
     assert "problems folder not found" in capsys.readouterr().err
+
+
+def test_closed_form_rows_beside_the_others(ur5) -> None:
+    """With the closed form on: its reference row and the branch-planned row on a path, with
+    ratios to the reference; ``branches`` selects them alone."""
+    pytest.importorskip("ur_analytic_ik")
+    poses = np.array([np.eye(4)] * 4)
+    poses[:, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    poses[:, :3, 3] = [[0.45, y, 0.5] for y in (-0.05, 0.0, 0.05, 0.1)]
+    tp = ToolPath(poses=poses, stroke=np.zeros(4, dtype=int), spray=np.ones(4, bool), arc_length=np.zeros(4),
+                  surface_point=np.full((4, 3), np.nan), surface_normal=np.full((4, 3), np.nan), standoff=0.15)
+    rows = evaluate_path("line", ur5, tp, (), IKSettings(collision={"enabled": False}), closed_form=True)
+    by = {r.solver: r for r in rows}
+    assert set(by) == {"closed-form", "casadi+branches"}
+    assert by["closed-form"].success_rate == 1.0 and by["closed-form"].time_ratio_closed_form == pytest.approx(1.0)
+    r = by["casadi+branches"]
+    assert r.success_rate == 1.0 and r.flips_in_strokes == 0 and r.max_position_error_m < 1e-9
+    assert r.time_ratio_closed_form == pytest.approx(r.time_mean_ms / by["closed-form"].time_mean_ms)
+    assert select_configs(["branches"]) == () and with_branch_rows(["branches"]) and with_branch_rows(None)
+    assert not with_branch_rows(["pinv-ref"])
