@@ -120,6 +120,8 @@ class SolverStats:
     iterations_median: float
     flips_in_strokes: int | None = None
     flips_on_transitions: int | None = None
+    #: mean time over the case's closed-form row's (:mod:`paintopt.app.branch_compare`)
+    time_ratio_closed_form: float | None = None
 
 
 @dataclass(frozen=True)
@@ -197,8 +199,10 @@ def evaluate_pose_set(
     world: CollisionWorld | None = None,
     make: Callable[..., Any] = make_solver,
     q_seed: np.ndarray | None = None,
+    closed_form: bool = False,
 ) -> list[SolverStats]:
-    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config.
+    """Solve every target of ``pose_set`` (full 6-D) from one seed (default ``q_home``) per config;
+    with ``closed_form``, also the rows of :mod:`paintopt.app.branch_compare`.
 
     The solvers run without collision constraints, as in the TRAC-IK protocol (pure IK of
     reachable poses); ``world`` only counts the solutions that collide.
@@ -234,6 +238,10 @@ def evaluate_pose_set(
                            None, None))
         log.info("compare-ik random/%s: %.1f %% of %d in %.1f s", cfg.label, 100 * rows[-1].success_rate, n,
                  time.perf_counter() - t0)
+    if closed_form:  # the closed-form reference and the branch-planned rows (UR arms only)
+        from paintopt.app.branch_compare import pose_set_rows, with_ratios
+
+        rows = with_ratios(rows + pose_set_rows(robot, pose_set, base, _stats, world=world, q_seed=seed))
     return rows
 
 
@@ -246,8 +254,10 @@ def evaluate_path(
     *,
     world: CollisionWorld | None = None,
     make: Callable[..., Any] = make_solver,
+    closed_form: bool = False,
 ) -> list[SolverStats]:
-    """Solve one ToolPath with every config (the shared warm-started path loop)."""
+    """Solve one ToolPath with every config (the shared warm-started path loop); with
+    ``closed_form``, also the rows of :mod:`paintopt.app.branch_compare`."""
     rows = []
     axis_only = base.spray_axis_rotation == "free"
     for cfg in configs:
@@ -268,6 +278,10 @@ def evaluate_path(
                            jp.iterations, step, flips, inside, between))
         log.info("compare-ik %s/%s: %.1f %% of %d waypoints in %.1f s", case, cfg.label,
                  100 * rows[-1].success_rate, len(tool_path), time.perf_counter() - t0)
+    if closed_form:
+        from paintopt.app.branch_compare import path_rows, with_ratios
+
+        rows = with_ratios(rows + path_rows(case, robot, tool_path, base, _stats, world=world))
     return rows
 
 
@@ -279,6 +293,7 @@ def compare_ik(
     configs: Sequence[SolverConfig] = DEFAULT_CONFIGS,
     random_problem: Problem | None = None,
     make: Callable[..., Any] = make_solver,
+    closed_form: bool = True,
 ) -> CompareReport:
     """Run every config on every problem (scan -> plan -> IK) and on the random-pose set.
 
@@ -290,6 +305,8 @@ def compare_ik(
         random_problem: whose robot, ``ik`` settings and collision world (true part, no scan)
             the random set uses; default the first problem.
         make: the solver factory (``make_solver``); tests may pass their own.
+        closed_form: add the closed-form reference and the branch-planned CasADi rows
+            (:mod:`paintopt.app.branch_compare`) where the closed form covers the robot.
     """
     from paintopt.collision.world import CollisionWorld
     from paintopt.coverage import plan_for_problem
@@ -310,7 +327,8 @@ def compare_ik(
             log.warning("compare-ik: problem %s skipped: %s", problem.name, exc)
             continue
         world = CollisionWorld.from_problem(robot, problem, cloud) if problem.ik.collision.enabled else None
-        rows += evaluate_path(problem.name, robot, tool_path, configs, problem.ik, world=world, make=make)
+        rows += evaluate_path(problem.name, robot, tool_path, configs, problem.ik, world=world, make=make,
+                              closed_form=closed_form)
     if n_random > 0:
         ref = random_problem if random_problem is not None else (problems[0] if problems else None)
         if ref is None:
@@ -321,7 +339,7 @@ def compare_ik(
         pose_set = random_pose_set(robot, n_random, rng, world)
         notes.append(f"random set: {n_random} targets from problem {ref.name!r}, "
                      f"{pose_set.rejected} colliding draws rejected, seed {seed}, one seed q_home")
-        rows += evaluate_pose_set(robot, pose_set, configs, ref.ik, world=world, make=make)
+        rows += evaluate_pose_set(robot, pose_set, configs, ref.ik, world=world, make=make, closed_form=closed_form)
     return CompareReport(rows=tuple(rows), n_random=n_random, seed=seed, configs=tuple(configs),
                          problems=tuple(p.name for p in problems), notes=tuple(notes),
                          wall_time_s=time.perf_counter() - t0)
@@ -391,15 +409,27 @@ def load_problems(folder: Path | str) -> tuple[list[Problem], list[str]]:
     return out, notes
 
 
+#: the label that selects the closed-form reference and the branch-planned rows
+#: (:mod:`paintopt.app.branch_compare`)
+BRANCH_ROWS = "branches"
+
+
 def select_configs(labels: Sequence[str] | None) -> tuple[SolverConfig, ...]:
-    """The default configs, or those named in ``labels``."""
+    """The default configs, or those named in ``labels`` (:data:`BRANCH_ROWS` is no config:
+    see :func:`with_branch_rows`)."""
     if not labels:
         return DEFAULT_CONFIGS
     known = {c.label: c for c in DEFAULT_CONFIGS}
-    bad = [x for x in labels if x not in known]
+    bad = [x for x in labels if x not in known and x != BRANCH_ROWS]
     if bad:
-        raise PaintoptError(f"compare-ik: unknown solver {bad[0]!r}; known: {', '.join(known)}")
-    return tuple(known[x] for x in labels)
+        raise PaintoptError(f"compare-ik: unknown solver {bad[0]!r}; known: {', '.join([*known, BRANCH_ROWS])}")
+    return tuple(known[x] for x in labels if x != BRANCH_ROWS)
+
+
+def with_branch_rows(labels: Sequence[str] | None) -> bool:
+    """Whether ``labels`` (as for :func:`select_configs`) ask for the closed-form rows: by
+    default, or when named."""
+    return not labels or BRANCH_ROWS in labels
 
 
 def write_compare(report: CompareReport, out_dir: Path | str) -> list[Path]:

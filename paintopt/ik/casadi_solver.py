@@ -27,6 +27,13 @@ and it is solved in stages, cheapest first (:meth:`CasadiIK.solve_pose`):
    nearest the seed wins. A 5-D task leaves a UR5 no continuous freedom that moves the arm
    (the roll is the last joint), so clearing an obstacle often needs another IK branch.
 
+With ``ik.branches: auto | nearest`` on a UR arm (:mod:`paintopt.ik.analytic`), a closed-form stage
+comes first (:meth:`CasadiIK._closed_form_pose`): the planned seed if it passes the check, else the
+clear closed-form solution nearest the seed (**closed-form**), else the NLP above from the
+nearest and the least-colliding solutions (**closed-form+nlp**); the numeric stages run only
+where the closed form has no solution within the limits. With ``auto``, :meth:`CasadiIK.plan_path`
+chooses every waypoint's branch over the whole path first (:mod:`paintopt.ik.ladder`).
+
 :attr:`IKResult.method` says which stage produced each result, :attr:`CasadiIK.stats` counts them.
 The damping follows Sugihara (2011), ``lambda = mu * |r|^2 + lambda0``: large far from the
 solution (robust), down to ``lambda0`` near it (fast convergence). With ``ik.mode: stroke`` every
@@ -46,8 +53,10 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from paintopt.ik.base import CLEARANCE_TOLERANCE, IKResult, IKSolver, pose_errors, wrap_near
+from paintopt.ik.analytic import URClosedForm
+from paintopt.ik.base import _MEMO_SIZE, CLEARANCE_TOLERANCE, FLIP_STEP, IKResult, IKSolver, pose_errors, wrap_near
 from paintopt.ik.codegen import FastFunction
+from paintopt.ik.ladder import LadderResult, plan_branches
 from paintopt.ik.tasks import (
     CostSum,
     PoseParams,
@@ -239,8 +248,15 @@ class CasadiIK(IKSolver):
         self._gn_bound: dict[int, tuple[Any, ...]] = {}  # per compiled fast path: bound call and buffers
         self._nlp: dict[tuple[bool, int, bool], Any] = {}  # (roll fixed, waypoints, collision)
         self._cb: _CollisionCallback | None = None
-        #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts
-        self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0}
+        #: how each pose was solved: fast path, NLP, branch search, stroke NLPs; fast-path restarts;
+        #: closed form (alone, and refined by the NLP)
+        self.stats = {"gn": 0, "nlp": 0, "escalated": 0, "stroke": 0, "restarts": 0, "closed-form": 0,
+                      "closed-form+nlp": 0}
+        #: the closed-form IK of this arm (``ik.branches: auto | nearest`` on a UR arm), else None
+        self.closed_form = URClosedForm.detect(robot) if settings.branches != "off" else None
+        #: the last path's branch plan (:meth:`plan_path`), and its configurations (as bytes)
+        self.ladder: LadderResult | None = None
+        self._planned: set[bytes] = set()
 
     # ------------------------------------------------------------------ building
 
@@ -504,6 +520,10 @@ class CasadiIK(IKSolver):
         target = np.asarray(target, dtype=float)
         q_seed = np.asarray(q_seed, dtype=float)
         t0 = time.perf_counter()
+        if self.closed_form is not None:
+            closed = self._closed_form_pose(target, q_seed, axis_only, t0)
+            if closed is not None:
+                return closed
         q, reached, iterations = self.run_gn(target, q_seed, roll_fixed=roll_fixed)
         gap = self.min_gap(q) if reached else -math.inf
         if reached and gap >= -CLEARANCE_TOLERANCE:
@@ -570,6 +590,107 @@ class CasadiIK(IKSolver):
         return IKResult(q=q, success=bool(ok), position_error=pos, axis_error_deg=axis, iterations=iterations,
                         time_s=time.perf_counter() - t0, message=message, rotation_error_deg=rot, method=method)
 
+    def _closed_form_pose(self, target: np.ndarray, q_seed: np.ndarray, axis_only: bool,
+                          t0: float) -> IKResult | None:
+        """The closed-form solutions of ``target``, nearest ``q_seed`` first: the first one the
+        independent check accepts (limits, tolerance, clearance), else the NLP with its collision
+        constraints from the nearest and the least-colliding ones, else a failed result (the
+        least-colliding solution). None where the closed form has no solution within the limits
+        (or cannot free the roll): the numeric stages then run as without a closed form."""
+        cf = self.closed_form
+        assert cf is not None
+        if axis_only and not cf.roll_is_last_joint:
+            return None
+
+        def result(q: np.ndarray, fin: tuple[bool, float, float, float, float], method: str, message: str,
+                   iterations: int = 0) -> IKResult:
+            self.stats[method] += 1
+            return IKResult(q=q, success=bool(fin[0]), position_error=fin[1], axis_error_deg=fin[2],
+                            iterations=iterations, time_s=time.perf_counter() - t0, message=message,
+                            rotation_error_deg=fin[3], method=method)
+
+        # a planned seed (:meth:`plan_path`) is already one of the solutions
+        if q_seed.tobytes() in self._planned:
+            fin = self._finish(q_seed, target, axis_only)
+            if fin[0]:
+                return result(q_seed.copy(), fin, "closed-form", "closed form (planned branch)")
+        colliding: list[tuple[float, np.ndarray]] = []
+        for i, q in enumerate(cf.nearest(target, q_seed, roll_free=axis_only)):
+            fin = self._finish(q, target, axis_only)
+            if fin[0]:
+                return result(q, fin, "closed-form", f"closed form ({i + 1}. nearest solution)")
+            if fin[4] > -math.inf:
+                colliding.append((fin[4], q))
+        if not colliding:
+            return None  # none within the limits: the numeric stages may still meet it within tolerance
+        its = 0
+        # the NLP (clearances as constraints, the axis free within tolerance) from the nearest
+        # solution and the two least-colliding others
+        starts = [colliding[0][1]] + [q for _, q in sorted(colliding[1:], key=lambda t: -t[0])[:2]]
+        for q0 in starts if not self.cheap else []:
+            q_nlp, status, n = self.run_nlp(target[None], q0, q_seed, roll_fixed=not axis_only)
+            its += n
+            self.stats["nlp"] += 1
+            fin = self._finish(q_nlp[0], target, axis_only)
+            if fin[0]:
+                return result(q_nlp[0], fin, "closed-form+nlp", f"closed form, cleared by the NLP: {status}", its)
+        # every branch is too close and the NLP cleared none: the numeric stages would search the
+        # same branches again
+        gap, q = max(colliding, key=lambda t: t[0])
+        fin = self._finish(q, target, axis_only)
+        tried = f"; the NLP from {len(starts)} of them failed" if not self.cheap else ""
+        return result(q, fin, "closed-form", f"closed form: all {len(colliding)} solutions closer than required "
+                      f"(best {1e3 * gap:.2f} mm{self._worst_pair(q)}){tried}", its)
+
+    def plan_path(self, tool_path: Any, q_start: np.ndarray) -> np.ndarray | None:
+        """With the closed form: every branch of every waypoint, and the branch sequence of least
+        joint motion and clearance penalty without flips inside strokes (:mod:`paintopt.ik.ladder`);
+        each waypoint is then solved from its planned configuration."""
+        cf = self.closed_form
+        axis_only = self.axis_only_default
+        if (cf is None or self.settings.branches != "auto" or (axis_only and not cf.roll_is_last_joint)
+                or len(tool_path) == 0):
+            return None
+        nodes = cf.solve_many(tool_path.poses, q_start, roll_free=axis_only)
+        screen = self.screen if self.screen is not None and len(self.screen.names) else None
+        gap = None
+        if screen is not None:
+            # one screen state (per-pair references) per branch: each branch's queries then follow
+            # its own motion along the path, and the solver's state is put back afterwards
+            own = (screen.gap_ref.copy(), screen.ref_frame.copy())
+            states: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+            current = [-1]
+            found: dict[bytes, Any] = {}  # node -> its PairGaps, handed to the waypoint loop below
+
+            def gap(q: np.ndarray, b: int) -> float:
+                if current[0] != b:
+                    if current[0] >= 0:
+                        states[current[0]] = (screen.gap_ref.copy(), screen.ref_frame.copy())
+                    ref, frames = states.get(b, own)
+                    screen.gap_ref[:], screen.ref_frame[:] = ref, frames
+                    current[0] = b
+                pg = found[q.tobytes()] = screen.gaps(q)
+                return float(np.min(pg.gap))
+
+        try:
+            self.ladder = plan_branches(nodes, np.asarray(tool_path.stroke),
+                                        start=q_start, lower=self.lower, upper=self.upper, flip_step=FLIP_STEP,
+                                        gap=gap)
+        finally:
+            if screen is not None:
+                screen.gap_ref[:], screen.ref_frame[:] = own
+        self._planned = {q.tobytes() for q in self.ladder.q if np.all(np.isfinite(q))}
+        if screen is not None:  # the chosen nodes' gaps (a full turn changes no geometry)
+            ladder = self.ladder
+            for k in np.flatnonzero(ladder.branch >= 0)[:_MEMO_SIZE]:
+                pg = found.get(nodes[k, ladder.branch[k]].tobytes())
+                if pg is not None:
+                    self._gaps_memo[ladder.q[k].tobytes()] = pg
+        log.info("branch plan: %d of %d waypoints with a closed-form solution, joint motion %.2f rad, %d flips "
+                 "inside strokes, %d clearance queries, %.0f ms", int((self.ladder.branch >= 0).sum()), len(nodes),
+                 self.ladder.motion, self.ladder.flips_in_strokes, self.ladder.evaluated, 1e3 * self.ladder.time_s)
+        return self.ladder.q
+
     def _worst_pair(self, q: np.ndarray) -> str:
         """`` (PAIR)``: the pair furthest inside its required clearance at ``q`` ("" without a world)."""
         if self.screen is None or not len(self.screen.names):
@@ -606,7 +727,8 @@ class CasadiIK(IKSolver):
         return None, "", its
 
     def solve_segment(
-        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None
+        self, targets: np.ndarray, q_prev: np.ndarray, *, axis_only: bool | None = None,
+        seeds: np.ndarray | None = None,
     ) -> list[IKResult]:
         """Waypoint by waypoint; in ``stroke`` mode the chain is then refined as one NLP.
 
@@ -617,7 +739,7 @@ class CasadiIK(IKSolver):
         like any other; a stroke whose refinement fails or comes closer than required keeps
         the per-waypoint solutions (the message says so).
         """
-        results = super().solve_segment(targets, q_prev, axis_only=axis_only)
+        results = super().solve_segment(targets, q_prev, axis_only=axis_only, seeds=seeds)
         if self.settings.mode != "stroke" or len(targets) < 2:
             return results
         if not all(r.success for r in results):
