@@ -89,6 +89,9 @@ def run_task(spec: dict[str, Any]) -> dict[str, Any]:
         # the row goes into the folder last: a folder without it is never taken as this task's result
         with OutputDir(out, merge=True, command="batch") as again, again.write() as tmp:
             (tmp / TASK_FILE).write_text(json.dumps(row, indent=1, default=str) + "\n", encoding="utf-8")
+            if spec.get("overrides"):  # the folder's problem.yaml is the problem this task solved
+                (tmp / "problem.yaml").write_text(_overridden_yaml(spec["problem"], spec["overrides"]),
+                                                  encoding="utf-8")
     except PaintoptError as exc:
         row["status"], row["error"] = "error", " ".join(str(exc).split())
     except MemoryError:
@@ -100,3 +103,16 @@ def run_task(spec: dict[str, Any]) -> dict[str, Any]:
     row["cpu_s"] = round(time.process_time() - c0, 4)
     row["peak_rss_mb"] = _peak_rss_mb()
     return row
+
+
+def _overridden_yaml(problem_file: str, overrides: dict[str, Any]) -> str:
+    """The problem file's YAML with the sweep's values set (its comments are not kept)."""
+    import yaml
+
+    from paintopt.problem import read_yaml, set_dotted
+
+    data = read_yaml(problem_file)
+    for key, value in overrides.items():
+        set_dotted(data, key, value, path=problem_file)
+    sets = " ".join(f"--set {k}={v}" for k, v in overrides.items())
+    return f"# {problem_file} with {sets}\n" + yaml.safe_dump(data, sort_keys=False)

@@ -9,7 +9,9 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
+from paintopt.batch.summary import pareto_front
 from tests.batch.conftest import PROBLEMS, ROOT, same_result, solve_cli
 
 pytestmark = pytest.mark.slow
@@ -40,3 +42,26 @@ def test_ray_batch_of_the_suite(tmp_path, slow_and_bad):
         solo = tmp_path / "solo" / p.stem
         assert solve_cli(p, solo).returncode in (0, 3)
         same_result(out / p.stem, solo)
+
+
+def test_ray_sweep_applies_each_value_and_marks_the_front(tmp_path):
+    out = tmp_path / "sweep"
+    res = subprocess.run(
+        [sys.executable, "-m", "paintopt.cli", "sweep", str(PROBLEMS / "flat_panel.yaml"),
+         "--set", "spray.paint_speed=0.15,0.25", "--engine", "ray", "--workers", "2", "--no-plots", "--out", str(out)],
+        capture_output=True, text=True, cwd=ROOT, timeout=1200)
+    assert res.returncode in (0, 3), res.stderr
+    data = json.loads((out / "batch.json").read_text())
+    assert data["sweep_keys"] == ["spray.paint_speed"]
+    rows = data["tasks"]
+    assert [r["name"] for r in rows] == ["flat_panel__paint_speed=0.15", "flat_panel__paint_speed=0.25"]
+    for r, speed in zip(rows, (0.15, 0.25), strict=True):
+        assert r["spray.paint_speed"] == speed and r["status"] in ("ok", "partial")
+        # the task solved its own problem: the folder's problem.yaml holds the swept value
+        solved = yaml.safe_load((out / r["name"] / "problem.yaml").read_text())
+        assert solved["spray"]["paint_speed"] == speed
+    # the same strokes at a higher speed take less time (independent of the front's code)
+    assert rows[1]["cycle_time_s"] < rows[0]["cycle_time_s"]
+    assert [r["pareto"] for r in rows] == pareto_front(rows)
+    assert rows[1]["pareto"]  # the fastest is never dominated on cycle time
+    assert (out / "sweep.png").stat().st_size > 10_000
