@@ -182,12 +182,14 @@ def preload() -> None:
     ``timings_s`` measure compute, not imports."""
     import importlib
 
+    from paintopt._lazy import import_open3d
     from paintopt.ik.registry import BUILTIN_SOLVERS
 
+    import_open3d()  # without open3d.visualization (Dash, Plotly): the stages never draw with Open3D
     solvers = tuple(target.split(":")[0] for target in BUILTIN_SOLVERS.values())
-    for name in ("open3d", "scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "casadi",
-                 "toppra", "fcl", "paintopt.collision", "paintopt.timing", "paintopt.validate", "paintopt.paint",
-                 *solvers):
+    # paintopt.timing imports toppra without its matplotlib import
+    for name in ("scipy.sparse.csgraph", "scipy.spatial", "scipy.special", "scipy.optimize", "casadi", "fcl",
+                 "paintopt.collision", "paintopt.timing", "paintopt.validate", "paintopt.paint", *solvers):
         importlib.import_module(name)
 
 

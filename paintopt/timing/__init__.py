@@ -3,9 +3,13 @@
 ``time_parameterize(joint_path, tool_path, robot, limits, spray) -> Trajectory``
 """
 
-from paintopt.timing.algorithm import SERVO_DT, SProfile, TimedPath, time_parameterize
-from paintopt.timing.constraints import JointLimits, TcpSpeedBand
-from paintopt.timing.path import JointSpline, build_joint_spline
+from paintopt._lazy import import_toppra
+
+import_toppra()  # before the submodules import toppra: without its matplotlib import (~0.8 s)
+
+from paintopt.timing.algorithm import SERVO_DT, SProfile, TimedPath, time_parameterize  # noqa: E402
+from paintopt.timing.constraints import JointLimits, TcpSpeedBand  # noqa: E402
+from paintopt.timing.path import JointSpline, build_joint_spline  # noqa: E402
 
 __all__ = [
     "SERVO_DT",
