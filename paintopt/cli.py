@@ -303,7 +303,7 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             run_play(out)
         return EXIT_PARTIAL if partial else EXIT_OK
 
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, fast_exit=True)
 
 
 @command("export", "add export files to a solve's output folder: --ros2 (JointTrajectory YAML, rosbag2 MCAP)")
@@ -628,6 +628,24 @@ def _error_line(args: argparse.Namespace, exc: PaintoptError) -> str:
     return f"paintopt {args.command}: error: {text}"
 
 
+def _exit_now(code: int) -> None:
+    """End the process without the interpreter's teardown (freeing every module, then the
+    libraries' static objects: 0.5-3 s after a solve with Open3D, CasADi and Pinocchio loaded).
+    Everything is written and closed by then; the atexit callbacks run and the streams are
+    flushed first. Only when no other thread runs (a normal exit would wait for it)."""
+    import atexit
+    import os
+    import threading
+
+    if threading.active_count() > 1:
+        return
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -638,7 +656,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_libraries()
     old_handlers = _install_signal_handlers()
     try:
-        return int(args.run(args) or 0)
+        code = int(args.run(args) or 0)
+        if argv is None and getattr(args, "fast_exit", False):  # the process is this command
+            _exit_now(code)
+        return code
     except PaintoptError as exc:
         print(_error_line(args, exc), file=sys.stderr)
         return EXIT_BAD_INPUT
