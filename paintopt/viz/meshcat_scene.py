@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import meshcat
 import meshcat.geometry as mg
+import msgpack
 import numpy as np
 import umsgpack
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
@@ -145,6 +146,19 @@ class AnimationInfo:
 # ----------------------------------------------------------------------------- offline window
 
 
+def _ext(obj: Any) -> Any:
+    if isinstance(obj, umsgpack.Ext):  # meshcat's typed arrays
+        return msgpack.ExtType(obj.type, obj.data)
+    raise TypeError(f"cannot pack {type(obj).__name__}")
+
+
+def pack_command(data: Any) -> bytes:
+    """``umsgpack.packb(data, force_float_precision="single")`` (what meshcat's server receives,
+    floats in single precision), by the compiled msgpack: the same bytes, 10-20x faster (the
+    animation of a solve is ~10^5 values)."""
+    return msgpack.packb(data, use_bin_type=True, use_single_float=True, default=_ext)
+
+
 class RecordingWindow:
     """A stand-in for meshcat's ``ViewerWindow`` that records commands instead of sending them.
 
@@ -159,7 +173,7 @@ class RecordingWindow:
 
     def send(self, command: Any) -> None:
         data = command.lower()
-        packed = umsgpack.packb(data, force_float_precision="single")
+        packed = pack_command(data)
         kind = data["type"]
         path = [p for p in data.get("path", "").split("/") if p]
         if kind == "set_animation":
