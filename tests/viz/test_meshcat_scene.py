@@ -280,3 +280,23 @@ def test_viz_package_import_is_light():
     code = "import sys, paintopt.viz; print('meshcat' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_pack_command_gives_umsgpacks_single_precision_bytes(viz_robot, viz_meshes, viz_tool_path, viz_trajectory):
+    """The compiled packing against meshcat's own umsgpack, on every command of a recorded scene
+    (typed arrays, transforms, materials, the animation) and on the edge values of each type."""
+    from paintopt.viz.meshcat_scene import animate_trajectory, build_scene, pack_command, recording_visualizer
+
+    vis, window = recording_visualizer()
+    sent = []
+    original = window.send
+    window.send = lambda command: (sent.append(command.lower()), original(command))  # type: ignore[method-assign]
+    build_scene(vis, viz_robot, viz_meshes, None, viz_tool_path)
+    animate_trajectory(vis, viz_robot, viz_trajectory)
+    edge = {"ints": [0, 1, -1, 127, 128, -33, 2**16, -(2**31), 2**40], "floats": [0.0, -1.5, 1e-30, 3.4e38, 1 / 3],
+            "str": ["", "a" * 31, "b" * 32, "é" * 200, "c" * 70000], "bin": [b"", b"\x00" * 300],
+            "ext": umsgpack.Ext(0x17, b"\x01\x02\x03\x04"), "misc": [True, False, None, (1, 2)],
+            "map": {str(i): i for i in range(20)}}
+    assert len(sent) > 10
+    for data in [*sent, edge]:
+        assert pack_command(data) == umsgpack.packb(data, force_float_precision="single")
