@@ -279,13 +279,17 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
                 raise PaintoptError(f"--solver: {exc}") from None
         with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
             from paintopt import pipeline
+            from paintopt.app.background import start_jobs
             from paintopt.app.solve import write_outputs
 
-            with _StageProgress() as progress:
+            # the plots are drawn by a worker that imports matplotlib while this plans (the playback
+            # page here: a second worker would import numpy, Pinocchio, pydantic... once more)
+            drawn = ["plots"] if problem.outputs.plots and not a.no_plots else []
+            with start_jobs(drawn) as jobs, _StageProgress() as progress:
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
                 progress("write", 0, 0)
                 out = write_outputs(result, playback=False if a.no_playback else None,
-                                    plots=False if a.no_plots else None, target=target)
+                                    plots=False if a.no_plots else None, target=target, background=jobs)
         _print_summary(result, out)
         if not result.ok:
             print(

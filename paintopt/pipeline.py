@@ -672,6 +672,7 @@ def write_outputs(
     target: OutputDir | None = None,
     force: bool = False,
     writers: Sequence[tuple[str, OutputWriter]] = (),
+    before: Sequence[tuple[str, OutputWriter]] = (),
 ) -> Path:
     """Write the output folder atomically; returns its path.
 
@@ -688,6 +689,9 @@ def write_outputs(
         force: replace a paintopt output that holds files paintopt did not write.
         writers: ``(name, writer)`` pairs called in order after the stage files, before
             report.json; each one's time is reported as ``timings_s.outputs.<name>``.
+        before: ``(name, writer)`` pairs called before the stage files: a writer handing its work
+            to another process; a callable it returns is called after ``writers``, before
+            report.json (timed as ``<name>_wait``), to wait for that work.
 
     Raises:
         OutputDirError: the folder may not be written (never a folder paintopt did not write).
@@ -711,6 +715,7 @@ def write_outputs(
         tmp = stack.enter_context(target.write())
         if problem.source is not None:
             shutil.copyfile(problem.source, tmp / "problem.yaml")
+        waits = [(f"{name}_wait", clock.time(name, functools.partial(writer, tmp))) for name, writer in before]
         clock.time("cloud", lambda: write_cloud_files(result.cloud, tmp))
         if "part" in result.scene_meshes:
             clock.time("part", lambda: _write_mesh_ply(tmp / "part.ply", result.scene_meshes["part"]))
@@ -725,6 +730,9 @@ def write_outputs(
             clock.time("paint", lambda: write_paint_outputs(paint, tmp))
         for name, writer in writers:
             clock.time(name, functools.partial(writer, tmp))
+        for name, wait in waits:
+            if callable(wait):
+                clock.time(name, wait)
         report = dict(result.report)
         if problem.outputs.ros2:
             from paintopt.export.ros2 import report_entry

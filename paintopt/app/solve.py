@@ -3,12 +3,15 @@ plus the plots and the playback page, drawn here from the solve's result."""
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from paintopt import pipeline
 
 if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.app.background import BackgroundJob
     from paintopt.export.folder import OutputDir
     from paintopt.pipeline import SolveResult
 
@@ -21,6 +24,7 @@ def write_outputs(
     plots: bool | None = None,
     target: OutputDir | None = None,
     force: bool = False,
+    background: Mapping[str, BackgroundJob] | None = None,
 ) -> Path:
     """Write the whole output folder atomically; returns its path.
 
@@ -32,6 +36,9 @@ def write_outputs(
         playback, plots: write playback.html / plots/*.png (default ``outputs.playback`` / ``outputs.plots``).
         target: an entered :class:`~paintopt.export.folder.OutputDir`; default one made here.
         force: replace a paintopt output that holds files paintopt did not write.
+        background: started workers (:func:`paintopt.app.background.start_jobs`) by job name
+            (``plots``, ``playback``): that job is drawn there while the other files are written;
+            the others are drawn here.
 
     Raises:
         OutputDirError: the folder may not be written (never a folder paintopt did not write).
@@ -39,12 +46,27 @@ def write_outputs(
     problem = result.problem
     playback = problem.outputs.playback if playback is None else playback
     plots = problem.outputs.plots if plots is None else plots
+    jobs = dict(background or {})
+    before: list[tuple[str, pipeline.OutputWriter]] = []
     writers: list[tuple[str, pipeline.OutputWriter]] = []
-    if plots:
-        writers.append(("plots", lambda tmp: write_plots(result, tmp / "plots")))
-    if playback:
-        writers.append(("playback", lambda tmp: write_playback(result, tmp / "playback.html")))
-    return pipeline.write_outputs(result, out_dir, target=target, force=force, writers=writers)
+    for name, wanted, dest, draw in (("plots", plots, "plots", write_plots),
+                                     ("playback", playback, "playback.html", write_playback)):
+        if not wanted:
+            continue
+        if name in jobs:
+            before.append((name, functools.partial(_hand_over, jobs[name], result, dest)))
+        else:
+            writers.append((name, functools.partial(_draw, draw, result, dest)))
+    return pipeline.write_outputs(result, out_dir, target=target, force=force, writers=writers, before=before)
+
+
+def _draw(draw: Callable[[SolveResult, Path], object], result: SolveResult, dest: str, tmp: Path) -> None:
+    draw(result, tmp / dest)
+
+
+def _hand_over(job: BackgroundJob, result: SolveResult, dest: str, tmp: Path) -> Callable[[], None]:
+    job.submit(result, tmp / dest)
+    return job.wait
 
 
 def write_plots(result: SolveResult, folder: Path) -> None:

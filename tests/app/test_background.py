@@ -1,0 +1,88 @@
+"""Plots and the playback page drawn by a worker process: the same files as drawn in-process,
+and drawn in-process when the worker is gone."""
+
+from __future__ import annotations
+
+import base64
+import re
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from paintopt import pipeline
+from paintopt.app.background import BackgroundJob, start_jobs
+from paintopt.app.solve import write_playback, write_plots
+from paintopt.problem import load_problem
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow  # a whole solve, and worker processes
+_UUID = re.compile(rb"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
+
+
+@pytest.fixture(scope="module")
+def result():
+    return pipeline.run(load_problem(ROOT / "problems" / "default.yaml"))
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def _page_without_uuids(path: Path) -> list[bytes]:
+    """The page's commands with meshcat's per-run geometry uuids numbered in order of appearance."""
+    page = path.read_text(encoding="utf-8")
+    block = page.split("var cmds = [", 1)[1].split("];", 1)[0]
+    seen: dict[bytes, bytes] = {}
+    out = [page.replace(block, "")]  # type: ignore[list-item]
+    for s in re.findall(r'"([A-Za-z0-9+/=]+)"', block):
+        raw = base64.b64decode(s)
+        msgpack.unpackb(raw)  # a whole msgpack message
+        out.append(_UUID.sub(lambda m: seen.setdefault(m.group(0), b"%036d" % len(seen)), raw))
+    return out
+
+
+def test_worker_draws_the_same_plots(result, tmp_path):
+    with BackgroundJob("plots") as job:
+        job.submit(result, tmp_path / "bg" / "plots")
+        payload = job._payload
+        assert payload is not None and payload.is_file()
+        job.wait()
+    assert job.drawn_by_worker and not payload.exists()
+    write_plots(result, tmp_path / "here")
+    drawn, expected = _files(tmp_path / "bg" / "plots"), _files(tmp_path / "here")
+    assert set(drawn) == {"thickness.png", "toolpath.png", "trajectory_joints.png", "trajectory_tcp_path.png",
+                          "trajectory_tcp_speed.png"}
+    assert drawn == expected
+
+
+def test_worker_writes_the_same_playback_page(result, tmp_path):
+    with start_jobs(["playback"]) as jobs:
+        jobs["playback"].submit(result, tmp_path / "bg.html")
+        jobs["playback"].wait()
+        assert jobs["playback"].drawn_by_worker
+    write_playback(result, tmp_path / "here.html")
+    assert _page_without_uuids(tmp_path / "bg.html") == _page_without_uuids(tmp_path / "here.html")
+
+
+def test_a_dead_worker_leaves_the_job_to_this_process(result, tmp_path):
+    job = BackgroundJob("plots")
+    assert job._proc is not None
+    job._proc.kill()
+    job._proc.wait()
+    job.submit(result, tmp_path / "plots")
+    job.wait()
+    assert not job.drawn_by_worker
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5
+
+
+def test_leaving_before_submit_stops_the_worker():
+    with start_jobs(["plots"]) as jobs:
+        proc = jobs["plots"]._proc
+        assert proc is not None and proc.poll() is None
+    assert proc.poll() is not None
+
+
+def test_unknown_job_is_refused():
+    with pytest.raises(ValueError, match="unknown background job"):
+        BackgroundJob("video")
