@@ -636,12 +636,13 @@ def _exit_now(code: int) -> None:
     """End the process without the interpreter's teardown (freeing every module, then the
     libraries' static objects: 0.5-3 s after a solve with Open3D, CasADi and Pinocchio loaded).
     Everything is written and closed by then; the atexit callbacks run and the streams are
-    flushed first. Only when no other thread runs (a normal exit would wait for it)."""
+    flushed first. Not when another thread runs (a normal exit would wait for it), nor under a
+    profiler or tracer (cProfile, coverage write their results at the normal exit)."""
     import atexit
     import os
     import threading
 
-    if threading.active_count() > 1:
+    if threading.active_count() > 1 or sys.getprofile() is not None or sys.gettrace() is not None:
         return
     atexit._run_exitfuncs()
     logging.shutdown()
