@@ -10,6 +10,10 @@ from __future__ import annotations
 
 from typing import Any
 
+#: ``savefig`` keywords of the solve's plots: zlib level 3 encodes in about half the time of
+#: Pillow's default 6, the files within 10 % of the size (the pixels are the same)
+PNG_SAVE: dict[str, Any] = {"pil_kwargs": {"compress_level": 3}}
+
 _LAZY = {
     "build_scene": "paintopt.viz.meshcat_scene",
     "animate_trajectory": "paintopt.viz.meshcat_scene",

@@ -10,6 +10,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from paintopt.paint.metrics import PaintResult
+from paintopt.viz import PNG_SAVE
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,6 @@ def plot_thickness(
             f"cov {result.cov * 100:.1f} %   overspray {result.overspray * 100:.0f} %"
         )
     )
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, **PNG_SAVE)
     log.info("wrote %s", path)
     return path

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from paintopt.types import Cloud, ToolPath
+from paintopt.viz import PNG_SAVE
 
 
 def _segments(pos: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -98,6 +99,6 @@ def plot_toolpath(
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.09, top=0.93, wspace=0.12)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, **PNG_SAVE)
     plt.close(fig)
     return path

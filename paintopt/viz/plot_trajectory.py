@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from paintopt.types import ToolPath, Trajectory
+from paintopt.viz import PNG_SAVE
 
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.robot.model import Robot
@@ -86,7 +87,7 @@ def plot_trajectory(
     fig.suptitle(f"TCP path: {tr.duration:.2f} s")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.1, top=0.88, wspace=0.2)
     p = out_dir / f"{prefix}_tcp_path.png"
-    fig.savefig(p, dpi=110)
+    fig.savefig(p, dpi=110, **PNG_SAVE)
     plt.close(fig)
     paths.append(p)
 
@@ -107,7 +108,7 @@ def plot_trajectory(
         a.grid(alpha=0.3)
     fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.97, hspace=0.15)
     p = out_dir / f"{prefix}_joints.png"
-    fig.savefig(p, dpi=110)
+    fig.savefig(p, dpi=110, **PNG_SAVE)
     plt.close(fig)
     paths.append(p)
 
@@ -133,7 +134,7 @@ def plot_trajectory(
     a.legend(fontsize=8, loc="upper right")
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.13, top=0.95)
     p = out_dir / f"{prefix}_tcp_speed.png"
-    fig.savefig(p, dpi=110)
+    fig.savefig(p, dpi=110, **PNG_SAVE)
     plt.close(fig)
     paths.append(p)
     return paths
