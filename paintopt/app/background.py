@@ -43,6 +43,9 @@ JOB_IMPORTS: dict[str, tuple[str, ...]] = {
                  "paintopt.viz.playback"),
 }
 
+#: longest wait for a worker [s] before it is stopped and the job drawn here (it takes ~1 s)
+WAIT_S = 300.0
+
 
 def _run_job(job: str, result: SolveResult, dest: Path) -> None:
     from paintopt.app.solve import write_playback, write_plots
@@ -87,6 +90,7 @@ class BackgroundJob:
                 pickle.dump(result, f, protocol=pickle.HIGHEST_PROTOCOL)
             self._proc.stdin.write((json.dumps([name, str(dest)]) + "\n").encode())
             self._proc.stdin.close()
+            self._proc.stdin = None  # communicate() would flush it
         except (OSError, pickle.PicklingError, TypeError, AttributeError) as exc:
             log.debug("background %s: could not hand the result over (%s); drawn in this process", self.job, exc)
             self._stop()
@@ -97,13 +101,16 @@ class BackgroundJob:
             raise RuntimeError("BackgroundJob.wait before submit")
         ok = False
         if self._proc is not None:
-            err = self._proc.stderr.read() if self._proc.stderr is not None else b""
-            ok = self._proc.wait() == 0
+            try:
+                _, err = self._proc.communicate(timeout=WAIT_S)
+                ok = self._proc.returncode == 0
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                _, err = self._proc.communicate()
+                ok = False
             if not ok:
                 log.debug("background %s: worker exited %s: %s; drawn in this process", self.job,
                           self._proc.returncode, err.decode(errors="replace").strip()[-2000:])
-            if self._proc.stderr is not None:
-                self._proc.stderr.close()
             self._proc = None
         self._remove_payload()
         self.drawn_by_worker = ok

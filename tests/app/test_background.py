@@ -86,3 +86,15 @@ def test_leaving_before_submit_stops_the_worker():
 def test_unknown_job_is_refused():
     with pytest.raises(ValueError, match="unknown background job"):
         BackgroundJob("video")
+
+
+def test_a_worker_that_overruns_is_stopped_and_the_job_drawn_here(result, tmp_path, monkeypatch):
+    import paintopt.app.background as background
+
+    monkeypatch.setattr(background, "WAIT_S", 0.01)  # the worker is still importing matplotlib
+    with BackgroundJob("plots") as job:
+        job.submit(result, tmp_path / "plots")
+        proc = job._proc
+        job.wait()
+    assert proc is not None and proc.returncode is not None and not job.drawn_by_worker
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5
