@@ -148,6 +148,7 @@ def _main(job: str) -> int:
     payload, dest = json.loads(line)
     with open(payload, "rb") as f:
         result = pickle.load(f)
+    Path(payload).unlink(missing_ok=True)  # read: not left behind should the parent be killed
     _run_job(job, result, Path(dest))
     return 0
 
