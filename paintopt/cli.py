@@ -646,8 +646,9 @@ def _exit_now(code: int) -> None:
         return
     atexit._run_exitfuncs()
     logging.shutdown()
-    sys.stdout.flush()
-    sys.stderr.flush()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe (| head): as a normal exit, no output lost
+            stream.flush()
     os._exit(code)
 
 
