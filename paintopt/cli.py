@@ -317,13 +317,17 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
                 raise PaintoptError(f"--solver: {exc}") from None
         with _keyed_output_errors(a, problem), _output_dir(a, problem, command="solve") as target:
             from paintopt import pipeline
+            from paintopt.app.background import start_jobs
             from paintopt.app.solve import write_outputs
 
-            with _StageProgress() as progress:
+            # the plots are drawn by a worker that imports matplotlib while this plans (the playback
+            # page here: a second worker would import numpy, Pinocchio, pydantic... once more)
+            drawn = ["plots"] if problem.outputs.plots and not a.no_plots else []
+            with start_jobs(drawn) as jobs, _StageProgress() as progress:
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
                 progress("write", 0, 0)
                 out = write_outputs(result, playback=False if a.no_playback else None,
-                                    plots=False if a.no_plots else None, target=target)
+                                    plots=False if a.no_plots else None, target=target, background=jobs)
         _print_summary(result, out)
         if not result.ok:
             print(
@@ -341,7 +345,7 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             run_play(out)
         return EXIT_PARTIAL if partial else EXIT_OK
 
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, fast_exit=True)
 
 
 @command("export", "add export files to a solve's output folder: --ros2 (JointTrajectory YAML, rosbag2 MCAP)")
@@ -666,6 +670,26 @@ def _error_line(args: argparse.Namespace, exc: PaintoptError) -> str:
     return f"paintopt {args.command}: error: {text}"
 
 
+def _exit_now(code: int) -> None:
+    """End the process without the interpreter's teardown (freeing every module, then the
+    libraries' static objects: 0.5-3 s after a solve with Open3D, CasADi and Pinocchio loaded).
+    Everything is written and closed by then; the atexit callbacks run and the streams are
+    flushed first. Not when another thread runs (a normal exit would wait for it), nor under a
+    profiler or tracer (cProfile, coverage write their results at the normal exit)."""
+    import atexit
+    import os
+    import threading
+
+    if threading.active_count() > 1 or sys.getprofile() is not None or sys.gettrace() is not None:
+        return
+    atexit._run_exitfuncs()
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe (| head): as a normal exit, no output lost
+            stream.flush()
+    os._exit(code)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -676,7 +700,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_libraries()
     old_handlers = _install_signal_handlers()
     try:
-        return int(args.run(args) or 0)
+        code = int(args.run(args) or 0)
+        if argv is None and getattr(args, "fast_exit", False):  # the process is this command
+            _exit_now(code)
+        return code
     except PaintoptError as exc:
         print(_error_line(args, exc), file=sys.stderr)
         return EXIT_BAD_INPUT
