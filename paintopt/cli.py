@@ -113,6 +113,39 @@ def _path_args(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command("place", "placement advisor: the part's (or with --base the robot's) pose on the table that reaches "
+                  "the most of the part; writes place.json, place.png, place.yaml")
+def _place_args(p: argparse.ArgumentParser) -> None:
+    _problem_arg(p)
+    p.add_argument("--out", default=None, help="output folder (default outputs.dir)")
+    p.add_argument("--top", type=int, default=3, help="poses to list (1-20)")
+    p.add_argument("--base", action="store_true", help="search the robot base's x, y instead (the part stays)")
+    _force_arg(p)
+
+    def run(a: argparse.Namespace) -> int:
+        from paintopt.problem import load_problem
+
+        if not 1 <= a.top <= 20:
+            raise PaintoptError(f"--top: must be in [1, 20], got {a.top}")
+        problem = load_problem(a.problem)
+        from paintopt.app.place import run_place
+
+        with _keyed_output_errors(a, problem):
+            res, out = run_place(problem, out=a.out, top=a.top, base=a.base, force=a.force)
+        what = "base" if a.base else "part"
+        print(f"{'':>9} {'x m':>7} {'y m':>7} {'yaw deg':>8} {'reached':>8} {'pred. cov':>9} {'margin m':>8}")
+        rows = [("current", res.current), *((f"best {k + 1}", c) for k, c in enumerate(res.best))]
+        for name, c in rows:
+            margin = f"{c.margin_m:.2f}" if c.margin_m == c.margin_m else "-"
+            print(f"{name:>9} {c.x:7.3f} {c.y:7.3f} {c.yaw:8.1f} {100 * c.reached_share:7.1f}% "
+                  f"{100 * c.predicted_coverage:8.1f}% {margin:>8}")
+        print(f"{what} placement: {res.evaluated} poses, {res.ik_calls} closed-form spray poses in {res.time_s:.2f} s "
+              f"-> {out}")
+        return 0
+
+    p.set_defaults(run=run)
+
+
 @command("play", "replay a solve in Meshcat (robot, part, cloud, tool path, spray) until Ctrl-C")
 def _play_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("out_dir", type=Path, help="output folder written by `paintopt solve`")

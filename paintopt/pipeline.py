@@ -235,6 +235,11 @@ def run(
     preload()
     t_total = time.perf_counter()
 
+    from paintopt.place import auto_pose_requested, resolve_auto_pose
+
+    placement = None
+    if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
+        problem, placement = clock.time("place", lambda: resolve_auto_pose(problem))
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -326,6 +331,8 @@ def run(
     full = build_report(result, trajectory_report(trajectory, validation))
     full["transitions"] = {**transitions.as_dict(), "later_rounds": motion_log}
     full["tilt"] = tilt.as_dict()
+    if placement is not None:
+        full["placement"] = placement
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))

@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, field_validator, model_validator
 
 from paintopt.exceptions import ProblemError
 from paintopt.resources import DEFAULT_LIMITS, DEFAULT_URDF
@@ -154,8 +154,47 @@ class Table(_Model):
     yaw: Angle = 0.0
 
 
+class AutoPose(_Model):
+    """``scene.part.pose: auto``: the placement advisor (``paintopt.place``) picks x, y and yaw on
+    the table before the scan. ``rpy``'s roll and pitch say how the part rests (its yaw is where the
+    search starts); ``xyz[2]`` is its height (default ``scene.table.height``). Written as ``auto``
+    or as a mapping with ``auto: true``."""
+
+    auto: Literal[True] = True
+    rpy: tuple[Angle, Angle, Angle] = (0.0, 0.0, 0.0)
+    z: Coord | None = Field(default=None, description="[m] height of the part frame; default the table top")
+
+    def start(self, table: "Table") -> Pose:
+        """The pose the search starts from: the table's centre, resting on it."""
+        z = table.height if self.z is None else self.z
+        return Pose(xyz=(table.center[0], table.center[1], z), rpy=self.rpy)
+
+    def matrix(self) -> np.ndarray:
+        raise ProblemError("<problem>", "scene.part.pose",
+                           "auto: the placement is chosen by `paintopt solve` (or shown by `paintopt place`); "
+                           "this command needs an explicit pose")
+
+
+def _pose_kind(v: Any) -> str:
+    return "auto" if isinstance(v, AutoPose) or (isinstance(v, dict) and "auto" in v) else "fixed"
+
+
+#: the union tags of a part pose (left out of error key paths)
+_POSE_TAGS = ("fixed", "auto")
+PartPose = Annotated[Union[Annotated[Pose, Tag("fixed")], Annotated[AutoPose, Tag("auto")]], Discriminator(_pose_kind)]
+
+
 class _PartBase(_Model):
-    pose: Pose = Pose()
+    pose: PartPose = Pose()
+
+    @field_validator("pose", mode="before")
+    @classmethod
+    def _pose_auto(cls, v: Any) -> Any:
+        if isinstance(v, str) and v != "auto":
+            raise ValueError(f"must be a pose mapping {{xyz, rpy}} or 'auto', got {v!r}")
+        if isinstance(v, dict) and "auto" in v and v["auto"] is not True:
+            raise ValueError(f"auto: must be true (or write pose: auto), got {v['auto']!r}")
+        return {"auto": True} if v == "auto" else v
 
 
 class FlatPanel(_PartBase):
@@ -618,6 +657,10 @@ class Problem(_Model):
     def _part_needed(self) -> "Problem":
         if self.scene.part is None and self.scan.source == "simulated":
             raise ValueError("scene.part: required when scan.source is 'simulated'")
+        part = self.scene.part
+        if part is not None and isinstance(part.pose, AutoPose) and self.scan.source != "simulated":
+            raise ValueError("scene.part.pose: auto needs scan.source: simulated (a scan file saw the part where it "
+                             "stood; `paintopt place` on that problem says where to move it, then scan it again)")
         return self
 
     @field_validator("name", mode="before")
@@ -720,7 +763,8 @@ _PART_MODELS = {
 def _error_message(err: Mapping[str, Any]) -> tuple[str, str]:
     loc = tuple(err["loc"])
     # pydantic puts union tags and tuple indices in loc; keep the user's key path
-    keys = [str(p) for p in loc if not (isinstance(p, str) and p in _PART_MODELS and loc.index(p) == 2)]
+    keys = [str(p) for p in loc if not (isinstance(p, str) and p in _PART_MODELS and loc.index(p) == 2)
+            and not (loc[:2] == ("scene", "part") and len(loc) > 4 and p in _POSE_TAGS and loc.index(p) == 4)]
     key = ".".join(k if not k.isdigit() else f"[{k}]" for k in keys).replace(".[", "[")
     typ = err["type"]
     value = err.get("input")
