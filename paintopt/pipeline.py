@@ -235,11 +235,10 @@ def run(
     preload()
     t_total = time.perf_counter()
 
-    from paintopt.place import auto_pose_requested, resolve_auto_pose
+    from paintopt.place import auto_pose_requested
 
-    placement = None
     if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
-        problem, placement = clock.time("place", lambda: resolve_auto_pose(problem))
+        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng)
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -331,12 +330,43 @@ def run(
     full = build_report(result, trajectory_report(trajectory, validation))
     full["transitions"] = {**transitions.as_dict(), "later_rounds": motion_log}
     full["tilt"] = tilt.as_dict()
-    if placement is not None:
-        full["placement"] = placement
     result = SolveResult(**{**result.__dict__, "report": full})
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))
     return result
+
+
+#: ``scene.part.pose: auto``: the advisor's best poses solved in turn until one plans
+AUTO_POSE_TRIES = 3
+
+
+def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
+    """:func:`run` for ``scene.part.pose: auto``: the placement advisor's best poses in turn (at most
+    :data:`AUTO_POSE_TRIES`), until one plans through (a stage may still refuse a pose the closed
+    form accepts, e.g. no collision-free spray-off route); ``report.json`` ``placement`` says which
+    was chosen, what it predicted and what the others ended with."""
+    from paintopt.exceptions import PaintoptError
+    from paintopt.place import placement_entry, resolve_auto_pose
+
+    t0 = time.perf_counter()
+    candidates, found = resolve_auto_pose(problem, top=AUTO_POSE_TRIES)
+    place_s = time.perf_counter() - t0
+    tried: list[dict[str, Any]] = []
+    for k, (placed, best) in enumerate(candidates):
+        try:
+            result = run(placed, **kwargs)
+        except PaintoptError as exc:
+            if k + 1 == len(candidates) or isinstance(exc, ProblemError):
+                raise
+            log.warning("placement %d of %d failed to plan (%s); trying the next", k + 1, len(candidates), exc)
+            tried.append({**best.to_dict(), "error": str(exc)})
+            continue
+        report = {**result.report, "placement": {**placement_entry(found, best), "tried_before": tried}}
+        timings = {**result.timings_s, "place": place_s}
+        timings["total"] += place_s
+        return SolveResult(**{**result.__dict__, "report": {**report, "timings_s": {
+            k_: round(v, 6) for k_, v in timings.items()}}, "timings_s": timings})
+    raise AssertionError("unreachable")  # pragma: no cover - the loop returns or raises
 
 
 #: rounds of leaving slow strokes out before the timing stage gives up

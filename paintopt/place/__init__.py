@@ -12,7 +12,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from paintopt.problem import Problem
 
 __all__ = ["Candidate", "PlaceResult", "SearchSettings", "auto_pose_requested", "place", "placed_problem",
-           "resolve_auto_pose"]
+           "placement_entry", "resolve_auto_pose"]
 
 
 def auto_pose_requested(problem: Problem) -> bool:
@@ -35,13 +35,22 @@ def placed_problem(problem: Problem, best: Candidate) -> Problem:
     return problem.model_copy(update={"scene": scene})
 
 
-def resolve_auto_pose(problem: Problem) -> tuple[Problem, dict[str, Any] | None]:
-    """For ``scene.part.pose: auto``: run the advisor and return the problem with the best pose and
-    the ``report.json`` ``placement`` entry; otherwise ``(problem, None)``."""
+def placement_entry(result: PlaceResult, best: Candidate) -> dict[str, Any]:
+    """The ``report.json`` ``placement`` mapping for the pose ``best`` of ``result``."""
+    return {"pose": "auto", "chosen": best.to_dict(), "time_s": round(result.time_s, 3),
+            "evaluated": result.evaluated, "ik_calls": result.ik_calls, "margins": result.to_dict()["margins"]}
+
+
+def resolve_auto_pose(problem: Problem, *, top: int = 3) -> tuple[list[tuple[Problem, Candidate]], PlaceResult]:
+    """For ``scene.part.pose: auto``: the advisor's ``top`` poses, best first, each as the problem
+    with the part there, and the advisor's result.
+
+    Raises:
+        PaintoptError: the pose is not ``auto``, or no placement fits.
+    """
+    from paintopt.exceptions import PaintoptError
+
     if not auto_pose_requested(problem):
-        return problem, None
-    res = place(problem, top=1)
-    best = res.best[0]
-    entry = {"pose": "auto", "chosen": best.to_dict(), "time_s": round(res.time_s, 3),
-             "evaluated": res.evaluated, "ik_calls": res.ik_calls, "margins": res.to_dict()["margins"]}
-    return placed_problem(problem, best), entry
+        raise PaintoptError("place: scene.part.pose is not auto")
+    res = place(problem, top=top)
+    return [(placed_problem(problem, c), c) for c in res.best], res

@@ -22,7 +22,6 @@ a seed.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time
@@ -84,8 +83,10 @@ class PlaceSurface:
     Attributes:
         points, normals: (N, 3) at yaw ``yaw0`` [m];  area: (N,) [m^2].
         raster: (N,) on the raster surface;  faceable: (N,) faceable by the paint simulation.
-        hull: (M, 3) points whose turned bounding box re-centres a mesh part (None: rigid turn
-            about the frame origin) [m].
+        hull: (M, 3) the part's outline in x, y (its mesh's, or the cloud's, convex-hull points):
+            its turned bounding box is the footprint, and re-centres a mesh part [m].
+        recenter: a turn re-centres the part on its turned bounding box (a mesh part with
+            ``recenter``); else it turns rigidly about the frame origin.
         x0, y0, yaw0: the problem's own placement [m, deg];  z: its height [m].
         source: ``part`` or ``cloud``.
     """
@@ -95,17 +96,13 @@ class PlaceSurface:
     area: np.ndarray
     raster: np.ndarray
     faceable: np.ndarray
-    hull: np.ndarray | None
+    hull: np.ndarray
+    recenter: bool
     x0: float
     y0: float
     yaw0: float
     z: float
     source: str
-
-    @functools.cached_property
-    def outline(self) -> np.ndarray:
-        """The samples on the convex hull in x, y (for the footprint) [m]."""
-        return _outline(self.points)
 
     def placed(self, x: float, y: float, yaw: float, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """World points and normals with the part at (x, y) [m], yaw [deg]."""
@@ -113,17 +110,16 @@ class PlaceSurface:
         n = self.normals if idx is None else self.normals[idx]
         rot = _rz(yaw - self.yaw0)
         shift = np.zeros(3)
-        if self.hull is not None:
+        if self.recenter:
             h = self.hull @ rot.T
             shift[:2] = 0.5 * (h[:, :2].min(axis=0) + h[:, :2].max(axis=0))
         return p @ rot.T - shift + np.array([x, y, 0.0]), n @ rot.T
 
     def footprint(self, x: float, y: float, yaw: float) -> np.ndarray:
         """(4, 2) corners of the part's turned bounding rectangle on the table [m]."""
-        src = self.hull if self.hull is not None else self.outline
         rot = _rz(yaw - self.yaw0)
-        h = src @ rot.T
-        if self.hull is not None:
+        h = self.hull @ rot.T
+        if self.recenter:
             h[:, :2] -= 0.5 * (h[:, :2].min(axis=0) + h[:, :2].max(axis=0))
         lo, hi = h[:, :2].min(axis=0), h[:, :2].max(axis=0)
         c = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
@@ -182,9 +178,10 @@ def part_surface(problem: Problem, n_points: int, *, seed: int = 0) -> PlaceSurf
     pts, nrm = part.sample_surface(spacing, rng=rng)
     if len(pts) == 0:
         raise PaintoptError(f"place: no surface samples of the part at spacing {spacing:.4g} m")
-    hull = _outline(part.mesh().vertices) if isinstance(spec, MeshPart) and spec.recenter else None
+    recenter = isinstance(spec, MeshPart) and spec.recenter
     raster, faceable = _masks(problem, nrm)
-    return PlaceSurface(pts, nrm, np.full(len(pts), area / len(pts)), raster, faceable, hull,
+    return PlaceSurface(pts, nrm, np.full(len(pts), area / len(pts)), raster, faceable, _outline(part.mesh().vertices),
+                        recenter,
                         float(pose.xyz[0]), float(pose.xyz[1]), float(rpy[2]), float(pose.xyz[2]), "part")
 
 
@@ -205,7 +202,8 @@ def cloud_surface(problem: Problem, cloud: Cloud, n_points: int, *, seed: int = 
     c = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
     local = pts - np.array([c[0], c[1], 0.0])
     raster, faceable = _masks(problem, nrm)
-    return PlaceSurface(local, nrm, area, raster, faceable, None, float(c[0]), float(c[1]), 0.0, 0.0, "cloud")
+    return PlaceSurface(local, nrm, area, raster, faceable, _outline(local), False, float(c[0]), float(c[1]), 0.0,
+                        0.0, "cloud")
 
 
 @dataclass(frozen=True)
@@ -306,6 +304,10 @@ def home_branch(model: ReachModel, robot: Robot) -> int:
     from paintopt.place.reach import branch_of
 
     return branch_of(np.asarray(robot.q_home, float))
+
+
+def _same(a: Candidate, b: Candidate) -> bool:
+    return bool(abs(a.x - b.x) < 1e-6 and abs(a.y - b.y) < 1e-6 and abs((a.yaw - b.yaw + 180.0) % 360.0 - 180.0) < 1e-6)
 
 
 def _move_margin(score: Any, c: Candidate, sub: np.ndarray, base: bool) -> float:
@@ -496,7 +498,9 @@ def place(
     # the finalists on every sample: the refined ends and the best of the grid
     finalists: list[Candidate] = []
     seen: set[tuple[float, float, float]] = set()
-    for c in [*refined, *grid[: max(top, settings.starts) * 2]]:
+    # the problem's own pose competes too: on a tie it stays where it is unless a move gains margin
+    own = [current] if feasible(problem, surface, model, cur_x, cur_y, surface.yaw0, base=base) else []
+    for c in [*own, *refined, *grid[: max(top, settings.starts) * 2]]:
         k = (round(c.x, 3), round(c.y, 3), round(c.yaw, 1))
         if k in seen:
             continue
@@ -514,6 +518,8 @@ def place(
         ranked.append(c)
     ranked.sort(key=lambda c: (-(c.reached_share >= top_share - TIE), -(c.margin_m if math.isfinite(c.margin_m)
                                                                         else -1.0), -c.reached_share))
+    if own:  # the problem's own pose scored the same way (its margin probed when it made the tie)
+        current = next((c for c in ranked if _same(c, current)), current)
     finalists = ranked
     dt = time.perf_counter() - t0
     log.info("place: %d poses scored (%d closed-form spray poses) in %.2f s; best %.1f %% reached at "
