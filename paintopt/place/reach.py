@@ -290,3 +290,17 @@ def reach(
     q = r.q.reshape(n, rolls, N_BRANCHES, 6)[rows, first, cols]
     slack = r.slack.reshape(n, rolls, N_BRANCHES)[rows, first, cols]
     return Reach(np.asarray(ok.any(axis=1)), q, slack, np.asarray(r.any_solution.reshape(n, rolls).any(axis=1)))
+
+
+def tool_down_reach(model: ReachModel, settings: ReachSettings, z: float, branch: int) -> float:
+    """Largest horizontal distance [m] from the base's axis at which a surface point at world height
+    ``z`` facing up is reached with margin on ``branch`` (8 directions, 1 cm steps): the reach circle."""
+    b = model.base[:2, 3]
+    rs = np.arange(0.05, 1.2, 0.01)
+    best = 0.0
+    for a in np.arange(8) * math.pi / 4:
+        pts = np.column_stack([b[0] + rs * math.cos(a), b[1] + rs * math.sin(a), np.full(len(rs), z)])
+        ok = reach(model, pts, np.tile([0.0, 0.0, 1.0], (len(rs), 1)), settings).ok[:, branch]
+        if ok.any():
+            best = max(best, float(rs[np.flatnonzero(ok).max()]))
+    return best

@@ -44,8 +44,8 @@ log = logging.getLogger(__name__)
 FACEABLE_DEG = 85.0
 #: the robot's base keeps this clear of the part's footprint (base housing radius 0.075 m + room) [m]
 BASE_CLEARANCE = 0.15
-#: shares this close to the best are a tie, decided by the move margin
-TIE = 0.01
+#: shares this close to the best (what a 2 cm move may change) are a tie, decided by the move margin
+TIE = 0.02
 #: moves probed for the margin [m]
 MARGIN_STEPS = (0.02, 0.04, 0.08)
 #: finalists whose margin is probed (8 directions x the steps each)
@@ -377,7 +377,8 @@ class PlaceResult:
         time_s: wall time of the search [s].
         surface: the samples (for the picture).
         model: the reach model (its base: the problem's).
-        reach_radius: radius of the drawn reach circle about the shoulder axis [m].
+        reach_radius: the tool-down reach at the table top (1 cm up), from the base's axis [m]
+            (:func:`~paintopt.place.reach.tool_down_reach`).
     """
 
     best: tuple[Candidate, ...]
@@ -508,7 +509,7 @@ def place(
         full = score(c.x, c.y, c.yaw, None)
         if full is not None:
             finalists.append(full)
-    # ties (within a point of the best) go to the pose that stands the largest move
+    # ties (within TIE of the best) go to the pose that stands the largest move
     finalists.sort(key=lambda c: -c.reached_share)
     top_share = finalists[0].reached_share
     ranked = []
@@ -526,5 +527,9 @@ def place(
              "(%.3f, %.3f) yaw %.1f deg (the problem's pose: %.1f %%)", len(cache) + 1, ev.calls, dt,
              100 * finalists[0].reached_share, finalists[0].x, finalists[0].y, finalists[0].yaw,
              100 * current.reached_share)
+    from paintopt.place.reach import tool_down_reach
+
+    circle = tool_down_reach(model, rs, surface.z + 0.01 if surface.source == "part" else model.table_z + 0.01,
+                             ev.branch)
     return PlaceResult(tuple(finalists[:top]), current, "base" if base else "part", len(cache) + 1, ev.calls, dt,
-                       surface, model, rs, 0.85 + rs.standoff)
+                       surface, model, rs, circle)

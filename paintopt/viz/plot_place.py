@@ -34,7 +34,7 @@ def plot_place(result: PlaceResult, table: Table, path: Path | str, *, title: st
     base = result.model.base[:2, 3] if result.mode == "part" else np.array([best.x, best.y])
     ax.add_patch(Circle(tuple(base), 0.075, fc="#3b6ea5", ec="k", lw=0.8, label="robot base"))
     ax.add_patch(Circle(tuple(base), result.reach_radius, fill=False, ls="--", ec="#3b6ea5", lw=1.0,
-                        label=f"reach {result.reach_radius:.2f} m (tcp, incl. standoff)"))
+                        label=f"tool-down reach at the table top: {result.reach_radius:.2f} m"))
     if result.mode == "part":
         ax.add_patch(Polygon(s.footprint(cur.x, cur.y, cur.yaw), closed=True, fill=False, ec="0.4", ls=":",
                              lw=1.2, label=f"problem's pose: {100 * cur.reached_share:.0f} % reached"))
@@ -57,8 +57,11 @@ def plot_place(result: PlaceResult, table: Table, path: Path | str, *, title: st
     ax.set_xlabel("world x [m]")
     ax.set_ylabel("world y [m]")
     ax.autoscale_view()
-    lo = np.minimum(p[:, :2].min(axis=0), base - result.reach_radius) - 0.05
-    hi = np.maximum(p[:, :2].max(axis=0), base + result.reach_radius) + 0.05
+    lo = np.minimum(p[:, :2].min(axis=0), base - 0.1)
+    hi = np.maximum(p[:, :2].max(axis=0), base + 0.1)
+    if table.enabled:
+        lo, hi = np.minimum(lo, corners.min(axis=0)), np.maximum(hi, corners.max(axis=0))
+    lo, hi = lo - 0.1, hi + 0.1
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85)

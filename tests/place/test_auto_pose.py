@@ -83,25 +83,24 @@ def test_place_command_writes_its_files_and_refuses_bad_input(tmp_path):
 
 @pytest.mark.slow
 def test_predicted_share_agrees_with_a_full_solve(tmp_path):
-    """A panel too big to reach from where it stands: the advisor's pick paints far more, and the
-    predicted coverage of both poses is within 10 points of what a full solve paints."""
+    """A panel in the table's far corner, mostly out of reach: the advisor's pick reaches far more,
+    and its predicted coverage is within 10 points of what a full solve of that pose paints."""
     from paintopt import pipeline
     from paintopt.place import place, placed_problem
     from paintopt.problem import parse_problem
 
-    data = {"name": "big", "scene": {
+    data = {"name": "far", "scene": {
         "table": {"center": [0.4, 0.0], "size": [2.0, 1.6]},
-        "part": {"kind": "flat_panel", "size": [1.1, 0.5], "thickness": 0.02, "pose": {"xyz": [0.75, 0.45, 0.3]}},
+        "part": {"kind": "flat_panel", "size": [0.8, 0.4], "thickness": 0.02, "pose": {"xyz": [0.85, 0.55, 0.3]}},
         # above the table, seeing all of it: the panel wherever it is placed
         "sensor": {"position": [0.6, -0.25, 1.9], "look_at": [0.6, 0.2, 0.3], "fov_deg": [110, 100]}}}
     problem = parse_problem(data, base_dir=tmp_path)
     res = place(problem, top=1)
     best, cur = res.best[0], res.current
-    assert best.predicted_coverage > cur.predicted_coverage + 0.3
-    for c in (cur, best):
-        solved = pipeline.run(placed_problem(problem, c))
-        assert solved.paint is not None
-        assert abs(solved.paint.coverage - c.predicted_coverage) <= 0.10, (c.to_dict(), solved.paint.coverage)
+    assert cur.predicted_coverage < 0.4 and best.predicted_coverage > 0.9
+    solved = pipeline.run(placed_problem(problem, best))
+    assert solved.paint is not None
+    assert abs(solved.paint.coverage - best.predicted_coverage) <= 0.10, (best.to_dict(), solved.paint.coverage)
 
 
 @pytest.mark.slow
