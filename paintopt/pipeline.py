@@ -342,9 +342,10 @@ AUTO_POSE_TRIES = 3
 
 def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
     """:func:`run` for ``scene.part.pose: auto``: the placement advisor's best poses in turn (at most
-    :data:`AUTO_POSE_TRIES`), until one plans through (a stage may still refuse a pose the closed
-    form accepts, e.g. no collision-free spray-off route); ``report.json`` ``placement`` says which
-    was chosen, what it predicted and what the others ended with."""
+    :data:`AUTO_POSE_TRIES`), until one plans through and validates (a stage may still refuse a pose
+    the closed form accepts, e.g. no collision-free spray-off route); if none validates, the first
+    that planned through is returned (failed validation). ``report.json`` ``placement`` says which
+    was chosen, what it predicted and what the ones tried before it ended with."""
     from paintopt.exceptions import PaintoptError
     from paintopt.place import placement_entry, resolve_auto_pose
 
@@ -352,21 +353,33 @@ def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
     candidates, found = resolve_auto_pose(problem, top=AUTO_POSE_TRIES)
     place_s = time.perf_counter() - t0
     tried: list[dict[str, Any]] = []
+    invalid: tuple[SolveResult, Any, dict[str, Any]] | None = None  # the first that failed validation
     for k, (placed, best) in enumerate(candidates):
         try:
             result = run(placed, **kwargs)
         except PaintoptError as exc:
-            if k + 1 == len(candidates) or isinstance(exc, ProblemError):
+            if (k + 1 == len(candidates) and invalid is None) or isinstance(exc, ProblemError):
                 raise
-            log.warning("placement %d of %d failed to plan (%s); trying the next", k + 1, len(candidates), exc)
+            log.warning("placement %d of %d failed to plan (%s)", k + 1, len(candidates), exc)
             tried.append({**best.to_dict(), "error": str(exc)})
             continue
-        report = {**result.report, "placement": {**placement_entry(found, best), "tried_before": tried}}
-        timings = {**result.timings_s, "place": place_s}
-        timings["total"] += place_s
-        return SolveResult(**{**result.__dict__, "report": {**report, "timings_s": {
-            k_: round(v, 6) for k_, v in timings.items()}}, "timings_s": timings})
-    raise AssertionError("unreachable")  # pragma: no cover - the loop returns or raises
+        if result.ok:
+            return _with_placement(result, {**placement_entry(found, best), "tried_before": tried}, place_s)
+        log.warning("placement %d of %d failed validation", k + 1, len(candidates))
+        entry = {**best.to_dict(), "error": "failed validation: " + "; ".join(result.validation.failures)}
+        tried.append(entry)
+        invalid = invalid or (result, best, entry)
+    # none valid: the first that planned through, as a failed validation
+    assert invalid is not None  # the loop returns or raises otherwise
+    others = [t for t in tried if t is not invalid[2]]
+    return _with_placement(invalid[0], {**placement_entry(found, invalid[1]), "tried_before": others}, place_s)
+
+
+def _with_placement(result: SolveResult, placement: dict[str, Any], place_s: float) -> SolveResult:
+    timings = {**result.timings_s, "place": place_s}
+    timings["total"] += place_s
+    report = {**result.report, "placement": placement, "timings_s": {k: round(v, 6) for k, v in timings.items()}}
+    return SolveResult(**{**result.__dict__, "report": report, "timings_s": timings})
 
 
 #: rounds of leaving slow strokes out before the timing stage gives up
