@@ -11,7 +11,8 @@ counts as *reached with margin* on a configuration branch when one of the analyt
 - has the elbow up (the planner's start rule, :func:`paintopt.ik.base.elbow_up`: the elbow above
   the shoulder-wrist line in the arm plane),
 - keeps the elbow, the wrist joints, the flange and the tcp ``clearance`` above the table top,
-  and out of the part's box (``obstacle``) where one is given: no gross collision.
+  and the upper arm, forearm and wrist joints out of the part's box (``obstacle``, grown by
+  ``link_radius``) where one is given: no gross collision.
 
 Branches: ``shoulder`` (the wrist centre in front of / behind the shoulder-lift axis) and
 ``wrist`` (the sign of ``sin q5``), as :func:`paintopt.ik.branches.configuration_branch` names
@@ -63,6 +64,9 @@ class ReachSettings:
         limit_margin: smallest distance of every joint from its limits [rad].
         singularity_margin: smallest |q5| distance from 0 and pi (wrist singularity) [rad].
         clearance: joint origins from the elbow on (and the tcp) at least this above the table [m].
+        link_radius: the arm's links (sampled along the upper arm and forearm, and at the wrist
+            joints) keep out of the part's bounding box grown by this [m] (elbow housing 0.075 m
+            plus the collision margin).
         rolls: spray-pose rolls about the spray axis tried (evenly over a half turn; 1 when the
             tcp offset lies on the flange axis, where the roll is only wrist 3).
     """
@@ -72,6 +76,7 @@ class ReachSettings:
     singularity_margin: float = math.radians(5.0)
     clearance: float = 0.05
     rolls: int = 4
+    link_radius: float = 0.085
 
 
 @dataclass(frozen=True)
@@ -251,8 +256,16 @@ def check_solutions(
     high = np.all(world[..., 2] >= model.table_z + settings.clearance, axis=-1)
     clear = np.ones_like(high)
     if obstacle is not None:
-        blo, bhi = (np.asarray(v, float) for v in obstacle)
-        inside = np.all((world[..., :4, :] > blo) & (world[..., :4, :] < bhi), axis=-1)
+        # the links (upper arm, forearm: points along them) and the wrist joints out of the part's
+        # box grown by the links' radius (elbow housing 7.5 cm) and the collision margin
+        t = np.linspace(0.0, 1.0, 5)[1:-1, None]
+        arm = np.concatenate([s_[..., None, :] + t * (e_ - s_)[..., None, :],
+                              e_[..., None, :] + t * (w_ - e_)[..., None, :], pts[..., :4, :]], axis=-2)
+        arm_w = arm @ model.base[:3, :3].T + model.base[:3, 3]
+        grow = settings.link_radius
+        blo = np.asarray(obstacle[0], float) - grow
+        bhi = np.asarray(obstacle[1], float) + grow
+        inside = np.all((arm_w > blo) & (arm_w < bhi), axis=-1)
         clear = ~np.any(inside, axis=-1)
     good = finite & within & wrist_ok & elbow_up & high & clear
 

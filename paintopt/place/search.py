@@ -250,13 +250,12 @@ class Evaluator:
     moves, the part stays at its own pose)."""
 
     def __init__(self, surface: PlaceSurface, model: ReachModel, settings: ReachSettings, *,
-                 base: bool = False, box_margin: float = 0.02, branch: int = 1) -> None:
+                 base: bool = False, branch: int = 1) -> None:
         self.branch = branch
         self.surface = surface
         self.model = model
         self.settings = settings
         self.base = base
-        self.box_margin = box_margin
         self.calls = 0
 
     def pose_points(self, x: float, y: float, yaw: float, idx: np.ndarray | None) -> tuple[
@@ -277,7 +276,7 @@ class Evaluator:
         pts, nrm, model = self.pose_points(x, y, yaw, sel[on])
         # the part's box (all its samples, placed) is an obstacle the arm's joints keep out of
         allp, _ = (s.placed(x, y, yaw) if not self.base else s.placed(s.x0, s.y0, s.yaw0))
-        box = (allp.min(axis=0) - self.box_margin, allp.max(axis=0) + np.array([1, 1, 0]) * self.box_margin)
+        box = (allp.min(axis=0), allp.max(axis=0))
         ok = np.zeros((len(sel), N_BRANCHES), bool)
         slack = np.full((len(sel), N_BRANCHES), np.nan)
         if on.any():

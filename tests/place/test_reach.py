@@ -136,3 +136,23 @@ def test_another_arm_is_refused(tmp_path, ur5):
     robot = load_robot(RobotSpec(urdf=urdf))
     with pytest.raises(PaintoptError, match="differs at tool0"):
         reach_model(robot)
+
+
+def test_accepted_configurations_keep_the_arm_out_of_the_part_box(ur5, model):
+    # a tall box in front of the arm; tool-down poses over and around it
+    box = (np.array([0.25, -0.1, TABLE]), np.array([0.45, 0.1, TABLE + 0.3]))
+    settings = ReachSettings()
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(0.1, 0.7, 300), rng.uniform(-0.4, 0.4, 300), np.full(300, TABLE + 0.3)])
+    r = reach(model, pts, np.tile([0.0, 0.0, 1.0], (300, 1)), settings, obstacle=box)
+    free = reach(model, pts, np.tile([0.0, 0.0, 1.0], (300, 1)), settings)
+    assert r.ok.sum() < free.ok.sum()  # the box costs something
+    data = ur5.create_data()
+    lo, hi = box[0] - settings.link_radius, box[1] + settings.link_radius
+    for i, b in zip(*np.nonzero(r.ok), strict=True):
+        pin.forwardKinematics(ur5.model, data, r.q[i, b])
+        s_, e_, w_ = (np.asarray(data.oMi[j].translation) for j in (2, 3, 4))
+        links = [s_ + t * (e_ - s_) for t in (0.25, 0.5, 0.75)] + [e_ + t * (w_ - e_) for t in (0.25, 0.5, 0.75)]
+        links += [np.asarray(data.oMi[j].translation) for j in (3, 4, 5, 6)]
+        for p in links:
+            assert not np.all((p > lo) & (p < hi)), (i, b, p)
