@@ -358,7 +358,11 @@ def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
         try:
             result = run(placed, **kwargs)
         except PaintoptError as exc:
-            if (k + 1 == len(candidates) and invalid is None) or isinstance(exc, ProblemError):
+            if isinstance(exc, ProblemError):
+                raise
+            if k + 1 == len(candidates) and invalid is None:
+                log.error("scene.part.pose: auto: none of the advisor's %d best poses plans through; the last one's "
+                          "error follows (paintopt place lists them; give one as scene.part.pose)", len(candidates))
                 raise
             log.warning("placement %d of %d failed to plan (%s)", k + 1, len(candidates), exc)
             tried.append({**best.to_dict(), "error": str(exc)})
