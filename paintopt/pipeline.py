@@ -368,6 +368,10 @@ def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
             tried.append({**best.to_dict(), "error": str(exc)})
             continue
         if result.ok:
+            log.info("scene.part.pose: auto: placed at (%.3f, %.3f) m, yaw %.1f deg (pose %d of the advisor's best; "
+                     "predicted coverage %.1f %%, painted %s)", best.x, best.y, best.yaw, k + 1,
+                     100 * best.predicted_coverage,
+                     "-" if result.paint is None else f"{100 * result.paint.coverage:.1f} %")
             return _with_placement(result, {**placement_entry(found, best), "tried_before": tried}, place_s)
         log.warning("placement %d of %d failed validation", k + 1, len(candidates))
         entry = {**best.to_dict(), "error": "failed validation: " + "; ".join(result.validation.failures)}

@@ -87,7 +87,8 @@ class PlaceSurface:
             its turned bounding box is the footprint, and re-centres a mesh part [m].
         recenter: a turn re-centres the part on its turned bounding box (a mesh part with
             ``recenter``); else it turns rigidly about the frame origin.
-        x0, y0, yaw0: the problem's own placement [m, deg];  z: its height [m].
+        x0, y0, yaw0: the problem's own placement [m, deg];  z: its height (a cloud: the table
+            top; its points keep their world heights) [m].
         source: ``part`` or ``cloud``.
     """
 
@@ -202,8 +203,9 @@ def cloud_surface(problem: Problem, cloud: Cloud, n_points: int, *, seed: int = 
     c = 0.5 * (pts[:, :2].min(axis=0) + pts[:, :2].max(axis=0))
     local = pts - np.array([c[0], c[1], 0.0])
     raster, faceable = _masks(problem, nrm)
+    # z: the table top the cloud stands on (its points keep their world heights)
     return PlaceSurface(local, nrm, area, raster, faceable, _outline(local), False, float(c[0]), float(c[1]), 0.0,
-                        0.0, "cloud")
+                        float(problem.scene.table.height), "cloud")
 
 
 @dataclass(frozen=True)
@@ -392,8 +394,13 @@ class PlaceResult:
     reach_radius: float
 
     def to_dict(self) -> dict[str, Any]:
+        z = self.surface.z if self.mode == "part" else float(self.model.base[2, 3])
+
+        def pose(c: Candidate) -> dict[str, Any]:
+            return {"xyz": [round(c.x, 4), round(c.y, 4), round(z, 4)], **c.to_dict()}
+
         return {"mode": self.mode, "source": self.surface.source,
-                "best": [c.to_dict() for c in self.best], "current": self.current.to_dict(),
+                "best": [pose(c) for c in self.best], "current": pose(self.current),
                 "evaluated": self.evaluated, "ik_calls": self.ik_calls, "time_s": round(self.time_s, 3),
                 "margins": {"standoff_m": self.settings.standoff,
                             "joint_limit_deg": round(math.degrees(self.settings.limit_margin), 3),

@@ -120,3 +120,31 @@ def test_a_solve_with_pose_auto_reports_the_chosen_pose(tmp_path):
     assert len(kept) == 1 and abs(kept[0]["centroid"][0] - chosen["x"]) < 0.02
     assert abs(kept[0]["centroid"][1] - chosen["y"]) < 0.02
     assert abs(report["paint"]["coverage"] - chosen["predicted_coverage"]) <= 0.10
+
+
+def test_pose_auto_tries_the_next_pose_when_one_fails_to_plan(tmp_path, monkeypatch):
+    from paintopt import pipeline
+    from paintopt.exceptions import CoverageError
+
+    problem = load_problem(_write(tmp_path, {"kind": "flat_panel", "size": [0.3, 0.2], "pose": "auto"}))
+    poses: list[tuple[float, ...]] = []
+
+    def failing_run(placed, **kwargs):
+        assert isinstance(placed.scene.part.pose, Pose)  # never recursing into auto
+        poses.append(tuple(placed.scene.part.pose.xyz) + (placed.scene.part.pose.rpy[2],))
+        raise CoverageError(f"refused pose {len(poses)}")
+
+    monkeypatch.setattr(pipeline, "run", failing_run)
+    with pytest.raises(CoverageError, match="refused pose 3"):
+        pipeline.run_auto_pose(problem)
+    assert len(poses) == pipeline.AUTO_POSE_TRIES and len(set(poses)) == len(poses)
+
+    def bad_input(placed, **kwargs):
+        poses.append(())
+        raise ProblemError("<p>", "scene.part.pose", "off the table")
+
+    poses.clear()
+    monkeypatch.setattr(pipeline, "run", bad_input)
+    with pytest.raises(ProblemError):
+        pipeline.run_auto_pose(problem)
+    assert len(poses) == 1  # bad input is not a pose to try another for
