@@ -237,6 +237,10 @@ def run(
     preload()
     t_total = time.perf_counter()
 
+    from paintopt.place import auto_pose_requested
+
+    if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
+        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng)
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -332,6 +336,60 @@ def run(
     if not validation.ok:
         log.error("trajectory failed validation: %s", "; ".join(validation.failures))
     return result
+
+
+#: ``scene.part.pose: auto``: the advisor's best poses solved in turn until one plans
+AUTO_POSE_TRIES = 3
+
+
+def run_auto_pose(problem: Problem, **kwargs: Any) -> SolveResult:
+    """:func:`run` for ``scene.part.pose: auto``: the placement advisor's best poses in turn (at most
+    :data:`AUTO_POSE_TRIES`), until one plans through and validates (a stage may still refuse a pose
+    the closed form accepts, e.g. no collision-free spray-off route); if none validates, the first
+    that planned through is returned (failed validation). ``report.json`` ``placement`` says which
+    was chosen, what it predicted and what the ones tried before it ended with."""
+    from paintopt.exceptions import PaintoptError
+    from paintopt.place import placement_entry, resolve_auto_pose
+
+    t0 = time.perf_counter()
+    candidates, found = resolve_auto_pose(problem, top=AUTO_POSE_TRIES)
+    place_s = time.perf_counter() - t0
+    tried: list[dict[str, Any]] = []
+    invalid: tuple[SolveResult, Any, dict[str, Any]] | None = None  # the first that failed validation
+    for k, (placed, best) in enumerate(candidates):
+        try:
+            result = run(placed, **kwargs)
+        except PaintoptError as exc:
+            if isinstance(exc, ProblemError):
+                raise
+            if k + 1 == len(candidates) and invalid is None:
+                log.error("scene.part.pose: auto: none of the advisor's %d best poses plans through; the last one's "
+                          "error follows (paintopt place lists them; give one as scene.part.pose)", len(candidates))
+                raise
+            log.warning("placement %d of %d failed to plan (%s)", k + 1, len(candidates), exc)
+            tried.append({**best.to_dict(), "error": str(exc)})
+            continue
+        if result.ok:
+            log.info("scene.part.pose: auto: placed at (%.3f, %.3f) m, yaw %.1f deg (pose %d of the advisor's best; "
+                     "predicted coverage %.1f %%, painted %s)", best.x, best.y, best.yaw, k + 1,
+                     100 * best.predicted_coverage,
+                     "-" if result.paint is None else f"{100 * result.paint.coverage:.1f} %")
+            return _with_placement(result, {**placement_entry(found, best), "tried_before": tried}, place_s)
+        log.warning("placement %d of %d failed validation", k + 1, len(candidates))
+        entry = {**best.to_dict(), "error": "failed validation: " + "; ".join(result.validation.failures)}
+        tried.append(entry)
+        invalid = invalid or (result, best, entry)
+    # none valid: the first that planned through, as a failed validation
+    assert invalid is not None  # the loop returns or raises otherwise
+    others = [t for t in tried if t is not invalid[2]]
+    return _with_placement(invalid[0], {**placement_entry(found, invalid[1]), "tried_before": others}, place_s)
+
+
+def _with_placement(result: SolveResult, placement: dict[str, Any], place_s: float) -> SolveResult:
+    timings = {**result.timings_s, "place": place_s}
+    timings["total"] += place_s
+    report = {**result.report, "placement": placement, "timings_s": {k: round(v, 6) for k, v in timings.items()}}
+    return SolveResult(**{**result.__dict__, "report": report, "timings_s": timings})
 
 
 #: rounds of leaving slow strokes out before the timing stage gives up
