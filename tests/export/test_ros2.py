@@ -310,7 +310,11 @@ def test_solve_bag_matches_trajectory_csv_point_by_point(solved):
     header, data = _csv(out)
     n = 6
     t, q, qd = data[:, 0], data[:, 1:1 + n], data[:, 1 + n:1 + 2 * n]
-    spray = data[:, header.index("spray")] > 0.5
+    # the bag switches the valve output: the spray_command column (led by the trigger delays) where
+    # the CSV has one, else the spray state
+    assert "spray_command" in header  # the default trigger delays lead the valve
+    spray = data[:, header.index("spray_command")] > 0.5
+    assert not np.array_equal(spray, data[:, header.index("spray")] > 0.5)
     bag = read_bag(out / BAG)
     [(stamp, msg)] = bag[TRAJECTORY_TOPIC]
     assert stamp == 0 and msg.joint_names == NAMES and len(msg.points) == len(t) > 1000
@@ -321,7 +325,7 @@ def test_solve_bag_matches_trajectory_csv_point_by_point(solved):
     assert np.max(np.abs(bq - q)) <= 5.01e-10 and np.max(np.abs(bqd - qd)) <= 5.01e-10
     assert np.max(np.abs(bt - t * 1e9)) <= 501.0
     assert all(0 <= p.time_from_start.nanosec < 10**9 for p in msg.points)
-    # spray: one Bool at the start and one at each switch of the CSV's spray column, at that sample
+    # spray: one Bool at the start and one at each switch of the CSV's valve column, at that sample
     switches = [0] + [i for i in range(1, len(spray)) if spray[i] != spray[i - 1]]
     got = bag[SPRAY_TOPIC]
     assert len(switches) > 2 and [m.data for _, m in got] == [bool(spray[i]) for i in switches]
