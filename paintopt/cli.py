@@ -452,8 +452,8 @@ def _run_batch(a: argparse.Namespace, tasks: list, sweep_keys: list[str]) -> int
                     + ", ".join(f"{v} {k}" for k, v in counts.items())
                     + (f" ({reused} reused)" if reused else "") + f"\noutputs: {result.out}")
     for r in result.rows:
-        if r.get("error"):
-            print(f"paintopt {a.command}: {r['name']}: {r['status']}: {r['error']}", file=sys.stderr)
+        if r.get("error") or r.get("note"):
+            print(f"paintopt {a.command}: {r['name']}: {r['status']}: {r.get('error') or r['note']}", file=sys.stderr)
     if any(r["status"] not in ("ok", "partial") for r in result.rows):
         return EXIT_FAILED
     return EXIT_PARTIAL if result.count("partial") else EXIT_OK

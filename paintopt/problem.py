@@ -702,8 +702,8 @@ class Problem(_Model):
 
 # ----------------------------------------------------------------------------- loading
 
-# Keys holding file paths that must exist, and whether missing is allowed (None values).
-_REQUIRED_FILES = (
+#: Keys holding the files a problem reads (robot, limits, part mesh, scan); they must exist when given.
+INPUT_FILE_KEYS = (
     ("robot", "urdf"),
     ("robot", "limits"),
     ("scene", "part", "file"),
@@ -826,7 +826,7 @@ def _get(d: Any, keys: tuple[str, ...]) -> Any:
 
 def _resolve_paths(raw: dict[str, Any], base: Path, path: Path) -> None:
     """Make every path absolute against ``base`` (the problem's folder), in place."""
-    for keys in _REQUIRED_FILES + _OUTPUT_PATHS:
+    for keys in INPUT_FILE_KEYS + _OUTPUT_PATHS:
         val = _get(raw, keys)
         if val is None:
             continue
@@ -851,7 +851,7 @@ def _check_files(problem: Problem, path: Path) -> None:
             node = getattr(node, k, None)
         return node
 
-    checks = [(".".join(keys), value(keys)) for keys in _REQUIRED_FILES]
+    checks = [(".".join(keys), value(keys)) for keys in INPUT_FILE_KEYS]
     if problem.scan.source != "file":  # a scan file named but not used is not required to exist
         checks = [(k, p) for k, p in checks if k != "scan.file"]
     for key, p in checks:

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from paintopt._proc import process_alive
 from paintopt.batch.run import base_row
 from paintopt.batch.tasks import BatchError
 
@@ -102,6 +103,9 @@ def _pool_task(spec: dict[str, Any], pid_file: str) -> dict[str, Any]:
     from paintopt.batch.run import run_task
 
     Path(pid_file).write_text(str(os.getpid()), encoding="utf-8")
+    # the workers share the terminal: each warning names its task
+    for handler in logging.getLogger().handlers:
+        handler.setFormatter(logging.Formatter(f"{spec['name']}: %(name)s: %(message)s"))
     return run_task(spec)
 
 
@@ -148,7 +152,7 @@ class LocalEngine(Engine):
                             if self.timeout_s is not None and time.monotonic() - t0 > self.timeout_s:
                                 _stop_pid(pid)
                                 row = _timed_out(spec, self.timeout_s, "worker process stopped")
-                            elif not _alive(pid):
+                            elif not process_alive(pid):
                                 time.sleep(0.2)  # a result sent just before the worker ended
                                 if not res.ready():
                                     row = base_row(spec)
@@ -166,19 +170,6 @@ class LocalEngine(Engine):
         return [rows[s["name"]] for s in specs]
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:  # a zombie (ended, not yet reaped by the pool) is not alive
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return True
-
-
 def _stop_pid(pid: int, grace_s: float = 5.0) -> None:
     """SIGTERM, then SIGKILL after ``grace_s`` if the process is still there."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
@@ -188,7 +179,7 @@ def _stop_pid(pid: int, grace_s: float = 5.0) -> None:
             return
         t_end = time.monotonic() + grace_s
         while time.monotonic() < t_end:
-            if not _alive(pid):
+            if not process_alive(pid):
                 return
             time.sleep(0.05)
 

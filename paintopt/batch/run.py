@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
+
+from paintopt._proc import peak_rss_mb
 
 log = logging.getLogger(__name__)
 
@@ -22,16 +25,6 @@ TASK_FILE = "task.json"
 #: The figures of a row, taken from the task's report.json (None where the report has none).
 FIGURES = ("coverage", "cov", "cycle_time_s", "paint_used_ml", "min_clearance_mm", "waypoints", "reached",
            "collisions")
-
-
-def _peak_rss_mb() -> float | None:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return None
 
 
 def figures(report: dict[str, Any]) -> dict[str, Any]:
@@ -53,7 +46,7 @@ def figures(report: dict[str, Any]) -> dict[str, Any]:
 def base_row(spec: dict[str, Any]) -> dict[str, Any]:
     """A row with the task's identity and no result yet."""
     return {"name": spec["name"], "status": None, "problem": spec["problem"], "overrides": spec.get("overrides", {}),
-            "out": spec["out"], "digest": spec.get("digest", ""), "error": None,
+            "out": spec["out"], "digest": spec.get("digest", ""), "error": None, "note": None,
             **dict.fromkeys(FIGURES), "wall_s": None, "cpu_s": None, "peak_rss_mb": None, "out_bytes": None,
             "reused": False}
 
@@ -83,6 +76,9 @@ def run_task(spec: dict[str, Any]) -> dict[str, Any]:
             out = write_outputs(result, plots=spec.get("plots"), target=target)
         row.update(figures(result.report))
         row["status"] = result.report.get("status") or ("ok" if result.ok else "failed_validation")
+        # what could not be done, in the table too (report.json has the whole account)
+        partial = result.report.get("partial") or {}
+        row["note"] = partial.get("reason") or ("; ".join(result.validation.failures) or None)
         row["out_bytes"] = sum(f.stat().st_size for f in Path(out).rglob("*") if f.is_file())
         row["wall_s"] = round(time.perf_counter() - t0, 4)
         row["cpu_s"] = round(time.process_time() - c0, 4)
@@ -101,7 +97,8 @@ def run_task(spec: dict[str, Any]) -> dict[str, Any]:
         row["status"], row["error"] = "internal_error", " ".join(f"{type(exc).__name__}: {exc}".split())
     row["wall_s"] = round(time.perf_counter() - t0, 4)
     row["cpu_s"] = round(time.process_time() - c0, 4)
-    row["peak_rss_mb"] = _peak_rss_mb()
+    peak = peak_rss_mb()
+    row["peak_rss_mb"] = peak if math.isfinite(peak) else None
     return row
 
 

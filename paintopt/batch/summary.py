@@ -14,13 +14,16 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from paintopt.batch.engines import Engine
 from paintopt.batch.run import DONE_STATUSES, FIGURES
 from paintopt.batch.tasks import Task
+
+if TYPE_CHECKING:
+    from paintopt.export.folder import OutputDir
 
 log = logging.getLogger(__name__)
 
@@ -198,7 +201,7 @@ def run_batch(
 
 def _columns(sweep_keys: Sequence[str]) -> list[str]:
     return (["name", "status"] + list(sweep_keys) + (["pareto"] if sweep_keys else []) + list(FIGURES)
-            + ["wall_s", "cpu_s", "peak_rss_mb", "out_bytes", "reused", "error", "problem", "digest"])
+            + ["wall_s", "cpu_s", "peak_rss_mb", "out_bytes", "reused", "error", "note", "problem", "digest"])
 
 
 def _table(tasks: Sequence[Task], rows: Mapping[str, dict[str, Any]], sweep_keys: Sequence[str]) -> list[dict]:
@@ -257,11 +260,8 @@ def _index_html(table: Sequence[Mapping[str, Any]], columns: Sequence[str], titl
     )
 
 
-def _write_summary(folder: Any, tasks: Sequence[Task], rows: Mapping[str, dict[str, Any]], sweep_keys: Sequence[str],
+def _write_summary(folder: OutputDir, tasks: Sequence[Task], rows: Mapping[str, dict[str, Any]], sweep_keys: Sequence[str],
                    engine: str, wall_s: float, *, final: bool) -> None:
-    from paintopt.export.folder import OutputDir
-
-    assert isinstance(folder, OutputDir)
     table = _table(tasks, rows, sweep_keys)
     columns = _columns(sweep_keys)
     counts: dict[str, int] = {}

@@ -200,12 +200,13 @@ def problem_digest(problem: Any, files: dict[Path, str] | None = None) -> str:
         files: a cache of file digests shared across the tasks of one batch.
     """
     from paintopt import __version__
+    from paintopt.problem import INPUT_FILE_KEYS
 
     cache = {} if files is None else files
     data = problem.model_dump(mode="json", exclude={"source"})
     data.get("outputs", {}).pop("dir", None)
     reads = {}
-    for keys in (("robot", "urdf"), ("robot", "limits"), ("scene", "part", "file"), ("scan", "file")):
+    for keys in INPUT_FILE_KEYS:
         node: Any = problem
         for k in keys:
             node = getattr(node, k, None)

@@ -89,14 +89,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
 
         wall = command_wall_times(_default_problem(req.problems), repeats=1 if req.quick else max(req.repeats, 3),
                                   warmup=1, timeout_s=req.timeout_s, progress=say)
-        path = _suite.write_json(out / WALL_JSON, {"created": _suite.now_iso(), "machine": _suite.machine_info(),
-                                                   **wall})
-        if wall.get("status") != "ok":
-            failed += 1
-            console.print(f"[red]wall-time bench failed[/red]: {wall.get('error')}")
-        else:
-            console.print(_readme.render_wall(wall), markup=False, highlight=False)
-        console.print(f"-> {path}")
+        failed += _write_section(out / WALL_JSON, wall, "wall-time bench", _readme.render_wall, console)
     if req.scaling:
         problem = req.scaling_problem or _default_problem(req.problems)
         sc = _scaling.run_scaling(
@@ -133,14 +126,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
 
         folder = req.problems if Path(req.problems).is_dir() else Path(req.problems).parent
         bt = batch_throughput(folder, workers=2, timeout_s=max(req.timeout_s, 1800.0), progress=say)
-        path = _suite.write_json(out / BATCH_JSON,
-                                 {"created": _suite.now_iso(), "machine": _suite.machine_info(), **bt})
-        if bt.get("status") != "ok":
-            failed += 1
-            console.print(f"[red]batch throughput failed[/red]: {bt.get('error')}")
-        else:
-            console.print(_readme.render_batch(bt), markup=False, highlight=False)
-        console.print(f"-> {path}")
+        failed += _write_section(out / BATCH_JSON, bt, "batch throughput", _readme.render_batch, console)
     if req.readme or req.write_readme:
         text = render_from(out)
         if req.write_readme:
@@ -153,6 +139,18 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         record_files(out, [p for p in out.rglob("*") if p.is_file() and p.stat().st_mtime >= started - 1],
                      command="bench")
     return 1 if failed else 0
+
+
+def _write_section(path: Path, data: dict[str, Any], what: str, render: Any, console: Any) -> int:
+    """Write a section's JSON (with the time and machine) and print its table; 1 if it failed."""
+    written = _suite.write_json(path, {"created": _suite.now_iso(), "machine": _suite.machine_info(), **data})
+    ok = data.get("status") == "ok"
+    if ok:
+        console.print(render(data), markup=False, highlight=False)
+    else:
+        console.print(f"[red]{what} failed[/red]: {data.get('error')}")
+    console.print(f"-> {written}")
+    return 0 if ok else 1
 
 
 def _real_suite(req: BenchRequest, say: Any) -> tuple[list[dict[str, Any]], list[str]]:

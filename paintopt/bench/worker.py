@@ -23,6 +23,9 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from paintopt._proc import peak_rss_mb as peak_rss_mb
+from paintopt._proc import rss_now_mb as rss_now_mb
+
 log = logging.getLogger(__name__)
 
 #: what `peak_rss_mb` means in every JSON file the bench writes
@@ -30,26 +33,6 @@ MEMORY_METHOD = (
     "peak resident set size of a fresh worker process per measurement (VmHWM from "
     "/proc/self/status at its end; includes Python, numpy/open3d/pinocchio/casadi imports and warm-up)"
 )
-
-
-def _status_mb(key: str) -> float:
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith(key + ":"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
-
-
-def rss_now_mb() -> float:
-    """Current resident set of this process [MB] from /proc/self/status (NaN if unavailable)."""
-    return _status_mb("VmRSS")
-
-
-def peak_rss_mb() -> float:
-    """High-water mark of this process's resident set since its exec [MB] (VmHWM)."""
-    return _status_mb("VmHWM")
 
 
 def _tasks() -> dict[str, Any]:

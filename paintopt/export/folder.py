@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
+from paintopt._proc import process_alive, start_time
 from paintopt.exceptions import OutputDirError
 
 log = logging.getLogger(__name__)
@@ -50,26 +51,6 @@ MAX_NAME_BYTES = 200
 
 
 # ----------------------------------------------------------------------------- process identity
-
-
-def _start_time(pid: int) -> str | None:
-    """Kernel start time of ``pid`` (field 22 of /proc/PID/stat), to tell a reused pid apart."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return None
-    return stat.rsplit(")", 1)[-1].split()[19]
-
-
-def _alive(pid: int, start: str | None) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    now = _start_time(pid)
-    return start is None or now is None or now == start
 
 
 # ----------------------------------------------------------------------------- manifest
@@ -94,7 +75,7 @@ def _write_manifest(folder: Path, files: Iterable[str], *, state: str, command: 
         "paintopt": __version__,
         "state": state,
         "pid": os.getpid(),
-        "pid_start": _start_time(os.getpid()),
+        "pid_start": start_time(os.getpid()),
         "written": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "command": command,
         "files": sorted(set(files)),
@@ -258,7 +239,7 @@ def clean_stale(parent: Path) -> list[Path]:
         manifest = read_manifest(Path(e.path))
         if manifest is None or manifest.get("pid") != int(m["pid"]):
             continue
-        if _alive(int(m["pid"]), manifest.get("pid_start")):
+        if process_alive(int(m["pid"]), manifest.get("pid_start")):
             continue
         shutil.rmtree(e.path, ignore_errors=True)
         removed.append(Path(e.path))
@@ -314,7 +295,7 @@ class _Lock:
             pid_text = path.read_text().strip()
         except OSError:
             return False
-        if not pid_text.isdigit() or _alive(int(pid_text), None):
+        if not pid_text.isdigit() or process_alive(int(pid_text)):
             return False
         try:
             fd = os.open(path, os.O_RDWR)
