@@ -260,8 +260,8 @@ def _index_html(table: Sequence[Mapping[str, Any]], columns: Sequence[str], titl
     )
 
 
-def _write_summary(folder: OutputDir, tasks: Sequence[Task], rows: Mapping[str, dict[str, Any]], sweep_keys: Sequence[str],
-                   engine: str, wall_s: float, *, final: bool) -> None:
+def _write_summary(folder: OutputDir, tasks: Sequence[Task], rows: Mapping[str, dict[str, Any]],
+                   sweep_keys: Sequence[str], engine: str, wall_s: float, *, final: bool) -> None:
     table = _table(tasks, rows, sweep_keys)
     columns = _columns(sweep_keys)
     counts: dict[str, int] = {}
