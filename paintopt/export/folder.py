@@ -343,6 +343,22 @@ def _umask() -> int:
     return mask
 
 
+def write_text_atomic(path: Path | str, text: str) -> Path:
+    """Write one file so that a reader sees the old file or the whole new one, never a part
+    (a temporary file beside it, renamed over it; mode as a plain write would give)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def _normalise_modes(folder: Path) -> None:
     """Give every file and folder the modes a plain ``open()``/``mkdir`` would (umask applied):
     some writers use ``mkstemp``/``mkdtemp``, which create 0600/0700."""

@@ -28,14 +28,16 @@ def write_trajectory_files(
     ``outputs.ros2`` the files under ``ros2/`` (:func:`paintopt.export.ros2.write_ros2`)."""
     out = Path(out_dir)
     names = robot.joint_names
+    command = valve_command(trajectory, spray)  # once: every file switches the valve at the same samples
     files = {
-        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory, spray=spray),
-        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names, spray=spray),
+        "trajectory.csv": write_trajectory_csv(out / "trajectory.csv", trajectory, spray=spray, command=command),
+        "trajectory.json": write_trajectory_json(out / "trajectory.json", trajectory, names, spray=spray,
+                                                 command=command),
         "program.script": write_urscript(out / "program.script", trajectory, spray, robot=robot,
-                                         tool_path=tool_path, mode=outputs.urscript),
+                                         tool_path=tool_path, mode=outputs.urscript, command=command),
     }
     if outputs.ros2:
         from paintopt.export.ros2 import write_ros2
 
-        files.update(write_ros2(out, trajectory, names, spray_command=valve_command(trajectory, spray)).files)
+        files.update(write_ros2(out, trajectory, names, spray_command=command).files)
     return files

@@ -208,11 +208,6 @@ def _header(what: str, names: list[str], tr: Trajectory) -> str:
 # ----------------------------------------------------------------------------- writers
 
 
-def write_bag(path: Path | str, trajectory: Trajectory, joint_names: Sequence[str] | None = None) -> tuple[int, int]:
-    """Write the rosbag2 (MCAP) folder ``path`` (must not exist). Returns (spray, flow) message counts."""
-    return _bag(Path(path), trajectory, joint_names_for(np.asarray(trajectory.q).shape[1], joint_names))
-
-
 def _bag(path: Path, tr: Trajectory, names: list[str], valve: np.ndarray | None = None) -> tuple[int, int]:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
@@ -346,7 +341,7 @@ def export_ros2(out_dir: Path | str, *, force: bool = False, joint_prefix: str =
             trajectory.csv that disagrees with it; OutputDirError for a folder paintopt may not write.
     """
     from paintopt.export.folder import MARKER, OutputDir, read_manifest
-    from paintopt.export.trajectory_io import read_trajectory_json
+    from paintopt.export.trajectory_io import load_trajectory_json, trajectory_from_dict
 
     folder = Path(out_dir).expanduser()
     if not folder.exists():
@@ -359,23 +354,18 @@ def export_ros2(out_dir: Path | str, *, force: bool = False, joint_prefix: str =
         src = target.path / "trajectory.json"
         if not src.exists():
             raise PaintoptError(f"{src}: missing; this folder holds no solved trajectory")
-        tr, names = read_trajectory_json(src)
+        data = load_trajectory_json(src)
+        tr, names = trajectory_from_dict(data, src)
         _check_csv_agrees(target.path, tr)
         names = [joint_prefix + x for x in names]
-        command = _valve_command(src, len(tr.t))
+        command = _valve_command(data.get("spray_command"), src, len(tr.t))
         with target.write() as tmp:
             written = write_ros2(tmp, tr, names, spray_command=command)
     return target.path, dataclasses.replace(written, files={k: target.path / k for k in written.files})
 
 
-def _valve_command(path: Path, n: int) -> np.ndarray | None:
-    """``spray_command`` of a trajectory.json (written when trigger delays lead the valve), or None."""
-    import json
-
-    try:
-        raw = json.loads(path.read_text(encoding="utf-8")).get("spray_command")
-    except (OSError, ValueError, AttributeError):
-        return None
+def _valve_command(raw: Any, path: Path, n: int) -> np.ndarray | None:
+    """trajectory.json's ``spray_command`` (written when trigger delays lead the valve), or None."""
     if raw is None:
         return None
     if not isinstance(raw, list) or len(raw) != n or not all(isinstance(v, (bool, int)) for v in raw):

@@ -44,17 +44,22 @@ def valve_command(trajectory: Trajectory, spray: SpraySettings | None) -> np.nda
                          trigger_off_s=spray.trigger_off_s)
 
 
-def write_trajectory_csv(path: Path | str, trajectory: Trajectory, *, spray: SpraySettings | None = None) -> Path:
+def write_trajectory_csv(path: Path | str, trajectory: Trajectory, *, spray: SpraySettings | None = None,
+                         command: np.ndarray | None = None) -> Path:
     """Write ``t,q1..qn,qd1..qdn,spray`` (one row per sample), plus ``spray_command`` (the valve
     output) when ``spray`` has trigger delays and ``flow`` (fraction of full flow) when the
-    trajectory has one."""
+    trajectory has one.
+
+    Args:
+        command: the valve output, when the caller has it (:func:`valve_command`); else derived here.
+    """
     path = Path(path)
     tr = trajectory
     n = tr.q.shape[1]
     header = ["t"] + [f"q{i + 1}" for i in range(n)] + [f"qd{i + 1}" for i in range(n)] + ["spray"]
     cols = [tr.t, tr.q, tr.qd, np.asarray(tr.spray, dtype=int)]
     fmt = ["%.6f"] + ["%.9f"] * (2 * n) + ["%d"]
-    command = valve_command(tr, spray)
+    command = valve_command(tr, spray) if command is None else command
     if command is not None:
         header.append("spray_command")
         cols.append(command.astype(int))
@@ -95,10 +100,11 @@ def read_trajectory_csv(path: Path | str) -> Trajectory:
 
 
 def trajectory_to_dict(
-    trajectory: Trajectory, joint_names=None, *, spray: SpraySettings | None = None
+    trajectory: Trajectory, joint_names=None, *, spray: SpraySettings | None = None,
+    command: np.ndarray | None = None,
 ) -> dict[str, Any]:
     tr = trajectory
-    command = valve_command(tr, spray)
+    command = valve_command(tr, spray) if command is None else command
     wt = [None if not math.isfinite(x) else float(x) for x in np.asarray(tr.waypoint_time, dtype=float)]
     return {
         "format": FORMAT,
@@ -118,16 +124,23 @@ def trajectory_to_dict(
 
 
 def write_trajectory_json(path: Path | str, trajectory: Trajectory, joint_names=None, *,
-                          spray: SpraySettings | None = None) -> Path:
+                          spray: SpraySettings | None = None, command: np.ndarray | None = None) -> Path:
     """Write trajectory.json (full precision, JSON floats round-trip exactly); ``spray_command``
-    as in :func:`write_trajectory_csv`."""
+    and ``command`` as in :func:`write_trajectory_csv`."""
     path = Path(path)
-    path.write_text(json.dumps(trajectory_to_dict(trajectory, joint_names, spray=spray)) + "\n", encoding="utf-8")
+    data = trajectory_to_dict(trajectory, joint_names, spray=spray, command=command)
+    path.write_text(json.dumps(data) + "\n", encoding="utf-8")
     return path
 
 
 def read_trajectory_json(path: Path | str) -> tuple[Trajectory, list[str]]:
     """Read trajectory.json: ``(trajectory, joint_names)`` (``trajectory.spline`` is None)."""
+    path = Path(path)
+    return trajectory_from_dict(load_trajectory_json(path), path)
+
+
+def load_trajectory_json(path: Path | str) -> dict[str, Any]:
+    """The parsed trajectory.json, its format and version checked (see :func:`trajectory_from_dict`)."""
     path = Path(path)
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
@@ -137,6 +150,11 @@ def read_trajectory_json(path: Path | str) -> tuple[Trajectory, list[str]]:
         raise PaintoptError(f"{path}: not a {FORMAT} file")
     if d.get("version") != VERSION:
         raise PaintoptError(f"{path}: version {d.get('version')!r} not supported (expected {VERSION})")
+    return d
+
+
+def trajectory_from_dict(d: dict[str, Any], path: Path | str = "<trajectory>") -> tuple[Trajectory, list[str]]:
+    """``(trajectory, joint_names)`` of a parsed trajectory.json (``path`` names it in errors)."""
     try:
         t = np.asarray(d["t"], dtype=float)
         q = np.asarray(d["q"], dtype=float).reshape(len(t), -1)

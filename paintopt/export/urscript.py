@@ -89,9 +89,11 @@ def _set_flow(lines: list[str], spray: SpraySettings, flow: float, current: floa
 
 
 def urscript_servoj(
-    trajectory: Trajectory, spray: SpraySettings, *, robot: Robot | None = None, name: str = "paintopt_program"
+    trajectory: Trajectory, spray: SpraySettings, *, robot: Robot | None = None, name: str = "paintopt_program",
+    command: np.ndarray | None = None,
 ) -> str:
-    """URScript text replaying every sample with servoj at the trajectory's dt."""
+    """URScript text replaying every sample with servoj at the trajectory's dt (``command``: the
+    valve output when the caller has it; else derived from the spray and the trigger delays)."""
     tr = trajectory
     if len(tr.t) == 0:
         raise PaintoptError("cannot write URScript for an empty trajectory")
@@ -103,7 +105,8 @@ def urscript_servoj(
     lines.append(f"  movej({_vec(tr.q[0])}, a={MOVEJ_A}, v={MOVEJ_V})")
     on = False
     # the output leads the valve state wanted (tr.spray) by the gun's trigger delays
-    command = spray_command(tr.spray, tr.dt, trigger_on_s=spray.trigger_on_s, trigger_off_s=spray.trigger_off_s)
+    if command is None:
+        command = spray_command(tr.spray, tr.dt, trigger_on_s=spray.trigger_on_s, trigger_off_s=spray.trigger_off_s)
     flow = flow_level(tr.spray, tr.flow_fraction) if tr.flow is not None else None
     f_set = -1.0
     for k in range(len(tr.t)):
@@ -176,11 +179,13 @@ def write_urscript(
     robot=None,
     tool_path: ToolPath | None = None,
     mode: str = "servoj",
+    command: np.ndarray | None = None,
 ) -> Path:
-    """Write program.script in ``mode`` ``servoj`` or ``movel`` (movel needs robot and tool_path)."""
+    """Write program.script in ``mode`` ``servoj`` or ``movel`` (movel needs robot and tool_path);
+    ``command`` as in :func:`urscript_servoj`."""
     path = Path(path)
     if mode == "servoj":
-        text = urscript_servoj(trajectory, spray, robot=robot)
+        text = urscript_servoj(trajectory, spray, robot=robot, command=command)
     elif mode == "movel":
         if robot is None or tool_path is None:
             raise PaintoptError("outputs.urscript: movel needs the robot and the tool path")

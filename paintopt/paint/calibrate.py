@@ -150,12 +150,6 @@ class Calibration:
         """The RMS residual is well above the measurement noise."""
         return any(w.startswith("misfit") for w in self.warnings)
 
-    def spray_settings(self) -> dict[str, float | str]:
-        """The ``spray:`` keys to paste into a problem file."""
-        out: dict[str, float | str] = {"model": self.model}
-        out.update(self.params)
-        out.update(self.held)
-        return out
 
 
 # ----------------------------------------------------------------------------- reading
@@ -584,9 +578,6 @@ def run_calibrate(
 ) -> tuple[Calibration, str]:
     """``paintopt calibrate``: read the stripes, fit, write the YAML to ``out`` (atomically: a
     temporary file beside it, renamed) when given. Returns the calibration and the YAML text."""
-    import os
-    import tempfile
-
     _cli_value("--speed", speed)
     _cli_value("--standoff", standoff)
     _cli_value("--reference-standoff", reference_standoff)
@@ -605,21 +596,7 @@ def run_calibrate(
                     length=length, beta2=beta2)
     text = to_yaml(cal)
     if out is not None:
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            os.chmod(tmp, 0o666 & ~_umask())
-            os.replace(tmp, out)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        from paintopt.export.folder import write_text_atomic
+
+        write_text_atomic(out, text)
     return cal, text
-
-
-def _umask() -> int:
-    import os
-
-    m = os.umask(0)
-    os.umask(m)
-    return m

@@ -250,9 +250,10 @@ def simulate(
                         vis[test] = shadow.visible(gun[ii[test]], pts[jj[test]])
                         rate = np.where(vis, rate, 0.0)
                         in_fp &= vis
-                thickness += np.bincount(jj, weights=rate * dt[ii], minlength=n)
+                film = rate * dt[ii]
+                thickness += np.bincount(jj, weights=film, minlength=n)
                 if recorder is not None:
-                    recorder.add(ii, jj, rate * dt[ii])
+                    recorder.add(ii, jj, film)
                 footprint[jj[in_fp]] = True
 
     spray_time = float(dt.sum())
@@ -432,7 +433,7 @@ def simulate_trajectory(
 
 
 def trajectory_valve_poses(
-    trajectory: Trajectory, robot: Any, settings: SpraySettings
+    trajectory: Trajectory, robot: Robot, settings: SpraySettings
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(poses (K',4,4), t (K',), flow (K',))``: :func:`trajectory_tcp_poses` on the time base of the
     valve's actual state (the trajectory's samples and the valve's switch times), flow 0 while closed.
@@ -453,8 +454,4 @@ def trajectory_valve_poses(
     else:
         qa = np.asarray(trajectory.q, dtype=float)
         q = np.column_stack([np.interp(tt, t0, qa[:, j]) for j in range(qa.shape[1])])
-    data = robot.create_data()
-    if hasattr(robot, "fk_batch"):
-        return robot.fk_batch(q, data=data), tt, flow
-    poses = np.stack([robot.fk(x, data=data) for x in q])
-    return poses, tt, flow
+    return robot.fk_batch(q, data=robot.create_data()), tt, flow

@@ -34,11 +34,6 @@ def delay_samples(delay: float, dt: float) -> int:
     return int(math.floor(delay / dt + 0.5 + 1e-9)) if delay > 0 and dt > 0 else 0
 
 
-def _runs(on: np.ndarray) -> list[tuple[int, int]]:
-    """Runs of True samples as ``[a, b)`` sample ranges (b = K for a run to the end)."""
-    return [(int(a), int(b)) for a, b in true_runs(np.asarray(on, dtype=bool))]
-
-
 def spray_command(spray: np.ndarray, dt: float, *, trigger_on_s: float, trigger_off_s: float) -> np.ndarray:
     """(K,) the valve output to switch, sample-and-hold, so the valve follows ``spray`` (K,).
 
@@ -51,7 +46,7 @@ def spray_command(spray: np.ndarray, dt: float, *, trigger_on_s: float, trigger_
     if n_on == 0 and n_off == 0:
         return on.copy()
     cmd = np.zeros(len(on), dtype=bool)
-    for a, b in _runs(on):
+    for a, b in true_runs(on):
         ca = a - n_on
         if ca < 0:
             log.warning("spray trigger: the spray-on at %.3f s needs the valve output %.3f s before the start; "
@@ -76,7 +71,7 @@ def valve_intervals(
     out: list[tuple[float, float]] = []
     if len(t) == 0:
         return out
-    for a, b in _runs(command):
+    for a, b in true_runs(np.asarray(command, dtype=bool)):
         t_open = float(t[a]) + trigger_on_s
         t_close = float(t[min(b, len(t) - 1)]) + trigger_off_s
         t_open, t_close = max(t_open, float(t[0])), min(t_close, float(t[-1]))
