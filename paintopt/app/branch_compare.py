@@ -112,7 +112,7 @@ def pose_set_rows(robot: Any, pose_set: Any, base: IKSettings, stats: Any, *, wo
         rows.append(stats(RANDOM_CASE, label, times, ok, pos, axis, int(lim.sum()), int(col.sum()), iters, None,
                           None))
     rows.insert(0, _closed_form_row(RANDOM_CASE, robot, cf, pose_set.poses, stats, times=ref_times))
-    return with_ratios(rows)
+    return rows  # the caller sets the ratios over every row of the set
 
 
 def path_rows(case: str, robot: Any, tool_path: Any, base: IKSettings, stats: Any, *,
@@ -128,7 +128,6 @@ def path_rows(case: str, robot: Any, tool_path: Any, base: IKSettings, stats: An
     axis_only = base.spray_axis_rotation == "free"
     rows = [_closed_form_row(case, robot, cf, tool_path.poses, stats, axis_only=axis_only)]
     settings = base.model_copy(update={"branches": "auto", "allow_skip": True})
-    tol = settings
     data = robot.create_data()
     # with the problem's collision world as the other path rows, and without one (the IK alone)
     for label, w in (("casadi+branches", world), ("casadi+branches-noworld", None)):
@@ -144,8 +143,8 @@ def path_rows(case: str, robot: Any, tool_path: Any, base: IKSettings, stats: An
         times = times + max(0.0, wall - float(times.sum())) / len(tool_path) if plan is not None else times
         err = np.array([pose_errors(robot.fk(q, data=data), t) for q, t in zip(jp.q, tool_path.poses, strict=True)])
         pos, axis, rot = err[:, 0], err[:, 1], err[:, 2]
-        ok = (pos <= tol.position_tolerance) & (
-            (axis if axis_only else np.maximum(axis, rot)) <= tol.axis_tolerance_deg)
+        ok = (pos <= settings.position_tolerance) & (
+            (axis if axis_only else np.maximum(axis, rot)) <= settings.axis_tolerance_deg)
         lim = _outside_limits(robot, jp.q)
         col = _colliding(world, jp.q)
         flips, step, inside, between = count_flips(robot, jp.q, ok & ~lim, tool_path.stroke)

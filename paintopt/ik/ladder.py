@@ -143,8 +143,8 @@ def layer_edges(ladder: Ladder, *, weights: np.ndarray, periodic: np.ndarray, fl
     nodes = ladder.nodes[layers]
     # a left-out waypoint joins its neighbours; the edge is inside a stroke if every step it
     # replaces is (the same stroke on both sides)
-    inside_cum = np.cumsum(~ladder.inside)[layers]
-    inside = inside_cum[1:] == inside_cum[:-1]
+    seg = ladder.segment[layers]
+    inside = seg[1:] == seg[:-1]
     d = joint_distance(nodes[:-1, :, None, :], nodes[1:, None, :, :], periodic)
     n = nodes.shape[1]
     with np.errstate(invalid="ignore"):
@@ -190,32 +190,6 @@ def shortest_path(ladder: Ladder, node_cost: np.ndarray, *, weights: np.ndarray,
         choice[layers[i]] = j
         j = int(back[i, j])
     return choice, total
-
-
-def path_cost(ladder: Ladder, choice: np.ndarray, node_cost: np.ndarray, *, weights: np.ndarray,
-              periodic: np.ndarray, flip_step: float, flip_cost: float, start: np.ndarray | None = None) -> float:
-    """The cost of one path ``choice`` (branch per waypoint, -1 = left out) on the ladder's
-    measure: what :func:`shortest_path` minimises (used to check it against brute force)."""
-    inside_cum = np.cumsum(~ladder.inside)
-    ks = [k for k in range(len(choice)) if choice[k] >= 0]
-    total = 0.0
-    prev: int | None = None
-    for k in ks:
-        q = ladder.nodes[k, choice[k]]
-        if not np.all(np.isfinite(q)):
-            return math.inf
-        total += float(node_cost[k, choice[k]])
-        if prev is None:
-            if start is not None:
-                total += float(joint_distance(np.asarray(start, dtype=float), q, periodic) @ weights)
-        else:
-            p = ladder.nodes[prev, choice[prev]]
-            d = joint_distance(p, q, periodic)
-            total += float(d @ weights)
-            if choice[k] != choice[prev] or float(np.max(d)) > flip_step:
-                total += FLIP_INSIDE if inside_cum[k] == inside_cum[prev] else flip_cost
-        prev = k
-    return total
 
 
 def resolve_turns(ladder: Ladder, choice: np.ndarray, start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
@@ -332,11 +306,11 @@ def plan_branches(
     q = resolve_turns(ladder, choice, start, lower, upper, periodic)
     ks = np.flatnonzero(choice >= 0)
     motion = float(np.sum(np.abs(np.diff(np.vstack([start, q[ks]]), axis=0)) @ w)) if ks.size else 0.0
-    inside_cum = np.cumsum(~ladder.inside)
+    segment = ladder.segment
     flips = 0
     for a, b in zip(ks[:-1], ks[1:], strict=True):
         jump = float(np.max(np.abs(q[b] - q[a])))
-        if inside_cum[a] == inside_cum[b] and (choice[a] != choice[b] or jump > flip_step):
+        if segment[a] == segment[b] and (choice[a] != choice[b] or jump > flip_step):
             flips += 1
     res = LadderResult(q=q, branch=choice, cost=total, motion=motion, flips_in_strokes=flips, evaluated=evaluated,
                        time_s=time.perf_counter() - t0)

@@ -33,18 +33,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from paintopt.exceptions import PaintoptError
+from paintopt.robot.validation import UR5_DH_A, UR5_DH_ALPHA, UR5_DH_D
 
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.robot.model import Robot
 
-#: UR5 (CB3) standard DH parameters (robots/ur5/README.md): d [m], a [m], alpha [rad]
-UR5_D = (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823)
-UR5_A = (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)
-UR5_ALPHA = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
 #: number of elbow-up branches (shoulder x wrist)
 N_BRANCHES = 4
-#: the Pinocchio model and the closed form must agree to this at tool0 [m]
-MODEL_TOLERANCE = 1e-6
 
 
 def _ur5():
@@ -114,23 +109,18 @@ def reach_model(robot: Robot, *, table_z: float = -math.inf) -> ReachModel:
     Raises:
         PaintoptError: the robot is not a UR5 with the DH parameters the closed form has.
     """
+    from paintopt.ik.analytic import URClosedForm
     from paintopt.robot.joints import revolute_mask
 
-    ur5 = _ur5()
-    rng = np.random.default_rng(0)
-    data = robot.create_data()
-    for q in rng.uniform(-math.pi, math.pi, size=(4, robot.nq)) if robot.nq == 6 else [None]:
-        if q is None:
-            raise PaintoptError(f"place: the closed-form reach needs a 6-joint UR5, the robot has {robot.nq} joints")
-        ours = robot.fk_base(q, "tool0", data=data)
-        theirs = np.asarray(ur5.forward_kinematics(*q))
-        if not np.allclose(ours, theirs, atol=MODEL_TOLERANCE):
-            raise PaintoptError(f"place: the closed-form reach models a UR5; {robot.urdf_path} differs at tool0 by "
-                                f"{np.abs(ours - theirs).max():.3g} m (another arm or other DH parameters)")
-    q0 = np.zeros(robot.nq)
-    tcp = np.linalg.inv(robot.fk(q0, "tool0", data=data)) @ robot.fk(q0, robot.tcp_frame, data=data)
-    return ReachModel(np.asarray(robot.base_pose, float), tcp, np.asarray(robot.lower, float),
-                      np.asarray(robot.upper, float), revolute_mask(robot.model), float(table_z))
+    if robot.nq != 6:
+        raise PaintoptError(f"place: the closed-form reach needs a 6-joint UR5, the robot has {robot.nq} joints")
+    # the one recogniser of UR arms (by their kinematics): its base and tcp offset are the planner's too
+    cf = URClosedForm.detect(robot)
+    if cf is None or cf.model_name != "ur5":
+        raise PaintoptError(f"place: the closed-form reach models a UR5; {robot.urdf_path} differs at tool0 "
+                            "(another arm or other DH parameters)")
+    return ReachModel(np.asarray(cf.base_world, float), cf.tcp_offset, cf.lower, cf.upper, revolute_mask(robot.model),
+                      float(table_z))
 
 
 def spray_poses(points: np.ndarray, normals: np.ndarray, standoff: float, rolls: int = 1) -> np.ndarray:
@@ -163,11 +153,11 @@ def _dh_frames(q: np.ndarray) -> np.ndarray:
     out[..., 0, :, :] = np.eye(4)
     for i in range(6):
         c, s = np.cos(q[..., i]), np.sin(q[..., i])
-        ca, sa = math.cos(UR5_ALPHA[i]), math.sin(UR5_ALPHA[i])
+        ca, sa = math.cos(UR5_DH_ALPHA[i]), math.sin(UR5_DH_ALPHA[i])
         t = np.zeros((*shape, 4, 4))
-        t[..., 0, 0], t[..., 0, 1], t[..., 0, 2], t[..., 0, 3] = c, -s * ca, s * sa, UR5_A[i] * c
-        t[..., 1, 0], t[..., 1, 1], t[..., 1, 2], t[..., 1, 3] = s, c * ca, -c * sa, UR5_A[i] * s
-        t[..., 2, 1], t[..., 2, 2], t[..., 2, 3] = sa, ca, UR5_D[i]
+        t[..., 0, 0], t[..., 0, 1], t[..., 0, 2], t[..., 0, 3] = c, -s * ca, s * sa, UR5_DH_A[i] * c
+        t[..., 1, 0], t[..., 1, 1], t[..., 1, 2], t[..., 1, 3] = s, c * ca, -c * sa, UR5_DH_A[i] * s
+        t[..., 2, 1], t[..., 2, 2], t[..., 2, 3] = sa, ca, UR5_DH_D[i]
         t[..., 3, 3] = 1.0
         out[..., i + 1, :, :] = out[..., i, :, :] @ t
     return out
@@ -177,7 +167,7 @@ def branch_of(q: np.ndarray) -> int:
     """Branch index (shoulder, wrist; see the module docstring) of configurations q (6,) [rad]."""
     f = _dh_frames(np.asarray(q, float)[None])[0]
     s_, lift = f[1, :3, 3], f[1, :3, 2]
-    j5 = f[4, :3, 3] + UR5_D[4] * f[4, :3, 2]
+    j5 = f[4, :3, 3] + UR5_DH_D[4] * f[4, :3, 2]
     shoulder = 1 if float(np.cross(lift, [0.0, 0.0, 1.0]) @ (j5 - s_)) >= 0.0 else -1
     wrist = 1 if math.sin(float(q[4])) >= 0.0 else -1
     return 2 * (shoulder < 0) + (wrist < 0)
@@ -234,8 +224,8 @@ def check_solutions(
     f = _dh_frames(q)
     z0 = np.array([0.0, 0.0, 1.0])
     s_, e_ = f[..., 1, :3, 3], f[..., 2, :3, 3]
-    w_ = f[..., 3, :3, 3] + UR5_D[3] * f[..., 3, :3, 2]  # wrist_1 joint origin
-    j5 = f[..., 4, :3, 3] + UR5_D[4] * f[..., 4, :3, 2]  # wrist_2 joint origin
+    w_ = f[..., 3, :3, 3] + UR5_DH_D[3] * f[..., 3, :3, 2]  # wrist_1 joint origin
+    j5 = f[..., 4, :3, 3] + UR5_DH_D[4] * f[..., 4, :3, 2]  # wrist_2 joint origin
     j6 = f[..., 6, :3, 3]  # wrist_3 joint origin = tool0
     lift = f[..., 1, :3, 2]
 
