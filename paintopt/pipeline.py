@@ -262,7 +262,8 @@ def run(
     joint_path = clock.time("ik", lambda: ik.solve(tool_path, robot.q_home))
     say("ik", len(tool_path), len(tool_path))
     tool_path, joint_path, tilt = clock.time(
-        "tilt", lambda: tilt_failed_waypoints(ik, tool_path, joint_path, max_tilt_deg=problem.ik.max_tilt_deg)
+        "tilt", lambda: tilt_failed_waypoints(ik, tool_path, joint_path, max_tilt_deg=problem.ik.max_tilt_deg,
+                                              standoff_band=problem.ik.standoff_band)
     )
     say("transitions", 0, 0)
     motion_world = world if problem.ik.collision.enabled else None

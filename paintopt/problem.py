@@ -574,6 +574,11 @@ class IKSettings(_Model):
         default=15.0, description="a stroke waypoint the square pose fails at is tried again with the spray axis "
         "tilted by up to this about the spray spot [deg]; 0 = never tilt"
     )
+    standoff_band: Annotated[float, Field(ge=0, le=0.1)] = Field(
+        default=0.02, description="a stroke waypoint the square pose fails at may also be placed with the nozzle up to "
+        "this much nearer to or farther from the surface than coverage.standoff (square first, then with each tilt) "
+        "[m]; 0 = the standoff is fixed"
+    )
     allow_skip: bool = Field(
         default=True, description="leave out the waypoints the IK cannot reach and report them (the result is then "
         "partial if it paints too little); false: any such spray waypoint fails the solve, naming it"

@@ -7,9 +7,12 @@ the **spray spot** (the point ``standoff`` ahead of the nozzle): the spot on the
 standoff stay, only the direction the gun comes from changes. Tilts are tried smallest first
 (:data:`TILT_STEPS_DEG`, each in :data:`AZIMUTHS` directions about the axis); of the candidates
 the independent check accepts (reached, within limits, clear), the one nearest the previous
-configuration wins. The waypoint's target pose becomes the tilted pose, so the validator checks
-the trajectory against what was planned, and the paint simulation (which uses the actual gun
-pose) shows what the tilt costs in film.
+configuration wins. With ``ik.standoff_band`` the gun may also stand up to that much nearer to
+or farther from the spot (along its axis): the square pose at the nearer / farther standoff is
+tried first, then each tilt at the nominal standoff, then at the nearer / farther one. The
+waypoint's target pose becomes the tilted pose, so the validator checks the trajectory against
+what was planned, and the paint simulation (which uses the actual gun pose) shows what the tilt
+and the standoff change cost in film.
 """
 
 from __future__ import annotations
@@ -38,24 +41,33 @@ NEAR_STEP = 0.5
 
 @dataclass(frozen=True)
 class TiltReport:
-    """``tried`` waypoints, the ``tilted`` ones (index, stroke, tilt [deg]), and per stroke the largest tilt."""
+    """``tried`` waypoints, the ``tilted`` ones (index, stroke, tilt [deg], standoff change [m]), and
+    per stroke the largest tilt and standoff change."""
 
     tried: int
     tilted: tuple[dict[str, Any], ...]
 
     def as_dict(self) -> dict[str, Any]:
         per: dict[int, float] = {}
+        moved: dict[int, float] = {}
         for t in self.tilted:
             per[t["stroke"]] = max(per.get(t["stroke"], 0.0), t["tilt_deg"])
+            d = t.get("standoff_change_m", 0.0)
+            if d:
+                moved[t["stroke"]] = max(moved.get(t["stroke"], 0.0), abs(d))
         return {"tried": self.tried, "tilted": len(self.tilted),
                 "max_tilt_deg": max((t["tilt_deg"] for t in self.tilted), default=0.0),
                 "max_tilt_deg_per_stroke": {str(k): round(v, 3) for k, v in sorted(per.items())},
+                "standoff_changed": sum(1 for t in self.tilted if t.get("standoff_change_m", 0.0)),
+                "max_standoff_change_m_per_stroke": {str(k): round(v, 4) for k, v in sorted(moved.items())},
                 "waypoints": list(self.tilted)}
 
 
-def tilted_pose(pose: np.ndarray, standoff: float, tilt_deg: float, azimuth: float) -> np.ndarray:
+def tilted_pose(pose: np.ndarray, standoff: float, tilt_deg: float, azimuth: float, *,
+                standoff_change: float = 0.0) -> np.ndarray:
     """``pose`` (tcp, +z = spray axis) turned by ``tilt_deg`` about the axis ``cos(azimuth) x +
-    sin(azimuth) y`` of its own frame, through the spray spot ``standoff`` [m] ahead on +z."""
+    sin(azimuth) y`` of its own frame, through the spray spot ``standoff`` [m] ahead on +z; the
+    nozzle then stands ``standoff + standoff_change`` [m] from the spot."""
     a = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
     t = np.radians(tilt_deg)
     k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
@@ -63,12 +75,13 @@ def tilted_pose(pose: np.ndarray, standoff: float, tilt_deg: float, azimuth: flo
     out = np.eye(4)
     out[:3, :3] = pose[:3, :3] @ r_local
     spot = pose[:3, 3] + standoff * pose[:3, 2]
-    out[:3, 3] = spot - standoff * out[:3, 2]
+    out[:3, 3] = spot - (standoff + standoff_change) * out[:3, 2]
     return out
 
 
 def tilt_failed_waypoints(
     ik: IKSolver, tool_path: ToolPath, joint_path: JointPath, *, max_tilt_deg: float,
+    standoff_band: float = 0.0,
 ) -> tuple[ToolPath, JointPath, TiltReport]:
     """Re-solve the stroke waypoints the IK left out (status ``skipped``, stroke >= 0) with the
     spray axis tilted (see the module docstring).
@@ -77,17 +90,24 @@ def tilt_failed_waypoints(
         ik: the :class:`~paintopt.ik.base.IKSolver` that solved the path (its ``solve_pose``
             and independent ``check``).
         tool_path, joint_path: the IK's input and output.
-        max_tilt_deg: largest tilt [deg]; 0 leaves everything as it is.
+        max_tilt_deg: largest tilt [deg].
+        standoff_band: largest change of the standoff either way [m]; with ``max_tilt_deg`` 0
+            as well, everything is left as it is.
 
     Returns:
         the tool path with the tilted waypoints' target poses, the joint path with their
         configurations (status ``ok``, the tilt in the reason), and the report.
     """
+    if not 0.0 <= standoff_band < float(tool_path.standoff):
+        raise ValueError(f"standoff_band must be in [0, standoff {tool_path.standoff:g} m), got {standoff_band!r}")
     steps = [s for s in TILT_STEPS_DEG if s <= max_tilt_deg + 1e-9]
+    changes = [0.0] + ([-standoff_band, standoff_band] if standoff_band > 0 else [])
+    # candidate (tilt, standoff change) levels, least change first; the square pose itself failed
+    levels = [(deg, d) for deg in [0.0, *steps] for d in changes if deg or d]
     status = np.asarray(joint_path.status)
     stroke = np.asarray(tool_path.stroke)
     todo = np.flatnonzero((status == STATUS_SKIPPED) & (stroke >= 0))
-    if not steps or not len(todo):
+    if not levels or not len(todo):
         return tool_path, joint_path, TiltReport(0, ())
     q = np.asarray(joint_path.q, dtype=float).copy()
     poses = np.asarray(tool_path.poses, dtype=float).copy()
@@ -103,21 +123,25 @@ def tilt_failed_waypoints(
     ik.cheap = True  # fast-path restarts only: a tilt the fast path cannot find is not worth an NLP
     try:
         for w in todo.tolist():
-            found = _tilt_one(ik, w, q, poses, ok, stroke, float(tool_path.standoff), steps, azimuths)
+            found = _tilt_one(ik, w, q, poses, ok, stroke, float(tool_path.standoff), levels, azimuths)
             if found is None:
                 continue
-            qw, target, chk, deg, az = found
+            qw, target, chk, deg, az, d = found
             q[w], poses[w] = qw, target
             new_status[w], ok[w] = STATUS_OK, True
-            reasons[w] = f"{TILTED}{deg:g} deg, azimuth {np.degrees(az):.0f} deg (the square pose failed: {reasons[w]})"
+            how = f"{deg:g} deg, azimuth {np.degrees(az):.0f} deg" if deg else "0 deg"
+            if d:
+                how += f", standoff {1000 * d:+.0f} mm"
+            reasons[w] = f"{TILTED}{how} (the square pose failed: {reasons[w]})"
             pos_err[w], axis_err[w], clear[w] = chk.position_error, chk.axis_error_deg, chk.min_clearance
             tilted.append({"waypoint": int(w), "stroke": int(stroke[w]), "tilt_deg": float(deg),
-                           "azimuth_deg": round(float(np.degrees(az)), 1)})
+                           "azimuth_deg": round(float(np.degrees(az)), 1), "standoff_change_m": float(d)})
     finally:
         ik.cheap = cheap
     if tilted:
-        log.info("tilt: %d of %d left-out stroke waypoints placed with the gun tilted (up to %g deg)",
-                 len(tilted), len(todo), max(t["tilt_deg"] for t in tilted))
+        log.info("tilt: %d of %d left-out stroke waypoints placed with the gun tilted (up to %g deg) or its "
+                 "standoff changed (%d)", len(tilted), len(todo), max(t["tilt_deg"] for t in tilted),
+                 sum(1 for t in tilted if t["standoff_change_m"]))
     tp = replace(tool_path, poses=poses)
     jp = replace(joint_path, q=q, status=new_status, reasons=tuple(reasons), position_error=pos_err,
                  axis_error_deg=axis_err, min_clearance=clear)
@@ -134,8 +158,9 @@ def tilt_key(reason: str) -> str:
 
 
 def _tilt_one(ik: IKSolver, w: int, q: np.ndarray, poses: np.ndarray, ok: np.ndarray, stroke: np.ndarray,
-              standoff: float, steps: list[float], azimuths: np.ndarray) -> tuple | None:
-    """The smallest tilt (nearest the seed among the accepted ones) that places waypoint ``w``."""
+              standoff: float, levels: list[tuple[float, float]], azimuths: np.ndarray) -> tuple | None:
+    """The first (tilt, standoff change) level of ``levels`` that places waypoint ``w`` (nearest the
+    seed among the accepted ones; a level whose nearest is a flip only wins when no later one is near)."""
     # seed: the nearest placed waypoint of the same stroke (before it first), else of any
     mine = np.flatnonzero(ok & (stroke == stroke[w]))
     if not len(mine):
@@ -145,16 +170,16 @@ def _tilt_one(ik: IKSolver, w: int, q: np.ndarray, poses: np.ndarray, ok: np.nda
     before = mine[mine < w]
     seed = q[before[-1]] if len(before) else q[mine[mine > w][0]]
     best = None
-    for deg in steps:
-        for az in azimuths:
-            target = tilted_pose(poses[w], standoff, deg, float(az))
+    for deg, d in levels:
+        for az in azimuths if deg else azimuths[:1]:
+            target = tilted_pose(poses[w], standoff, deg, float(az), standoff_change=d)
             r = ik.solve_pose(target, seed)
             chk = ik.check(r.q, target)
             if chk.status != STATUS_OK:
                 continue
             step = float(np.max(np.abs(r.q - seed)))
             if best is None or step < best[0]:
-                best = (step, r.q, target, chk, deg, float(az))
+                best = (step, r.q, target, chk, deg, float(az) if deg else 0.0, d)
         if best is not None and best[0] <= NEAR_STEP:
-            break  # the smallest tilt that keeps to the branch
+            break  # the least change that keeps to the branch
     return None if best is None else best[1:]

@@ -80,3 +80,49 @@ def test_a_waypoint_just_beyond_the_square_reach_is_placed_tilted(ur5):
     # max_tilt_deg 0: nothing changes
     tp3, jp3, rep3 = tilt_failed_waypoints(ik, tp, jp, max_tilt_deg=0.0)
     assert rep3.tried == 0 and jp3.status[1] == STATUS_SKIPPED and tp3 is tp
+
+
+@pytest.mark.parametrize("d", [-0.02, 0.015])
+def test_a_standoff_change_keeps_the_spot_and_moves_the_nozzle_along_the_axis(d):
+    T = _down([0.4, 0.1, 0.5])
+    h = 0.15
+    for deg, az in [(0.0, 0.0), (10.0, 2.0)]:
+        R = tilted_pose(T, h, deg, az, standoff_change=d)
+        spot = T[:3, 3] + h * T[:3, 2]
+        np.testing.assert_allclose(R[:3, 3] + (h + d) * R[:3, 2], spot, atol=1e-12)
+        np.testing.assert_allclose(R[:3, :3], tilted_pose(T, h, deg, az)[:3, :3], atol=1e-15)
+    # the square pose moved by d along its own axis, away from the spot when d > 0
+    np.testing.assert_allclose(tilted_pose(T, h, 0.0, 0.0, standoff_change=d)[:3, 3], T[:3, 3] - d * T[:3, 2])
+
+
+def test_a_waypoint_just_above_the_reach_is_placed_nearer_the_surface(ur5):
+    ik = make_solver("casadi", ur5, IKSettings(), world=None)
+    base = ur5.fk(ur5.q_home, "base")[:3, 3]
+    T0 = _down(base + np.array([0.45, 0.0, 0.25]))
+    r0 = ik.solve_pose(T0, ur5.q_home)
+    up = np.array([0.0, 0.0, 1.0])  # against the spray axis: the arm has to stretch upwards
+    lo, hi = 0.0, 0.8
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        T = T0.copy()
+        T[:3, 3] += mid * up
+        if ik.check(ik.solve_pose(T, r0.q).q, T).status == STATUS_OK:
+            lo = mid
+        else:
+            hi = mid
+    T1 = T0.copy()
+    T1[:3, 3] += (hi + 0.008) * up
+    assert ik.check(ik.solve_pose(T1, r0.q).q, T1).status != STATUS_OK
+    tp, jp = _path(ur5, [T0, T1], [STATUS_OK, STATUS_SKIPPED], [r0.q, np.full(6, np.nan)])
+    # tilt alone is off: only the standoff band can place it, 20 mm nearer (down, towards the spot)
+    tp2, jp2, rep = tilt_failed_waypoints(ik, tp, jp, max_tilt_deg=0.0, standoff_band=0.02)
+    assert jp2.status[1] == STATUS_OK and rep.tilted[0]["standoff_change_m"] == pytest.approx(-0.02)
+    np.testing.assert_allclose(tp2.poses[1][:3, 3], T1[:3, 3] - 0.02 * up, atol=1e-12)
+    np.testing.assert_allclose(tp2.poses[1][:3, :3], T1[:3, :3], atol=1e-15)
+    assert np.linalg.norm(ur5.fk(jp2.q[1])[:3, 3] - tp2.poses[1][:3, 3]) < 1e-4
+    assert "standoff -20 mm" in jp2.reasons[1] and tilt_key(jp2.reasons[1]) != ""
+    d = rep.as_dict()
+    assert d["standoff_changed"] == 1 and d["max_standoff_change_m_per_stroke"] == {"0": pytest.approx(0.02)}
+    # a band as wide as the standoff is refused
+    with pytest.raises(ValueError, match="standoff_band"):
+        tilt_failed_waypoints(ik, tp, jp, max_tilt_deg=0.0, standoff_band=0.15)
