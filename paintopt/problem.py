@@ -466,6 +466,11 @@ class CoverageSettings(_Model):
     max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
         default=500.0, description="[deg/m] largest spray-axis turn per metre of travel"
     )
+    min_nozzle_speed_ratio: Annotated[float, Field(ge=0, lt=1)] = Field(
+        default=0.5, description="a stroke over a concave curve tighter than the standoff, where the TCP would move "
+        "slower than this share of the spray spot's speed, has its spray axis smoothed over 2, 4 or 8 x axis_smoothing "
+        "instead (the nozzle path would fold; the wrist could not follow); 0 = off"
+    )
 
 
 # ----------------------------------------------------------------------------- spray

@@ -30,7 +30,7 @@ from paintopt.coverage.raster import (
     principal_angle,
     wrap_half_turn,
 )
-from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points, trace_tangents
+from paintopt.coverage.smooth import edge_weights, nozzle_speed_ratio, smooth_axis, smooth_points, trace_tangents
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, Problem, SpraySettings
@@ -116,9 +116,14 @@ def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray
 
 
 def _lift_segments(
-    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
+    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings,
+    widened: list[dict] | None = None,
 ) -> list[Stroke3D]:
-    """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads."""
+    """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads.
+
+    ``widened`` (if given) receives one entry per stroke whose axis was smoothed over a longer
+    length than ``coverage.axis_smoothing`` (see :func:`_widen_axis_smoothing`)."""
+    widened = [] if widened is None else widened
     a, b = axes(lay.angle)
     ps = coverage.point_spacing
     step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
@@ -185,48 +190,105 @@ def _lift_segments(
             step=step,
             smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN),
         )
-        # the normal made perpendicular to the trace: its tilt along the stroke from the
-        # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
-        if m > 2:
-            tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
-            nrm = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
-            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-        # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
-        # leads without data (they carry the edge's turn on, so its rate never jumps)
-        weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
-        n_all = np.concatenate([np.repeat(nrm[:1], k_in, 0), nrm, np.repeat(nrm[-1:], k_out, 0)])
-        steps = np.concatenate([
-            np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
-            np.full(k_out, lead_out / max(k_out, 1)),
-        ])
-        n_all = smooth_axis(
-            n_all, weight, step=step, smoothing=coverage.axis_smoothing, max_turn_rate=max_rate,
-            steps=steps,
-        )
-        travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
-        # a degenerate step (repeated point) travels along the raster direction instead
-        still = np.linalg.norm(travel, axis=1) < 1e-9
-        travel[still] = dir3 if fwd else -dir3
-        # the leads go straight on along the tangent at the edges (travel made normal to the axis)
-        x0, x1 = tool_frames(n_all[[k_in, k_in + m - 1]], travel[[0, -1]])[:, :, 0]
-        off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
-        off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
-        p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
-        travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
-        if m > 2:
-            # the roll about the spray axis follows the travel: smooth it over the whole stroke
-            # too, or its rate jumps where the straight leads meet the part's curving trace
-            t_unit = travel_all / np.maximum(np.linalg.norm(travel_all, axis=1, keepdims=True), 1e-12)
-            travel_all = smooth_axis(
-                t_unit, np.concatenate([np.zeros(k_in), np.ones(m), np.zeros(k_out)]), step=step,
-                smoothing=coverage.axis_smoothing, max_turn_rate=max_rate, steps=steps,
+
+        def frame(length: float, p=p, nrm=nrm, m=m, k_in=k_in, k_out=k_out, step=step, fwd=fwd, sl=sl):
+            """(surface points, axis, tcp rotations) of the stroke with the axis smoothed over ``length``."""
+            nrm_t = nrm
+            # the normal made perpendicular to the trace: its tilt along the stroke from the
+            # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
+            if m > 2:
+                tan = trace_tangents(p, step=step, smoothing=length)
+                nrm_t = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
+                nrm_t /= np.maximum(np.linalg.norm(nrm_t, axis=1, keepdims=True), 1e-12)
+            # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
+            # leads without data (they carry the edge's turn on, so its rate never jumps)
+            weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone),
+                                     np.zeros(k_out)])
+            n_all = np.concatenate([np.repeat(nrm_t[:1], k_in, 0), nrm_t, np.repeat(nrm_t[-1:], k_out, 0)])
+            steps = np.concatenate([
+                np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
+                np.full(k_out, lead_out / max(k_out, 1)),
+            ])
+            n_all = smooth_axis(
+                n_all, weight, step=step, smoothing=length, max_turn_rate=max_rate,
+                steps=steps,
             )
-        r_all = tool_frames(n_all, travel_all)
+            travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
+            # a degenerate step (repeated point) travels along the raster direction instead
+            still = np.linalg.norm(travel, axis=1) < 1e-9
+            travel[still] = dir3 if fwd else -dir3
+            # the leads go straight on along the tangent at the edges (travel made normal to the axis)
+            x0, x1 = tool_frames(n_all[[k_in, k_in + m - 1]], travel[[0, -1]])[:, :, 0]
+            off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
+            off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
+            p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
+            travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
+            if m > 2:
+                # the roll about the spray axis follows the travel: smooth it over the whole stroke
+                # too, or its rate jumps where the straight leads meet the part's curving trace
+                t_unit = travel_all / np.maximum(np.linalg.norm(travel_all, axis=1, keepdims=True), 1e-12)
+                travel_all = smooth_axis(
+                    t_unit, np.concatenate([np.zeros(k_in), np.ones(m), np.zeros(k_out)]), step=step,
+                    smoothing=length, max_turn_rate=max_rate, steps=steps,
+                )
+            r_all = tool_frames(n_all, travel_all)
+            return p_all, n_all, r_all
+
+        p_all, n_all, r_all = frame(coverage.axis_smoothing)
+        widen = _widen_axis_smoothing(frame, (p_all, n_all, r_all), coverage, k_in, m)
+        if widen is not None:
+            (p_all, n_all, r_all), info = widen
+            widened.append({"stroke": len(out), "line": int(seg.line), **info})
         lead = np.zeros(len(p_all), bool)
         lead[:k_in] = True
         lead[len(p_all) - k_out :] = True
         out.append(Stroke3D(surface_point=p_all, surface_normal=n_all, rotation=r_all, lead=lead, line=seg.line))
     return out
+
+
+#: a stroke whose nozzle path folds is smoothed over at most this many times coverage.axis_smoothing
+MAX_SMOOTHING_FACTOR = 8.0
+
+
+def _widen_axis_smoothing(frame, first: tuple[np.ndarray, ...], coverage: CoverageSettings, k_in: int,
+                          m: int) -> tuple[tuple[np.ndarray, ...], dict] | None:
+    """Where the surface curves concavely more tightly than the standoff, an axis that follows the
+    normal folds the nozzle's path: the TCP crawls while the spray spot runs on and the wrist has
+    to turn the gun at several rad/s, which no paint speed can hold. If the stroke's on-part TCP /
+    spot speed ratio (:func:`~paintopt.coverage.smooth.nozzle_speed_ratio`) falls below
+    ``coverage.min_nozzle_speed_ratio``, the axis is smoothed again over 2, 4, 8 x the length
+    until it does not (the spot and the standoff stay; the gun tilts off the normal there).
+    Returns the new frames and what changed, or None (kept as it is)."""
+    limit = coverage.min_nozzle_speed_ratio
+    if limit <= 0 or m < 3:
+        return None
+    on = slice(k_in, k_in + m)
+
+    def ratio(fr: tuple[np.ndarray, ...]) -> float:
+        p_all, _, r_all = fr
+        return float(nozzle_speed_ratio(p_all[on], r_all[on, :, 2], coverage.standoff).min())
+
+    r0 = ratio(first)
+    if r0 >= limit:
+        return None
+    best, r_best, l_best = first, r0, coverage.axis_smoothing
+    length = coverage.axis_smoothing
+    while length < MAX_SMOOTHING_FACTOR * coverage.axis_smoothing - 1e-12:
+        length *= 2.0
+        fr = frame(length)
+        r = ratio(fr)
+        if r > r_best:
+            best, r_best, l_best = fr, r, length
+        if r >= limit:
+            break
+    if l_best == coverage.axis_smoothing:
+        return None
+    tilt = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", best[2][on, :, 2], first[2][on, :, 2]), -1.0, 1.0)))
+    log.info("coverage: stroke axis smoothed over %.3f m instead of %.3f m: the nozzle path folded (TCP / spot speed "
+             "%.2f -> %.2f; the axis leans up to %.1f deg off the first fit)", l_best, coverage.axis_smoothing, r0,
+             r_best, float(tilt.max()))
+    return best, {"axis_smoothing_m": l_best, "nozzle_speed_ratio_before": round(r0, 4),
+                  "nozzle_speed_ratio_after": round(r_best, 4), "max_axis_change_deg": round(float(tilt.max()), 3)}
 
 
 def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[Stroke3D]:
@@ -375,7 +437,8 @@ def plan(
         guess_mask=facing,
     )
     ordered = snake_order(lay.segments)
-    strokes = _lift_segments(ordered, lay, surf, fp, coverage)
+    widened: list[dict] = []
+    strokes = _lift_segments(ordered, lay, surf, fp, coverage, widened)
     if floor_z is not None:
         strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
         if not strokes:
@@ -409,6 +472,7 @@ def plan(
         "cloud_spacing": d_nn,
         "projection": coverage.projection,
         "clearance_cuts": cuts,
+        "axis_smoothing_widened": widened,
     }
     if coverage.keep_roll:
         strokes = keep_roll(strokes)

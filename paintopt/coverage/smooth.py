@@ -195,6 +195,17 @@ def smooth_points(
     return out
 
 
+def nozzle_speed_ratio(spots: np.ndarray, axis: np.ndarray, standoff: float) -> np.ndarray:
+    """(n-1,) TCP speed / spray-spot speed between neighbours of a stroke whose nozzle stands
+    ``standoff`` [m] back from each spot along the spray ``axis`` (n, 3) (tcp = spot - standoff
+    axis). 1 on a flat part; ``1 + standoff / R`` over a convex radius R, ``1 - standoff / R`` over
+    a concave one, 0 where the nozzle path folds (R = standoff)."""
+    spots = np.asarray(spots, float)
+    d_spot = np.linalg.norm(np.diff(spots, axis=0), axis=1)
+    d_tcp = np.linalg.norm(np.diff(spots - standoff * np.asarray(axis, float), axis=0), axis=1)
+    return d_tcp / np.maximum(d_spot, 1e-12)
+
+
 def trace_tangents(points: np.ndarray, *, step: float, smoothing: float) -> np.ndarray:
     """(n, 3) unit tangents of a stroke's surface trace, smoothed like the axis (``smoothing`` [m]).
 

@@ -44,7 +44,9 @@ def test_tool_frames_orthonormal_right_handed_x_along_travel(rng):
 
 def test_path_structure(cloud_of):
     cloud, _ = cloud_of("sine")
-    cov = CoverageSettings()
+    # this sine's troughs curve with the standoff's radius: the fold guard would lean the axis off
+    # the normal there (tested in test_planner); here the axis stays normal to the surface
+    cov = CoverageSettings(min_nozzle_speed_ratio=0.0)
     tp = plan(cloud, cov, SpraySettings())
     rot = tp.poses[:, :3, :3]
     # every frame orthonormal, right-handed, and a proper homogeneous transform

@@ -54,7 +54,9 @@ def test_flat_panel_spray_covers_footprint(cloud_of, rng, on_poses):
 @pytest.mark.parametrize("projection", ["nearest", "raycast"])
 def test_standoff_and_axis_against_true_surface(cloud_of, truth, name, projection, on_poses):
     cloud, _ = cloud_of(name, noise=0.001, normal_noise=0.02)
-    cov = CoverageSettings(projection=projection)
+    # the sine's troughs curve with the standoff's radius, where the fold guard leans the axis on
+    # purpose (test_a_trough_tighter_than_the_standoff_gets_a_smoother_axis): here the fit itself
+    cov = CoverageSettings(projection=projection, min_nozzle_speed_ratio=0.0)
     tp = plan(cloud, cov, SpraySettings())
     m = on_poses(tp)  # lead-in/out (beyond the edge) excluded
     assert m.sum() > 100
@@ -225,3 +227,47 @@ def test_drum_strokes_run_the_whole_length_over_a_sparse_rim(parts, on_poses):
             for k in strokes:
                 x = tp.surface_point[m & (tp.stroke == k), 0]
                 assert x.min() < 0.265 and x.max() > 0.575, (seed, share, k, x.min(), x.max())
+
+
+def test_a_trough_tighter_than_the_standoff_gets_a_smoother_axis(rng):
+    """z = A sin(B x) with A B^2 = 18.75 1/m: troughs of radius 5 cm under a 15 cm standoff. An axis
+    that follows the normal folds the nozzle path (the TCP nearly stops while the spot runs on);
+    the planner smooths those strokes' axis until the TCP keeps half the spot's speed."""
+    from paintopt.coverage.smooth import nozzle_speed_ratio
+    from paintopt.problem import Pose, SinePanel
+    from paintopt.scan.parts import make_part
+    from tests.coverage.conftest import make_cloud, visible
+
+    part = make_part(SinePanel(kind="sine_panel", frequency=25.0, pose=Pose(xyz=(0.55, 0.0, 0.3))))
+    p, n = visible(part, 0.004, rng)
+    cloud = make_cloud(p, n, rng=rng, noise=0.001, normal_noise=0.02)
+    spray = SpraySettings()
+
+    def ratios(tp):
+        out = []
+        for s in np.unique(tp.stroke[tp.stroke >= 0]):
+            k = np.flatnonzero((tp.stroke == s) & ~tp.lead)
+            out.append(float(nozzle_speed_ratio(tp.surface_point[k], tp.poses[k, :3, 2], tp.standoff).min()))
+        return np.array(out)
+
+    # strokes across the waves (direction 0: along x)
+    off = plan(cloud, CoverageSettings(direction=0.0, min_nozzle_speed_ratio=0.0), spray)
+    on = plan(cloud, CoverageSettings(direction=0.0), spray)
+    r_off, r_on = ratios(off), ratios(on)
+    assert (r_off < 0.2).all(), r_off  # the fold is there without the guard
+    assert (r_on >= CoverageSettings().min_nozzle_speed_ratio).all(), r_on
+    widened = on.meta["axis_smoothing_widened"]
+    assert [w["stroke"] for w in widened] == list(range(len(r_on)))
+    for w, before, after in zip(widened, r_off, r_on, strict=True):
+        assert w["axis_smoothing_m"] > CoverageSettings().axis_smoothing
+        assert w["nozzle_speed_ratio_before"] == pytest.approx(before, abs=1e-4)
+        assert w["nozzle_speed_ratio_after"] == pytest.approx(after, abs=1e-4)
+    # the spots on the part stay where they were; only the axis (and so the TCP) moved
+    assert len(on) == len(off) and off.meta["axis_smoothing_widened"] == []
+    k = ~on.lead & (on.stroke >= 0)
+    np.testing.assert_allclose(on.surface_point[k], off.surface_point[k], atol=1e-12)
+    tilt = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", on.poses[k, :3, 2], off.poses[k, :3, 2]), -1, 1)))
+    assert tilt.max() <= max(w["max_axis_change_deg"] for w in widened) + 1e-6
+    # strokes along the waves see no fold: nothing changes
+    along = plan(cloud, CoverageSettings(direction=90.0), spray)
+    assert along.meta["axis_smoothing_widened"] == []

@@ -161,3 +161,18 @@ def test_rate_limit_equals_the_plain_forward_backward_passes():
         z /= np.linalg.norm(z, axis=1, keepdims=True)
         cap = rng.uniform(0.02, 0.3, n - 1) if trial % 2 else float(rng.uniform(0.02, 0.3))
         assert np.allclose(rate_limit(z, cap), plain(z, cap), atol=1e-12), trial
+
+
+def test_nozzle_speed_ratio_over_convex_and_concave_arcs():
+    from paintopt.coverage.smooth import nozzle_speed_ratio
+
+    h = 0.15
+    phi = np.linspace(0.0, 0.6, 40)
+    for radius in (0.05, 0.1, 0.3):
+        out = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], axis=1)  # outward from the centre
+        spots = radius * out
+        # convex: the gun outside, spraying toward the centre; concave: inside, spraying outward
+        np.testing.assert_allclose(nozzle_speed_ratio(spots, -out, h), (radius + h) / radius, rtol=1e-9)
+        np.testing.assert_allclose(nozzle_speed_ratio(spots, out, h), abs(radius - h) / radius, rtol=1e-9)
+    line = np.stack([np.linspace(0, 0.3, 10), np.zeros(10), np.zeros(10)], axis=1)
+    np.testing.assert_allclose(nozzle_speed_ratio(line, np.tile([0.0, 0.0, -1.0], (10, 1)), h), 1.0)
