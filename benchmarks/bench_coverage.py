@@ -59,7 +59,7 @@ def main() -> None:
                     tp = plan(cloud, cov, SpraySettings())
                     times.append(time.perf_counter() - t0)
                 print(
-                    f"{name:6s} {len(cloud):8d} {projection:>10s} {tp.meta['n_strokes']:8d} {len(tp):10d} "
+                    f"{name:6s} {len(cloud):8d} {projection:>10s} {tp.info.n_strokes:8d} {len(tp):10d} "
                     f"{1e3 * min(times):10.1f} {1e3 * float(np.median(times)):12.1f}"
                 )
 

@@ -233,7 +233,7 @@ def problems_table() -> None:
         r = simulate_toolpath(tp, surf.points, surf.normals, pr.spray, mesh=surf.mesh, point_area=surf.area,
                               standoff=pr.coverage.standoff)
         print(
-            f"  {f.stem:<18} strokes {tp.meta['n_strokes']:2d}  coverage {r.coverage * 100:6.2f} %  "
+            f"  {f.stem:<18} strokes {tp.info.n_strokes:2d}  coverage {r.coverage * 100:6.2f} %  "
             f"cov {r.cov * 100:5.2f} %  "
             f"mean {r.mean_thickness_um:5.1f} um  paintable {r.paintable_area:.4f} m^2 = "
             f"{100 * r.paintable_area / surf.area.sum():4.1f} % of the {surf.source}'s  [plan {t_plan * 1e3:.0f} ms]"

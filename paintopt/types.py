@@ -77,6 +77,153 @@ class Cloud:
 
 
 @dataclass(frozen=True)
+class DirectionChoice:
+    """How the raster direction was chosen.
+
+    Attributes:
+        mode: ``fixed`` (``coverage.direction`` given) or ``auto``.
+        candidates_deg: the angles tried [deg] (``auto`` only).
+        candidate_strokes: strokes each would have laid (``auto`` only).
+    """
+
+    mode: str
+    candidates_deg: tuple[float, ...] = ()
+    candidate_strokes: tuple[int, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.mode != "auto":
+            return {"mode": self.mode}
+        return {"mode": self.mode, "candidates_deg": list(self.candidates_deg),
+                "candidate_strokes": list(self.candidate_strokes)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DirectionChoice:
+        return cls(mode=str(d["mode"]), candidates_deg=tuple(float(v) for v in d.get("candidates_deg", ())),
+                   candidate_strokes=tuple(int(v) for v in d.get("candidate_strokes", ())))
+
+
+@dataclass(frozen=True)
+class ClearanceCut:
+    """One stroke cut where its TCP would come too close to the scanned surface.
+
+    Attributes:
+        line: raster line of the stroke.
+        samples: on-part samples left out;  leads: lead samples left out.
+        tcp: (3,) the TCP at its closest approach [m];  nearest_point: (3,) the scanned point there [m].
+        distance: the TCP's distance to it [m].
+    """
+
+    line: int
+    samples: int
+    leads: int
+    tcp: tuple[float, float, float]
+    nearest_point: tuple[float, float, float]
+    distance: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"line": self.line, "samples": self.samples, "leads": self.leads, "tcp": list(self.tcp),
+                "nearest_point": list(self.nearest_point), "distance": self.distance}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ClearanceCut:
+        return cls(line=int(d["line"]), samples=int(d["samples"]), leads=int(d["leads"]), tcp=as_vec3(d["tcp"]),
+                   nearest_point=as_vec3(d["nearest_point"]), distance=float(d["distance"]))
+
+
+def as_vec3(v: Any) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
+@dataclass(frozen=True)
+class PathInfo:
+    """How a coverage path was laid out (``meta`` in ``toolpath.json``, same keys).
+
+    Attributes:
+        raster_origin, raster_normal, raster_e_u: (3,) the raster plane's origin [m], unit normal
+            and in-plane u axis (v = normal x u).
+        raster_plane: the ``coverage.raster_plane`` mode used (``auto`` resolved).
+        direction_deg: raster angle in the plane [deg];  direction: (3,) that direction in world.
+        direction_choice: how it was chosen.
+        spacing: stroke spacing on the surface [m].
+        line_offsets: offset of each raster line across the direction [m].
+        n_lines: raster lines with a stroke;  n_strokes: strokes (pieces split at holes and cuts).
+        footprint_area: [m^2];  footprint_holes: holes left unpainted;  footprint_filled_holes: holes
+            sprayed over.
+        closing_radius: the footprint's closing radius [m];  cloud_spacing: the cloud's median point
+            spacing [m].
+        projection: ``coverage.projection``.
+        clearance_cuts: strokes cut where the TCP would come too close to the surface.
+    """
+
+    raster_origin: tuple[float, float, float]
+    raster_normal: tuple[float, float, float]
+    raster_plane: str
+    raster_e_u: tuple[float, float, float]
+    direction_deg: float
+    direction: tuple[float, float, float]
+    direction_choice: DirectionChoice
+    spacing: float
+    line_offsets: tuple[float, ...]
+    n_lines: int
+    n_strokes: int
+    footprint_area: float
+    footprint_holes: int
+    footprint_filled_holes: int
+    closing_radius: float
+    cloud_spacing: float
+    projection: str
+    clearance_cuts: tuple[ClearanceCut, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, keys as in ``toolpath.json``."""
+        return {
+            "raster_origin": list(self.raster_origin),
+            "raster_normal": list(self.raster_normal),
+            "raster_plane": self.raster_plane,
+            "raster_e_u": list(self.raster_e_u),
+            "direction_deg": self.direction_deg,
+            "direction": list(self.direction),
+            "direction_choice": self.direction_choice.to_dict(),
+            "spacing": self.spacing,
+            "line_offsets": list(self.line_offsets),
+            "n_lines": self.n_lines,
+            "n_strokes": self.n_strokes,
+            "footprint_area": self.footprint_area,
+            "footprint_holes": self.footprint_holes,
+            "footprint_filled_holes": self.footprint_filled_holes,
+            "closing_radius": self.closing_radius,
+            "cloud_spacing": self.cloud_spacing,
+            "projection": self.projection,
+            "clearance_cuts": [c.to_dict() for c in self.clearance_cuts],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PathInfo:
+        """Inverse of :meth:`to_dict`. Raises KeyError, TypeError or ValueError on a malformed dict."""
+        return cls(
+            raster_origin=as_vec3(d["raster_origin"]),
+            raster_normal=as_vec3(d["raster_normal"]),
+            raster_plane=str(d["raster_plane"]),
+            raster_e_u=as_vec3(d["raster_e_u"]),
+            direction_deg=float(d["direction_deg"]),
+            direction=as_vec3(d["direction"]),
+            direction_choice=DirectionChoice.from_dict(d["direction_choice"]),
+            spacing=float(d["spacing"]),
+            line_offsets=tuple(float(v) for v in d["line_offsets"]),
+            n_lines=int(d["n_lines"]),
+            n_strokes=int(d["n_strokes"]),
+            footprint_area=float(d["footprint_area"]),
+            footprint_holes=int(d["footprint_holes"]),
+            footprint_filled_holes=int(d["footprint_filled_holes"]),
+            closing_radius=float(d["closing_radius"]),
+            cloud_spacing=float(d["cloud_spacing"]),
+            projection=str(d["projection"]),
+            clearance_cuts=tuple(ClearanceCut.from_dict(c) for c in d.get("clearance_cuts", ())),
+        )
+
+
+@dataclass(frozen=True)
 class ToolPath:
     """Ordered TCP targets for the spray gun.
 
@@ -92,7 +239,8 @@ class ToolPath:
         standoff: nominal nozzle-surface distance [m].
         lead: (M,) True for lead-in/out waypoints of a stroke (aimed past the part's edge, at
             the extrapolated surface tangent); None when unknown (e.g. an old file).
-        meta: how the path was laid out (raster frame, direction, spacing, ...), JSON-ready.
+        info: how the path was laid out (raster frame, direction, spacing, ...); None when
+            unknown (a path not made by the coverage planner, or a file without it).
     """
 
     poses: np.ndarray
@@ -103,7 +251,7 @@ class ToolPath:
     surface_normal: np.ndarray
     standoff: float
     lead: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
+    info: PathInfo | None = None
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])

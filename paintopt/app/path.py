@@ -48,5 +48,5 @@ def run_path(problem: Problem, *, out: Path | None = None, plot: bool = True, fo
     out_path = target.path
     summary = summarize(tp)
     summary.update(out=str(out_path), files=[str(out_path / f.name) for f in files],
-                   direction_deg=tp.meta.get("direction_deg"))
+                   direction_deg=tp.info.direction_deg if tp.info else None)
     return summary

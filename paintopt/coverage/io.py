@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from paintopt.exceptions import CoverageError
-from paintopt.types import ToolPath
+from paintopt.types import PathInfo, ToolPath
 
 FORMAT = "paintopt.toolpath"
 VERSION = 1
@@ -51,7 +51,7 @@ def toolpath_to_json(tp: ToolPath) -> dict[str, Any]:
         "version": VERSION,
         "standoff": float(tp.standoff),
         "summary": summarize(tp),
-        "meta": tp.meta,
+        "meta": tp.info.to_dict() if tp.info is not None else {},
         "waypoints": {
             "poses": np.asarray(tp.poses, float).tolist(),
             "stroke": np.asarray(tp.stroke, int).tolist(),
@@ -108,7 +108,14 @@ def toolpath_from_json(d: dict[str, Any]) -> ToolPath:
     for k, a in {**arrays, **({"lead": lead} if lead is not None else {})}.items():
         if len(a) != m:
             raise CoverageError(f"toolpath json: waypoints.{k}: {len(a)} entries for {m} poses")
-    return ToolPath(poses=poses, standoff=float(d["standoff"]), lead=lead, meta=dict(d.get("meta") or {}), **arrays)
+    meta = d.get("meta") or {}
+    try:
+        info = PathInfo.from_dict(meta) if meta else None
+    except KeyError as exc:
+        raise CoverageError(f"toolpath json: meta.{exc.args[0]}: required key is missing") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise CoverageError(f"toolpath json: meta: malformed: {type(exc).__name__}: {exc}") from None
+    return ToolPath(poses=poses, standoff=float(d["standoff"]), lead=lead, info=info, **arrays)
 
 
 def save_toolpath(tp: ToolPath, path: Path | str) -> Path:

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from paintopt.coverage.raster import Segment
-from paintopt.types import ToolPath
+from paintopt.types import PathInfo, ToolPath
 
 
 @dataclass(frozen=True)
@@ -126,13 +126,15 @@ def keep_roll(strokes: list[Stroke3D]) -> list[Stroke3D]:
     return out
 
 
-def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: float, meta: dict) -> ToolPath:
+def assemble(
+    strokes: list[Stroke3D], *, standoff: float, approach_distance: float, info: PathInfo | None = None
+) -> ToolPath:
     """The full ToolPath from strokes already in spraying order (see the module docstring).
 
     Args:
         standoff: nozzle-surface distance along the normal [m].
         approach_distance: approach / retreat / lift distance along the tool axis [m].
-        meta: layout facts to keep in ``ToolPath.meta``.
+        info: layout facts to keep in ``ToolPath.info``.
     """
     b = _Builder()
     d = approach_distance
@@ -182,5 +184,5 @@ def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: flo
         surface_normal=np.concatenate(b.sn),
         standoff=float(standoff),
         lead=np.concatenate(b.lead).astype(bool),
-        meta=meta,
+        info=info,
     )

@@ -34,7 +34,7 @@ from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points, t
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, Problem, SpraySettings
-from paintopt.types import Cloud, ToolPath
+from paintopt.types import ClearanceCut, Cloud, DirectionChoice, PathInfo, ToolPath, as_vec3
 
 log = logging.getLogger(__name__)
 
@@ -77,11 +77,11 @@ def _median_spacing(points: np.ndarray, tree: cKDTree, rng: np.random.Generator)
     return float(np.median(d[:, 1]))
 
 
-def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tuple[Layout, dict]:
+def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tuple[Layout, DirectionChoice]:
     if coverage.direction != "auto":
         ang = wrap_half_turn(math.radians(float(coverage.direction)))
         lay = layout(fp, ang, uv, nrm, frame, **kw)
-        return lay, {"mode": "fixed"}
+        return lay, DirectionChoice(mode="fixed")
     major = principal_angle(fp)
     narrow = min_width_angle(fp)
     angles = [major, wrap_half_turn(major + math.pi / 2)]
@@ -91,11 +91,11 @@ def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tupl
     # fewest strokes, then fewest lines; ties go to the earlier candidate (the principal axis:
     # the hull's narrow side only wins when it saves a stroke, e.g. on a skewed or L shape)
     best = min(range(len(cands)), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
-    info = {
-        "mode": "auto",
-        "candidates_deg": [math.degrees(c.angle) for c in cands],
-        "candidate_strokes": [len(c.segments) for c in cands],
-    }
+    info = DirectionChoice(
+        mode="auto",
+        candidates_deg=tuple(math.degrees(c.angle) for c in cands),
+        candidate_strokes=tuple(len(c.segments) for c in cands),
+    )
     return cands[best], info
 
 
@@ -255,13 +255,13 @@ def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[
 
 
 def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clearance: float,
-                standoff: float) -> tuple[list[Stroke3D], list[dict]]:
+                standoff: float) -> tuple[list[Stroke3D], list[ClearanceCut]]:
     """Each stroke cut where its TCP would come closer than ``clearance`` [m] to a scanned point
     (a concave corner or a neighbouring wall in front of the nozzle): the runs that stay clear
     become strokes of their own, lifted off between them. Returns the strokes and one record per
     cut (line, samples left out, xyz of the closest approach)."""
     out: list[Stroke3D] = []
-    cuts: list[dict] = []
+    cuts: list[ClearanceCut] = []
     for st in strokes:
         tcp = st.surface_point + standoff * st.surface_normal
         d, j = tree.query(tcp)
@@ -270,9 +270,9 @@ def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clea
             out.append(st)
             continue
         worst = int(np.argmin(d))
-        cuts.append({"line": int(st.line), "samples": int((~ok & ~st.lead).sum()), "leads": int((~ok & st.lead).sum()),
-                     "tcp": np.round(tcp[worst], 4).tolist(), "nearest_point": np.round(points[j[worst]], 4).tolist(),
-                     "distance": float(d[worst])})
+        cuts.append(ClearanceCut(line=int(st.line), samples=int((~ok & ~st.lead).sum()),
+                                 leads=int((~ok & st.lead).sum()), tcp=as_vec3(np.round(tcp[worst], 4)),
+                                 nearest_point=as_vec3(np.round(points[j[worst]], 4)), distance=float(d[worst])))
         first = True
         for a, b in true_runs(ok):
             if b - a < 2 or st.lead[a:b].all():
@@ -284,7 +284,7 @@ def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clea
     if cuts:
         log.info("coverage: %d strokes cut where the nozzle would come within %.0f mm of the surface "
                  "(%d spray samples, %d lead samples left out)", len(cuts), 1e3 * clearance,
-                 sum(c["samples"] for c in cuts), sum(c["leads"] for c in cuts))
+                 sum(c.samples for c in cuts), sum(c.leads for c in cuts))
     return out, cuts
 
 
@@ -308,11 +308,11 @@ def plan(
             nozzle position (``standoff`` out along the normal) would be below it are left out of
             the footprint (the side of a body close to the table).
         tcp_clearance: [m] the TCP keeps at least this distance from every scanned point; strokes
-            are cut where it would not (``meta["clearance_cuts"]`` says where). See
+            are cut where it would not (``info.clearance_cuts`` says where). See
             :func:`plan_for_problem` for the value a solve uses.
 
     Returns:
-        ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
+        ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``info`` holds the
         raster frame, chosen direction, spacing and footprint facts.
 
     Raises:
@@ -380,42 +380,42 @@ def plan(
         strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
         if not strokes:
             raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
-    cuts: list[dict] = []
+    cuts: list[ClearanceCut] = []
     if tcp_clearance is not None:
         strokes, cuts = _keep_clear(strokes, tree3, pts, tcp_clearance, coverage.standoff)
         if not strokes:
             raise CoverageError(
                 f"every stroke would bring the nozzle within {1e3 * tcp_clearance:.0f} mm of the surface "
-                f"(first at {cuts[0]['tcp']}, {1e3 * cuts[0]['distance']:.0f} mm from the point "
-                f"{cuts[0]['nearest_point']}): the part has no surface open to the nozzle at coverage.standoff"
+                f"(first at {list(cuts[0].tcp)}, {1e3 * cuts[0].distance:.0f} mm from the point "
+                f"{list(cuts[0].nearest_point)}): the part has no surface open to the nozzle at coverage.standoff"
             )
     a2, _ = axes(lay.angle)
-    meta = {
-        "raster_origin": frame.origin.tolist(),
-        "raster_normal": frame.normal.tolist(),
-        "raster_plane": plane_mode,
-        "raster_e_u": frame.e_u.tolist(),
-        "direction_deg": math.degrees(lay.angle),
-        "direction": (a2[0] * frame.e_u + a2[1] * frame.e_v).tolist(),
-        "direction_choice": dir_info,
-        "spacing": spacing,
-        "line_offsets": lay.offsets.tolist(),
-        "n_lines": int(len({s.line for s in lay.segments})),
-        "n_strokes": len(strokes),
-        "footprint_area": fp.area,
-        "footprint_holes": fp.n_holes,
-        "footprint_filled_holes": fp.n_filled_holes,
-        "closing_radius": closing,
-        "cloud_spacing": d_nn,
-        "projection": coverage.projection,
-        "clearance_cuts": cuts,
-    }
+    info = PathInfo(
+        raster_origin=as_vec3(frame.origin),
+        raster_normal=as_vec3(frame.normal),
+        raster_plane=plane_mode,
+        raster_e_u=as_vec3(frame.e_u),
+        direction_deg=math.degrees(lay.angle),
+        direction=as_vec3(a2[0] * frame.e_u + a2[1] * frame.e_v),
+        direction_choice=dir_info,
+        spacing=float(spacing),
+        line_offsets=tuple(float(v) for v in lay.offsets),
+        n_lines=int(len({s.line for s in lay.segments})),
+        n_strokes=len(strokes),
+        footprint_area=float(fp.area),
+        footprint_holes=int(fp.n_holes),
+        footprint_filled_holes=int(fp.n_filled_holes),
+        closing_radius=float(closing),
+        cloud_spacing=float(d_nn),
+        projection=coverage.projection,
+        clearance_cuts=tuple(cuts),
+    )
     if coverage.keep_roll:
         strokes = keep_roll(strokes)
-    tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, meta=meta)
+    tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, info=info)
     log.info(
         "coverage: %d strokes on %d lines at %.1f deg, %d waypoints, spacing %.3f m (%.1f ms)",
-        len(strokes), meta["n_lines"], meta["direction_deg"], len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
+        len(strokes), info.n_lines, info.direction_deg, len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
     )
     return tp
 

@@ -21,7 +21,7 @@ def plot_toolpath(
 ) -> Path:
     """Write a PNG: spray-on motions in red (lead-in/out orange), spray-off in dashed blue.
 
-    Left: top view in the raster plane (``tp.meta`` frame; world XY if absent), surface trace of
+    Left: top view in the raster plane (``tp.info`` frame; world XY if absent), surface trace of
     the strokes over the cloud. Right: 3D view of the TCP path over the cloud.
 
     Args:
@@ -35,11 +35,11 @@ def plot_toolpath(
     from matplotlib.collections import LineCollection
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    meta = tp.meta or {}
-    n = np.asarray(meta.get("raster_normal", (0.0, 0.0, 1.0)), float)
-    e_u = np.asarray(meta.get("raster_e_u", (1.0, 0.0, 0.0)), float)
+    info = tp.info
+    n = np.asarray(info.raster_normal if info else (0.0, 0.0, 1.0), float)
+    e_u = np.asarray(info.raster_e_u if info else (1.0, 0.0, 0.0), float)
     e_v = np.cross(n, e_u)
-    origin = np.asarray(meta.get("raster_origin", (0.0, 0.0, 0.0)), float)
+    origin = np.asarray(info.raster_origin if info else (0.0, 0.0, 0.0), float)
 
     def plane(p: np.ndarray) -> np.ndarray:
         d = p - origin

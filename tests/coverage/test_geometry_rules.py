@@ -135,9 +135,9 @@ def test_strokes_are_cut_where_the_nozzle_would_come_too_close_to_the_part(rng):
     tcp = tp.poses[:, :3, 3]
     on = tp.stroke >= 0
     assert _rib_distance(tcp[on]).min() >= clearance - 0.003  # the cloud's 1 mm noise, 4 mm spacing
-    cuts = tp.meta["clearance_cuts"]
-    assert cuts and all(c["distance"] < clearance for c in cuts)
-    assert tp.meta["n_strokes"] > free.meta["n_strokes"]
+    cuts = tp.info.clearance_cuts
+    assert cuts and all(c.distance < clearance for c in cuts)
+    assert tp.info.n_strokes > free.info.n_strokes
     # between two pieces of one raster line the TCP lifts off the surface (a spray-off via point
     # above both ends), never straight through the cut at the standoff
     ks = np.unique(tp.stroke[on])

@@ -29,14 +29,37 @@ def test_round_trip(tp, tmp_path):
     for name in ("surface_point", "surface_normal"):
         assert np.array_equal(np.isnan(getattr(back, name)), np.isnan(getattr(tp, name)))
         assert np.allclose(getattr(back, name), getattr(tp, name), equal_nan=True)
-    assert back.standoff == tp.standoff and back.meta["n_strokes"] == tp.meta["n_strokes"]
+    assert back.standoff == tp.standoff and back.info.n_strokes == tp.info.n_strokes
     assert [f.name for f in tmp_path.iterdir()] == ["toolpath.json"]  # no temp file left
+
+
+def test_meta_keys_and_typed_info_round_trip(tp, tmp_path):
+    # the file's meta keeps the keys it had as a dict (readers of toolpath.json rely on them)
+    meta = json.loads(save_toolpath(tp, tmp_path / "toolpath.json").read_text())["meta"]
+    assert list(meta) == [
+        "raster_origin", "raster_normal", "raster_plane", "raster_e_u", "direction_deg", "direction",
+        "direction_choice", "spacing", "line_offsets", "n_lines", "n_strokes", "footprint_area", "footprint_holes",
+        "footprint_filled_holes", "closing_radius", "cloud_spacing", "projection", "clearance_cuts",
+    ]
+    assert meta["n_strokes"] == len(np.unique(tp.stroke[tp.stroke >= 0]))
+    assert np.allclose(meta["raster_normal"], tp.info.raster_normal) and meta["direction_choice"]["mode"] in {
+        "auto", "fixed"}
+    back = load_toolpath(tmp_path / "toolpath.json")
+    assert back.info == tp.info  # every typed field, nested records included
+
+
+def test_meta_missing_key_is_named(tp, tmp_path):
+    d = json.loads(save_toolpath(tp, tmp_path / "toolpath.json").read_text())
+    del d["meta"]["raster_e_u"]
+    (tmp_path / "toolpath.json").write_text(json.dumps(d))
+    with pytest.raises(CoverageError, match="meta.raster_e_u"):
+        load_toolpath(tmp_path / "toolpath.json")
 
 
 def test_summary_counts(tp):
     s = summarize(tp)
     seg = np.linalg.norm(np.diff(tp.positions, axis=0), axis=1)
-    assert s["strokes"] == tp.meta["n_strokes"] and s["waypoints"] == len(tp)
+    assert s["strokes"] == tp.info.n_strokes and s["waypoints"] == len(tp)
     # independent: sum the motions whose both ends are in the same stroke
     same = (tp.stroke[1:] == tp.stroke[:-1]) & (tp.stroke[1:] >= 0)
     assert s["spray_length"] == pytest.approx(seg[same].sum())
@@ -79,7 +102,7 @@ def test_path_command_writes_outputs(cloud_of, tmp_path, monkeypatch, capsys):
                                                     "toolpath.png"]
     assert (out / "other.txt").read_text() == "keep"
     assert sorted(f.name for f in tmp_path.iterdir()) == ["out", "p.yaml"]
-    assert load_toolpath(out / "toolpath.json").meta["n_strokes"] >= 1
+    assert load_toolpath(out / "toolpath.json").info.n_strokes >= 1
 
 
 def test_path_command_bad_input_exit_code(tmp_path, capsys):

@@ -75,7 +75,7 @@ def test_drum_strokes_along_axis_spaced_on_surface(cloud_of, on_poses):
     cloud, _ = cloud_of("drum")
     cov, spray = CoverageSettings(), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     assert abs(d[0]) > 0.99, d  # strokes run along the cylinder axis (world x)
     m = on_poses(tp)
     sp, st = tp.surface_point[m], tp.stroke[m]
@@ -103,37 +103,37 @@ def test_hole_switches_spray_off(cloud_of, on_poses):
     assert len(i) > 0
     mid = 0.5 * (sp[i - 1, :2] + sp[i, :2])
     assert (np.linalg.norm(mid - c, axis=1) < r).any()
-    assert tp.meta["n_strokes"] > tp.meta["n_lines"]
-    assert tp.meta["footprint_holes"] == 1
+    assert tp.info.n_strokes > tp.info.n_lines
+    assert tp.info.footprint_holes == 1
 
 
 def test_small_hole_is_sprayed_over(cloud_of):
     cloud, _ = cloud_of("hole")
     # a 10 cm hole counts as small when the minimum hole diameter is 12 cm
     tp = plan(cloud, CoverageSettings(min_hole_diameter=0.12), SpraySettings())
-    assert tp.meta["n_strokes"] == tp.meta["n_lines"]
-    assert tp.meta["footprint_filled_holes"] == 1
+    assert tp.info.n_strokes == tp.info.n_lines
+    assert tp.info.footprint_filled_holes == 1
 
 
 def test_auto_direction_fewest_strokes_rotated_rectangle(cloud_of):
     cloud, _ = cloud_of("long30")
     cov, spray = CoverageSettings(), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     long_axis = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
     assert abs(d @ long_axis) > math.cos(math.radians(2.0)), d
     s = stroke_spacing(spray.width, cov.overlap)
-    assert tp.meta["n_lines"] == math.ceil(0.15 / s)  # across the 15 cm side, not the 50 cm one
-    assert sorted(tp.meta["direction_choice"]["candidate_strokes"]) == [math.ceil(0.15 / s), math.ceil(0.5 / s)]
+    assert tp.info.n_lines == math.ceil(0.15 / s)  # across the 15 cm side, not the 50 cm one
+    assert sorted(tp.info.direction_choice.candidate_strokes) == [math.ceil(0.15 / s), math.ceil(0.5 / s)]
 
 
 def test_fixed_direction(cloud_of):
     cloud, _ = cloud_of("flat")
     cov, spray = CoverageSettings(direction=90.0), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     assert abs(d[1]) > 0.999
-    assert tp.meta["n_lines"] == math.ceil(0.4 / stroke_spacing(spray.width, cov.overlap))
+    assert tp.info.n_lines == math.ceil(0.4 / stroke_spacing(spray.width, cov.overlap))
 
 
 def test_uniform_arc_length_sampling(cloud_of):
@@ -181,7 +181,7 @@ def test_drum_seen_from_above_strokes_at_equal_arc_down_both_flanks(cloud_of, tr
     cloud, _ = cloud_of("drum7", spacing=0.003, noise=0.001, normal_noise=0.02, sensor=(0.42, 0.0, 1.05))
     cov, spray = CoverageSettings(max_surface_tilt=85.0), SpraySettings()
     tp = plan(cloud, cov, spray)
-    assert abs(np.asarray(tp.meta["direction"])[0]) > 0.99
+    assert abs(np.asarray(tp.info.direction)[0]) > 0.99
     m = on_poses(tp)
     sp, st = tp.surface_point[m], tp.stroke[m]
     phi = np.sort([np.arctan2(sp[st == k, 1] - y0, sp[st == k, 2] - z0).mean() for k in np.unique(st)])

@@ -59,7 +59,7 @@ def test_scanned_part_standoff_and_axis(name, on_poses):
     q, nq = closest(pos + cov.standoff * axis)
     # the scan's normals are bent within ~2 cm of an edge and near a drum's silhouette (where the
     # outermost strokes of a small drum sit): judge those separately, with a looser bound
-    rn = np.asarray(tp.meta["raster_normal"])
+    rn = np.asarray(tp.info.raster_normal)
     inner = interior(q, 0.02) & (nq @ rn > np.cos(np.radians(50.0)))
     err = np.abs(np.linalg.norm(pos - q, axis=1) - cov.standoff)
     ang = np.degrees(np.arccos(np.clip((-axis * nq).sum(axis=1), -1, 1)))

@@ -55,7 +55,7 @@ def test_spray_on_strokes_are_smooth(name):
     problem, tp = _planned(name)
     cov = problem.coverage
     runs = _runs(tp)
-    assert len(runs) == tp.meta["n_strokes"]
+    assert len(runs) == tp.info.n_strokes
     rate = np.radians(cov.max_axis_turn_rate)  # [rad/m]
     for idx in runs:
         assert tp.lead[idx[0]] and tp.lead[idx[-1]] and not tp.lead[idx].all()
