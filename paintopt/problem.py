@@ -418,6 +418,10 @@ class NormalSettings(_Model):
 # ----------------------------------------------------------------------------- coverage
 
 
+#: the default ``coverage.modifiers`` (:mod:`paintopt.coverage.modify`)
+DEFAULT_MODIFIERS: tuple[str, ...] = ("snake_order", "lead_in_out", "smooth_axis", "keep_roll")
+
+
 class CoverageSettings(_Model):
     overlap: Annotated[float, Field(ge=0, lt=1)] = 0.39  # flattest film of the default double-beta pattern (see spray)
     direction: Union[Literal["auto"], Angle] = Field(default="auto", description="raster angle [deg] or 'auto'")
@@ -466,6 +470,40 @@ class CoverageSettings(_Model):
     max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
         default=500.0, description="[deg/m] largest spray-axis turn per metre of travel"
     )
+    modifiers: tuple[str, ...] | None = Field(
+        default=None, description="the post-steps run on the lifted raster, in order: snake_order, lead_in_out, "
+        "smooth_axis, keep_roll, a registered name or module.path:ClassName (paintopt.coverage.modify); default "
+        "all four (keep_roll only with keep_roll: true)"
+    )
+
+    @field_validator("modifiers")
+    @classmethod
+    def _known_modifiers(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if v is None:
+            return v
+        from paintopt.coverage.modify import check_modifiers
+        from paintopt.exceptions import CoverageError
+
+        try:
+            return tuple(check_modifiers(v))
+        except CoverageError as exc:
+            raise ValueError(str(exc)) from None
+
+    @model_validator(mode="after")
+    def _keep_roll_agrees(self) -> "CoverageSettings":
+        if self.modifiers is not None and "keep_roll" in self.model_fields_set \
+                and self.keep_roll != ("keep_roll" in self.modifiers):
+            raise ValueError(f"keep_roll: {str(self.keep_roll).lower()} contradicts modifiers "
+                             f"{list(self.modifiers)}; with modifiers given, list keep_roll there (or not) instead")
+        return self
+
+    @property
+    def modifier_names(self) -> tuple[str, ...]:
+        """The modifiers a plan runs, in order: ``modifiers``, or :data:`DEFAULT_MODIFIERS`
+        (``keep_roll`` only with ``keep_roll``)."""
+        if self.modifiers is not None:
+            return self.modifiers
+        return tuple(n for n in DEFAULT_MODIFIERS if n != "keep_roll" or self.keep_roll)
 
 
 # ----------------------------------------------------------------------------- spray

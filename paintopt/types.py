@@ -9,7 +9,7 @@ A stage never mutates its input: it returns a new record (``dataclasses.replace`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -224,6 +224,56 @@ class PathInfo:
 
 
 @dataclass(frozen=True)
+class Stroke3D:
+    """One stroke on the surface, in the order it is sprayed: what a ToolPath's poses of that
+    stroke were assembled from, and what the coverage modifiers (:mod:`paintopt.coverage.modify`)
+    work on.
+
+    Attributes:
+        surface_point: (n, 3) surface points (lead points on the extrapolated tangent) [m].
+        surface_normal: (n, 3) unit outward normals (minus the spray axis).
+        rotation: (n, 3, 3) tcp orientations (columns x, y, z).
+        lead: (n,) True for lead-in/out points.
+        line: raster line index.
+        lift_before: lift off before this stroke even when the previous one is on the same line
+            (the gap between them is not free to cross at the standoff).
+        inside: (n,) True where the sample lies on the footprint (False over a hole sprayed over
+            and on the leads); None: all on it.
+        step: mean spacing of the on-part samples [m] (0: unknown).
+        heading: (3,) the raster direction the stroke is run in (world); None: unknown.
+        lead_length: (lead-in, lead-out) lengths [m] of the leads it carries ((0, 0): none).
+    """
+
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    rotation: np.ndarray
+    lead: np.ndarray
+    line: int
+    lift_before: bool = False
+    inside: np.ndarray | None = None
+    step: float = 0.0
+    heading: np.ndarray | None = None
+    lead_length: tuple[float, float] = (0.0, 0.0)
+
+    def __len__(self) -> int:
+        return int(self.surface_point.shape[0])
+
+    @property
+    def lead_counts(self) -> tuple[int, int]:
+        """Lead samples at the start and at the end."""
+        on = np.flatnonzero(~np.asarray(self.lead, bool))
+        if not len(on):
+            return len(self), 0
+        return int(on[0]), int(len(self) - 1 - on[-1])
+
+    def sliced(self, sl: slice) -> Stroke3D:
+        """The samples ``sl`` (a run of them) as a stroke of their own."""
+        return replace(self, surface_point=self.surface_point[sl], surface_normal=self.surface_normal[sl],
+                       rotation=self.rotation[sl], lead=self.lead[sl],
+                       inside=None if self.inside is None else self.inside[sl])
+
+
+@dataclass(frozen=True)
 class ToolPath:
     """Ordered TCP targets for the spray gun.
 
@@ -241,6 +291,9 @@ class ToolPath:
             the extrapolated surface tangent); None when unknown (e.g. an old file).
         info: how the path was laid out (raster frame, direction, spacing, ...); None when
             unknown (a path not made by the coverage planner, or a file without it).
+        strokes: the stroke records the stroke waypoints were assembled from (the coverage
+            planner's; None when read from a file or made otherwise). A stage that changes the
+            poses drops them (``strokes=None``): they no longer describe the path.
     """
 
     poses: np.ndarray
@@ -252,6 +305,7 @@ class ToolPath:
     standoff: float
     lead: np.ndarray | None = None
     info: PathInfo | None = None
+    strokes: tuple[Stroke3D, ...] | None = None
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])

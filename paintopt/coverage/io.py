@@ -115,7 +115,9 @@ def toolpath_from_json(d: dict[str, Any]) -> ToolPath:
         raise CoverageError(f"toolpath json: meta.{exc.args[0]}: required key is missing") from None
     except (TypeError, ValueError, AttributeError) as exc:
         raise CoverageError(f"toolpath json: meta: malformed: {type(exc).__name__}: {exc}") from None
-    return ToolPath(poses=poses, standoff=float(d["standoff"]), lead=lead, info=info, **arrays)
+    return ToolPath(poses=poses, stroke=arrays["stroke"], spray=arrays["spray"], arc_length=arrays["arc_length"],
+                    surface_point=arrays["surface_point"], surface_normal=arrays["surface_normal"],
+                    standoff=float(d["standoff"]), lead=lead, info=info)
 
 
 def save_toolpath(tp: ToolPath, path: Path | str) -> Path:

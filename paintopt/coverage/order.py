@@ -1,17 +1,17 @@
-"""Stroke order, tool frames, lead-in/out, transitions, approach and retreat -> ToolPath.
+"""Tool frames, keep_roll, transitions, approach and retreat -> ToolPath.
 
 Waypoint sequence::
 
     approach, stroke 0 (lead-in, on-part, lead-out), [lift, (mid), descend], stroke 1, ..., retreat
 
-Strokes run in snake (boustrophedon) order: raster lines alternate direction, the pieces of one
-line (split at holes) follow each other along it. Between pieces of the same line the gun moves
-straight on over the hole with the spray off; between lines it lifts ``approach_distance`` back
-along the tool axis, crosses (through a mid waypoint raised a further half approach distance
-when the crossing is long, its spray axis the bisector of the two lines' and its roll half-way)
-and descends onto the next line's lead-in. With ``coverage.keep_roll`` (:func:`keep_roll`) a
-stroke run the other way keeps the previous stroke's tool x (against its travel), so the wrist
-does not turn half a revolution at each turnaround.
+:func:`assemble` takes the strokes in spraying order (the planner's modifiers put them in snake
+order: :mod:`.modify`). Between pieces of the same raster line the gun moves straight on over the
+hole with the spray off; between lines it lifts ``approach_distance`` back along the tool axis,
+crosses (through a mid waypoint raised a further half approach distance when the crossing is
+long, its spray axis the bisector of the two lines' and its roll half-way) and descends onto the
+next line's lead-in. With ``keep_roll`` (:func:`keep_roll`) a stroke run the other way keeps the
+previous stroke's tool x (against its travel), so the wrist does not turn half a revolution at
+each turnaround.
 
 Spray flag: ``spray[i]`` is True iff the gun sprays on the motion from waypoint ``i - 1`` to
 ``i``, i.e. iff waypoints ``i - 1`` and ``i`` belong to the same stroke. So a stroke's first
@@ -26,41 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from paintopt.coverage.raster import Segment
-from paintopt.types import PathInfo, ToolPath
-
-
-@dataclass(frozen=True)
-class Stroke3D:
-    """One stroke on the surface, in the order it is sprayed.
-
-    Attributes:
-        surface_point: (n, 3) surface points (lead points on the extrapolated tangent) [m].
-        surface_normal: (n, 3) unit smoothed outward normals.
-        rotation: (n, 3, 3) tcp orientations (columns x, y, z).
-        lead: (n,) True for lead-in/out points.
-        line: raster line index.
-        lift_before: lift off before this stroke even when the previous one is on the same line
-            (the gap between them is not free to cross at the standoff).
-    """
-
-    surface_point: np.ndarray
-    surface_normal: np.ndarray
-    rotation: np.ndarray
-    lead: np.ndarray
-    line: int
-    lift_before: bool = False
-
-
-def snake_order(segments: tuple[Segment, ...]) -> list[tuple[Segment, bool]]:
-    """Segments in boustrophedon order, each with ``forward`` (True: from s0 to s1)."""
-    lines = sorted({s.line for s in segments})
-    out: list[tuple[Segment, bool]] = []
-    for i, line in enumerate(lines):
-        forward = i % 2 == 0
-        pieces = sorted((s for s in segments if s.line == line), key=lambda s: s.s0, reverse=not forward)
-        out.extend((p, forward) for p in pieces)
-    return out
+from paintopt.types import PathInfo, Stroke3D, ToolPath
 
 
 def tool_frames(normals: np.ndarray, travel: np.ndarray) -> np.ndarray:
@@ -185,4 +151,5 @@ def assemble(
         standoff=float(standoff),
         lead=np.concatenate(b.lead).astype(bool),
         info=info,
+        strokes=tuple(strokes),
     )

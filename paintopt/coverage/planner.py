@@ -2,9 +2,11 @@
 
 Steps: raster plane and footprint grid (:mod:`.footprint`) -> parallel segments over the
 footprint at the surface spacing ``spray.width * (1 - coverage.overlap)`` (:mod:`.raster`) ->
-each segment lifted onto the surface, resampled uniformly by 3D arc length, lead-in/out on the
-extrapolated tangent at the same step, the spray axis fitted smoothly over the whole stroke
-(:mod:`.smooth`; here) -> snake order, transitions, approach and retreat (:mod:`.order`).
+each segment lifted onto the surface, run forward, resampled uniformly by 3D arc length, its
+trace fitted and the normals made perpendicular to it (here) -> ``coverage.modifiers`` in order
+(:mod:`.modify`; by default snake order, lead-in/out on the extrapolated tangent, the spray axis
+fitted smoothly over the whole stroke) -> the floor and clearance cuts -> the modifiers that run
+after them (``keep_roll``) -> transitions, approach and retreat (:mod:`.order`) after each.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from scipy.spatial import cKDTree
 
 from paintopt._arrays import true_runs
 from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame, resolve_raster_plane
-from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
+from paintopt.coverage.modify import PathInProgress, build_modifiers
+from paintopt.coverage.order import tool_frames
 from paintopt.coverage.raster import (
     Layout,
     Segment,
@@ -30,11 +33,11 @@ from paintopt.coverage.raster import (
     principal_angle,
     wrap_half_turn,
 )
-from paintopt.coverage.smooth import edge_weights, smooth_axis, smooth_points, trace_tangents
+from paintopt.coverage.smooth import edge_weights, smooth_points, trace_tangents
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, Problem, SpraySettings
-from paintopt.types import ClearanceCut, Cloud, DirectionChoice, PathInfo, ToolPath, as_vec3
+from paintopt.types import ClearanceCut, Cloud, DirectionChoice, PathInfo, Stroke3D, ToolPath, as_vec3
 
 log = logging.getLogger(__name__)
 
@@ -116,21 +119,22 @@ def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray
 
 
 def _lift_segments(
-    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
+    segments: list[Segment], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
 ) -> list[Stroke3D]:
-    """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads."""
+    """Each 2D segment -> a Stroke3D run from s0 to s1: on the surface, uniform in 3D arc length,
+    its trace fitted and the normals made perpendicular to it; no leads, the axis not smoothed
+    (the modifiers' work)."""
     a, b = axes(lay.angle)
     ps = coverage.point_spacing
     step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
     # pass 1: dense samples of every segment, lifted roughly in one batch, to measure 3D arc length
     dense_s, counts = [], []
-    for seg, fwd in ordered:
+    for seg in segments:
         n = max(2, int(math.ceil(seg.length / step)) + 1)
-        s = np.linspace(seg.s0, seg.s1, n)
-        dense_s.append(s if fwd else s[::-1])
+        dense_s.append(np.linspace(seg.s0, seg.s1, n))
         counts.append(n)
-    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
-    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
+    ts = np.concatenate([np.full(c, seg.t) for c, seg in zip(counts, segments, strict=True)])
+    hs = np.concatenate([np.full(c, seg.h) for c, seg in zip(counts, segments, strict=True)])
     ss = np.concatenate(dense_s)
     uv_dense = ss[:, None] * a + ts[:, None] * b
     p_dense = surf.rough(uv_dense, hs)
@@ -149,8 +153,8 @@ def _lift_segments(
         return out_s, out_counts
 
     def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
-        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
-        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
+        t_all = np.concatenate([np.full(c, seg.t) for c, seg in zip(counts, segments, strict=True)])
+        h_all = np.concatenate([np.full(c, seg.h) for c, seg in zip(counts, segments, strict=True)])
         s_all = np.concatenate(s_list)
         uv_all = s_all[:, None] * a + t_all[:, None] * b
         return s_all, uv_all, *surf.project(uv_all, h_all), fp.contains(uv_all)
@@ -162,22 +166,16 @@ def _lift_segments(
     new_s, new_counts = resample(new_s, points, in_final)
     ss, uv_final, points, normals, in_final = lift(new_s, new_counts)
 
-    lead_in = coverage.lead_in
-    lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
-    max_rate = math.radians(coverage.max_axis_turn_rate)
     out: list[Stroke3D] = []
     start = 0
     dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
-    for (seg, fwd), m in zip(ordered, new_counts, strict=True):
+    for seg, m in zip(segments, new_counts, strict=True):
         sl = slice(start, start + m)
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])
         nrm = _bridge(normals[sl], ss[sl], in_final[sl])
-        # the mean step of the on-part samples; the leads are cut into as near that as fits
-        # their length, so the spacing is (nearly) uniform through the part's edges
+        # the mean step of the on-part samples (the leads are cut into as near that as fits)
         step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
-        k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
-        k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
         p = smooth_points(
             p,
@@ -191,41 +189,14 @@ def _lift_segments(
             tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
             nrm = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
             nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-        # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
-        # leads without data (they carry the edge's turn on, so its rate never jumps)
-        weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone), np.zeros(k_out)])
-        n_all = np.concatenate([np.repeat(nrm[:1], k_in, 0), nrm, np.repeat(nrm[-1:], k_out, 0)])
-        steps = np.concatenate([
-            np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
-            np.full(k_out, lead_out / max(k_out, 1)),
-        ])
-        n_all = smooth_axis(
-            n_all, weight, step=step, smoothing=coverage.axis_smoothing, max_turn_rate=max_rate,
-            steps=steps,
-        )
         travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
         # a degenerate step (repeated point) travels along the raster direction instead
+        heading = dir3.copy()
         still = np.linalg.norm(travel, axis=1) < 1e-9
-        travel[still] = dir3 if fwd else -dir3
-        # the leads go straight on along the tangent at the edges (travel made normal to the axis)
-        x0, x1 = tool_frames(n_all[[k_in, k_in + m - 1]], travel[[0, -1]])[:, :, 0]
-        off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
-        off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
-        p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
-        travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
-        if m > 2:
-            # the roll about the spray axis follows the travel: smooth it over the whole stroke
-            # too, or its rate jumps where the straight leads meet the part's curving trace
-            t_unit = travel_all / np.maximum(np.linalg.norm(travel_all, axis=1, keepdims=True), 1e-12)
-            travel_all = smooth_axis(
-                t_unit, np.concatenate([np.zeros(k_in), np.ones(m), np.zeros(k_out)]), step=step,
-                smoothing=coverage.axis_smoothing, max_turn_rate=max_rate, steps=steps,
-            )
-        r_all = tool_frames(n_all, travel_all)
-        lead = np.zeros(len(p_all), bool)
-        lead[:k_in] = True
-        lead[len(p_all) - k_out :] = True
-        out.append(Stroke3D(surface_point=p_all, surface_normal=n_all, rotation=r_all, lead=lead, line=seg.line))
+        travel[still] = heading
+        out.append(Stroke3D(surface_point=p, surface_normal=nrm, rotation=tool_frames(nrm, travel),
+                            lead=np.zeros(m, bool), line=seg.line, inside=in_final[sl].copy(), step=step,
+                            heading=heading))
     return out
 
 
@@ -249,8 +220,7 @@ def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[
             continue
         log.info("coverage: stroke on line %d cut to samples %d-%d of %d (nozzle under z = %.3f m beyond)",
                  st.line, sl.start, sl.stop, len(ok), z_min)
-        out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                           rotation=st.rotation[sl], lead=st.lead[sl]))
+        out.append(st.sliced(sl))
     return out
 
 
@@ -278,8 +248,7 @@ def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clea
             if b - a < 2 or st.lead[a:b].all():
                 continue
             sl = slice(a, b)
-            out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first))
+            out.append(replace(st.sliced(sl), lift_before=st.lift_before or not first))
             first = False
     if cuts:
         log.info("coverage: %d strokes cut where the nozzle would come within %.0f mm of the surface "
@@ -374,21 +343,10 @@ def plan(
         pts, nrm, frame, radius=coverage.normal_smoothing_radius, projection=coverage.projection, tree3=tree3,
         guess_mask=facing,
     )
-    ordered = snake_order(lay.segments)
-    strokes = _lift_segments(ordered, lay, surf, fp, coverage)
-    if floor_z is not None:
-        strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
-        if not strokes:
-            raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
-    cuts: list[ClearanceCut] = []
-    if tcp_clearance is not None:
-        strokes, cuts = _keep_clear(strokes, tree3, pts, tcp_clearance, coverage.standoff)
-        if not strokes:
-            raise CoverageError(
-                f"every stroke would bring the nozzle within {1e3 * tcp_clearance:.0f} mm of the surface "
-                f"(first at {list(cuts[0].tcp)}, {1e3 * cuts[0].distance:.0f} mm from the point "
-                f"{list(cuts[0].nearest_point)}): the part has no surface open to the nozzle at coverage.standoff"
-            )
+    # every stroke run forward, the lines in turn, the pieces of a line along it: the order and
+    # everything after the lift are the modifiers' (coverage.modifiers)
+    raster = sorted(lay.segments, key=lambda sg: (sg.line, sg.s0))
+    strokes = _lift_segments(raster, lay, surf, fp, coverage)
     a2, _ = axes(lay.angle)
     info = PathInfo(
         raster_origin=as_vec3(frame.origin),
@@ -408,14 +366,36 @@ def plan(
         closing_radius=float(closing),
         cloud_spacing=float(d_nn),
         projection=coverage.projection,
-        clearance_cuts=tuple(cuts),
     )
-    if coverage.keep_roll:
-        strokes = keep_roll(strokes)
-    tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, info=info)
+    path = PathInProgress(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance,
+                          info=info)
+    modifiers = build_modifiers(coverage)
+    for mod in (m for m in modifiers if not m.after_cuts):
+        path.apply(mod)
+    strokes = path.strokes
+    n_before = len(strokes)
+    if floor_z is not None:
+        strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
+        if not strokes:
+            raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
+    cuts: list[ClearanceCut] = []
+    if tcp_clearance is not None:
+        strokes, cuts = _keep_clear(strokes, tree3, pts, tcp_clearance, coverage.standoff)
+        if not strokes:
+            raise CoverageError(
+                f"every stroke would bring the nozzle within {1e3 * tcp_clearance:.0f} mm of the surface "
+                f"(first at {list(cuts[0].tcp)}, {1e3 * cuts[0].distance:.0f} mm from the point "
+                f"{list(cuts[0].nearest_point)}): the part has no surface open to the nozzle at coverage.standoff"
+            )
+    if len(strokes) != n_before or any(a is not b for a, b in zip(strokes, path.strokes, strict=True)):
+        path.strokes = strokes
+    path.set_info(replace(path.info or info, n_strokes=len(strokes), clearance_cuts=tuple(cuts)))
+    for mod in (m for m in modifiers if m.after_cuts):
+        path.apply(mod)
+    tp = path.tool_path
     log.info(
         "coverage: %d strokes on %d lines at %.1f deg, %d waypoints, spacing %.3f m (%.1f ms)",
-        len(strokes), info.n_lines, info.direction_deg, len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
+        len(path.strokes), info.n_lines, info.direction_deg, len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
     )
     return tp
 

@@ -118,7 +118,7 @@ def tilt_failed_waypoints(
     if tilted:
         log.info("tilt: %d of %d left-out stroke waypoints placed with the gun tilted (up to %g deg)",
                  len(tilted), len(todo), max(t["tilt_deg"] for t in tilted))
-    tp = replace(tool_path, poses=poses)
+    tp = replace(tool_path, poses=poses, strokes=None)  # the stroke records no longer match the poses
     jp = replace(joint_path, q=q, status=new_status, reasons=tuple(reasons), position_error=pos_err,
                  axis_error_deg=axis_err, min_clearance=clear)
     return tp, jp, TiltReport(len(todo), tuple(tilted))

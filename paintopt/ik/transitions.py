@@ -297,7 +297,7 @@ def _insert(tool_path: ToolPath, joint_path: JointPath, inserts: list[tuple[int,
     tp = replace(tool_path, poses=cat(tool_path.poses, poses), stroke=cat(tool_path.stroke, np.full(k, -1)),
                  spray=cat(tool_path.spray, np.zeros(k, bool)), arc_length=arc,
                  surface_point=cat(tool_path.surface_point, nan3), surface_normal=cat(tool_path.surface_normal, nan3),
-                 lead=lead)
+                 lead=lead, strokes=None)
     clear = np.array([world.min_clearance(qq) for qq in new_q])
     reasons = tuple(np.concatenate([np.asarray(joint_path.reasons or [""] * len(joint_path), dtype=object),
                                     np.full(k, "", dtype=object)])[perm].tolist())

@@ -7,25 +7,31 @@ from itertools import pairwise
 import numpy as np
 
 from paintopt.coverage import plan
-from paintopt.coverage.order import snake_order, tool_frames
-from paintopt.coverage.raster import Segment
+from paintopt.coverage.modify import SnakeOrder
+from paintopt.coverage.order import tool_frames
 from paintopt.problem import CoverageSettings, SpraySettings
+from paintopt.types import Stroke3D
+
+
+def _stroke(line: int, x0: float, x1: float, n: int = 5) -> Stroke3D:
+    """A forward stroke along world x at y = 0.1 line, its tool x with the travel."""
+    p = np.stack([np.linspace(x0, x1, n), np.full(n, 0.1 * line), np.zeros(n)], axis=1)
+    nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+    return Stroke3D(surface_point=p, surface_normal=nrm, rotation=tool_frames(nrm, np.tile([1.0, 0, 0], (n, 1))),
+                    lead=np.zeros(n, bool), line=line, heading=np.array([1.0, 0.0, 0.0]))
 
 
 def test_snake_order_alternates_and_keeps_pieces_in_travel_order():
-    segs = (
-        Segment(line=0, t=0.0, s0=0.0, s1=1.0),
-        Segment(line=1, t=0.1, s0=0.0, s1=0.4),
-        Segment(line=1, t=0.1, s0=0.6, s1=1.0),
-        Segment(line=2, t=0.2, s0=0.0, s1=1.0),
-    )
-    order = snake_order(segs)
-    assert [(s.line, s.s0, fwd) for s, fwd in order] == [
-        (0, 0.0, True),
-        (1, 0.6, False),
-        (1, 0.0, False),
-        (2, 0.0, True),
-    ]
+    strokes = [_stroke(0, 0.0, 1.0), _stroke(1, 0.0, 0.4), _stroke(1, 0.6, 1.0), _stroke(2, 0.0, 1.0)]
+    order = SnakeOrder(CoverageSettings()).modify_strokes(strokes)
+    # (line, where it starts, which way it runs)
+    assert [(st.line, st.surface_point[0, 0], np.sign(st.surface_point[-1, 0] - st.surface_point[0, 0]))
+            for st in order] == [(0, 0.0, 1), (1, 1.0, -1), (1, 0.4, -1), (2, 0.0, 1)]
+    for st in order:  # the tool's x and the heading follow the travel; z stays on the normal
+        d = np.diff(st.surface_point, axis=0)
+        assert ((st.rotation[:-1, :, 0] * d).sum(1) > 0).all() and st.heading @ d[0] > 0
+        assert np.allclose(st.rotation[:, :, 2], [0, 0, -1])
+    assert strokes[1].surface_point[0, 0] == 0.0  # the inputs are not changed
 
 
 def test_tool_frames_orthonormal_right_handed_x_along_travel(rng):
