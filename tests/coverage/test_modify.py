@@ -9,7 +9,7 @@ import yaml
 
 from paintopt.coverage import load_toolpath, plan, save_toolpath
 from paintopt.coverage import modify as modify_mod
-from paintopt.coverage.modify import SmoothAxis, StrokeModifier, modifier_names
+from paintopt.coverage.modify import SmoothAxis, StrokeModifier, modifier_names, register_modifier
 from paintopt.exceptions import CoverageError, ProblemError
 from paintopt.problem import DEFAULT_MODIFIERS, CoverageSettings, SpraySettings, load_problem
 
@@ -199,3 +199,11 @@ def test_a_valid_list_loads(tmp_path):
     p = load_problem(_problem(tmp_path, {"modifiers": ["snake_order", f"{__name__}:DropOddLines", "keep_roll"],
                                          "keep_roll": True}))
     assert p.coverage.modifier_names == ("snake_order", f"{__name__}:DropOddLines", "keep_roll")
+
+
+def test_a_registered_short_name_is_listed_and_runs(cloud_of):
+    register_modifier("drop_odd_lines", f"{__name__}:DropOddLines")
+    assert "drop_odd_lines" in modifier_names()
+    cloud, _ = cloud_of("flat")
+    tp = plan(cloud, CoverageSettings(modifiers=["drop_odd_lines", "snake_order"]), SpraySettings())
+    assert {st.line % 2 for st in tp.strokes} == {0} and not tp.lead.any()
