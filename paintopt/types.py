@@ -9,7 +9,7 @@ A stage never mutates its input: it returns a new record (``dataclasses.replace`
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -77,6 +77,244 @@ class Cloud:
 
 
 @dataclass(frozen=True)
+class DirectionChoice:
+    """How the raster direction was chosen.
+
+    Attributes:
+        mode: ``fixed`` (``coverage.direction`` given) or ``auto``.
+        candidates_deg: the angles tried [deg] (``auto`` only).
+        candidate_strokes: strokes each would have laid (``auto`` only).
+    """
+
+    mode: str
+    candidates_deg: tuple[float, ...] = ()
+    candidate_strokes: tuple[int, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.mode != "auto":
+            return {"mode": self.mode}
+        return {"mode": self.mode, "candidates_deg": list(self.candidates_deg),
+                "candidate_strokes": list(self.candidate_strokes)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DirectionChoice:
+        return cls(mode=str(d["mode"]), candidates_deg=tuple(float(v) for v in d.get("candidates_deg", ())),
+                   candidate_strokes=tuple(int(v) for v in d.get("candidate_strokes", ())))
+
+
+@dataclass(frozen=True)
+class ClearanceCut:
+    """One stroke cut where its TCP would come too close to the scanned surface.
+
+    Attributes:
+        line: raster line of the stroke.
+        samples: on-part samples left out;  leads: lead samples left out.
+        tcp: (3,) the TCP at its closest approach [m];  nearest_point: (3,) the scanned point there [m].
+        distance: the TCP's distance to it [m].
+    """
+
+    line: int
+    samples: int
+    leads: int
+    tcp: tuple[float, float, float]
+    nearest_point: tuple[float, float, float]
+    distance: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"line": self.line, "samples": self.samples, "leads": self.leads, "tcp": list(self.tcp),
+                "nearest_point": list(self.nearest_point), "distance": self.distance}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ClearanceCut:
+        return cls(line=int(d["line"]), samples=int(d["samples"]), leads=int(d["leads"]), tcp=as_vec3(d["tcp"]),
+                   nearest_point=as_vec3(d["nearest_point"]), distance=float(d["distance"]))
+
+
+@dataclass(frozen=True)
+class WidenedStroke:
+    """A stroke whose spray axis was fitted over a longer length than ``coverage.axis_smoothing``
+    because the nozzle's path folded over a concave curve (``coverage.min_nozzle_speed_ratio``).
+
+    Attributes:
+        stroke: stroke index in the path;  line: its raster line.
+        axis_smoothing: the smoothing length used [m].
+        ratio_before, ratio_after: the smallest TCP / spray-spot speed ratio on the part with the
+            first fit and with the one kept.
+        max_axis_change_deg: the largest angle between the two fits' spray axes [deg].
+    """
+
+    stroke: int
+    line: int
+    axis_smoothing: float
+    ratio_before: float
+    ratio_after: float
+    max_axis_change_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"stroke": self.stroke, "line": self.line, "axis_smoothing_m": self.axis_smoothing,
+                "nozzle_speed_ratio_before": self.ratio_before, "nozzle_speed_ratio_after": self.ratio_after,
+                "max_axis_change_deg": self.max_axis_change_deg}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> WidenedStroke:
+        return cls(stroke=int(d["stroke"]), line=int(d["line"]), axis_smoothing=float(d["axis_smoothing_m"]),
+                   ratio_before=float(d["nozzle_speed_ratio_before"]), ratio_after=float(d["nozzle_speed_ratio_after"]),
+                   max_axis_change_deg=float(d["max_axis_change_deg"]))
+
+
+def as_vec3(v: Any) -> tuple[float, float, float]:
+    x, y, z = (float(c) for c in v)
+    return (x, y, z)
+
+
+@dataclass(frozen=True)
+class PathInfo:
+    """How a coverage path was laid out (``meta`` in ``toolpath.json``, same keys).
+
+    Attributes:
+        raster_origin, raster_normal, raster_e_u: (3,) the raster plane's origin [m], unit normal
+            and in-plane u axis (v = normal x u).
+        raster_plane: the ``coverage.raster_plane`` mode used (``auto`` resolved).
+        direction_deg: raster angle in the plane [deg];  direction: (3,) that direction in world.
+        direction_choice: how it was chosen.
+        spacing: stroke spacing on the surface [m].
+        line_offsets: offset of each raster line across the direction [m].
+        n_lines: raster lines with a stroke;  n_strokes: strokes (pieces split at holes and cuts).
+        footprint_area: [m^2];  footprint_holes: holes left unpainted;  footprint_filled_holes: holes
+            sprayed over.
+        closing_radius: the footprint's closing radius [m];  cloud_spacing: the cloud's median point
+            spacing [m].
+        projection: ``coverage.projection``.
+        clearance_cuts: strokes cut where the TCP would come too close to the surface.
+        axis_smoothing_widened: strokes whose axis was smoothed over a longer length (a folding
+            nozzle path, see :class:`WidenedStroke`).
+    """
+
+    raster_origin: tuple[float, float, float]
+    raster_normal: tuple[float, float, float]
+    raster_plane: str
+    raster_e_u: tuple[float, float, float]
+    direction_deg: float
+    direction: tuple[float, float, float]
+    direction_choice: DirectionChoice
+    spacing: float
+    line_offsets: tuple[float, ...]
+    n_lines: int
+    n_strokes: int
+    footprint_area: float
+    footprint_holes: int
+    footprint_filled_holes: int
+    closing_radius: float
+    cloud_spacing: float
+    projection: str
+    clearance_cuts: tuple[ClearanceCut, ...] = ()
+    axis_smoothing_widened: tuple[WidenedStroke, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, keys as in ``toolpath.json``."""
+        return {
+            "raster_origin": list(self.raster_origin),
+            "raster_normal": list(self.raster_normal),
+            "raster_plane": self.raster_plane,
+            "raster_e_u": list(self.raster_e_u),
+            "direction_deg": self.direction_deg,
+            "direction": list(self.direction),
+            "direction_choice": self.direction_choice.to_dict(),
+            "spacing": self.spacing,
+            "line_offsets": list(self.line_offsets),
+            "n_lines": self.n_lines,
+            "n_strokes": self.n_strokes,
+            "footprint_area": self.footprint_area,
+            "footprint_holes": self.footprint_holes,
+            "footprint_filled_holes": self.footprint_filled_holes,
+            "closing_radius": self.closing_radius,
+            "cloud_spacing": self.cloud_spacing,
+            "projection": self.projection,
+            "clearance_cuts": [c.to_dict() for c in self.clearance_cuts],
+            "axis_smoothing_widened": [w.to_dict() for w in self.axis_smoothing_widened],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PathInfo:
+        """Inverse of :meth:`to_dict`. Raises KeyError, TypeError or ValueError on a malformed dict."""
+        return cls(
+            raster_origin=as_vec3(d["raster_origin"]),
+            raster_normal=as_vec3(d["raster_normal"]),
+            raster_plane=str(d["raster_plane"]),
+            raster_e_u=as_vec3(d["raster_e_u"]),
+            direction_deg=float(d["direction_deg"]),
+            direction=as_vec3(d["direction"]),
+            direction_choice=DirectionChoice.from_dict(d["direction_choice"]),
+            spacing=float(d["spacing"]),
+            line_offsets=tuple(float(v) for v in d["line_offsets"]),
+            n_lines=int(d["n_lines"]),
+            n_strokes=int(d["n_strokes"]),
+            footprint_area=float(d["footprint_area"]),
+            footprint_holes=int(d["footprint_holes"]),
+            footprint_filled_holes=int(d["footprint_filled_holes"]),
+            closing_radius=float(d["closing_radius"]),
+            cloud_spacing=float(d["cloud_spacing"]),
+            projection=str(d["projection"]),
+            clearance_cuts=tuple(ClearanceCut.from_dict(c) for c in d.get("clearance_cuts", ())),
+            axis_smoothing_widened=tuple(WidenedStroke.from_dict(w) for w in d.get("axis_smoothing_widened", ())),
+        )
+
+
+@dataclass(frozen=True)
+class Stroke3D:
+    """One stroke on the surface, in the order it is sprayed: what a ToolPath's poses of that
+    stroke were assembled from, and what the coverage modifiers (:mod:`paintopt.coverage.modify`)
+    work on.
+
+    Attributes:
+        surface_point: (n, 3) surface points (lead points on the extrapolated tangent) [m].
+        surface_normal: (n, 3) unit outward normals (minus the spray axis).
+        rotation: (n, 3, 3) tcp orientations (columns x, y, z).
+        lead: (n,) True for lead-in/out points.
+        line: raster line index.
+        lift_before: lift off before this stroke even when the previous one is on the same line
+            (the gap between them is not free to cross at the standoff).
+        inside: (n,) True where the sample lies on the footprint (False over a hole sprayed over
+            and on the leads); None: all on it.
+        step: mean spacing of the on-part samples [m] (0: unknown).
+        heading: (3,) the raster direction the stroke is run in (world); None: unknown.
+        lead_length: (lead-in, lead-out) lengths [m] of the leads it carries ((0, 0): none).
+        widened: (axis smoothing length [m], TCP / spot speed ratio before, after, largest axis
+            change [deg]) when ``smooth_axis`` fitted its axis over a longer length than
+            ``coverage.axis_smoothing`` (a folding nozzle path); None otherwise.
+    """
+
+    surface_point: np.ndarray
+    surface_normal: np.ndarray
+    rotation: np.ndarray
+    lead: np.ndarray
+    line: int
+    lift_before: bool = False
+    inside: np.ndarray | None = None
+    step: float = 0.0
+    heading: np.ndarray | None = None
+    lead_length: tuple[float, float] = (0.0, 0.0)
+    widened: tuple[float, float, float, float] | None = None
+
+    def __len__(self) -> int:
+        return int(self.surface_point.shape[0])
+
+    @property
+    def lead_counts(self) -> tuple[int, int]:
+        """Lead samples at the start and at the end."""
+        on = np.flatnonzero(~np.asarray(self.lead, bool))
+        if not len(on):
+            return len(self), 0
+        return int(on[0]), int(len(self) - 1 - on[-1])
+
+    def sliced(self, sl: slice) -> Stroke3D:
+        """The samples ``sl`` (a run of them) as a stroke of their own."""
+        return replace(self, surface_point=self.surface_point[sl], surface_normal=self.surface_normal[sl],
+                       rotation=self.rotation[sl], lead=self.lead[sl],
+                       inside=None if self.inside is None else self.inside[sl])
+
+
+@dataclass(frozen=True)
 class ToolPath:
     """Ordered TCP targets for the spray gun.
 
@@ -92,7 +330,11 @@ class ToolPath:
         standoff: nominal nozzle-surface distance [m].
         lead: (M,) True for lead-in/out waypoints of a stroke (aimed past the part's edge, at
             the extrapolated surface tangent); None when unknown (e.g. an old file).
-        meta: how the path was laid out (raster frame, direction, spacing, ...), JSON-ready.
+        info: how the path was laid out (raster frame, direction, spacing, ...); None when
+            unknown (a path not made by the coverage planner, or a file without it).
+        strokes: the stroke records the stroke waypoints were assembled from (the coverage
+            planner's; None when read from a file or made otherwise). A stage that changes the
+            poses drops them (``strokes=None``): they no longer describe the path.
     """
 
     poses: np.ndarray
@@ -103,7 +345,8 @@ class ToolPath:
     surface_normal: np.ndarray
     standoff: float
     lead: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
+    info: PathInfo | None = None
+    strokes: tuple[Stroke3D, ...] | None = None
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])

@@ -2,9 +2,11 @@
 
 Steps: raster plane and footprint grid (:mod:`.footprint`) -> parallel segments over the
 footprint at the surface spacing ``spray.width * (1 - coverage.overlap)`` (:mod:`.raster`) ->
-each segment lifted onto the surface, resampled uniformly by 3D arc length, lead-in/out on the
-extrapolated tangent at the same step, the spray axis fitted smoothly over the whole stroke
-(:mod:`.smooth`; here) -> snake order, transitions, approach and retreat (:mod:`.order`).
+each segment lifted onto the surface, run forward, resampled uniformly by 3D arc length, its
+trace fitted and the normals made perpendicular to it (here) -> ``coverage.modifiers`` in order
+(:mod:`.modify`; by default snake order, lead-in/out on the extrapolated tangent, the spray axis
+fitted smoothly over the whole stroke) -> the floor and clearance cuts -> the modifiers that run
+after them (``keep_roll``) -> transitions, approach and retreat (:mod:`.order`) after each.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from scipy.spatial import cKDTree
 
 from paintopt._arrays import true_runs
 from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame, resolve_raster_plane
-from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
+from paintopt.coverage.modify import PathInProgress, build_modifiers
+from paintopt.coverage.order import tool_frames
 from paintopt.coverage.raster import (
     Layout,
     Segment,
@@ -30,11 +33,20 @@ from paintopt.coverage.raster import (
     principal_angle,
     wrap_half_turn,
 )
-from paintopt.coverage.smooth import edge_weights, nozzle_speed_ratio, smooth_axis, smooth_points, trace_tangents
+from paintopt.coverage.smooth import edge_weights, smooth_points, trace_tangents
 from paintopt.coverage.surface import SurfaceModel
 from paintopt.exceptions import CoverageError
 from paintopt.problem import CoverageSettings, Problem, SpraySettings
-from paintopt.types import Cloud, ToolPath
+from paintopt.types import (
+    ClearanceCut,
+    Cloud,
+    DirectionChoice,
+    PathInfo,
+    Stroke3D,
+    ToolPath,
+    WidenedStroke,
+    as_vec3,
+)
 
 log = logging.getLogger(__name__)
 
@@ -77,11 +89,11 @@ def _median_spacing(points: np.ndarray, tree: cKDTree, rng: np.random.Generator)
     return float(np.median(d[:, 1]))
 
 
-def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tuple[Layout, dict]:
+def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tuple[Layout, DirectionChoice]:
     if coverage.direction != "auto":
         ang = wrap_half_turn(math.radians(float(coverage.direction)))
         lay = layout(fp, ang, uv, nrm, frame, **kw)
-        return lay, {"mode": "fixed"}
+        return lay, DirectionChoice(mode="fixed")
     major = principal_angle(fp)
     narrow = min_width_angle(fp)
     angles = [major, wrap_half_turn(major + math.pi / 2)]
@@ -91,11 +103,11 @@ def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tupl
     # fewest strokes, then fewest lines; ties go to the earlier candidate (the principal axis:
     # the hull's narrow side only wins when it saves a stroke, e.g. on a skewed or L shape)
     best = min(range(len(cands)), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
-    info = {
-        "mode": "auto",
-        "candidates_deg": [math.degrees(c.angle) for c in cands],
-        "candidate_strokes": [len(c.segments) for c in cands],
-    }
+    info = DirectionChoice(
+        mode="auto",
+        candidates_deg=tuple(math.degrees(c.angle) for c in cands),
+        candidate_strokes=tuple(len(c.segments) for c in cands),
+    )
     return cands[best], info
 
 
@@ -116,26 +128,22 @@ def _bridge(values: np.ndarray, s: np.ndarray, inside: np.ndarray) -> np.ndarray
 
 
 def _lift_segments(
-    ordered: list[tuple[Segment, bool]], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings,
-    widened: list[dict] | None = None,
+    segments: list[Segment], lay: Layout, surf: SurfaceModel, fp: Footprint, coverage: CoverageSettings
 ) -> list[Stroke3D]:
-    """Each 2D segment -> a Stroke3D: on the surface, uniform in 3D arc length, with leads.
-
-    ``widened`` (if given) receives one entry per stroke whose axis was smoothed over a longer
-    length than ``coverage.axis_smoothing`` (see :func:`_widen_axis_smoothing`)."""
-    widened = [] if widened is None else widened
+    """Each 2D segment -> a Stroke3D run from s0 to s1: on the surface, uniform in 3D arc length,
+    its trace fitted and the normals made perpendicular to it; no leads, the axis not smoothed
+    (the modifiers' work)."""
     a, b = axes(lay.angle)
     ps = coverage.point_spacing
     step = ps / 2.0  # chords this short measure arc length to ~1e-4 on any radius > 10 ps
     # pass 1: dense samples of every segment, lifted roughly in one batch, to measure 3D arc length
     dense_s, counts = [], []
-    for seg, fwd in ordered:
+    for seg in segments:
         n = max(2, int(math.ceil(seg.length / step)) + 1)
-        s = np.linspace(seg.s0, seg.s1, n)
-        dense_s.append(s if fwd else s[::-1])
+        dense_s.append(np.linspace(seg.s0, seg.s1, n))
         counts.append(n)
-    ts = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
-    hs = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
+    ts = np.concatenate([np.full(c, seg.t) for c, seg in zip(counts, segments, strict=True)])
+    hs = np.concatenate([np.full(c, seg.h) for c, seg in zip(counts, segments, strict=True)])
     ss = np.concatenate(dense_s)
     uv_dense = ss[:, None] * a + ts[:, None] * b
     p_dense = surf.rough(uv_dense, hs)
@@ -154,8 +162,8 @@ def _lift_segments(
         return out_s, out_counts
 
     def lift(s_list: list[np.ndarray], counts: list[int]) -> tuple[np.ndarray, ...]:
-        t_all = np.concatenate([np.full(c, seg.t) for c, (seg, _) in zip(counts, ordered, strict=True)])
-        h_all = np.concatenate([np.full(c, seg.h) for c, (seg, _) in zip(counts, ordered, strict=True)])
+        t_all = np.concatenate([np.full(c, seg.t) for c, seg in zip(counts, segments, strict=True)])
+        h_all = np.concatenate([np.full(c, seg.h) for c, seg in zip(counts, segments, strict=True)])
         s_all = np.concatenate(s_list)
         uv_all = s_all[:, None] * a + t_all[:, None] * b
         return s_all, uv_all, *surf.project(uv_all, h_all), fp.contains(uv_all)
@@ -167,22 +175,16 @@ def _lift_segments(
     new_s, new_counts = resample(new_s, points, in_final)
     ss, uv_final, points, normals, in_final = lift(new_s, new_counts)
 
-    lead_in = coverage.lead_in
-    lead_out = coverage.lead_in if coverage.lead_out is None else coverage.lead_out
-    max_rate = math.radians(coverage.max_axis_turn_rate)
     out: list[Stroke3D] = []
     start = 0
     dir3 = a[0] * surf.frame.e_u + a[1] * surf.frame.e_v
-    for (seg, fwd), m in zip(ordered, new_counts, strict=True):
+    for seg, m in zip(segments, new_counts, strict=True):
         sl = slice(start, start + m)
         start += m
         p = _bridge(points[sl], ss[sl], in_final[sl])
         nrm = _bridge(normals[sl], ss[sl], in_final[sl])
-        # the mean step of the on-part samples; the leads are cut into as near that as fits
-        # their length, so the spacing is (nearly) uniform through the part's edges
+        # the mean step of the on-part samples (the leads are cut into as near that as fits)
         step = max(float(np.linalg.norm(np.diff(p, axis=0), axis=1).mean()), 1e-9) if m > 1 else coverage.point_spacing
-        k_in = max(1, round(lead_in / step)) if lead_in > 0 else 0
-        k_out = max(1, round(lead_out / step)) if lead_out > 0 else 0
         # the trace, robustly: the fit right at an edge is pulled toward the wall by millimetres
         p = smooth_points(
             p,
@@ -190,105 +192,21 @@ def _lift_segments(
             step=step,
             smoothing=max(_POINT_SMOOTHING * step, _POINT_SMOOTHING_MIN),
         )
-
-        def frame(length: float, p=p, nrm=nrm, m=m, k_in=k_in, k_out=k_out, step=step, fwd=fwd, sl=sl):
-            """(surface points, axis, tcp rotations) of the stroke with the axis smoothed over ``length``."""
-            nrm_t = nrm
-            # the normal made perpendicular to the trace: its tilt along the stroke from the
-            # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
-            if m > 2:
-                tan = trace_tangents(p, step=step, smoothing=length)
-                nrm_t = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
-                nrm_t /= np.maximum(np.linalg.norm(nrm_t, axis=1, keepdims=True), 1e-12)
-            # then the axis over the whole stroke: smooth, the normals distrusted near the edges, the
-            # leads without data (they carry the edge's turn on, so its rate never jumps)
-            weight = np.concatenate([np.zeros(k_in), edge_weights(in_final[sl], step, coverage.edge_zone),
-                                     np.zeros(k_out)])
-            n_all = np.concatenate([np.repeat(nrm_t[:1], k_in, 0), nrm_t, np.repeat(nrm_t[-1:], k_out, 0)])
-            steps = np.concatenate([
-                np.full(k_in, lead_in / max(k_in, 1)), np.linalg.norm(np.diff(p, axis=0), axis=1),
-                np.full(k_out, lead_out / max(k_out, 1)),
-            ])
-            n_all = smooth_axis(
-                n_all, weight, step=step, smoothing=length, max_turn_rate=max_rate,
-                steps=steps,
-            )
-            travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
-            # a degenerate step (repeated point) travels along the raster direction instead
-            still = np.linalg.norm(travel, axis=1) < 1e-9
-            travel[still] = dir3 if fwd else -dir3
-            # the leads go straight on along the tangent at the edges (travel made normal to the axis)
-            x0, x1 = tool_frames(n_all[[k_in, k_in + m - 1]], travel[[0, -1]])[:, :, 0]
-            off_in = lead_in * np.arange(k_in, 0, -1) / max(k_in, 1)
-            off_out = lead_out * np.arange(1, k_out + 1) / max(k_out, 1)
-            p_all = np.concatenate([p[0] - off_in[:, None] * x0, p, p[-1] + off_out[:, None] * x1])
-            travel_all = np.concatenate([np.repeat(x0[None], k_in, 0), travel, np.repeat(x1[None], k_out, 0)])
-            if m > 2:
-                # the roll about the spray axis follows the travel: smooth it over the whole stroke
-                # too, or its rate jumps where the straight leads meet the part's curving trace
-                t_unit = travel_all / np.maximum(np.linalg.norm(travel_all, axis=1, keepdims=True), 1e-12)
-                travel_all = smooth_axis(
-                    t_unit, np.concatenate([np.zeros(k_in), np.ones(m), np.zeros(k_out)]), step=step,
-                    smoothing=length, max_turn_rate=max_rate, steps=steps,
-                )
-            r_all = tool_frames(n_all, travel_all)
-            return p_all, n_all, r_all
-
-        p_all, n_all, r_all = frame(coverage.axis_smoothing)
-        widen = _widen_axis_smoothing(frame, (p_all, n_all, r_all), coverage, k_in, m)
-        if widen is not None:
-            (p_all, n_all, r_all), info = widen
-            widened.append({"stroke": len(out), "line": int(seg.line), **info})
-        lead = np.zeros(len(p_all), bool)
-        lead[:k_in] = True
-        lead[len(p_all) - k_out :] = True
-        out.append(Stroke3D(surface_point=p_all, surface_normal=n_all, rotation=r_all, lead=lead, line=seg.line))
+        # the normal made perpendicular to the trace: its tilt along the stroke from the
+        # positions (accurate to the edge), only its tilt across from the (edge-bent) normals
+        if m > 2:
+            tan = trace_tangents(p, step=step, smoothing=coverage.axis_smoothing)
+            nrm = nrm - (nrm * tan).sum(axis=1, keepdims=True) * tan
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+        travel = np.gradient(p, axis=0) if m > 1 else np.zeros_like(p)
+        # a degenerate step (repeated point) travels along the raster direction instead
+        heading = dir3.copy()
+        still = np.linalg.norm(travel, axis=1) < 1e-9
+        travel[still] = heading
+        out.append(Stroke3D(surface_point=p, surface_normal=nrm, rotation=tool_frames(nrm, travel),
+                            lead=np.zeros(m, bool), line=seg.line, inside=in_final[sl].copy(), step=step,
+                            heading=heading))
     return out
-
-
-#: a stroke whose nozzle path folds is smoothed over at most this many times coverage.axis_smoothing
-MAX_SMOOTHING_FACTOR = 8.0
-
-
-def _widen_axis_smoothing(frame, first: tuple[np.ndarray, ...], coverage: CoverageSettings, k_in: int,
-                          m: int) -> tuple[tuple[np.ndarray, ...], dict] | None:
-    """Where the surface curves concavely more tightly than the standoff, an axis that follows the
-    normal folds the nozzle's path: the TCP crawls while the spray spot runs on and the wrist has
-    to turn the gun at several rad/s, which no paint speed can hold. If the stroke's on-part TCP /
-    spot speed ratio (:func:`~paintopt.coverage.smooth.nozzle_speed_ratio`) falls below
-    ``coverage.min_nozzle_speed_ratio``, the axis is smoothed again over 2, 4, 8 x the length
-    until it does not (the spot and the standoff stay; the gun tilts off the normal there).
-    Returns the new frames and what changed, or None (kept as it is)."""
-    limit = coverage.min_nozzle_speed_ratio
-    if limit <= 0 or m < 3:
-        return None
-    on = slice(k_in, k_in + m)
-
-    def ratio(fr: tuple[np.ndarray, ...]) -> float:
-        p_all, _, r_all = fr
-        return float(nozzle_speed_ratio(p_all[on], r_all[on, :, 2], coverage.standoff).min())
-
-    r0 = ratio(first)
-    if r0 >= limit:
-        return None
-    best, r_best, l_best = first, r0, coverage.axis_smoothing
-    length = coverage.axis_smoothing
-    while length < MAX_SMOOTHING_FACTOR * coverage.axis_smoothing - 1e-12:
-        length *= 2.0
-        fr = frame(length)
-        r = ratio(fr)
-        if r > r_best:
-            best, r_best, l_best = fr, r, length
-        if r >= limit:
-            break
-    if l_best == coverage.axis_smoothing:
-        return None
-    tilt = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", best[2][on, :, 2], first[2][on, :, 2]), -1.0, 1.0)))
-    log.info("coverage: stroke axis smoothed over %.3f m instead of %.3f m: the nozzle path folded (TCP / spot speed "
-             "%.2f -> %.2f; the axis leans up to %.1f deg off the first fit)", l_best, coverage.axis_smoothing, r0,
-             r_best, float(tilt.max()))
-    return best, {"axis_smoothing_m": l_best, "nozzle_speed_ratio_before": round(r0, 4),
-                  "nozzle_speed_ratio_after": round(r_best, 4), "max_axis_change_deg": round(float(tilt.max()), 3)}
 
 
 def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[Stroke3D]:
@@ -311,19 +229,18 @@ def _keep_above(strokes: list[Stroke3D], z_min: float, standoff: float) -> list[
             continue
         log.info("coverage: stroke on line %d cut to samples %d-%d of %d (nozzle under z = %.3f m beyond)",
                  st.line, sl.start, sl.stop, len(ok), z_min)
-        out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                           rotation=st.rotation[sl], lead=st.lead[sl]))
+        out.append(st.sliced(sl))
     return out
 
 
 def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clearance: float,
-                standoff: float) -> tuple[list[Stroke3D], list[dict]]:
+                standoff: float) -> tuple[list[Stroke3D], list[ClearanceCut]]:
     """Each stroke cut where its TCP would come closer than ``clearance`` [m] to a scanned point
     (a concave corner or a neighbouring wall in front of the nozzle): the runs that stay clear
     become strokes of their own, lifted off between them. Returns the strokes and one record per
     cut (line, samples left out, xyz of the closest approach)."""
     out: list[Stroke3D] = []
-    cuts: list[dict] = []
+    cuts: list[ClearanceCut] = []
     for st in strokes:
         tcp = st.surface_point + standoff * st.surface_normal
         d, j = tree.query(tcp)
@@ -332,21 +249,20 @@ def _keep_clear(strokes: list[Stroke3D], tree: cKDTree, points: np.ndarray, clea
             out.append(st)
             continue
         worst = int(np.argmin(d))
-        cuts.append({"line": int(st.line), "samples": int((~ok & ~st.lead).sum()), "leads": int((~ok & st.lead).sum()),
-                     "tcp": np.round(tcp[worst], 4).tolist(), "nearest_point": np.round(points[j[worst]], 4).tolist(),
-                     "distance": float(d[worst])})
+        cuts.append(ClearanceCut(line=int(st.line), samples=int((~ok & ~st.lead).sum()),
+                                 leads=int((~ok & st.lead).sum()), tcp=as_vec3(np.round(tcp[worst], 4)),
+                                 nearest_point=as_vec3(np.round(points[j[worst]], 4)), distance=float(d[worst])))
         first = True
         for a, b in true_runs(ok):
             if b - a < 2 or st.lead[a:b].all():
                 continue
             sl = slice(a, b)
-            out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first))
+            out.append(replace(st.sliced(sl), lift_before=st.lift_before or not first))
             first = False
     if cuts:
         log.info("coverage: %d strokes cut where the nozzle would come within %.0f mm of the surface "
                  "(%d spray samples, %d lead samples left out)", len(cuts), 1e3 * clearance,
-                 sum(c["samples"] for c in cuts), sum(c["leads"] for c in cuts))
+                 sum(c.samples for c in cuts), sum(c.leads for c in cuts))
     return out, cuts
 
 
@@ -370,11 +286,11 @@ def plan(
             nozzle position (``standoff`` out along the normal) would be below it are left out of
             the footprint (the side of a body close to the table).
         tcp_clearance: [m] the TCP keeps at least this distance from every scanned point; strokes
-            are cut where it would not (``meta["clearance_cuts"]`` says where). See
+            are cut where it would not (``info.clearance_cuts`` says where). See
             :func:`plan_for_problem` for the value a solve uses.
 
     Returns:
-        ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
+        ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``info`` holds the
         raster frame, chosen direction, spacing and footprint facts.
 
     Raises:
@@ -436,50 +352,61 @@ def plan(
         pts, nrm, frame, radius=coverage.normal_smoothing_radius, projection=coverage.projection, tree3=tree3,
         guess_mask=facing,
     )
-    ordered = snake_order(lay.segments)
-    widened: list[dict] = []
-    strokes = _lift_segments(ordered, lay, surf, fp, coverage, widened)
+    # every stroke run forward, the lines in turn, the pieces of a line along it: the order and
+    # everything after the lift are the modifiers' (coverage.modifiers)
+    raster = sorted(lay.segments, key=lambda sg: (sg.line, sg.s0))
+    strokes = _lift_segments(raster, lay, surf, fp, coverage)
+    a2, _ = axes(lay.angle)
+    info = PathInfo(
+        raster_origin=as_vec3(frame.origin),
+        raster_normal=as_vec3(frame.normal),
+        raster_plane=plane_mode,
+        raster_e_u=as_vec3(frame.e_u),
+        direction_deg=math.degrees(lay.angle),
+        direction=as_vec3(a2[0] * frame.e_u + a2[1] * frame.e_v),
+        direction_choice=dir_info,
+        spacing=float(spacing),
+        line_offsets=tuple(float(v) for v in lay.offsets),
+        n_lines=int(len({s.line for s in lay.segments})),
+        n_strokes=len(strokes),
+        footprint_area=float(fp.area),
+        footprint_holes=int(fp.n_holes),
+        footprint_filled_holes=int(fp.n_filled_holes),
+        closing_radius=float(closing),
+        cloud_spacing=float(d_nn),
+        projection=coverage.projection,
+    )
+    path = PathInProgress(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance,
+                          info=info)
+    modifiers = build_modifiers(coverage)
+    for mod in (m for m in modifiers if not m.after_cuts):
+        path.apply(mod)
+    strokes = path.strokes
+    n_before = len(strokes)
     if floor_z is not None:
         strokes = _keep_above(strokes, floor_z + FLOOR_CLEARANCE, coverage.standoff)
         if not strokes:
             raise CoverageError(f"every stroke would put the nozzle under the table top (z = {floor_z:g} m)")
-    cuts: list[dict] = []
+    cuts: list[ClearanceCut] = []
     if tcp_clearance is not None:
         strokes, cuts = _keep_clear(strokes, tree3, pts, tcp_clearance, coverage.standoff)
         if not strokes:
             raise CoverageError(
                 f"every stroke would bring the nozzle within {1e3 * tcp_clearance:.0f} mm of the surface "
-                f"(first at {cuts[0]['tcp']}, {1e3 * cuts[0]['distance']:.0f} mm from the point "
-                f"{cuts[0]['nearest_point']}): the part has no surface open to the nozzle at coverage.standoff"
+                f"(first at {list(cuts[0].tcp)}, {1e3 * cuts[0].distance:.0f} mm from the point "
+                f"{list(cuts[0].nearest_point)}): the part has no surface open to the nozzle at coverage.standoff"
             )
-    a2, _ = axes(lay.angle)
-    meta = {
-        "raster_origin": frame.origin.tolist(),
-        "raster_normal": frame.normal.tolist(),
-        "raster_plane": plane_mode,
-        "raster_e_u": frame.e_u.tolist(),
-        "direction_deg": math.degrees(lay.angle),
-        "direction": (a2[0] * frame.e_u + a2[1] * frame.e_v).tolist(),
-        "direction_choice": dir_info,
-        "spacing": spacing,
-        "line_offsets": lay.offsets.tolist(),
-        "n_lines": int(len({s.line for s in lay.segments})),
-        "n_strokes": len(strokes),
-        "footprint_area": fp.area,
-        "footprint_holes": fp.n_holes,
-        "footprint_filled_holes": fp.n_filled_holes,
-        "closing_radius": closing,
-        "cloud_spacing": d_nn,
-        "projection": coverage.projection,
-        "clearance_cuts": cuts,
-        "axis_smoothing_widened": widened,
-    }
-    if coverage.keep_roll:
-        strokes = keep_roll(strokes)
-    tp = assemble(strokes, standoff=coverage.standoff, approach_distance=coverage.approach_distance, meta=meta)
+    if len(strokes) != n_before or any(a is not b for a, b in zip(strokes, path.strokes, strict=True)):
+        path.strokes = strokes
+    widened = tuple(WidenedStroke(i, st.line, *st.widened) for i, st in enumerate(strokes) if st.widened is not None)
+    path.set_info(replace(path.info or info, n_strokes=len(strokes), clearance_cuts=tuple(cuts),
+                          axis_smoothing_widened=widened))
+    for mod in (m for m in modifiers if m.after_cuts):
+        path.apply(mod)
+    tp = path.tool_path
     log.info(
         "coverage: %d strokes on %d lines at %.1f deg, %d waypoints, spacing %.3f m (%.1f ms)",
-        len(strokes), meta["n_lines"], meta["direction_deg"], len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
+        len(path.strokes), info.n_lines, info.direction_deg, len(tp), spacing, 1e3 * (time.perf_counter() - t_start),
     )
     return tp
 

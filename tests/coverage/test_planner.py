@@ -77,7 +77,7 @@ def test_drum_strokes_along_axis_spaced_on_surface(cloud_of, on_poses):
     cloud, _ = cloud_of("drum")
     cov, spray = CoverageSettings(), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     assert abs(d[0]) > 0.99, d  # strokes run along the cylinder axis (world x)
     m = on_poses(tp)
     sp, st = tp.surface_point[m], tp.stroke[m]
@@ -105,37 +105,37 @@ def test_hole_switches_spray_off(cloud_of, on_poses):
     assert len(i) > 0
     mid = 0.5 * (sp[i - 1, :2] + sp[i, :2])
     assert (np.linalg.norm(mid - c, axis=1) < r).any()
-    assert tp.meta["n_strokes"] > tp.meta["n_lines"]
-    assert tp.meta["footprint_holes"] == 1
+    assert tp.info.n_strokes > tp.info.n_lines
+    assert tp.info.footprint_holes == 1
 
 
 def test_small_hole_is_sprayed_over(cloud_of):
     cloud, _ = cloud_of("hole")
     # a 10 cm hole counts as small when the minimum hole diameter is 12 cm
     tp = plan(cloud, CoverageSettings(min_hole_diameter=0.12), SpraySettings())
-    assert tp.meta["n_strokes"] == tp.meta["n_lines"]
-    assert tp.meta["footprint_filled_holes"] == 1
+    assert tp.info.n_strokes == tp.info.n_lines
+    assert tp.info.footprint_filled_holes == 1
 
 
 def test_auto_direction_fewest_strokes_rotated_rectangle(cloud_of):
     cloud, _ = cloud_of("long30")
     cov, spray = CoverageSettings(), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     long_axis = np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0])
     assert abs(d @ long_axis) > math.cos(math.radians(2.0)), d
     s = stroke_spacing(spray.width, cov.overlap)
-    assert tp.meta["n_lines"] == math.ceil(0.15 / s)  # across the 15 cm side, not the 50 cm one
-    assert sorted(tp.meta["direction_choice"]["candidate_strokes"]) == [math.ceil(0.15 / s), math.ceil(0.5 / s)]
+    assert tp.info.n_lines == math.ceil(0.15 / s)  # across the 15 cm side, not the 50 cm one
+    assert sorted(tp.info.direction_choice.candidate_strokes) == [math.ceil(0.15 / s), math.ceil(0.5 / s)]
 
 
 def test_fixed_direction(cloud_of):
     cloud, _ = cloud_of("flat")
     cov, spray = CoverageSettings(direction=90.0), SpraySettings()
     tp = plan(cloud, cov, spray)
-    d = np.asarray(tp.meta["direction"])
+    d = np.asarray(tp.info.direction)
     assert abs(d[1]) > 0.999
-    assert tp.meta["n_lines"] == math.ceil(0.4 / stroke_spacing(spray.width, cov.overlap))
+    assert tp.info.n_lines == math.ceil(0.4 / stroke_spacing(spray.width, cov.overlap))
 
 
 def test_uniform_arc_length_sampling(cloud_of):
@@ -183,7 +183,7 @@ def test_drum_seen_from_above_strokes_at_equal_arc_down_both_flanks(cloud_of, tr
     cloud, _ = cloud_of("drum7", spacing=0.003, noise=0.001, normal_noise=0.02, sensor=(0.42, 0.0, 1.05))
     cov, spray = CoverageSettings(max_surface_tilt=85.0), SpraySettings()
     tp = plan(cloud, cov, spray)
-    assert abs(np.asarray(tp.meta["direction"])[0]) > 0.99
+    assert abs(np.asarray(tp.info.direction)[0]) > 0.99
     m = on_poses(tp)
     sp, st = tp.surface_point[m], tp.stroke[m]
     phi = np.sort([np.arctan2(sp[st == k, 1] - y0, sp[st == k, 2] - z0).mean() for k in np.unique(st)])
@@ -256,18 +256,19 @@ def test_a_trough_tighter_than_the_standoff_gets_a_smoother_axis(rng):
     r_off, r_on = ratios(off), ratios(on)
     assert (r_off < 0.2).all(), r_off  # the fold is there without the guard
     assert (r_on >= CoverageSettings().min_nozzle_speed_ratio).all(), r_on
-    widened = on.meta["axis_smoothing_widened"]
-    assert [w["stroke"] for w in widened] == list(range(len(r_on)))
+    widened = on.info.axis_smoothing_widened
+    assert [w.stroke for w in widened] == list(range(len(r_on)))
     for w, before, after in zip(widened, r_off, r_on, strict=True):
-        assert w["axis_smoothing_m"] > CoverageSettings().axis_smoothing
-        assert w["nozzle_speed_ratio_before"] == pytest.approx(before, abs=1e-4)
-        assert w["nozzle_speed_ratio_after"] == pytest.approx(after, abs=1e-4)
+        assert w.axis_smoothing > CoverageSettings().axis_smoothing
+        assert w.ratio_before == pytest.approx(before, abs=1e-9)
+        assert w.ratio_after == pytest.approx(after, abs=1e-9)
+    assert on.info.to_dict()["axis_smoothing_widened"][0]["axis_smoothing_m"] == widened[0].axis_smoothing
     # the spots on the part stay where they were; only the axis (and so the TCP) moved
-    assert len(on) == len(off) and off.meta["axis_smoothing_widened"] == []
+    assert len(on) == len(off) and off.info.axis_smoothing_widened == ()
     k = ~on.lead & (on.stroke >= 0)
     np.testing.assert_allclose(on.surface_point[k], off.surface_point[k], atol=1e-12)
     tilt = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", on.poses[k, :3, 2], off.poses[k, :3, 2]), -1, 1)))
-    assert tilt.max() <= max(w["max_axis_change_deg"] for w in widened) + 1e-6
+    assert tilt.max() <= max(w.max_axis_change_deg for w in widened) + 1e-6
     # strokes along the waves see no fold: nothing changes
     along = plan(cloud, CoverageSettings(direction=90.0), spray)
-    assert along.meta["axis_smoothing_widened"] == []
+    assert along.info.axis_smoothing_widened == ()
