@@ -68,6 +68,12 @@ class SolveResult:
     report: dict[str, Any] = field(default_factory=dict)
     #: what ``run(tune=True)`` changed (see :func:`tune_paint_speed`); None without tuning
     tuning: dict[str, Any] | None = None
+    #: what the film-in-the-loop speed profile changed (``spray.optimize: speed_profile``,
+    #: :func:`paintopt.paint.optimize.optimize_speed_profile`); None when it did not run
+    speed_profile: dict[str, Any] | None = None
+    #: (M,) the paint speed per tool-path waypoint as a share of ``spray.paint_speed`` the
+    #: trajectory was timed with; None = the paint speed everywhere
+    speed_scale: np.ndarray | None = None
     #: strokes sprayed off because the limits cannot follow them at the paint speed
     #: (``limits.slow_strokes: leave_out``), each ``{"stroke", "waypoints", "reason"}``
     strokes_left_out: tuple[dict[str, Any], ...] = ()
@@ -199,6 +205,7 @@ def run(
     solver: str | None = None,
     paint: bool = True,
     tune: bool = False,
+    optimize: bool | None = None,
     progress: ProgressFn | None = None,
     rng: np.random.Generator | None = None,
 ) -> SolveResult:
@@ -212,6 +219,10 @@ def run(
             gives ``spray.target_thickness_um`` (film ~ 1 / speed, verified by re-simulating),
             re-validate, and return that trajectory; the problem in the result carries the tuned
             speed and ``result.tuning`` says what changed. Needs ``paint``.
+        optimize: after the paint simulation (and tuning), re-time the strokes with a
+            paint-speed profile fitted to the simulated film (:mod:`paintopt.paint.optimize`),
+            kept when it lowers the film's RMS deviation from the target with the validation
+            passing; ``result.speed_profile`` says what changed. Default ``spray.optimize``.
         progress: ``progress(stage, done, total)`` callback for a progress display.
         rng: random generator for the simulated scan; default ``default_rng(problem.scan.seed)``.
 
@@ -240,7 +251,8 @@ def run(
     from paintopt.place import auto_pose_requested
 
     if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
-        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng)
+        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, optimize=optimize, progress=progress,
+                             rng=rng)
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -310,6 +322,19 @@ def run(
         if tuned.trajectory is not None:
             problem, trajectory, validation = tuned.problem, tuned.trajectory, tuned.validation
             paint_result = tuned.paint
+    speed_profile, speed_scale = None, None
+    if (problem.spray.optimize == "speed_profile" if optimize is None else optimize) and paint_result is not None:
+        from paintopt.paint.optimize import optimize_speed_profile
+
+        say("optimize", 0, 0)
+        start, start_paint = trajectory, paint_result
+        opt = clock.time("optimize", lambda: optimize_speed_profile(
+            problem, robot, tool_path, joint_path, world, surface, start,
+            start_paint))
+        speed_profile = opt.summary
+        if opt.trajectory is not None and opt.validation is not None and opt.paint is not None:
+            trajectory, validation, paint_result, speed_scale = opt.trajectory, opt.validation, opt.paint, \
+                opt.speed_scale
     clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 
@@ -328,6 +353,8 @@ def run(
         scene_meshes=meshes,
         timings_s=dict(clock.timings),
         tuning=tuning,
+        speed_profile=speed_profile,
+        speed_scale=speed_scale,
     )
     full = build_report(result, trajectory_report(trajectory, validation))
     full["transitions"] = {**transitions.as_dict(), "later_rounds": motion_log}
@@ -556,6 +583,8 @@ def build_report(result: SolveResult, timing_part: dict[str, Any]) -> dict[str, 
     rep["paint_use"] = paint_use(result.trajectory, result.problem.spray, result.paint)
     if result.tuning is not None:
         rep["tuning"] = result.tuning
+    if result.speed_profile is not None:
+        rep["speed_profile"] = result.speed_profile
     return rep
 
 

@@ -23,6 +23,9 @@ Definitions (area-weighted by each point's area):
   strokes cover what they were laid over.
 - **mean / std / cov / min / max** of the thickness over the paintable area; ``cov = std / mean``
   (the film's uniformity where the path meant to paint).
+- **f** (``f_rms``): the RMS deviation of the film from the target over the *faceable* area,
+  relative to the target, ``sqrt(sum a (t - T)^2 / sum a) / T``: unlike ``cov`` it counts the
+  thin edges, the unpainted flanks and a mean off the target.
 - **overspray**: ``1 - deposited / emitted`` where ``emitted`` = the model's closed-form total flux
   x spray-on time and ``deposited`` = sum of thickness x area over *all* surface points.
 - **uncovered regions**: faceable points below the coverage threshold, clustered by
@@ -132,6 +135,11 @@ class PaintResult:
         return float(self.area[self.faceable].sum())
 
     @property
+    def f_rms(self) -> float:
+        """RMS deviation from the target over the faceable area, area-weighted, as a share of the target."""
+        return film_rms(self.thickness_um, self.area, self.faceable, self.target_thickness_um)
+
+    @property
     def uncovered_area(self) -> float:
         """Faceable area below the coverage threshold [m^2]."""
         return float(sum(r.area for r in self.uncovered))
@@ -149,6 +157,7 @@ class PaintResult:
             "mean_thickness_um": self.mean_thickness_um,
             "std_um": self.std_um,
             "cov": self.cov,
+            "f_rms": self.f_rms,
             "min_um": self.min_um,
             "max_um": self.max_um,
             "overspray": self.overspray,
@@ -182,6 +191,16 @@ class PaintResult:
                 "thinnest_um": float(self.thickness_um[lo]),
                 "thickest_xyz": [round(float(v), 4) for v in self.points[hi]],
                 "thickest_um": float(self.thickness_um[hi])}
+
+
+def film_rms(thickness_um: np.ndarray, area: np.ndarray, mask: np.ndarray, target_um: float) -> float:
+    """``sqrt(sum a (t - T)^2 / sum a) / T`` over ``mask`` (NaN when it holds no area)."""
+    m = np.asarray(mask, dtype=bool)
+    a = np.asarray(area, dtype=float)[m]
+    if not m.any() or a.sum() <= 0 or target_um <= 0:
+        return float("nan")
+    dev = np.asarray(thickness_um, dtype=float)[m] - target_um
+    return float(np.sqrt(np.sum(a * dev * dev) / a.sum()) / target_um)
 
 
 def weighted_stats(values: np.ndarray, weights: np.ndarray) -> tuple[float, float, float, float]:

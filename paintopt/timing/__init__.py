@@ -7,7 +7,13 @@ from paintopt._lazy import import_toppra
 
 import_toppra()  # before the submodules import toppra: without its matplotlib import (~0.8 s)
 
-from paintopt.timing.algorithm import SERVO_DT, SProfile, TimedPath, time_parameterize  # noqa: E402
+from paintopt.timing.algorithm import (  # noqa: E402
+    SERVO_DT,
+    SProfile,
+    TimedPath,
+    stroke_speed_limits,
+    time_parameterize,
+)
 from paintopt.timing.constraints import JointLimits, TcpSpeedBand  # noqa: E402
 from paintopt.timing.path import JointSpline, build_joint_spline  # noqa: E402
 
@@ -19,5 +25,6 @@ __all__ = [
     "TcpSpeedBand",
     "TimedPath",
     "build_joint_spline",
+    "stroke_speed_limits",
     "time_parameterize",
 ]

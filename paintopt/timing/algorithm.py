@@ -256,7 +256,16 @@ class _Problem:
         self.robot, self.offset = robot, offset
         self.what = "spray-spot speed" if offset else "TCP speed"
         self.ramp_length = ramp_length
+        # wanted paint speed as a share of spray.paint_speed along the path: (s_knots, scale) for
+        # linear interpolation in s, or None (1 everywhere)
+        self.profile: tuple[np.ndarray, np.ndarray] | None = None
         self._set_grid(_gridpoints(path))
+
+    def scale_at(self, s: np.ndarray) -> np.ndarray:
+        """Wanted paint speed as a share of ``spray.paint_speed`` at path positions ``s`` [m]."""
+        if self.profile is None:
+            return np.ones(len(s))
+        return np.interp(s, self.profile[0], self.profile[1])
 
     def _set_grid(self, grid: np.ndarray) -> None:
         self.grid = grid
@@ -280,6 +289,8 @@ class _Problem:
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
         """sd at the gridpoints, or None when TOPP-RA finds the problem infeasible."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
+        if self.profile is not None:  # a speed profile along the strokes: the band follows it
+            speed = speed * self.scale_at(self.grid)
         v_lo = np.where(pinned & self.hold, speed * self.band_lo, 0.0)
         v_hi = np.where(on, speed, np.inf)
         constraints = self.limits.toppra_constraints(vel_factor=vel_factor, acc_factor=acc_factor)
@@ -342,6 +353,9 @@ class _Problem:
     def slow_waypoints(self, speed: float) -> np.ndarray:
         """Indices (into the timed joint path's waypoints) near which the strokes cannot hold ``speed``."""
         v, _, _, where = self._stroke_speeds()
+        if self.profile is not None:
+            _, pinned = _speed_band(self.path, self.grid, self.ramp_length)
+            speed = speed * self.scale_at(self.grid[pinned])
         return self.waypoint_of(np.unique(where[v < speed]))
 
     def unheld_waypoints(self, speed: float) -> tuple[np.ndarray, str]:
@@ -359,7 +373,7 @@ class _Problem:
             return np.zeros(0, dtype=int), ""
         _, pinned = _speed_band(self.path, self.grid, self.ramp_length)
         v = self.w * solved[0].sd
-        bad = pinned & (v < self.band_lo * speed * (1.0 - 1e-3))
+        bad = pinned & (v < self.band_lo * speed * self.scale_at(self.grid) * (1.0 - 1e-3))
         if not bad.any():
             return np.zeros(0, dtype=int), ""
         v_c, joint, kind, _ = self._stroke_speeds()
@@ -479,6 +493,7 @@ def time_parameterize(
     *,
     dt: float = SERVO_DT,
     ramp_length: float | None = None,
+    speed_scale: np.ndarray | None = None,
 ) -> Trajectory:
     """Time a joint path: paint speed on spray-on runs, time-optimal elsewhere, within limits.
 
@@ -498,41 +513,20 @@ def time_parameterize(
         ramp_length: [m] length at each end of a spray-on run where the TCP may be slower than
             the paint speed (e.g. coverage.lead_in when lead-ins are sprayed); default
             ``limits.ramp_length`` (0 = none).
+        speed_scale: (M,) a speed profile: the paint speed wanted at each tool-path waypoint as
+            a share of ``spray.paint_speed`` (linear in path length between waypoints; the band,
+            the flow tracking and the slowed-stroke report follow it); None = 1 everywhere
+            (:mod:`paintopt.paint.optimize` makes one from the simulated film).
 
     Raises:
         TimingError: with ``limits.speed_mode: hold``, the paint speed is impossible under the
             limits (``result`` = the fastest feasible paint speed [m/s]); or the path is
             degenerate.
     """
-    if len(joint_path) != len(tool_path):
-        raise TimingError(f"joint path has {len(joint_path)} waypoints but the tool path {len(tool_path)}")
     if dt <= 0:
         raise TimingError(f"dt must be > 0, got {dt}")
-    q_all = np.asarray(joint_path.q, dtype=float)
-    if q_all.shape[1] != robot.nq:
-        raise TimingError(f"joint path has {q_all.shape[1]} joints, the robot {robot.nq}")
-    usable = np.all(np.isfinite(q_all), axis=1) & (np.asarray(joint_path.status) != STATUS_SKIPPED)
-    idx = np.flatnonzero(usable)
-    if len(idx) < 2:
-        raise TimingError(f"only {len(idx)} usable waypoints in the joint path (need 2)")
-    spray_all = np.asarray(tool_path.spray, dtype=bool)
-    # a left-out waypoint's interval is sprayed if any interval it stands for was
-    spray_u = np.concatenate([[spray_all[idx[0]]], span_count(spray_all, idx) > 0])
-    # hold the paint speed on spray-on motions between two on-part (non-lead) waypoints
-    lead = np.zeros(len(tool_path), dtype=bool) if tool_path.lead is None else np.asarray(tool_path.lead, dtype=bool)
-    hold_all = spray_all & ~lead & ~np.concatenate([[False], lead[:-1]])
-    hold_u = np.concatenate([[hold_all[idx[0]]], span_count(hold_all, idx) == np.diff(idx)])
-    q = q_all[idx]
-    tcp = robot.fk_batch(q)[:, :3, 3]
-    path = build_joint_spline(q, tcp, spray_u, hold_u)
-
-    jl = JointLimits.from_robot(robot, limits)
-    ramp = float(limits.ramp_length if ramp_length is None else ramp_length)
-    # paint speed at the spray spot (standoff ahead along the spray axis) or at the TCP
-    offset = float(tool_path.standoff) if limits.speed_reference == "surface" else 0.0
-    track = spray.flow == "track_speed"
-    prob = _Problem(path, robot, jl, ramp, offset, hold=limits.speed_mode == "hold",
-                    min_ratio=float(spray.min_flow) if track else 1.0)
+    idx, path, prob, offset, track = _timing_problem(joint_path, tool_path, robot, limits, spray, ramp_length,
+                                                     speed_scale)
     speed = float(spray.paint_speed)
     solved = _solve_refined(prob, speed)
     if solved is None:
@@ -568,7 +562,9 @@ def time_parameterize(
     t = np.arange(k) * dt
     qs, qd, qdd = timed(t)
     spray_s = timed.spray(t)
-    flow = _tracking_flow(robot, qs, spray_s, dt, speed, offset, float(spray.min_flow)) if track else None
+    # the flow follows the speed wanted there (the profile's, with one)
+    want = speed if prob.profile is None else speed * prob.scale_at(timed.profile.at(t)[0])
+    flow = _tracking_flow(robot, qs, spray_s, dt, want, offset, float(spray.min_flow)) if track else None
     if slowed:
         log.info("timing: %d strokes slowed below %.3g m/s%s: %s", len(slowed), speed,
                  ", the flow turned down with them" if track else "",
@@ -586,12 +582,78 @@ def time_parameterize(
                       flow=flow, slowed=tuple(slowed))
 
 
-def _tracking_flow(robot: Robot, q: np.ndarray, spray: np.ndarray, dt: float, speed: float, offset: float,
-                   min_flow: float) -> np.ndarray:
+def _timing_problem(
+    joint_path: JointPath, tool_path: ToolPath, robot: Robot, limits: LimitSettings, spray: SpraySettings,
+    ramp_length: float | None, speed_scale: np.ndarray | None,
+) -> tuple[np.ndarray, JointSpline, _Problem, float, bool]:
+    """The joint spline over the usable waypoints and the TOPP-RA problem on it:
+    ``(usable waypoint indices, spline, problem, reference offset [m], flow tracks speed)``."""
+    if len(joint_path) != len(tool_path):
+        raise TimingError(f"joint path has {len(joint_path)} waypoints but the tool path {len(tool_path)}")
+    q_all = np.asarray(joint_path.q, dtype=float)
+    if q_all.shape[1] != robot.nq:
+        raise TimingError(f"joint path has {q_all.shape[1]} joints, the robot {robot.nq}")
+    usable = np.all(np.isfinite(q_all), axis=1) & (np.asarray(joint_path.status) != STATUS_SKIPPED)
+    idx = np.flatnonzero(usable)
+    if len(idx) < 2:
+        raise TimingError(f"only {len(idx)} usable waypoints in the joint path (need 2)")
+    spray_all = np.asarray(tool_path.spray, dtype=bool)
+    # a left-out waypoint's interval is sprayed if any interval it stands for was
+    spray_u = np.concatenate([[spray_all[idx[0]]], span_count(spray_all, idx) > 0])
+    # hold the paint speed on spray-on motions between two on-part (non-lead) waypoints
+    lead = np.zeros(len(tool_path), dtype=bool) if tool_path.lead is None else np.asarray(tool_path.lead, dtype=bool)
+    hold_all = spray_all & ~lead & ~np.concatenate([[False], lead[:-1]])
+    hold_u = np.concatenate([[hold_all[idx[0]]], span_count(hold_all, idx) == np.diff(idx)])
+    q = q_all[idx]
+    tcp = robot.fk_batch(q)[:, :3, 3]
+    path = build_joint_spline(q, tcp, spray_u, hold_u)
+
+    jl = JointLimits.from_robot(robot, limits)
+    ramp = float(limits.ramp_length if ramp_length is None else ramp_length)
+    # paint speed at the spray spot (standoff ahead along the spray axis) or at the TCP
+    offset = float(tool_path.standoff) if limits.speed_reference == "surface" else 0.0
+    track = spray.flow == "track_speed"
+    prob = _Problem(path, robot, jl, ramp, offset, hold=limits.speed_mode == "hold",
+                    min_ratio=float(spray.min_flow) if track else 1.0)
+    if speed_scale is not None:
+        scale = np.asarray(speed_scale, dtype=float)
+        if scale.shape != (len(tool_path),) or not np.all(np.isfinite(scale[idx]) & (scale[idx] > 0)):
+            raise TimingError(f"speed_scale: expected {len(tool_path)} positive shares of the paint speed, "
+                              f"got shape {scale.shape}")
+        assert path.s_all is not None  # build_joint_spline always sets it
+        prob.profile = (np.asarray(path.s_all, dtype=float), scale[idx])
+    return idx, path, prob, offset, track
+
+
+def stroke_speed_limits(
+    joint_path: JointPath, tool_path: ToolPath, robot: Robot, limits: LimitSettings, spray: SpraySettings,
+    *, ramp_length: float | None = None,
+) -> np.ndarray:
+    """(M,) fastest constant paint speed [m/s] the joint limits allow at each tool-path waypoint
+    (the slowest over the gridpoints of the held stroke motion it starts or ends; inf elsewhere),
+    measured at ``limits.speed_reference`` (:func:`~paintopt.timing.constraints.max_constant_speed`)."""
+    idx, path, prob, _, _ = _timing_problem(joint_path, tool_path, robot, limits, spray, ramp_length, None)
+    v, _, _, where = prob._stroke_speeds()
+    out = np.full(len(tool_path), np.inf)
+    if not len(v):
+        return out
+    k = np.asarray(prob.path.keep, dtype=int)
+    # each gridpoint lies in spline interval ``where``: it binds both of that interval's waypoints
+    usable_out = np.full(len(idx), np.inf)
+    for end in (0, 1):
+        w = k[np.clip(where + end, 0, len(k) - 1)]
+        np.minimum.at(usable_out, w, v)
+    out[idx] = usable_out
+    return out
+
+
+def _tracking_flow(robot: Robot, q: np.ndarray, spray: np.ndarray, dt: float, speed: float | np.ndarray,
+                   offset: float, min_flow: float) -> np.ndarray:
     """(K,) flow fraction per sample, sample-and-hold on ``[t_k, t_k+1)``: the mean speed of the
     paint-speed reference point (TCP, or ``offset`` [m] ahead on the spray axis) over the interval
-    divided by ``speed`` [m/s], clipped to ``[min_flow, 1]``; 0 where the spray is off. Film per
-    area ~ flow / speed, so it stays at its paint-speed value wherever the clip does not bind."""
+    divided by ``speed`` [m/s] (one value, or (K,) per sample), clipped to ``[min_flow, 1]``; 0 where
+    the spray is off. Film per area ~ flow / speed, so it stays at its paint-speed value wherever the
+    clip does not bind."""
     T = robot.fk_batch(q)
     p = T[:, :3, 3] + offset * T[:, :3, 2]
     v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
@@ -609,7 +671,8 @@ def _slowed_strokes(prob: _Problem, profile: SProfile, speed: float, idx: np.nda
     if not pinned.any():
         return []
     v = prob.w[pinned] * profile.sd[pinned]
-    slow = v < speed * (1.0 - _BAND) * 0.999  # not TOPP-RA's round-off at the band's edge
+    want = speed * prob.scale_at(prob.grid[pinned])  # the profile's speed there (paint speed without one)
+    slow = v < want * (1.0 - _BAND) * 0.999  # not TOPP-RA's round-off at the band's edge
     if not slow.any():
         return []
     v_c, joint, kind, where = prob._stroke_speeds()
@@ -619,13 +682,13 @@ def _slowed_strokes(prob: _Problem, profile: SProfile, speed: float, idx: np.nda
     for k in np.unique(stroke[slow]):
         mine = stroke == k
         i = np.flatnonzero(mine)[np.argmin(np.where(slow[mine], v[mine], np.inf))]
-        if v_c[i] < speed * (1.0 - _BAND):
+        if v_c[i] < want[i] * (1.0 - _BAND):
             cause = f"{_limit_name(joint[i], kind[i])} near waypoint {int(wp[i])}"
         else:
             cause = f"speeding up into / braking out of the stroke near waypoint {int(wp[i])}"
         out.append({
             "stroke": int(k), "waypoint": int(wp[i]), "min_speed_m_s": round(float(v[i]), 5),
-            "min_flow": round(float(min(max(v[i] / speed, prob.min_ratio), 1.0)), 4),
+            "min_flow": round(float(min(max(v[i] / want[i], prob.min_ratio), 1.0)), 4),
             "slowed_share": round(float(slow[mine].mean()), 4), "cause": cause,
         })
     return out

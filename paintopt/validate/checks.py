@@ -158,9 +158,13 @@ def speed_share(
     tolerance: float = 0.05,
     reference: str = "surface",
     dense: Dense | None = None,
+    speed_scale: np.ndarray | None = None,
 ) -> float:
     """Share of the spray-on TCP path length painted within ``+-tolerance`` of ``paint_speed``
     (with ``trajectory.flow``: the speed divided by the flow, which sets the film the same way).
+    With ``speed_scale`` ((M,) per tool-path waypoint, a speed profile as timed by
+    :func:`paintopt.timing.time_parameterize`) the speed wanted is ``paint_speed x speed_scale``,
+    linear in time between the waypoints' times.
 
     Spray-on = the time intervals between waypoints the tool path sprays into (from
     ``trajectory.waypoint_time``), without the lead-in / lead-out motions (off the part) when
@@ -193,7 +197,14 @@ def speed_share(
     total = step[on].sum()
     if total <= 0:
         return math.nan
-    good = on & (np.abs(speed - paint_speed) <= tolerance * paint_speed)
+    want: float | np.ndarray = paint_speed
+    if speed_scale is not None:
+        wt = np.asarray(trajectory.waypoint_time, dtype=float)
+        sc = np.asarray(speed_scale, dtype=float)
+        ok = np.isfinite(wt) & np.isfinite(sc)
+        order = np.argsort(wt[ok], kind="stable")
+        want = paint_speed * np.interp(mid, wt[ok][order], sc[ok][order])
+    good = on & (np.abs(speed - want) <= tolerance * want)
     return float(step[good].sum() / total)
 
 
@@ -225,6 +236,7 @@ def validate(
     *,
     world: CollisionWorld | None = None,
     reached: np.ndarray | None = None,
+    speed_scale: np.ndarray | None = None,
 ) -> Validation:
     """Check a trajectory independently of the code that made it.
 
@@ -237,6 +249,8 @@ def validate(
         world: a ``CollisionWorld`` (``distances(q)``); None skips the collision check.
         reached: (M,) waypoints the IK reached (JointPath.reached); others are not held to the
             target. Default: every waypoint with a finite waypoint time.
+        speed_scale: (M,) the speed profile the trajectory was timed with (share of
+            ``spray.paint_speed`` per waypoint); the speed check holds it to that profile.
     """
     tr = trajectory
     checks: list[ValidationCheck] = []
@@ -353,13 +367,14 @@ def validate(
             f"{_fmt_idx(bad_f, tr.t)}")
         add("flow", not bad_f.any(), float(bad_f.sum()), 0.0, "samples", why)
     share = speed_share(tr, robot, tool_path, paint_speed=spray.paint_speed, tolerance=limits.speed_tolerance,
-                        reference=limits.speed_reference, dense=d)
+                        reference=limits.speed_reference, dense=d, speed_scale=speed_scale)
     if math.isnan(share):
         add("tcp_speed", True, math.nan, limits.min_speed_share, "share", "nothing is sprayed", skipped=True)
     else:
         why = "" if share >= limits.min_speed_share else (
             f"only {100 * share:.1f} % of the spray-on length is within +-{100 * limits.speed_tolerance:g} % of "
-            f"{spray.paint_speed:g} m/s" + (" (speed / flow)" if tr.flow is not None else ""))
+            f"{spray.paint_speed:g} m/s" + (" x the speed profile" if speed_scale is not None else "")
+            + (" (speed / flow)" if tr.flow is not None else ""))
         add("tcp_speed", share >= limits.min_speed_share, share, limits.min_speed_share, "share", why)
     return _result(checks, tr, len(d.t), n_joint_viol, n_coll, min_clear, share, pos_err, axis_err)
 
