@@ -294,6 +294,9 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-wall", action="store_true", help="leave the wall-time runs out")
     p.add_argument("--batch", action="store_true",
                    help="batch throughput of the suite: solve x N, then batch on the serial, local and ray engines")
+    p.add_argument("--paint", action="store_true",
+                   help="the paint table: every problem (and real part) solved with the film-in-the-loop speed "
+                        "profile; cov, f, coverage, film, paint used, transfer efficiency, cycle time before / after")
 
     def run(a: argparse.Namespace) -> int:
         from rich.console import Console
@@ -304,8 +307,9 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
         if real is None and not a.no_real and Path(a.problems).is_dir() and (Path(a.problems) / "real").is_dir():
             real = Path(a.problems) / "real"
 
-        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all or a.wall or a.batch)
-        suite = a.all or not (a.scaling or a.compare or a.wall or a.batch or only_readme)
+        only_readme = (a.readme or a.write_readme) and not (a.scaling or a.compare or a.all or a.wall or a.batch
+                                                            or a.paint)
+        suite = a.all or not (a.scaling or a.compare or a.wall or a.batch or a.paint or only_readme)
         req = BenchRequest(
             problems=a.problems, out=a.out, solvers=parse_solvers(a.solvers), repeats=a.repeats, warmup=a.warmup,
             quick=a.quick, suite=suite, scaling=a.scaling or a.all, wall=(a.wall or suite) and not a.no_wall,
@@ -314,6 +318,7 @@ def _bench_args(p: argparse.ArgumentParser) -> None:
             waypoint_sizes=None if a.waypoint_sizes is None else sizes_arg(a.waypoint_sizes),
             readme=a.readme or a.all, write_readme=a.write_readme, timeout_s=a.timeout,
             real=None if a.no_real or not suite else real,
+            paint=a.paint or a.all, paint_real=None if a.no_real else real,
         )
         return run_bench(req, Console(width=None if sys.stdout.isatty() else 200))
 
@@ -329,6 +334,9 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-paint", action="store_true", help="skip the paint simulation")
     p.add_argument("--tune", action="store_true",
                    help="re-time at the paint speed that gives spray.target_thickness_um (re-simulated, re-validated)")
+    p.add_argument("--optimize-speed", action="store_true",
+                   help="fit a paint-speed profile along the strokes to the simulated film (spray.optimize: "
+                        "speed_profile; re-timed, re-simulated, re-validated)")
     p.add_argument("--no-playback", action="store_true", help="do not write playback.html")
     p.add_argument("--no-plots", action="store_true", help="do not draw plots/*.png (outputs.plots: false)")
     p.add_argument("--play", action="store_true", help="open the Meshcat playback after solving")
@@ -341,6 +349,8 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
         problem = load_problem(a.problem)
         if a.tune and a.no_paint:
             raise PaintoptError("--tune needs the paint simulation (drop --no-paint)")
+        if a.optimize_speed and a.no_paint:
+            raise PaintoptError("--optimize-speed needs the paint simulation (drop --no-paint)")
         if a.solver is not None:
             from paintopt.ik.registry import resolve_solver
 
@@ -357,7 +367,8 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             # page here: a second worker would import numpy, Pinocchio, pydantic... once more)
             drawn = ["plots"] if problem.outputs.plots and not a.no_plots else []
             with start_jobs(drawn) as jobs, _StageProgress() as progress:
-                result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress)
+                result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune,
+                                      optimize=True if a.optimize_speed else None, progress=progress)
                 progress("write", 0, 0)
                 out = write_outputs(result, playback=False if a.no_playback else None,
                                     plots=False if a.no_plots else None, target=target, background=jobs)

@@ -466,8 +466,62 @@ def render_batch(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _pct(x: Any) -> str:
+    return _fmt(None if x is None else 100 * x, ".1f")
+
+
+def render_paint(data: dict[str, Any]) -> str:
+    """The paint table of ``paint.json`` (:mod:`paintopt.bench.paint`): every problem's film at the
+    constant paint speed -> with the fitted speed profile, and the targets it is judged by."""
+    tg = data.get("targets") or {}
+    cov_t, cov_r, cover_t = tg.get("cov", 0.04), tg.get("cov_real", 0.06), tg.get("coverage", 0.99)
+    lines = [f"Each problem solved once with `spray.optimize: speed_profile` (`paintopt bench --paint`), "
+             f"before -> after the film-in-the-loop speed profile. cov = std / mean of the film over the planned "
+             f"footprint; f = RMS deviation from the target over the faceable surface, area-weighted, edges "
+             f"included, as a share of the target; coverage = share of the faceable surface with at least half "
+             f"the target; paint = liquid paint used; TE = transfer efficiency; cycle = trajectory duration; "
+             f"opt s = `timings_s.optimize`. Targets: cov <= {100 * cov_t:g} % (`problems/`), "
+             f"<= {100 * cov_r:g} % (`problems/real/`), coverage >= {100 * cover_t:g} %.", "",
+             "| problem | result | cov % | f % | coverage % | min-max um | paint ml | TE % | cycle s | profile | "
+             "opt s | targets |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    misses = []
+    for c in data.get("cases") or []:
+        name = f"real/{c.get('problem')}" if c.get("real") else str(c.get("problem"))
+        if c.get("status") != "ok":
+            err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")[:160]
+            lines.append(f"| {name} | **refused**: {err} |" + " |" * 10)
+            misses.append(f"{name}: refused")
+            continue
+        b, a = c.get("before") or {}, c.get("after") or {}
+
+        def pair(key: str, f: Callable[[Any], str], b: dict = b, a: dict = a) -> str:
+            return f"{f(b.get(key))} -> {f(a.get(key))}"
+
+        film = f"{_fmt(b.get('min_um'), '.0f')}-{_fmt(b.get('max_um'), '.0f')} -> " \
+               f"{_fmt(a.get('min_um'), '.0f')}-{_fmt(a.get('max_um'), '.0f')}"
+        rng = c.get("speed_range_m_s")
+        prof = str(c.get("optimize_status")) + (f" {rng[0]:.3f}-{rng[1]:.3f} m/s" if rng else "")
+        limit = cov_r if c.get("real") else cov_t
+        miss = []
+        if not (_ok(a.get("cov")) and a["cov"] <= limit):
+            miss.append(f"cov {_pct(a.get('cov'))} % > {100 * limit:g} %")
+        if not (_ok(a.get("coverage")) and a["coverage"] >= cover_t):
+            miss.append(f"coverage {_pct(a.get('coverage'))} % < {100 * cover_t:g} %")
+        if miss:
+            misses.append(f"{name}: " + ", ".join(miss))
+        lines.append(
+            f"| {name} | {c.get('result_status')} | {pair('cov', _pct)} | {pair('f', _pct)} | "
+            f"{pair('coverage', _pct)} | {film} | {pair('paint_used_ml', lambda x: _fmt(x, '.1f'))} | "
+            f"{pair('transfer_efficiency', _pct)} | {pair('cycle_time_s', lambda x: _fmt(x, '.1f'))} | {prof} | "
+            f"{_fmt(c.get('optimize_s'), '.1f')} | {'met' if not miss else '**NOT met**'} |")
+    lines += ["", f"Targets missed: {'; '.join(misses)}." if misses else "Every target met."]
+    for note in data.get("notes") or []:
+        lines.append(f"{note}")
+    return "\n".join(lines)
+
+
 def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wall: dict | None = None,
-           batch: dict | None = None) -> str:
+           batch: dict | None = None, paint: dict | None = None) -> str:
     """The Markdown performance section (without the markers)."""
 
     machine = next((d.get("machine") for d in (bench, wall, scaling, compare) if d and d.get("machine")), None)
@@ -506,6 +560,8 @@ def render(bench: dict | None, scaling: dict | None, compare: dict | None, *, wa
     lines += _compare_md(compare) if compare else ["Not run (`paintopt bench --compare`)."]
     lines += ["", "### Batch throughput", ""]
     lines += [render_batch(batch)] if batch else ["Not run (`paintopt bench --batch`)."]
+    lines += ["", "### Paint", ""]
+    lines += [render_paint(paint)] if paint else ["Not run (`paintopt bench --paint`)."]
     return "\n".join(lines).rstrip() + "\n"
 
 

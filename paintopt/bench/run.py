@@ -20,6 +20,7 @@ log = logging.getLogger(__name__)
 
 BENCH_JSON, SCALING_JSON, COMPARE_JSON, WALL_JSON = "bench.json", "scaling.json", "compare.json", "wall.json"
 BATCH_JSON = "batch.json"
+PAINT_JSON = "paint.json"
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,8 @@ class BenchRequest:
     real: Path | None = None
     wall: bool = False
     batch: bool = False
+    paint: bool = False
+    paint_real: Path | None = None
     readme: bool = False
     write_readme: Path | None = None
     timeout_s: float = 900.0
@@ -55,7 +58,7 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         raise PaintoptError(f"bench: --repeats must be >= 1 and --warmup >= 0, got {req.repeats}, {req.warmup}")
     from paintopt.export.folder import check_output_dir, record_files
 
-    writes = req.suite or req.scaling or req.compare or req.wall or req.batch
+    writes = req.suite or req.scaling or req.compare or req.wall or req.batch or req.paint
     out = Path(req.out)
     if writes:  # never into a folder of the user's; --readme alone only reads the JSON files there
         out = check_output_dir(req.out, merge=True)
@@ -127,6 +130,11 @@ def run_bench(req: BenchRequest, console: Any) -> int:
         folder = req.problems if Path(req.problems).is_dir() else Path(req.problems).parent
         bt = batch_throughput(folder, workers=2, timeout_s=max(req.timeout_s, 1800.0), progress=say)
         failed += _write_section(out / BATCH_JSON, bt, "batch throughput", _readme.render_batch, console)
+    if req.paint:
+        from paintopt.bench.paint import paint_bench
+
+        pb = paint_bench(req.problems, req.paint_real, timeout_s=req.timeout_s, progress=say)
+        failed += _write_section(out / PAINT_JSON, pb, "paint bench", _readme.render_paint, console)
     if req.readme or req.write_readme:
         text = render_from(out)
         if req.write_readme:
@@ -181,7 +189,7 @@ def render_from(out: Path | str) -> str:
     out = Path(out)
     return _readme.render(_suite.read_json(out / BENCH_JSON), _suite.read_json(out / SCALING_JSON),
                           _suite.read_json(out / COMPARE_JSON), wall=_suite.read_json(out / WALL_JSON),
-                          batch=_suite.read_json(out / BATCH_JSON))
+                          batch=_suite.read_json(out / BATCH_JSON), paint=_suite.read_json(out / PAINT_JSON))
 
 
 def _default_problem(problems: Path) -> Path:

@@ -36,10 +36,11 @@ MEMORY_METHOD = (
 
 
 def _tasks() -> dict[str, Any]:
-    from paintopt.bench import scaling, suite
+    from paintopt.bench import paint, scaling, suite
 
     return {
         "probe": probe,
+        "paint": paint.paint_case,
         "case": suite.bench_case,
         "compare": suite.compare_task,
         "scan_size": scaling.measure_scan_size,

@@ -50,7 +50,7 @@ from paintopt.paint.models import make_model
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.collision.world import CollisionWorld
     from paintopt.paint.stage import PaintSurface
-    from paintopt.problem import Problem
+    from paintopt.problem import Problem, SpraySettings
     from paintopt.robot.model import Robot
     from paintopt.types import JointPath, ToolPath, Trajectory, Validation
 
@@ -146,23 +146,24 @@ def stroke_knots(tool_path: ToolPath, waypoint_time: np.ndarray, *, spacing: flo
 
 
 def film_matrix(
-    problem: Problem,
     trajectory: Trajectory,
     robot: Robot,
     surface: PaintSurface,
-    tool_path: ToolPath,
     knots: StrokeKnots,
     d_now: np.ndarray,
+    spray: SpraySettings,
     *,
+    standoff: float,
     shadows: bool = True,
 ) -> tuple[sparse.csr_matrix, np.ndarray]:
     """``(A (N, J), b (N,))`` with ``film = A @ d + b`` [um] for knot dwell factors ``d`` (``d_now``
     gives the film of ``trajectory``), by :func:`paintopt.paint.deposit.simulate`'s arithmetic on the
-    actual valve state (:func:`~paintopt.paint.deposit.trajectory_valve_poses`)."""
+    actual valve state (:func:`~paintopt.paint.deposit.trajectory_valve_poses`), as
+    :func:`paintopt.paint.paint_problem` calls it (shadows by ``surface.mesh`` when ``shadows``;
+    ``standoff`` [m] = ``coverage.standoff``)."""
     from paintopt.paint.deposit import trajectory_valve_poses
 
-    spray = problem.spray
-    standoff = float(problem.coverage.standoff)
+    standoff = float(standoff)
     poses, t, flow = trajectory_valve_poses(trajectory, robot, spray)
     model = make_model(spray)
     pts, nrm = np.asarray(surface.points, dtype=float), np.asarray(surface.normals, dtype=float)
@@ -258,10 +259,16 @@ class SpeedProfile:
     rounds: tuple[dict[str, Any], ...] = field(default=())
 
 
-def _figures(res: PaintResult, trajectory: Trajectory) -> dict[str, Any]:
+def film_figures(res: PaintResult, trajectory: Trajectory, spray: SpraySettings) -> dict[str, Any]:
+    """The film and paint-use figures of one trajectory: cov, f, coverage, film [um], paint used
+    [ml] (:func:`paintopt.pipeline.paint_use`), transfer efficiency, cycle time [s]."""
+    from paintopt.pipeline import paint_use
+
+    use = paint_use(trajectory, spray, res)
     return {"cov": res.cov, "f": res.f_rms, "coverage": res.coverage, "mean_um": res.mean_thickness_um,
-            "min_um": res.min_um, "max_um": res.max_um, "transfer_efficiency": res.transfer_efficiency,
-            "spray_time_s": res.spray_time_s, "cycle_time_s": float(trajectory.duration)}
+            "min_um": res.min_um, "max_um": res.max_um, "paint_used_ml": use["paint_used_ml"],
+            "transfer_efficiency": res.transfer_efficiency, "spray_time_s": res.spray_time_s,
+            "cycle_time_s": float(trajectory.duration)}
 
 
 def _predicted(film: np.ndarray, res: PaintResult) -> dict[str, float]:
@@ -352,7 +359,7 @@ def optimize_speed_profile(
     offset = float(tool_path.standoff) if limits.speed_reference == "surface" else 0.0
     h = float(spacing if spacing is not None else spray.length)
     knots = stroke_knots(tool_path, trajectory.waypoint_time, spacing=h, offset=offset)
-    before = _figures(paint_result, trajectory)
+    before = film_figures(paint_result, trajectory, spray)
     base: dict[str, Any] = {"knot_spacing_m": h, "knots": len(knots), "strokes": len(knots.strokes),
                             "before": before, "paths_changed": False,
                             "note": "speed along the strokes only; the strokes' paths and spacing are unchanged"}
@@ -378,7 +385,7 @@ def optimize_speed_profile(
     best_res, best_tr, best_val, best_scale = paint_result, trajectory, None, None
     log_rounds: list[dict[str, Any]] = []
     for rnd in range(rounds):
-        A, b = film_matrix(problem, best_tr, robot, surface, tool_path, knots, d_now)
+        A, b = film_matrix(best_tr, robot, surface, knots, d_now, spray, standoff=problem.coverage.standoff)
         model_film = A @ d_now + b
         err = float(np.max(np.abs(model_film - best_res.thickness_um)) / max(best_res.target_thickness_um, 1e-12))
         d_new = solve_dwell(A, b, best_res, lo, hi, d_now, knots, smoothness=smoothness)
@@ -429,7 +436,7 @@ def optimize_speed_profile(
         log.info("speed profile: no step lowered f (%.4f); trajectory unchanged", paint_result.f_rms)
         return SpeedProfile("unchanged", {**summary, "status": "unchanged",
                                           "reason": "no retimed step lowered f with the validation passing"})
-    after = _figures(best_res, best_tr)
+    after = film_figures(best_res, best_tr, spray)
     per_stroke = []
     speed = float(spray.paint_speed)
     for k, (a, b) in zip(knots.strokes, zip(knots.first[:-1], knots.first[1:], strict=True), strict=True):
@@ -450,4 +457,5 @@ def optimize_speed_profile(
     return SpeedProfile("optimized", summary, best_scale, best_tr, best_val, best_res, tuple(log_rounds))
 
 
-__all__ = ["SpeedProfile", "StrokeKnots", "film_matrix", "optimize_speed_profile", "solve_dwell", "stroke_knots"]
+__all__ = ["SpeedProfile", "StrokeKnots", "film_figures", "film_matrix", "optimize_speed_profile", "solve_dwell",
+           "stroke_knots"]
