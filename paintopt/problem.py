@@ -526,10 +526,11 @@ class SpraySettings(_Model):
         "output is switched off that much earlier"
     )
     optimize: Literal["off", "speed_profile"] = Field(
-        default="off", description="speed_profile: after the paint simulation, re-time the strokes with a paint-speed "
-        "profile fitted to the simulated film (slower where thin, faster where thick, within the joint limits; "
-        "paintopt.paint.optimize), re-simulated and re-validated; kept only if it lowers the film's RMS deviation "
-        "from the target"
+        default="speed_profile",
+        description="speed_profile: after the paint simulation, re-time the strokes with a paint-speed profile fitted "
+        "to the simulated film (slower where thin, faster where thick, within the joint limits; paintopt.paint."
+        "optimize), re-simulated and re-validated; kept only if it lowers the film's RMS deviation from the target; "
+        "off: the paint speed everywhere",
     )
 
 

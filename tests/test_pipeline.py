@@ -233,7 +233,7 @@ def test_tune_rescales_the_speed_to_the_target_film(box_problem):
     problem = box_problem.model_copy(
         update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": target})}
     )
-    result = pipeline.run(problem, tune=True)
+    result = pipeline.run(problem, tune=True, optimize=False)  # the speed profile would move the speeds again
     t = result.report["tuning"]
     assert result.ok and t["status"] == "tuned"
     # film ~ 1 / speed: the speed grows by the film's ratio
@@ -249,7 +249,7 @@ def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
     problem = box_problem.model_copy(
         update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": 10.0, "flow": "constant"})}
     )
-    result = pipeline.run(problem, tune=True)
+    result = pipeline.run(problem, tune=True, optimize=False)
     t = result.report["tuning"]
     assert result.ok and t["status"] == "limited"
     old = box_problem.spray.paint_speed

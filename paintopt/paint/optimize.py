@@ -69,6 +69,12 @@ SMOOTHNESS = 2.0e-3
 ROUNDS = 2
 #: step halvings when a retimed step does not improve the film
 HALVINGS = 2
+#: re-solves with the knots near waypoints the timing could not hold kept at their speed
+TIMING_RETRIES = 3
+#: covered points the fit would thin below GUARD_MARGIN x the coverage threshold weigh this much more
+GUARD_WEIGHT = 25.0
+GUARD_MARGIN = 1.05
+GUARD_ROUNDS = 3
 
 
 @dataclass(frozen=True)
@@ -291,12 +297,19 @@ def _smoothness(knots: StrokeKnots) -> sparse.csr_matrix:
 
 
 def solve_dwell(A: sparse.csr_matrix, b: np.ndarray, res: PaintResult, lo: np.ndarray, hi: np.ndarray,
-                d0: np.ndarray, knots: StrokeKnots, *, smoothness: float = SMOOTHNESS) -> np.ndarray:
-    """The knots' dwell factors minimising ``f^2 + smoothness x sum steps^2`` within ``[lo, hi]``."""
+                d0: np.ndarray, knots: StrokeKnots, *, smoothness: float = SMOOTHNESS,
+                guard: np.ndarray | None = None) -> np.ndarray:
+    """The knots' dwell factors minimising ``f^2 + smoothness x sum steps^2`` within ``[lo, hi]``.
+
+    ``guard``: (N,) points whose rows weigh :data:`GUARD_WEIGHT` times more (covered points the
+    plain fit would thin below the coverage threshold)."""
     face = np.asarray(res.faceable, dtype=bool)
     rows = face & (np.asarray(A.getnnz(axis=1)) > 0)
     target = res.target_thickness_um
-    w = np.sqrt(res.area[rows] / max(float(res.area[face].sum()), 1e-30)) / target
+    w = np.sqrt(res.area / max(float(res.area[face].sum()), 1e-30)) / target
+    if guard is not None:
+        w = np.where(guard, math.sqrt(GUARD_WEIGHT) * w, w)
+    w = w[rows]
     M = sparse.diags(w) @ A[rows]
     rhs = w * (target - b[rows])
     D = _smoothness(knots)
@@ -305,8 +318,38 @@ def solve_dwell(A: sparse.csr_matrix, b: np.ndarray, res: PaintResult, lo: np.nd
     sol = lsq_linear(big, y, bounds=(lo, hi), method="trf", lsmr_tol="auto", max_iter=200)
     d = np.clip(sol.x, lo, hi)
     log.debug("speed profile: lsq %s, cost %.4g (start %.4g)", sol.status, sol.cost,
-              0.5 * float(np.sum((big @ d0 - y) ** 2)))
+              0.5 * float(np.sum((big @ np.clip(d0, lo, hi) - y) ** 2)))
     return d
+
+
+def _guarded_dwell(A: sparse.csr_matrix, b: np.ndarray, res: PaintResult, lo: np.ndarray, hi: np.ndarray,
+                   d0: np.ndarray, knots: StrokeKnots, smoothness: float) -> tuple[np.ndarray, int]:
+    """:func:`solve_dwell`, re-solved with the covered points it would thin below the coverage
+    threshold guarded (at most :data:`GUARD_ROUNDS` times): ``(d, guarded points)``."""
+    limit = res.coverage_threshold * res.target_thickness_um
+    covered = np.asarray(res.faceable, dtype=bool) & (res.thickness_um >= limit)
+    guard = np.zeros(len(b), dtype=bool)
+    d = solve_dwell(A, b, res, lo, hi, d0, knots, smoothness=smoothness)
+    for _ in range(GUARD_ROUNDS):
+        low = covered & ~guard & (A @ d + b < GUARD_MARGIN * limit)
+        if not low.any():
+            break
+        guard |= low
+        d = solve_dwell(A, b, res, lo, hi, d0, knots, smoothness=smoothness, guard=guard)
+    return d, int(guard.sum())
+
+
+def _knots_near(knots: StrokeKnots, waypoints: list[int]) -> np.ndarray:
+    """Indices of the knots whose hat functions reach the given waypoints, and their neighbours."""
+    w = np.asarray([i for i in waypoints if 0 <= i < len(knots.wp_stroke) and knots.wp_stroke[i] >= 0], dtype=int)
+    if not len(w):
+        return np.zeros(0, dtype=int)
+    a, b, _, _ = knots.hat(knots.wp_stroke[w], knots.wp_s[w])
+    near = np.unique(np.concatenate([a - 1, a, b, b + 1]))
+    # neighbours only within the same stroke
+    stroke = knots.stroke[np.clip(near, 0, len(knots) - 1)]
+    near = near[(near >= 0) & (near < len(knots))]
+    return near[np.isin(knots.stroke[near], np.unique(stroke))]
 
 
 def _waypoint_scale(knots: StrokeKnots, d: np.ndarray) -> np.ndarray:
@@ -388,10 +431,13 @@ def optimize_speed_profile(
         A, b = film_matrix(best_tr, robot, surface, knots, d_now, spray, standoff=problem.coverage.standoff)
         model_film = A @ d_now + b
         err = float(np.max(np.abs(model_film - best_res.thickness_um)) / max(best_res.target_thickness_um, 1e-12))
-        d_new = solve_dwell(A, b, best_res, lo, hi, d_now, knots, smoothness=smoothness)
-        entry: dict[str, Any] = {"round": rnd + 1, "model_max_error": err, "f_start": best_res.f_rms}
+        lo_r = lo.copy()  # raised where the timing could not follow a faster stretch
+        d_new, guarded = _guarded_dwell(A, b, best_res, lo_r, hi, d_now, knots, smoothness)
+        entry: dict[str, Any] = {"round": rnd + 1, "model_max_error": err, "f_start": best_res.f_rms,
+                                 "guarded_points": guarded}
         accepted = False
-        for half in range(HALVINGS + 1):
+        half, retries = 0, 0
+        while half <= HALVINGS:
             alpha = 0.5**half
             d_try = np.exp((1 - alpha) * np.log(d_now) + alpha * np.log(d_new))
             pred = _predicted(A @ d_try + b, best_res)
@@ -402,6 +448,15 @@ def optimize_speed_profile(
             except TimingError as exc:
                 step["rejected"] = f"timing: {exc}"
                 entry.setdefault("steps", []).append(step)
+                near = _knots_near(knots, list(exc.slow_waypoints or []))
+                if retries < TIMING_RETRIES and len(near) and np.any(lo_r[near] < d_now[near]):
+                    # keep the stretches the arm could not follow at their current speed (or slower)
+                    retries += 1
+                    lo_r[near] = np.maximum(lo_r[near], np.minimum(d_now[near], hi[near]))
+                    d_new, guarded = _guarded_dwell(A, b, best_res, lo_r, hi, d_now, knots, smoothness)
+                    step["retry"] = f"{len(near)} knots near waypoints the timing could not hold kept at their speed"
+                else:
+                    half += 1
                 continue
             val = validate(tr, robot, tool_path, limits, spray, world=world, reached=joint_path.reached,
                            speed_scale=scale)
@@ -416,6 +471,7 @@ def optimize_speed_profile(
             entry.setdefault("steps", []).append(step)
             if "rejected" in step:
                 log.info("speed profile: round %d step %.2f rejected (%s)", rnd + 1, alpha, step["rejected"])
+                half += 1
                 continue
             best_res, best_tr, best_val, best_scale, d_now = res, tr, val, scale, d_try
             accepted = True

@@ -150,22 +150,29 @@ def _cov(res) -> float:
     return float(np.sqrt(np.sum(a * (t - mean) ** 2) / a.sum()) / mean)
 
 
+def _off(problem):
+    return problem.model_copy(update={"spray": problem.spray.model_copy(update={"optimize": "off"})})
+
+
 @pytest.mark.slow
 def test_flat_panel_film_flatter_within_limits():
     from paintopt import pipeline
     from paintopt.problem import load_problem
 
     problem = load_problem(ROOT / "problems" / "flat_panel.yaml")
-    off = pipeline.run(problem)
-    on = pipeline.run(problem, optimize=True)
+    assert problem.spray.optimize == "speed_profile"  # the default
+    off = pipeline.run(_off(problem))
+    on = pipeline.run(problem)
     assert off.speed_profile is None and "speed_profile" not in off.report
     assert on.speed_profile is not None and on.speed_profile["status"] == "optimized"
+    assert on.report["speed_profile"]["status"] == "optimized" and "optimize" in on.timings_s
     assert on.ok and on.validation.ok
     # the independent figures: f (faceable, edges included) and cov both lower, coverage kept
     assert _rms_faceable(on.paint) < 0.9 * _rms_faceable(off.paint)
     assert _cov(on.paint) < _cov(off.paint)
     assert on.paint.coverage >= off.paint.coverage - 1e-9
     assert on.speed_profile["after"]["f"] == pytest.approx(_rms_faceable(on.paint), rel=1e-9)
+    assert on.speed_profile["before"]["f"] == pytest.approx(_rms_faceable(off.paint), rel=1e-9)
     # the profile within its bounds, the joint limits by finite differences of the samples
     sc = on.speed_scale[np.isfinite(on.trajectory.waypoint_time) & (on.tool_path.stroke >= 0)]
     assert sc.min() >= MIN_SCALE - 1e-9 and sc.max() <= 2.0 + 1e-9 and np.ptp(sc) > 0.01
@@ -180,15 +187,14 @@ def test_flat_panel_film_flatter_within_limits():
 
 
 @pytest.mark.slow
-def test_off_is_todays_solve():
-    """``spray.optimize: off`` (the default) never runs the optimiser: the trajectory is the one
-    timed at the paint speed (same samples as timing the solve's joint path again)."""
+def test_off_is_the_constant_speed_solve():
+    """``spray.optimize: off`` never runs the optimiser: the trajectory is the one timed at the
+    paint speed (the same samples as timing the solve's joint path again)."""
     from paintopt import pipeline
     from paintopt.problem import load_problem
 
-    problem = load_problem(ROOT / "problems" / "flat_panel.yaml")
-    assert problem.spray.optimize == "off"
-    r = pipeline.run(problem, paint=True)
+    problem = _off(load_problem(ROOT / "problems" / "flat_panel.yaml"))
+    r = pipeline.run(problem)
     assert r.speed_profile is None and r.speed_scale is None and "optimize" not in r.timings_s
     again = time_parameterize(r.joint_path, r.tool_path, r.robot, problem.limits, problem.spray)
     np.testing.assert_array_equal(again.q, r.trajectory.q)
