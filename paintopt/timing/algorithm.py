@@ -289,10 +289,10 @@ class _Problem:
     def solve(self, speed: float, vel_factor: float, acc_factor: float) -> np.ndarray | None:
         """sd at the gridpoints, or None when TOPP-RA finds the problem infeasible."""
         on, pinned = _speed_band(self.path, self.grid, self.ramp_length)
-        if self.profile is not None:  # a speed profile along the strokes: the band follows it
-            speed = speed * self.scale_at(self.grid)
-        v_lo = np.where(pinned & self.hold, speed * self.band_lo, 0.0)
-        v_hi = np.where(on, speed, np.inf)
+        # with a speed profile along the strokes the band follows it
+        want: float | np.ndarray = speed if self.profile is None else speed * self.scale_at(self.grid)
+        v_lo = np.where(pinned & self.hold, want * self.band_lo, 0.0)
+        v_hi = np.where(on, want, np.inf)
         constraints = self.limits.toppra_constraints(vel_factor=vel_factor, acc_factor=acc_factor)
         constraints.append(TcpSpeedBand(self.grid, self.w, v_lo, v_hi))
         algo = ta.TOPPRA(constraints, self.path, gridpoints=self.grid, solver_wrapper="seidel")
@@ -353,10 +353,11 @@ class _Problem:
     def slow_waypoints(self, speed: float) -> np.ndarray:
         """Indices (into the timed joint path's waypoints) near which the strokes cannot hold ``speed``."""
         v, _, _, where = self._stroke_speeds()
+        want: float | np.ndarray = speed
         if self.profile is not None:
             _, pinned = _speed_band(self.path, self.grid, self.ramp_length)
-            speed = speed * self.scale_at(self.grid[pinned])
-        return self.waypoint_of(np.unique(where[v < speed]))
+            want = speed * self.scale_at(self.grid[pinned])
+        return self.waypoint_of(np.unique(where[v < want]))
 
     def unheld_waypoints(self, speed: float) -> tuple[np.ndarray, str]:
         """Indices (as :meth:`slow_waypoints`) where no timing can keep the strokes at

@@ -199,3 +199,34 @@ def test_wall_times_lead_the_section_and_are_judged():
     failed = {t.target: t for t in verdicts(None, None, None, wall={"status": "failed", "error": "boom"})
               if t.area == "time to result"}
     assert all(t.status == UNMEASURED and t.value == "boom" for t in failed.values())
+
+
+def _paint_case(problem, before, after, real=False, status="ok"):
+    row = lambda cov, cover: {"cov": cov, "f": cov + 0.01, "coverage": cover, "min_um": 40.0, "max_um": 60.0,  # noqa: E731
+                              "paint_used_ml": 10.0, "transfer_efficiency": 0.8, "cycle_time_s": 20.0}
+    c = {"problem": problem, "status": status, "real": real, "result_status": "ok", "optimize_status": "optimized",
+         "speed_range_m_s": [0.18, 0.22], "optimize_s": 1.0, "before": row(*before), "after": row(*after)}
+    if status != "ok":
+        c["error"] = "TimingError: too fast"
+    return c
+
+
+def test_paint_table_judges_each_problem_after_the_profile():
+    from paintopt.app.readme import render_paint
+
+    data = {"targets": {"cov": 0.04, "cov_real": 0.06, "coverage": 0.99}, "cases": [
+        _paint_case("flat_panel", (0.035, 1.0), (0.027, 1.0)),
+        _paint_case("hood", (0.075, 1.0), (0.045, 1.0)),          # cov above 4 % after
+        _paint_case("teapot", (0.07, 0.995), (0.055, 0.995), real=True),  # within the real parts' 6 %
+        _paint_case("beetle", (0.5, 0.6), (0.4, 0.62), real=True),
+        _paint_case("drum", (0.03, 1.0), (0.03, 1.0), status="failed"),
+    ]}
+    text = render_paint(data)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    assert rows["flat_panel"].endswith("| met |") and "3.5 -> 2.7" in rows["flat_panel"]
+    assert "**NOT met**" in rows["hood"]
+    assert rows["real/teapot"].endswith("| met |")
+    assert "**NOT met**" in rows["real/beetle"] and "refused" in rows["drum"]
+    assert "hood: cov 4.5 % > 4 %" in text and "real/beetle: cov 40.0 % > 6 %, coverage 62.0 % < 99 %" in text
+    assert "### Paint" in render(None, None, None, paint=data)
+    assert "Not run (`paintopt bench --paint`)" in render(None, None, None)
