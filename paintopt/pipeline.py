@@ -324,17 +324,22 @@ def run(
             paint_result = tuned.paint
     speed_profile, speed_scale = None, None
     if (problem.spray.optimize == "speed_profile" if optimize is None else optimize) and paint_result is not None:
+        from paintopt.exceptions import PaintoptError
         from paintopt.paint.optimize import optimize_speed_profile
 
         say("optimize", 0, 0)
         start, start_paint = trajectory, paint_result
-        opt = clock.time("optimize", lambda: optimize_speed_profile(
-            problem, robot, tool_path, joint_path, world, surface, start,
-            start_paint))
-        speed_profile = opt.summary
-        if opt.trajectory is not None and opt.validation is not None and opt.paint is not None:
-            trajectory, validation, paint_result, speed_scale = opt.trajectory, opt.validation, opt.paint, \
-                opt.speed_scale
+        try:
+            opt = clock.time("optimize", lambda: optimize_speed_profile(
+                problem, robot, tool_path, joint_path, world, surface, start, start_paint))
+        except PaintoptError as exc:  # an optional improvement: the constant-speed solve stands
+            log.warning("speed profile: not applied: %s", exc)
+            speed_profile = {"status": "failed", "reason": str(exc)}
+        else:
+            speed_profile = opt.summary
+            if opt.trajectory is not None and opt.validation is not None and opt.paint is not None:
+                trajectory, validation, paint_result, speed_scale = opt.trajectory, opt.validation, opt.paint, \
+                    opt.speed_scale
     clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 

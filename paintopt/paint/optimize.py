@@ -487,7 +487,7 @@ def optimize_speed_profile(
             entry["next_round"] = "not needed: the simulated film matches the linear prediction"
             break
     wall = time.perf_counter() - t0
-    summary = {**base, "rounds": log_rounds, "wall_s": wall}
+    summary = {**base, "rounds": log_rounds}  # its time is timings_s.optimize (no clock readings here)
     if best_scale is None or best_val is None:
         log.info("speed profile: no step lowered f (%.4f); trajectory unchanged", paint_result.f_rms)
         return SpeedProfile("unchanged", {**summary, "status": "unchanged",
