@@ -597,7 +597,8 @@ def _print_summary(result, out: Path) -> None:
         ("collisions", fmt(r.get("collisions"))),
         ("min clearance", fmt(r.get("min_clearance_mm"), " mm")),
         ("duration", fmt(r.get("duration_s"), " s")),
-        (f"spray length within {100 * result.problem.limits.speed_tolerance:g} % of paint speed",
+        (f"spray length within {100 * result.problem.limits.speed_tolerance:g} % of paint speed"
+         + (" (profile)" if result.speed_scale is not None else ""),
          pct(r.get("tcp_speed_within_tolerance"))),
     ]
     slowed = r.get("slowed_strokes") or []
@@ -631,6 +632,16 @@ def _print_summary(result, out: Path) -> None:
                     f"target {tuning['target_thickness_um']:.3g} um)",
                 )
             )
+    prof = r.get("speed_profile")
+    if prof:
+        if prof.get("status") == "optimized":
+            b, a = prof["before"], prof["after"]
+            lo, hi = prof["speed_range_m_s"]
+            rows.append(("paint speed profile", f"{lo:.3g}-{hi:.3g} m/s: film cov {pct(b['cov'])} -> {pct(a['cov'])}, "
+                         f"f {pct(b['f'])} -> {pct(a['f'])}, cycle {b['cycle_time_s']:.3g} -> "
+                         f"{a['cycle_time_s']:.3g} s"))
+        else:
+            rows.append(("paint speed profile", f"{prof.get('status')}: {prof.get('reason', '')}"))
     if result.problem.outputs.ros2:
         from paintopt.export.ros2 import BAG, GOAL_YAML, MAX_ARG_BYTES, MESSAGE_YAML
 
