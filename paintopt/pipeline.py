@@ -201,6 +201,7 @@ def run(
     tune: bool = False,
     progress: ProgressFn | None = None,
     rng: np.random.Generator | None = None,
+    film_history: bool | None = None,
 ) -> SolveResult:
     """Scan -> normals -> path -> IK -> feasibility -> timing -> validation -> paint.
 
@@ -214,6 +215,9 @@ def run(
             speed and ``result.tuning`` says what changed. Needs ``paint``.
         progress: ``progress(stage, done, total)`` callback for a progress display.
         rng: random generator for the simulated scan; default ``default_rng(problem.scan.seed)``.
+        film_history: the paint simulation also records when the film built up (``result.paint.history``,
+            what the playback page shows over time; ~20 % more paint time); default
+            ``problem.outputs.playback`` (pass False when the page will not be written).
 
     Raises:
         ScanError, CoverageError, NoSolutionFound, TimingError: a stage could not finish.
@@ -233,6 +237,7 @@ def run(
 
     say = progress or _no_progress
     solver_name = solver or problem.ik.solver
+    history = problem.outputs.playback if film_history is None else bool(film_history)
     clock = _Clock()
     preload()
     t_total = time.perf_counter()
@@ -240,7 +245,8 @@ def run(
     from paintopt.place import auto_pose_requested
 
     if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
-        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng)
+        return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng,
+                             film_history=film_history)
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -295,7 +301,7 @@ def run(
         say("paint", 0, 0)
         def simulate_paint():
             surface = paint_surface(problem, cloud)
-            return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface)
+            return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface, history=history)
 
         surface, paint_result = clock.time("paint", simulate_paint)
     tuning = None
@@ -304,7 +310,7 @@ def run(
         simulated = paint_result
         tuned = clock.time(
             "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, simulated,
-                                             surface=surface)
+                                             surface=surface, history=history)
         )
         tuning = tuned.summary
         if tuned.trajectory is not None:
@@ -660,6 +666,7 @@ def tune_paint_speed(
     *,
     surface: PaintSurface | None = None,
     tolerance: float = 0.01,
+    history: bool = False,
 ) -> SpeedTuned:
     """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.
 
@@ -667,6 +674,8 @@ def tune_paint_speed(
     validation are repeated. A speed the limits cannot hold (TimingError) caps the tuning at the
     fastest speed the timing stage reports feasible. ``surface``: the paint surface
     ``paint_result`` was simulated on (:func:`paintopt.paint.paint_surface`; sampled when None).
+    ``history``: the re-simulations record the film history (any of them may be the result; for
+    the playback page).
     """
     from paintopt.exceptions import TimingError
     from paintopt.paint import paint_problem, paint_surface
@@ -680,7 +689,8 @@ def tune_paint_speed(
     def simulate_at(spray):
         tr = time_parameterize(joint_path, tool_path, robot, problem.limits, spray)
         timed[spray.paint_speed] = tr
-        return paint_problem(problem.model_copy(update={"spray": spray}), tr, robot, cloud=cloud, surface=surface)
+        return paint_problem(problem.model_copy(update={"spray": spray}), tr, robot, cloud=cloud, surface=surface,
+                             history=history)
 
     base = {"target_thickness_um": problem.spray.target_thickness_um, "old_speed": problem.spray.paint_speed,
             "old_mean_thickness_um": paint_result.mean_thickness_um}

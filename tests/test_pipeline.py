@@ -242,6 +242,8 @@ def test_tune_rescales_the_speed_to_the_target_film(box_problem):
     assert result.problem.spray.paint_speed == pytest.approx(t["new_speed"])
     assert _tcp_speed_while_spraying(result) == pytest.approx(t["new_speed"], rel=0.03)
     assert "tune" in result.timings_s
+    # outputs.playback (on by default): the tuned film carries its history for the page
+    assert box_problem.outputs.playback and result.paint.history is not None
 
 
 def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
@@ -249,9 +251,10 @@ def test_tune_caps_the_speed_at_what_the_limits_hold(box_problem):
     problem = box_problem.model_copy(
         update={"spray": box_problem.spray.model_copy(update={"target_thickness_um": 10.0, "flow": "constant"})}
     )
-    result = pipeline.run(problem, tune=True)
+    result = pipeline.run(problem, tune=True, film_history=False)
     t = result.report["tuning"]
     assert result.ok and t["status"] == "limited"
+    assert result.paint.history is None  # no playback page: no film history recorded
     old = box_problem.spray.paint_speed
     assert old < t["new_speed"] <= t["speed_limit"]
     assert result.report["paint"]["mean_thickness_um"] > 10.0

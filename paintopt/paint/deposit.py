@@ -5,16 +5,26 @@ sample-and-hold (``spray[k]`` holds on ``[t_k, t_k+1)``), each spraying interval
 sub-steps so the pattern moves less than ``max_step_fraction`` x its half-length ``b`` per step
 (position and the rotation's sweep at the standoff both count), and the rate is taken at each
 sub-step's midpoint pose (position linear, orientation slerp). Only surface points near the
-pattern are visited: a KD-tree over the surface points is queried around each sub-step's aim
-point ``gun + h z`` with the radius that holds the pattern cone between depths ``h -+ depth_tolerance``.
+pattern are visited: a point counts for a sub-step if it lies within the radius that holds the
+pattern cone between depths ``h -+ depth_tolerance`` around the aim point ``gun + h z`` and inside
+the pattern's box seen from the gun. Consecutive sub-steps share one KD-tree query and their
+point-in-pattern tests run on small dense arrays (:func:`_pattern_pairs`); the closed-form rate is
+evaluated only on the pairs kept.
 Shadowing (optional, with the part mesh): a pair counts only if the segment gun->point meets the
-mesh nowhere before the point (Open3D ``RaycastingScene``).
+mesh nowhere before the point (Open3D ``RaycastingScene``, an any-hit test).
+
+Accuracy: the film equals the pair-by-pair evaluation of the same model (every point x every
+sub-step, e.g. ``SprayModel.surface_rate``) up to floating-point round-off: the tests hold it to
+max |dT| <= 1e-6 x the target thickness (1e-14 relative seen on the default problem), shadows
+included (a shadow test decides differently only for a mesh hit within float32 round-off,
+~1e-8 m, of ``shadow_tolerance`` before the point).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterator
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -34,10 +44,10 @@ if TYPE_CHECKING:  # pragma: no cover
 
 log = logging.getLogger(__name__)
 
-# pairs per vectorised block: small enough that the temporaries stay in cache (3x faster than 400k)
+# kept pairs per vectorised block: small enough that the temporaries stay in cache
 _PAIR_BLOCK = 16_384
-# candidate pairs per tree-tree query (bounds the pair list's memory, ~16 B a pair)
-_QUERY_PAIRS = 1_000_000
+# consecutive sub-steps sharing one KD-tree query (their aim points lie within ~B x the sub-step)
+_BATCH = 16
 
 
 def _check_inputs(
@@ -127,6 +137,20 @@ class _Shadows:
         rays = np.hstack([origins, d / np.maximum(dist, 1e-12)[:, None]]).astype(np.float32)
         hit = self.scene.cast_rays(self._o3d.core.Tensor(rays))["t_hit"].numpy()
         return ~(hit < dist - self.tolerance)
+
+    def visible_from(self, origins: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """:meth:`visible` of the points ``origins + d``: an any-hit test of each segment up to
+        ``tolerance`` before its point (Embree stops at the first hit; ~4x faster than the
+        closest hit). The same answer but for hits within float32 round-off (~1e-8 m) of that distance."""
+        # the direction scaled to the segment's length less the tolerance: t in [0, 1] spans it
+        scale = 1.0 - self.tolerance / np.sqrt(np.einsum("ij,ij->i", d, d))
+        rays = np.empty((len(d), 6), dtype=np.float32)
+        rays[:, :3] = origins
+        np.multiply(d, scale[:, None], out=rays[:, 3:], casting="same_kind")
+        out = ~self.scene.test_occlusions(self._o3d.core.Tensor.from_numpy(rays), tnear=0.0, tfar=1.0).numpy()
+        # a point within the tolerance of the gun: nothing can be before it
+        out |= scale <= 0.0
+        return out
 
 
 def estimate_point_area(points: np.ndarray, *, total_area: float | None = None, k: int = 8) -> np.ndarray:
@@ -229,32 +253,23 @@ def simulate(
     shadow = _Shadows(mesh, shadow_tolerance) if use_shadows and mesh is not None else None
 
     if len(dt):
-        tree = cKDTree(pts)
-        aim = gun + standoff * rot[:, :, 2]
-        # sub-steps in chunks so the pair list stays bounded; pairs from one C-level tree-tree query
-        est = n * min(1.0, math.pi * radius**2 / _bbox_area(pts))
-        chunk = int(np.clip(_QUERY_PAIRS / max(est, 1.0), 1, len(dt)))
-        for s0 in range(0, len(dt), chunk):
-            s1 = min(len(dt), s0 + chunk)
-            pairs = cKDTree(aim[s0:s1]).sparse_distance_matrix(tree, radius, output_type="ndarray")
-            for b0 in range(0, len(pairs), _PAIR_BLOCK):
-                blk = pairs[b0 : b0 + _PAIR_BLOCK]
-                ii = blk["i"].astype(np.int64) + s0
-                jj = blk["j"].astype(np.int64)
-                ii, jj, rate, in_fp = _pair_rates(model, pts, nrm, gun, rot, ii, jj, standoff, ea, eb, footprint_scale,
-                                                  cos_incidence)
-                if shadow is not None:
-                    test = (rate > 0) | in_fp
-                    if test.any():
-                        vis = np.ones(len(jj), dtype=bool)
-                        vis[test] = shadow.visible(gun[ii[test]], pts[jj[test]])
-                        rate = np.where(vis, rate, 0.0)
-                        in_fp &= vis
-                film = rate * dt[ii]
-                thickness += np.bincount(jj, weights=film, minlength=n)
-                if recorder is not None:
-                    recorder.add(ii, jj, film)
-                footprint[jj[in_fp]] = True
+        # the film is accumulated in blocks of kept pairs: the sums per point differ from a pair-by-pair
+        # sum only by round-off (~1e-15 relative)
+        for ii, jj, local, gn in _pattern_pairs(pts, nrm, gun, rot, standoff, ea, eb, radius):
+            rate, in_fp = _local_rates(model, local, gn, standoff, ea, eb, footprint_scale, cos_incidence)
+            if shadow is not None:
+                test = np.flatnonzero((rate > 0) | in_fp)
+                if test.size:
+                    it, jt = ii[test], jj[test]
+                    vis = shadow.visible_from(gun[it], pts[jt] - gun[it])
+                    hidden = test[~vis]
+                    rate[hidden] = 0.0
+                    in_fp[hidden] = False
+            film = rate * dt[ii]
+            thickness += np.bincount(jj, weights=film, minlength=n)
+            if recorder is not None:
+                recorder.add(ii, jj, film)
+            footprint[jj[in_fp]] = True
 
     spray_time = float(dt.sum())
     emitted = model.total_flux() * spray_time
@@ -298,6 +313,112 @@ def simulate(
 
 
 
+def _pattern_pairs(
+    pts: np.ndarray, nrm: np.ndarray, gun: np.ndarray, rot: np.ndarray, h: float, ea: float, eb: float, radius: float
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Blocks ``(ii, jj, local (M, 3), gn (M,))`` of the (sub-step ii, point jj) pairs whose point lies
+    in the sub-step's reach sphere (``radius`` around the aim point ``gun + h z``) and in the
+    pattern's box seen from the gun (``lz > 0``, ``|ly| <= ea lz / h``, ``|lx| <= eb lz / h``);
+    ``local`` = ``R^T (p - gun)`` [m], ``gn`` = ``(p - gun) . n`` [m].
+
+    Consecutive sub-steps share one KD-tree query (a ball around their mean aim point holding all
+    their spheres), and each batch's (point x sub-step) coordinates come from matrix products, so
+    the point-in-pattern tests run on small dense arrays instead of per-pair gathers. The
+    coordinates equal the per-pair ones up to round-off (~1e-16 m).
+    """
+    s = len(gun)
+    tree = cKDTree(pts)
+    aim = gun + h * rot[:, :, 2]
+    starts = np.arange(0, s, _BATCH)
+    counts = np.diff(np.append(starts, s))
+    centre = np.add.reduceat(aim, starts, axis=0) / counts[:, None]
+    spread = np.maximum.reduceat(np.linalg.norm(aim - np.repeat(centre, counts, axis=0), axis=1), starts)
+    # the 1e-9 m: round-off in the centre and the spread must not drop a point on a sphere's rim
+    cands = tree.query_ball_point(centre, radius + spread + 1e-9, return_sorted=False)
+    # a batch's middle sub-step frame: a point's coordinates in any sub-step's frame of the batch
+    # differ from those in it by at most theta |p - gun_mid| + |gun - gun_mid| <= slack (theta: the
+    # rotation between the two frames; |p - gun_mid| <= h + radius + |gun - gun_mid| in the sphere)
+    mid = starts + counts // 2
+    rep = np.repeat(mid, counts)
+    cos_t = np.clip((np.einsum("sij,sij->s", rot, rot[rep]) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.maximum.reduceat(np.arccos(cos_t), starts)
+    shift = np.maximum.reduceat(np.linalg.norm(gun - gun[rep], axis=1), starts)
+    # (the 1e-7 rad: arccos near 1 is good to ~1e-8 rad only)
+    slack = (theta + 1e-7) * (h + radius + shift) + shift + 1e-9
+    off_mid = np.einsum("bi,bij->bj", gun[mid], rot[mid])
+    # (3, S) per tcp axis: p @ axis[:, s] - offset[s] is that coordinate of p in sub-step s's frame
+    ax = [np.ascontiguousarray(rot[:, :, k].T) for k in range(3)]
+    off = [np.einsum("si,si->s", gun, rot[:, :, k]) for k in range(3)]
+    gun_t = np.ascontiguousarray(gun.T)
+    pn = np.einsum("ij,ij->i", pts, nrm)
+    r2, lo, ah, bh = radius * radius, 1e-9, ea / h, eb / h
+    out: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    pending = 0
+
+    def block() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        ii, jj, loc, gn = zip(*out, strict=True)
+        return np.concatenate(ii), np.concatenate(jj), np.concatenate(loc), np.concatenate(gn)
+
+    for b, s0 in enumerate(starts):
+        cand = np.asarray(cands[b], dtype=np.intp)
+        if cand.size == 0:
+            continue
+        s1, c, d = s0 + int(counts[b]), int(mid[b]), float(slack[b])
+        p = pts[cand]
+        # cheap test in the middle frame with the slack: a superset of each sub-step's pairs
+        loc = p @ rot[c] - off_mid[b]
+        z = loc[:, 2]
+        pre = (z > lo - d) & (np.abs(loc[:, 1]) <= ah * (z + d) + d) & (np.abs(loc[:, 0]) <= bh * (z + d) + d)
+        cand, p = cand[pre], p[pre]
+        if cand.size == 0:
+            continue
+        lz = p @ ax[2][:, s0:s1] - off[2][s0:s1]
+        ly = p @ ax[1][:, s0:s1] - off[1][s0:s1]
+        keep = (lz > lo) & (np.abs(ly) <= ah * lz)
+        lx = p @ ax[0][:, s0:s1] - off[0][s0:s1]
+        keep &= np.abs(lx) <= bh * lz
+        flat = np.flatnonzero(keep)
+        x, y, z = lx.take(flat), ly.take(flat), lz.take(flat)
+        sph = x * x + y * y + (z - h) ** 2 <= r2
+        flat, x, y, z = flat[sph], x[sph], y[sph], z[sph]
+        if flat.size == 0:
+            continue
+        gn = (pn[cand][:, None] - nrm[cand] @ gun_t[:, s0:s1]).take(flat)
+        ci, bi = np.divmod(flat, s1 - s0)
+        out.append((bi + s0, cand[ci], np.column_stack([x, y, z]), gn))
+        pending += ci.size
+        if pending >= _PAIR_BLOCK:
+            yield block()
+            out, pending = [], 0
+    if pending:
+        yield block()
+
+
+def _local_rates(
+    model: SprayModel,
+    local: np.ndarray,
+    gn: np.ndarray,
+    h: float,
+    ea: float,
+    eb: float,
+    footprint_scale: float,
+    cos_incidence: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(rate, in_footprint)`` of pairs inside the pattern's box, from their tcp-frame coordinates
+    ``local`` = ``R^T gp`` and ``gn = gp . n`` (``gp = p - gun`` [m])."""
+    lx, ly, lz = local[:, 0], local[:, 1], local[:, 2]
+    facing = gn < 0.0
+    u, w = ly * (h / lz), lx * (h / lz)
+    # h^2 cos(alpha) / (|gp|^2 cos^3 theta) with cos(alpha) = -gn/|gp|, cos(theta) = lz/|gp|
+    # simplifies to h^2 (-gn) / lz^3
+    rate = model.plane_rate(u, w) * (h * h * np.maximum(-gn, 0.0) / lz**3)
+    rate = np.where(facing, rate, 0.0)
+    # cos(alpha) = -gn / |gp|: a wall the spray only grazes is not part of this sample's footprint
+    incident = -gn > cos_incidence * np.sqrt(lx * lx + ly * ly + lz * lz)
+    in_fp = facing & incident & ((u / (footprint_scale * ea)) ** 2 + (w / eb) ** 2 <= 1.0)
+    return rate, in_fp
+
+
 def _pair_rates(
     model: SprayModel,
     pts: np.ndarray,
@@ -318,32 +439,18 @@ def _pair_rates(
     the gun, inside the pattern's bounding box) prune pairs before the normals and the rate.
     Returns ``(ii, jj, rate, in_footprint)`` for the kept pairs; a pair is in the footprint only if
     the spray meets the point at an incidence whose cosine exceeds ``cos_incidence``.
+    (:func:`simulate` finds its pairs with :func:`_pattern_pairs` and rates them with the same
+    :func:`_local_rates`.)
     """
     gp = pts[jj] - gun[ii]
-    rg = rot[ii]
-    lx = gp[:, 0] * rg[:, 0, 0] + gp[:, 1] * rg[:, 1, 0] + gp[:, 2] * rg[:, 2, 0]
-    ly = gp[:, 0] * rg[:, 0, 1] + gp[:, 1] * rg[:, 1, 1] + gp[:, 2] * rg[:, 2, 1]
-    lz = gp[:, 0] * rg[:, 0, 2] + gp[:, 1] * rg[:, 1, 2] + gp[:, 2] * rg[:, 2, 2]
+    local = np.einsum("ki,kij->kj", gp, rot[ii])
+    lx, ly, lz = local[:, 0], local[:, 1], local[:, 2]
     reach = lz / h
     keep = np.flatnonzero((lz > 1e-9) & (np.abs(ly) <= ea * reach) & (np.abs(lx) <= eb * reach))
-    ii, jj, gp, lx, ly, lz = ii[keep], jj[keep], gp[keep], lx[keep], ly[keep], lz[keep]
-    gn = np.einsum("ij,ij->i", gp, nrm[jj])
-    facing = gn < 0.0
-    u, w = ly * (h / lz), lx * (h / lz)
-    # h^2 cos(alpha) / (|gp|^2 cos^3 theta) with cos(alpha) = -gn/|gp|, cos(theta) = lz/|gp|
-    # simplifies to h^2 (-gn) / lz^3
-    rate = model.plane_rate(u, w) * (h * h * np.maximum(-gn, 0.0) / lz**3)
-    rate = np.where(facing, rate, 0.0)
-    # cos(alpha) = -gn / |gp|: a wall the spray only grazes is not part of this sample's footprint
-    incident = -gn > cos_incidence * np.sqrt(np.einsum("ij,ij->i", gp, gp))
-    in_fp = facing & incident & ((u / (footprint_scale * ea)) ** 2 + (w / eb) ** 2 <= 1.0)
+    ii, jj = ii[keep], jj[keep]
+    gn = np.einsum("ij,ij->i", gp[keep], nrm[jj])
+    rate, in_fp = _local_rates(model, local[keep], gn, h, ea, eb, footprint_scale, cos_incidence)
     return ii, jj, rate, in_fp
-
-def _bbox_area(points: np.ndarray) -> float:
-    ext = np.ptp(points, axis=0)
-    ext = np.sort(np.maximum(ext, 1e-6))
-    # the two largest extents: the surface's rough footprint
-    return float(ext[1] * ext[2])
 
 
 def toolpath_timing(

@@ -81,12 +81,13 @@ def paint_problem(
     surface: PaintSurface | None = None,
     shadows: bool = True,
     rng: np.random.Generator | None = None,
-    history: bool = True,
+    history: bool = False,
     **kwargs: Any,
 ) -> PaintResult:
     """Film on the part after ``trajectory``: TCP poses by FK, the problem's spray settings and standoff.
 
-    ``history``: record when the film built up (``result.history``, for the playback page).
+    ``history``: record when the film built up (``result.history``, for the playback page; costs
+    ~20 % of the simulation, so only when the page is written).
     Keyword arguments pass to :func:`paintopt.paint.simulate` (e.g. ``footprint_scale``).
     """
     surface = surface if surface is not None else paint_surface(problem, cloud, rng=rng)

@@ -403,3 +403,72 @@ def test_transfer_efficiency_and_film_extremes():
     assert ext["thinnest_um"] <= r.mean_thickness_um <= ext["thickest_um"]
     rep = r.to_report_dict()
     assert rep["transfer_efficiency"] == r.transfer_efficiency and rep["thickest_um"] == ext["thickest_um"]
+
+
+def _segments_blocked(o: np.ndarray, p: np.ndarray, mesh: Mesh, tol: float) -> np.ndarray:
+    """Möller-Trumbore in numpy: (M,) does the segment o -> p[m] meet a triangle more than ``tol`` before p[m]?"""
+    v = mesh.vertices[mesh.triangles]
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]  # (F, 3)
+    d = p - o
+    dist = np.linalg.norm(d, axis=1)
+    d = (d / dist[:, None])[:, None, :]  # (M, 1, 3)
+    pv = np.cross(d, e2[None])  # (M, F, 3)
+    det = np.einsum("fj,mfj->mf", e1, pv)
+    ok = np.abs(det) > 1e-14
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    tv = o - v[:, 0]  # (F, 3)
+    bu = np.einsum("fj,mfj->mf", tv, pv) * inv
+    qv = np.cross(tv, e1)  # (F, 3)
+    bv = np.einsum("mj,fj->mf", d[:, 0], qv) * inv
+    t = np.einsum("fj,fj->f", e2, qv)[None] * inv
+    hit = ok & (bu >= 0) & (bv >= 0) & (bu + bv <= 1) & (t > 0) & (t < (dist - tol)[:, None])
+    return hit.any(axis=1)
+
+
+def test_film_with_shadows_equals_brute_force_within_tolerance():
+    """The batched simulation against every point x every sub-step with the closed-form rate and an
+    independent occlusion test: max |dT| <= 1e-6 x target (the documented tolerance; the two differ
+    by round-off only)."""
+    rng = np.random.default_rng(4)
+    # a wavy height field z = f(x, y) as a mesh, a ridge across it that shadows part of it
+    g = np.linspace(-0.12, 0.12, 25)
+    X, Y = np.meshgrid(g, g)
+    Z = 0.01 * np.sin(25 * X) * np.cos(15 * Y)
+    Z[np.abs(Y - 0.025) < 0.006] += 0.08  # a ridge along the stroke
+    verts = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    k = np.arange(24)
+    a, b = (k[:, None] * 25 + k[None, :]).ravel(), (k[:, None] * 25 + k[None, :] + 1).ravel()
+    tris = np.vstack([np.c_[a, b, a + 26], np.c_[a, a + 26, a + 25]])
+    mesh = Mesh(vertices=verts, triangles=tris)
+    # surface points: random points on random triangles, normals from the triangles (upward)
+    f = rng.integers(0, len(tris), 1500)
+    r1, r2 = rng.uniform(size=(2, len(f)))
+    s1 = np.sqrt(r1)
+    tv = verts[tris[f]]
+    pts = (1 - s1)[:, None] * tv[:, 0] + (s1 * (1 - r2))[:, None] * tv[:, 1] + (s1 * r2)[:, None] * tv[:, 2]
+    nrm = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None] * np.sign(nrm[:, 2:3])
+    # a tilting pass beside the ridge at ~the standoff
+    T, t = _stroke(-0.1, 0.1, y=0.0, z=H + 0.01, n=30)
+    for i, ang in enumerate(np.linspace(-0.3, 0.3, len(T))):
+        c, s = math.cos(ang), math.sin(ang)
+        T[i, :3, :3] = T[i, :3, :3] @ np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+    spray = np.ones(len(t), bool)
+    r = simulate(T, t, spray, pts, nrm, SET, standoff=H, mesh=mesh, point_area=1e-5, depth_tolerance=0.06)
+    gun, rot, dt = substeps(T, t, spray, standoff=H, max_step=0.1 * SET.length / 2)
+    m = make_model(SET)
+    want = np.zeros(len(pts))
+    blocked = 0
+    for gk, rk, dk in zip(gun, rot, dt, strict=True):
+        rate = m.surface_rate(pts, nrm, gk[None, :], rk[None, :, :], standoff=H)
+        # the simulation visits points within its reach: the sphere around the aim point
+        ea, eb = m.extent
+        reach = math.hypot(0.06, max(ea, eb) * (H + 0.06) / H)
+        rate[np.linalg.norm(pts - (gk + H * rk[:, 2]), axis=1) > reach] = 0.0
+        lit = np.flatnonzero(rate > 0)
+        hidden = lit[_segments_blocked(gk, pts[lit], mesh, 1e-3)]
+        rate[hidden] = 0.0
+        blocked += hidden.size
+        want += rate * dk
+    assert blocked > 100 and np.count_nonzero(want) > 300  # the ridge does shadow, the film is there
+    assert np.max(np.abs(r.thickness_um - want)) <= 1e-6 * SET.target_thickness_um

@@ -71,11 +71,13 @@ def test_paint_problem_and_outputs(robot, tmp_path):
     surf = paint_surface(prob, spacing=0.006, rng=np.random.default_rng(0))
     assert surf.source == "part" and surf.mesh is not None
     assert surf.area.sum() == pytest.approx(0.2 * 0.15 + 2 * (0.2 + 0.15) * prob.scene.part.thickness, rel=0.02)
-    res = paint_problem(prob, _sweep(robot, 30), robot, surface=surf)
+    res = paint_problem(prob, _sweep(robot, 30), robot, surface=surf, history=True)
     assert res.extra["shadows"] is True
-    # the build-up is recorded by default (for the playback page)
+    # the build-up is recorded when asked (for the playback page), not by default
     assert res.history is not None and res.history.times.shape[0] == len(res.points)
-    assert paint_problem(prob, _sweep(robot, 30), robot, surface=surf, history=False).history is None
+    bare = paint_problem(prob, _sweep(robot, 30), robot, surface=surf)
+    assert bare.history is None
+    np.testing.assert_array_equal(bare.thickness_um, res.thickness_um)
     files = write_paint_outputs(res, tmp_path)
     assert [f.name for f in files] == ["thickness.ply"] and all(f.exists() for f in files)
     assert (tmp_path / "thickness.npy").exists() and not (tmp_path / "plots").exists()  # plots: the app layer
