@@ -73,3 +73,37 @@ def test_solve_imports_without_matplotlib_or_dash_and_toppra_still_plots(tmp_pat
     assert out.returncode == 0, out.stderr[-2000:]
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert got == {"before": [], "figure": "Figure", "plotly": True}
+
+
+def test_from_imports_of_deferred_modules_load_when_called(packages, tmp_path):
+    """``from heavy.plot import figure`` and ``from heavy import plot`` in the library: stand-ins
+    that import the real module the first time they are used."""
+    (tmp_path / "lib2.py").write_text("from heavy.plot import figure\nfrom heavy import plot\n")
+    try:
+        lib2 = import_deferring("lib2", ("heavy", "heavy.plot"), names={"heavy.plot": ("figure",)})
+        assert packages == []
+        assert lib2.figure() == "figure"  # called: the real heavy.plot runs
+        assert packages == ["heavy", "heavy.plot"]
+        assert lib2.plot.figure() == "figure" and packages == ["heavy", "heavy.plot"]
+    finally:
+        sys.modules.pop("lib2", None)
+
+
+@pytest.mark.slow
+def test_playback_module_imports_without_ipython_or_the_meshcat_server():
+    """In a fresh process: the playback page's module leaves IPython, Tornado and PIL out; Meshcat's
+    names from them still work."""
+    code = textwrap.dedent("""
+        import json, sys
+        import paintopt.viz.playback
+        before = sorted(m for m in ("IPython", "tornado", "PIL", "matplotlib", "meshcat.servers.zmqserver")
+                        if m in sys.modules)
+        import meshcat.visualizer as v
+        html = type(v.HTML("<b>x</b>")).__name__
+        print(json.dumps({"before": before, "html": html, "server": callable(v.start_zmq_server_as_subprocess)}))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300,
+                         env={"PYTHONPATH": str(ROOT), "PATH": ""})
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got == {"before": [], "html": "HTML", "server": True}

@@ -301,10 +301,10 @@ def compute_metrics(
 
 def thickness_colors(thickness_um: np.ndarray, *, vmax: float) -> np.ndarray:
     """(N, 3) uint8 viridis colours of the thickness on ``[0, vmax]`` [um]."""
-    from matplotlib import colormaps
+    from paintopt._colormap import colormap_rgb
 
     x = np.clip(np.asarray(thickness_um) / max(vmax, 1e-12), 0.0, 1.0)
-    return (colormaps["viridis"](x)[:, :3] * 255.0 + 0.5).astype(np.uint8)
+    return (colormap_rgb("viridis", x) * 255.0 + 0.5).astype(np.uint8)
 
 
 def write_thickness_ply(path: Path | str, result: PaintResult, *, vmax: float | None = None) -> Path:

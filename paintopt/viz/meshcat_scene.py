@@ -23,15 +23,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import meshcat
-import meshcat.geometry as mg
 import msgpack
 import numpy as np
 import umsgpack
-from meshcat.animation import Animation, AnimationClip, AnimationTrack
-from meshcat.servers.tree import SceneTree, find_node, walk
 
-from paintopt.types import Cloud, Mesh, ToolPath, Trajectory
+from paintopt._colormap import colormap_rgb
+from paintopt._lazy import import_meshcat
+
+if TYPE_CHECKING:  # pragma: no cover
+    import meshcat
+else:
+    meshcat = import_meshcat()  # before the submodule imports: without IPython and the server (~0.4 s)
+
+import meshcat.geometry as mg  # noqa: E402
+from meshcat.animation import Animation, AnimationClip, AnimationTrack  # noqa: E402
+from meshcat.servers.tree import SceneTree, find_node, walk  # noqa: E402
+
+from paintopt.types import Cloud, Mesh, ToolPath, Trajectory  # noqa: E402
 
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.robot.model import Robot
@@ -272,9 +280,8 @@ def recording_visualizer() -> tuple[meshcat.Visualizer, RecordingWindow]:
 
 
 def _cmap(name: str, x: np.ndarray) -> np.ndarray:
-    import matplotlib
-
-    return np.asarray(matplotlib.colormaps[name](np.clip(x, 0.0, 1.0)))[..., :3]
+    # matplotlib's colours without importing matplotlib (the page's process does not draw plots)
+    return colormap_rgb(name, x)
 
 
 def _hex(rgb: Any) -> str:
@@ -492,19 +499,23 @@ def tcp_placements(robot: Robot, qs: np.ndarray) -> np.ndarray:
 
 def decimate(mesh: Mesh, max_triangles: int) -> Mesh:
     """The mesh itself if small enough, else a vertex-clustering simplification below
-    ``max_triangles`` (fast: ~0.1 s for 10^5 triangles, where quadric decimation takes seconds).
+    ``max_triangles`` (numpy, ~10 ms for 10^5 triangles, where quadric decimation takes seconds).
 
-    The first cell size is the one at which a surface of the mesh's area has ``max_triangles``
-    triangles (two per cell); it grows until the result is small enough.
+    Vertices in one cubic cell merge into their mean; triangles whose corners fall into fewer
+    than three cells go, and so do repeats of a triangle. The first cell size is the one at which
+    a surface of the mesh's area has ``max_triangles`` triangles (two per cell); it grows until
+    the result is small enough.
     """
     if len(mesh.triangles) <= max_triangles:
         return mesh
-    import open3d as o3d
-
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles))
-    voxel = float(np.sqrt(2.0 * mesh.face_areas.sum() / max_triangles))
+    v = np.asarray(mesh.vertices, dtype=float)
+    tri = np.asarray(mesh.triangles, dtype=np.int64)
+    e = v[tri]
+    area = 0.5 * np.linalg.norm(np.cross(e[:, 1] - e[:, 0], e[:, 2] - e[:, 0]), axis=1).sum()
+    voxel = float(np.sqrt(2.0 * area / max_triangles))
+    lo = v.min(axis=0)  # the grid starts half a cell before the mesh (as Open3D's vertex clustering)
     for _ in range(20):
-        out = m.simplify_vertex_clustering(voxel_size=voxel, contraction=o3d.geometry.SimplificationContraction.Average)
+        out = _cluster_vertices(v, tri, lo, voxel)
         if len(out.triangles) <= max_triangles:
             break
         voxel *= 1.25
@@ -514,7 +525,27 @@ def decimate(mesh: Mesh, max_triangles: int) -> Mesh:
         len(out.triangles),
         1e3 * voxel,
     )
-    return Mesh(np.asarray(out.vertices), np.asarray(out.triangles))
+    return out
+
+
+def _cluster_vertices(v: np.ndarray, tri: np.ndarray, lo: np.ndarray, voxel: float) -> Mesh:
+    """One vertex-clustering pass with cubic cells of ``voxel`` [m], the first one centred on ``lo``."""
+    cell = np.floor((v - lo) / voxel + 0.5).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    _, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    counts = np.bincount(inv, minlength=len(first)).astype(float)
+    verts = np.stack([np.bincount(inv, weights=v[:, k], minlength=len(first)) for k in range(3)], axis=1)
+    verts = verts / counts[:, None]
+    t = inv[tri]
+    t = t[(t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])]
+    # one of each triangle (whatever its corners' order), the first one's orientation kept
+    st, n = np.sort(t, axis=1), len(first)
+    if n < 2_000_000:  # one int64 key per triangle (n^3 < 2^63)
+        _, keep = np.unique((st[:, 0] * n + st[:, 1]) * n + st[:, 2], return_index=True)
+    else:
+        _, keep = np.unique(st, axis=0, return_index=True)
+    return Mesh(verts, t[np.sort(keep)])
 
 
 def subsample_indices(n: int, k: int) -> np.ndarray:
