@@ -357,8 +357,10 @@ def _solve_args(p: argparse.ArgumentParser) -> None:
             # page here: a second worker would import numpy, Pinocchio, pydantic... once more)
             drawn = ["plots"] if problem.outputs.plots and not a.no_plots else []
             with start_jobs(drawn) as jobs, _StageProgress() as progress:
+                # the plots worker draws the tool-path and trajectory plots while this validates and paints
+                early = jobs["plots"].early if "plots" in jobs else None
                 result = pipeline.run(problem, solver=a.solver, paint=not a.no_paint, tune=a.tune, progress=progress,
-                                      film_history=False if a.no_playback else None)
+                                      film_history=False if a.no_playback else None, on_timed=early)
                 progress("write", 0, 0)
                 out = write_outputs(result, playback=False if a.no_playback else None,
                                     plots=False if a.no_plots else None, target=target, background=jobs)

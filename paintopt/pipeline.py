@@ -44,6 +44,18 @@ TIMED_STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", 
 ProgressFn = Callable[[str, int, int], None]
 
 
+@dataclass(frozen=True)
+class TimedPlan:
+    """What :func:`run` has once the trajectory is timed: the final tool path and trajectory (the
+    same objects as in the :class:`SolveResult`), before validation and the paint simulation."""
+
+    problem: Problem
+    robot: Robot
+    cloud: Cloud
+    tool_path: ToolPath
+    trajectory: Trajectory
+
+
 def _no_progress(stage: str, done: int, total: int) -> None:
     return None
 
@@ -202,6 +214,7 @@ def run(
     progress: ProgressFn | None = None,
     rng: np.random.Generator | None = None,
     film_history: bool | None = None,
+    on_timed: Callable[[TimedPlan], None] | None = None,
 ) -> SolveResult:
     """Scan -> normals -> path -> IK -> feasibility -> timing -> validation -> paint.
 
@@ -218,6 +231,9 @@ def run(
         film_history: the paint simulation also records when the film built up (``result.paint.history``,
             what the playback page shows over time; ~20 % more paint time); default
             ``problem.outputs.playback`` (pass False when the page will not be written).
+        on_timed: called with the :class:`TimedPlan` as soon as the trajectory is timed (before
+            validation and paint), e.g. to start drawing its plots; not with ``tune`` (the
+            trajectory changes) nor for ``scene.part.pose: auto`` (several poses are tried).
 
     Raises:
         ScanError, CoverageError, NoSolutionFound, TimingError: a stage could not finish.
@@ -246,7 +262,7 @@ def run(
 
     if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
         return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, progress=progress, rng=rng,
-                             film_history=film_history)
+                             film_history=film_history)  # without on_timed: the first pose tried may not be kept
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -284,6 +300,8 @@ def run(
         "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path, motion_world,
                                                         motion_log=motion_log)
     )
+    if on_timed is not None and not tune:
+        on_timed(TimedPlan(problem=problem, robot=robot, cloud=cloud, tool_path=tool_path, trajectory=trajectory))
     say("validate", 0, 0)
     validation = clock.time(
         "validate",

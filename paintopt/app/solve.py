@@ -4,7 +4,7 @@ plus the plots and the playback page, drawn here from the solve's result."""
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,7 +13,7 @@ from paintopt import pipeline
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.app.background import BackgroundJob
     from paintopt.export.folder import OutputDir
-    from paintopt.pipeline import SolveResult
+    from paintopt.pipeline import SolveResult, TimedPlan
 
 
 def write_outputs(
@@ -69,21 +69,31 @@ def _hand_over(job: BackgroundJob, result: SolveResult, dest: str, tmp: Path) ->
     return job.wait
 
 
-def write_plots(result: SolveResult, folder: Path) -> None:
-    """``toolpath.png``, the trajectory plots and (with a paint simulation) ``thickness.png`` in ``folder``."""
-    from paintopt.viz.plot_toolpath import plot_toolpath
-    from paintopt.viz.plot_trajectory import plot_trajectory
+#: the plots of :func:`write_plots`: ``thickness`` needs the paint simulation, the others only the
+#: timed plan (:class:`paintopt.pipeline.TimedPlan`), so they can be drawn while the solve goes on
+PLOT_PARTS = ("thickness", "toolpath", "trajectory")
 
+
+def write_plots(result: SolveResult | TimedPlan, folder: Path, parts: Sequence[str] = PLOT_PARTS) -> None:
+    """``toolpath.png``, the trajectory plots and (with a paint simulation) ``thickness.png`` in ``folder``
+    (``parts``: only those of :data:`PLOT_PARTS`)."""
     folder.mkdir(parents=True, exist_ok=True)
-    if result.paint is not None:
+    paint = getattr(result, "paint", None)
+    if "thickness" in parts and paint is not None:
         from paintopt.viz.plot_paint import plot_thickness
 
-        plot_thickness(result.paint, folder / "thickness.png")
-    plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
-    limits = result.problem.limits
-    plot_trajectory(result.trajectory, result.robot, result.tool_path, folder,
-                    paint_speed=result.problem.spray.paint_speed, speed_tolerance=limits.speed_tolerance,
-                    reference=limits.speed_reference)
+        plot_thickness(paint, folder / "thickness.png")
+    if "toolpath" in parts:
+        from paintopt.viz.plot_toolpath import plot_toolpath
+
+        plot_toolpath(result.tool_path, result.cloud, folder / "toolpath.png")
+    if "trajectory" in parts:
+        from paintopt.viz.plot_trajectory import plot_trajectory
+
+        limits = result.problem.limits
+        plot_trajectory(result.trajectory, result.robot, result.tool_path, folder,
+                        paint_speed=result.problem.spray.paint_speed, speed_tolerance=limits.speed_tolerance,
+                        reference=limits.speed_reference)
 
 
 def write_playback(result: SolveResult, path: Path) -> Path:

@@ -20,9 +20,47 @@ pytestmark = pytest.mark.slow  # a whole solve, and worker processes
 _UUID = re.compile(rb"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}")
 
 
+_PLANS: list[pipeline.TimedPlan] = []
+
+
 @pytest.fixture(scope="module")
 def result():
-    return pipeline.run(load_problem(ROOT / "problems" / "default.yaml"))
+    return pipeline.run(load_problem(ROOT / "problems" / "default.yaml"), on_timed=_PLANS.append)
+
+
+def test_on_timed_gets_the_results_own_plan(result):
+    assert len(_PLANS) == 1
+    plan = _PLANS[0]
+    assert plan.trajectory is result.trajectory and plan.tool_path is result.tool_path
+    assert plan.robot is result.robot and plan.problem is result.problem
+    assert plan.cloud.points is result.cloud.points
+
+
+def test_worker_draws_the_early_plots_then_the_rest(result, tmp_path):
+    """The tool-path and trajectory plots from the timed plan, the film plot from the result: the
+    same files as drawn here in one go."""
+    with BackgroundJob("plots") as job:
+        job.early(_PLANS[0])
+        job.submit(result, tmp_path / "bg" / "plots")
+        payloads = list(job._payloads)
+        assert len(payloads) == 2
+        job.wait()
+    assert job.drawn_by_worker and not any(p.exists() for p in payloads)
+    write_plots(result, tmp_path / "here")
+    assert _files(tmp_path / "bg" / "plots") == _files(tmp_path / "here")
+
+
+def test_early_plots_of_a_plan_the_result_did_not_keep_are_drawn_again(result, tmp_path):
+    from dataclasses import replace
+
+    stale = replace(_PLANS[0], trajectory=replace(result.trajectory, q=result.trajectory.q[::-1].copy()))
+    with BackgroundJob("plots") as job:
+        job.early(stale)
+        job.submit(result, tmp_path / "bg" / "plots")
+        job.wait()
+    assert job.drawn_by_worker
+    write_plots(result, tmp_path / "here")
+    assert _files(tmp_path / "bg" / "plots") == _files(tmp_path / "here")
 
 
 def _files(folder: Path) -> dict[str, bytes]:
@@ -45,8 +83,8 @@ def _page_without_uuids(path: Path) -> list[bytes]:
 def test_worker_draws_the_same_plots(result, tmp_path):
     with BackgroundJob("plots") as job:
         job.submit(result, tmp_path / "bg" / "plots")
-        payload = job._payload
-        assert payload is not None and payload.is_file()
+        (payload,) = job._payloads
+        assert payload.is_file()
         job.wait()
     assert job.drawn_by_worker and not payload.exists()
     write_plots(result, tmp_path / "here")
