@@ -79,15 +79,18 @@ class HistoryRecorder:
             return
         self._keys.append(point[keep].astype(np.int64) * self.n_bins + self.bin[sub[keep]])
         self._vals.append(film[keep])
-        self._pending += int(keep.sum())
+        self._pending += len(self._keys[-1])
         if self._pending > _COMPACT_AT:
             self._compact()
 
     def _compact(self) -> tuple[np.ndarray, np.ndarray]:
         if not self._keys:
             return np.zeros(0, np.int64), np.zeros(0)
-        keys, inv = np.unique(np.concatenate(self._keys), return_inverse=True)
-        vals = np.bincount(inv, weights=np.concatenate(self._vals))
+        keys, vals = np.concatenate(self._keys), np.concatenate(self._vals)
+        order = np.argsort(keys)
+        keys, vals = keys[order], vals[order]
+        first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if len(keys) else np.zeros(0, np.intp)
+        keys, vals = keys[first], np.add.reduceat(vals, first) if len(first) else vals
         self._keys, self._vals, self._pending = [keys], [vals], len(keys)
         return keys, vals
 
