@@ -435,6 +435,7 @@ class ProceduralPart(Part):
         super().__init__(pose)
         self.patches = patches
         self._patch_mesh: dict[float, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._patch_area: dict[float, np.ndarray] = {}  # the sampler and area() both ask for it
 
     def _meshes(self, res: float):
         if res not in self._patch_mesh:
@@ -460,11 +461,13 @@ class ProceduralPart(Part):
         return best_q, best_n
 
     def _patch_areas(self, res: float = DEFAULT_RESOLUTION) -> np.ndarray:
-        out = []
-        for v, t in self._meshes(res):
-            tri = v[t]
-            out.append(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
-        return np.array(out)
+        if res not in self._patch_area:
+            out = []
+            for v, t in self._meshes(res):
+                tri = v[t]
+                out.append(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
+            self._patch_area[res] = np.array(out)
+        return self._patch_area[res].copy()
 
     def _area_local(self, include_bottom):
         a = self._patch_areas()
