@@ -834,5 +834,7 @@ def write_outputs(
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
     import open3d as o3d
 
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles))
+    # int32 triangles: Open3D copies those in one go (int64 ones element by element, ~30x slower)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.ascontiguousarray(mesh.vertices, dtype=float)),
+                                  o3d.utility.Vector3iVector(np.ascontiguousarray(mesh.triangles, dtype=np.int32)))
     o3d.io.write_triangle_mesh(str(path), m)

@@ -51,7 +51,8 @@ MOVEL_BLEND = 0.005  # [m]
 
 
 def _vec(q: np.ndarray) -> str:
-    return "[" + ", ".join(f"{round(float(x), 6) + 0.0:.6f}" for x in q) + "]"
+    # tolist: Python floats (iterating the array makes a numpy scalar per element, ~3x slower)
+    return "[" + ", ".join(f"{round(x, 6) + 0.0:.6f}" for x in np.asarray(q, dtype=float).tolist()) + "]"
 
 
 def _pose(T: np.ndarray) -> str:
