@@ -22,8 +22,10 @@ included (a shadow test decides differently only for a mesh hit within float32 r
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
@@ -117,17 +119,37 @@ def _substeps(
     return gun, rot, dt, t_mid
 
 
+# the last few occlusion scenes by mesh content: building one (Embree's BVH, on the first ray) takes
+# ~35 ms for the default part, and tuning or an optimiser simulates the same part again and again
+_SCENES: OrderedDict[bytes, Any] = OrderedDict()
+_SCENES_KEPT = 2
+
+
+def _scene(mesh: Mesh) -> Any:
+    """Open3D ``RaycastingScene`` of the mesh, reused while the mesh's vertices and triangles are the same."""
+    import open3d as o3d
+
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float32)
+    t = np.ascontiguousarray(mesh.triangles, dtype=np.uint32)
+    key = hashlib.blake2b(v.tobytes() + b"|" + t.tobytes(), digest_size=16).digest()
+    if key in _SCENES:
+        _SCENES.move_to_end(key)
+        return _SCENES[key]
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(t))
+    _SCENES[key] = scene
+    while len(_SCENES) > _SCENES_KEPT:
+        _SCENES.popitem(last=False)
+    return scene
+
+
 class _Shadows:
     """Segment-vs-mesh occlusion test with Open3D's RaycastingScene."""
 
     def __init__(self, mesh: Mesh, tolerance: float) -> None:
         import open3d as o3d
 
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(
-            o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(mesh.triangles, dtype=np.uint32)),
-        )
+        self.scene = _scene(mesh)
         self.tolerance = tolerance
         self._o3d = o3d
 

@@ -472,3 +472,14 @@ def test_film_with_shadows_equals_brute_force_within_tolerance():
         want += rate * dk
     assert blocked > 100 and np.count_nonzero(want) > 300  # the ridge does shadow, the film is there
     assert np.max(np.abs(r.thickness_um - want)) <= 1e-6 * SET.target_thickness_um
+
+
+def test_occlusion_scene_is_reused_for_the_same_mesh_only():
+    from paintopt.paint import deposit
+
+    v0, f0 = _rect(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    mesh = Mesh(vertices=v0, triangles=f0)
+    same = Mesh(vertices=v0.copy(), triangles=f0.copy())
+    moved = Mesh(vertices=v0 + [0.0, 0.0, 0.01], triangles=f0)
+    assert deposit._scene(mesh) is deposit._scene(same)  # by content, not by object
+    assert deposit._scene(moved) is not deposit._scene(mesh)
