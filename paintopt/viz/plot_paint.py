@@ -33,7 +33,8 @@ def plot_thickness(
     sel = result.faceable if result.faceable.any() else np.ones(len(result.points), dtype=bool)
     p, th = result.points[sel], result.thickness_um[sel]
     order = np.argsort(p[:, 2])  # draw the highest points last: a top view
-    fig = Figure(figsize=(11, 4.8), constrained_layout=True)
+    # fixed margins: a constrained layout measures the whole figure's text once more (~1/3 of the time)
+    fig = Figure(figsize=(11, 4.8))
     FigureCanvasAgg(fig)
     ax, axh = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2.2, 1]})
     size = max(1.0, min(12.0, 40000.0 / max(len(p), 1)))
@@ -58,7 +59,8 @@ def plot_thickness(
     ax.set_ylabel("y [m]")
     fig.colorbar(sc, ax=ax, label="film thickness [um]")
     w = result.area[sel]
-    axh.hist(th, bins=60, weights=w / max(w.sum(), 1e-15) * 100.0, color="0.4")
+    # one filled outline: the same bars at a fraction of 60 patches' cost
+    axh.hist(th, bins=60, weights=w / max(w.sum(), 1e-15) * 100.0, color="0.4", histtype="stepfilled")
     axh.axvline(result.target_thickness_um, color="green", label="target")
     axh.axvline(limit, color="red", linestyle="--", label="coverage threshold")
     axh.axvline(result.mean_thickness_um, color="blue", linestyle=":", label="mean")
@@ -72,6 +74,7 @@ def plot_thickness(
             f"cov {result.cov * 100:.1f} %   overspray {result.overspray * 100:.0f} %"
         )
     )
+    fig.subplots_adjust(left=0.075, right=0.985, bottom=0.11, top=0.9, wspace=0.15)
     fig.savefig(path, dpi=110, **PNG_SAVE)
     log.info("wrote %s", path)
     return path
