@@ -44,6 +44,18 @@ TIMED_STAGES = ("scan", "normals", "path", "collision_world", "ik_setup", "ik", 
 ProgressFn = Callable[[str, int, int], None]
 
 
+@dataclass(frozen=True)
+class TimedPlan:
+    """What :func:`run` has once the trajectory is timed: the final tool path and trajectory (the
+    same objects as in the :class:`SolveResult`), before validation and the paint simulation."""
+
+    problem: Problem
+    robot: Robot
+    cloud: Cloud
+    tool_path: ToolPath
+    trajectory: Trajectory
+
+
 def _no_progress(stage: str, done: int, total: int) -> None:
     return None
 
@@ -208,6 +220,8 @@ def run(
     optimize: bool | None = None,
     progress: ProgressFn | None = None,
     rng: np.random.Generator | None = None,
+    film_history: bool | None = None,
+    on_timed: Callable[[TimedPlan], None] | None = None,
 ) -> SolveResult:
     """Scan -> normals -> path -> IK -> feasibility -> timing -> validation -> paint.
 
@@ -225,6 +239,13 @@ def run(
             passing; ``result.speed_profile`` says what changed. Default ``spray.optimize``.
         progress: ``progress(stage, done, total)`` callback for a progress display.
         rng: random generator for the simulated scan; default ``default_rng(problem.scan.seed)``.
+        film_history: the paint simulation also records when the film built up (``result.paint.history``,
+            what the playback page shows over time; ~20 % more paint time); default
+            ``problem.outputs.playback`` (pass False when the page will not be written).
+        on_timed: called with the :class:`TimedPlan` as soon as the trajectory is timed (before
+            validation and paint; with the speed profile, once it has re-timed the strokes), e.g.
+            to start drawing its plots; not with ``tune`` (the trajectory changes) nor for
+            ``scene.part.pose: auto`` (several poses are tried).
 
     Raises:
         ScanError, CoverageError, NoSolutionFound, TimingError: a stage could not finish.
@@ -244,6 +265,7 @@ def run(
 
     say = progress or _no_progress
     solver_name = solver or problem.ik.solver
+    history = problem.outputs.playback if film_history is None else bool(film_history)
     clock = _Clock()
     preload()
     t_total = time.perf_counter()
@@ -252,7 +274,7 @@ def run(
 
     if auto_pose_requested(problem):  # scene.part.pose: auto: the placement advisor picks it before the scan
         return run_auto_pose(problem, solver=solver, paint=paint, tune=tune, optimize=optimize, progress=progress,
-                             rng=rng)
+                             rng=rng, film_history=film_history)  # without on_timed: the first pose may not be kept
     check_scene(problem)
     robot = load_robot(problem.robot)
     say("scan", 0, 0)
@@ -291,6 +313,9 @@ def run(
         "timing", lambda: time_leaving_out_slow_strokes(problem, robot, tool_path, joint_path, motion_world,
                                                         motion_log=motion_log)
     )
+    optimizing = (problem.spray.optimize == "speed_profile" if optimize is None else bool(optimize)) and paint
+    if on_timed is not None and not tune and not optimizing:
+        on_timed(TimedPlan(problem=problem, robot=robot, cloud=cloud, tool_path=tool_path, trajectory=trajectory))
     say("validate", 0, 0)
     validation = clock.time(
         "validate",
@@ -308,7 +333,7 @@ def run(
         say("paint", 0, 0)
         def simulate_paint():
             surface = paint_surface(problem, cloud)
-            return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface)
+            return surface, paint_problem(problem, trajectory, robot, cloud=cloud, surface=surface, history=history)
 
         surface, paint_result = clock.time("paint", simulate_paint)
     tuning = None
@@ -317,14 +342,14 @@ def run(
         simulated = paint_result
         tuned = clock.time(
             "tune", lambda: tune_paint_speed(problem, robot, tool_path, joint_path, world, cloud, simulated,
-                                             surface=surface)
+                                             surface=surface, history=history)
         )
         tuning = tuned.summary
         if tuned.trajectory is not None:
             problem, trajectory, validation = tuned.problem, tuned.trajectory, tuned.validation
             paint_result = tuned.paint
     speed_profile, speed_scale = None, None
-    if (problem.spray.optimize == "speed_profile" if optimize is None else optimize) and paint_result is not None:
+    if optimizing and paint_result is not None:
         from paintopt.exceptions import PaintoptError
         from paintopt.paint.optimize import optimize_speed_profile
 
@@ -332,7 +357,7 @@ def run(
         start, start_paint = trajectory, paint_result
         try:
             opt = clock.time("optimize", lambda: optimize_speed_profile(
-                problem, robot, tool_path, joint_path, world, surface, start, start_paint))
+                problem, robot, tool_path, joint_path, world, surface, start, start_paint, history=history))
         except PaintoptError as exc:  # an optional improvement: the constant-speed solve stands
             log.warning("speed profile: not applied: %s", exc)
             speed_profile = {"status": "failed", "reason": str(exc)}
@@ -341,6 +366,9 @@ def run(
             if opt.trajectory is not None and opt.validation is not None and opt.paint is not None:
                 trajectory, validation, paint_result, speed_scale = opt.trajectory, opt.validation, opt.paint, \
                     opt.speed_scale
+    if on_timed is not None and not tune and optimizing:
+        # the speed profile re-times the strokes: the plots start from the trajectory it kept
+        on_timed(TimedPlan(problem=problem, robot=robot, cloud=cloud, tool_path=tool_path, trajectory=trajectory))
     clock.timings["total_with_paint"] = time.perf_counter() - t_total
     meshes = scene_meshes(problem)
 
@@ -695,6 +723,7 @@ def tune_paint_speed(
     *,
     surface: PaintSurface | None = None,
     tolerance: float = 0.01,
+    history: bool = False,
 ) -> SpeedTuned:
     """Re-time ``joint_path`` at the paint speed whose film mean meets ``spray.target_thickness_um``.
 
@@ -702,6 +731,8 @@ def tune_paint_speed(
     validation are repeated. A speed the limits cannot hold (TimingError) caps the tuning at the
     fastest speed the timing stage reports feasible. ``surface``: the paint surface
     ``paint_result`` was simulated on (:func:`paintopt.paint.paint_surface`; sampled when None).
+    ``history``: the re-simulations record the film history (any of them may be the result; for
+    the playback page).
     """
     from paintopt.exceptions import TimingError
     from paintopt.paint import paint_problem, paint_surface
@@ -715,7 +746,8 @@ def tune_paint_speed(
     def simulate_at(spray):
         tr = time_parameterize(joint_path, tool_path, robot, problem.limits, spray)
         timed[spray.paint_speed] = tr
-        return paint_problem(problem.model_copy(update={"spray": spray}), tr, robot, cloud=cloud, surface=surface)
+        return paint_problem(problem.model_copy(update={"spray": spray}), tr, robot, cloud=cloud, surface=surface,
+                             history=history)
 
     base = {"target_thickness_um": problem.spray.target_thickness_um, "old_speed": problem.spray.paint_speed,
             "old_mean_thickness_um": paint_result.mean_thickness_um}
@@ -841,5 +873,7 @@ def write_outputs(
 def _write_mesh_ply(path: Path, mesh: Mesh) -> None:
     import open3d as o3d
 
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.triangles))
+    # int32 triangles: Open3D copies those in one go (int64 ones element by element, ~30x slower)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.ascontiguousarray(mesh.vertices, dtype=float)),
+                                  o3d.utility.Vector3iVector(np.ascontiguousarray(mesh.triangles, dtype=np.int32)))
     o3d.io.write_triangle_mesh(str(path), m)

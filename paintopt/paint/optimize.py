@@ -41,9 +41,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy import sparse
 from scipy.optimize import lsq_linear
-from scipy.spatial import cKDTree
 
-from paintopt.paint.deposit import _PAIR_BLOCK, _QUERY_PAIRS, _bbox_area, _pair_rates, _Shadows, _substeps
+from paintopt.paint.deposit import _local_rates, _pattern_pairs, _Shadows, _substeps
 from paintopt.paint.metrics import PaintResult, film_rms, weighted_stats
 from paintopt.paint.models import make_model
 
@@ -205,34 +204,24 @@ def film_matrix(
     cols: list[np.ndarray] = []
     vals: list[np.ndarray] = []
     if len(dt):
-        tree = cKDTree(pts)
-        aim = gun + standoff * rot[:, :, 2]
-        est = n * min(1.0, math.pi * radius**2 / _bbox_area(pts))
-        chunk = int(np.clip(_QUERY_PAIRS / max(est, 1.0), 1, len(dt)))
-        for s0 in range(0, len(dt), chunk):
-            s1 = min(len(dt), s0 + chunk)
-            pairs = cKDTree(aim[s0:s1]).sparse_distance_matrix(tree, radius, output_type="ndarray")
-            for b0 in range(0, len(pairs), _PAIR_BLOCK):
-                blk = pairs[b0: b0 + _PAIR_BLOCK]
-                ii = blk["i"].astype(np.int64) + s0
-                jj = blk["j"].astype(np.int64)
-                ii, jj, rate, in_fp = _pair_rates(model, pts, nrm, gun, rot, ii, jj, standoff, ea, eb, 1.0,
-                                                  cos_incidence)
-                if shadow is not None:
-                    test = rate > 0
-                    if test.any():
-                        vis = np.ones(len(jj), dtype=bool)
-                        vis[test] = shadow.visible(gun[ii[test]], pts[jj[test]])
-                        rate = np.where(vis, rate, 0.0)
-                film = rate * dt[ii]
-                keep = film > 0
-                ii, jj, film = ii[keep], jj[keep], film[keep]
-                o = on[ii]
-                fixed += np.bincount(jj[~o], weights=film[~o], minlength=n)
-                io, jo, fo = ii[o], jj[o], film[o]
-                rows += [jo, jo]
-                cols += [ka[io], kb[io]]
-                vals += [fo * wa[io], fo * wb[io]]
+        # the same pairs, rates and shadows as simulate() (its generator), each pair's film put on
+        # the knots of its sub-step instead of summed
+        for ii, jj, local, gn in _pattern_pairs(pts, nrm, gun, rot, standoff, ea, eb, radius):
+            rate, _ = _local_rates(model, local, gn, standoff, ea, eb, 1.0, cos_incidence)
+            if shadow is not None:
+                test = np.flatnonzero(rate > 0)
+                if test.size:
+                    it, jt = ii[test], jj[test]
+                    rate[test[~shadow.visible_from(gun[it], pts[jt] - gun[it])]] = 0.0
+            film = rate * dt[ii]
+            keep = film > 0
+            ii, jj, film = ii[keep], jj[keep], film[keep]
+            o = on[ii]
+            fixed += np.bincount(jj[~o], weights=film[~o], minlength=n)
+            io, jo, fo = ii[o], jj[o], film[o]
+            rows += [jo, jo]
+            cols += [ka[io], kb[io]]
+            vals += [fo * wa[io], fo * wb[io]]
     m = len(knots)
     if rows:
         A = sparse.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
@@ -381,6 +370,7 @@ def optimize_speed_profile(
     rounds: int = ROUNDS,
     spacing: float | None = None,
     smoothness: float = SMOOTHNESS,
+    history: bool = False,
 ) -> SpeedProfile:
     """Re-time the strokes with a speed profile that brings the simulated film closer to the
     target (lower ``f``); see the module docstring.
@@ -391,6 +381,8 @@ def optimize_speed_profile(
         trajectory, paint_result: the timed trajectory and its simulated film (the start).
         rounds: linearise-solve-retime rounds;  spacing: knot spacing [m] (default ``spray.length``).
         smoothness: weight of the knots' smoothness term.
+        history: the re-simulations record the film over time (``PaintResult.history``, for the
+            playback page).
     """
     from paintopt.exceptions import TimingError
     from paintopt.paint.stage import paint_problem
@@ -460,7 +452,7 @@ def optimize_speed_profile(
                 continue
             val = validate(tr, robot, tool_path, limits, spray, world=world, reached=joint_path.reached,
                            speed_scale=scale)
-            res = paint_problem(problem, tr, robot, surface=surface)
+            res = paint_problem(problem, tr, robot, surface=surface, history=history)
             step["simulated"] = {"cov": res.cov, "f": res.f_rms, "coverage": res.coverage}
             if not val.ok:
                 step["rejected"] = "validation: " + "; ".join(val.failures)
