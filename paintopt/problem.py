@@ -466,6 +466,14 @@ class CoverageSettings(_Model):
     max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
         default=500.0, description="[deg/m] largest spray-axis turn per metre of travel"
     )
+    faces: Literal["auto", "single"] = Field(
+        default="auto",
+        description="auto: the surface the top-down raster leaves out (flanks steeper than max_surface_tilt) is split "
+        "into faces by normal direction, each with a raster of its own; single: one raster over the surface",
+    )
+    face_sectors: Annotated[int, Field(ge=2, le=12)] = Field(
+        default=4, description="faces: the directions around the raster normal the flanks are grouped into"
+    )
 
 
 # ----------------------------------------------------------------------------- spray

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from paintopt._arrays import true_runs
-from paintopt.coverage.footprint import Footprint, build_footprint, raster_frame, resolve_raster_plane
+from paintopt.coverage.footprint import Footprint, RasterFrame, build_footprint, raster_frame, resolve_raster_plane
 from paintopt.coverage.order import Stroke3D, assemble, keep_roll, snake_order, tool_frames
 from paintopt.coverage.raster import (
     Layout,
@@ -54,7 +54,8 @@ def stroke_spacing(width: float, overlap: float) -> float:
     return width * (1.0 - overlap)
 
 
-def _check_cloud(cloud: Cloud) -> tuple[np.ndarray, np.ndarray]:
+def _check_cloud(cloud: Cloud) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cloud's usable points and unit normals, and the (N,) mask of which they are."""
     pts = np.asarray(cloud.points, float)
     nrm = np.asarray(cloud.normals, float)
     if pts.ndim != 2 or pts.shape[1] != 3 or nrm.shape != pts.shape:
@@ -68,7 +69,7 @@ def _check_cloud(cloud: Cloud) -> tuple[np.ndarray, np.ndarray]:
         raise CoverageError(f"cloud too small: {ok.sum()} points with finite points and normals")
     if not ok.all():
         log.warning("coverage: ignoring %d points with non-finite coordinates or normals", (~ok).sum())
-    return pts[ok], nrm[ok] / length[ok, None]
+    return pts[ok], nrm[ok] / length[ok, None], ok
 
 
 def _median_spacing(points: np.ndarray, tree: cKDTree, rng: np.random.Generator) -> float:
@@ -296,6 +297,8 @@ def plan(
     rng: np.random.Generator | None = None,
     floor_z: float | None = None,
     tcp_clearance: float | None = None,
+    frame: RasterFrame | None = None,
+    region: np.ndarray | None = None,
 ) -> ToolPath:
     """Raster coverage path over the scanned surface.
 
@@ -310,6 +313,10 @@ def plan(
         tcp_clearance: [m] the TCP keeps at least this distance from every scanned point; strokes
             are cut where it would not (``meta["clearance_cuts"]`` says where). See
             :func:`plan_for_problem` for the value a solve uses.
+        frame: the raster plane to lay the strokes in, instead of ``coverage.raster_plane``'s
+            (one face of a part, :mod:`paintopt.coverage.faces`).
+        region: (N,) bool over the cloud's points: only these may make the footprint (the
+            surface fits still use every point).
 
     Returns:
         ToolPath: approach, strokes (with lead-in/out), transitions, retreat. ``meta`` holds the
@@ -321,11 +328,19 @@ def plan(
     """
     t_start = time.perf_counter()
     rng = rng if rng is not None else np.random.default_rng(0)
-    pts, nrm = _check_cloud(cloud)
+    pts, nrm, usable = _check_cloud(cloud)
     spacing = stroke_spacing(spray.width, coverage.overlap)
-    plane_mode = resolve_raster_plane(pts, nrm, coverage.raster_plane)
-    frame = raster_frame(pts, nrm, plane_mode)
+    if frame is None:
+        plane_mode = resolve_raster_plane(pts, nrm, coverage.raster_plane)
+        frame = raster_frame(pts, nrm, plane_mode)
+    else:
+        plane_mode = "given"
     facing = nrm @ frame.normal >= math.cos(math.radians(coverage.max_surface_tilt))
+    if region is not None:
+        region = np.asarray(region, bool)
+        if region.shape != usable.shape:
+            raise CoverageError(f"region: {region.shape} values for a cloud of {len(usable)} points")
+        facing &= region[usable]
     if not coverage.allow_upward:
         # a surface facing down would have the gun spray upward, under the part: only if asked
         facing &= nrm[:, 2] >= -math.sin(math.radians(UPWARD_TOLERANCE_DEG))
@@ -424,11 +439,18 @@ def plan_for_problem(cloud: Cloud, problem: Problem) -> ToolPath:
     """:func:`plan` with what the rest of a solve needs of the path: nozzles above the table or
     ground, and (with collisions checked) TCPs clear of the part by the nozzle's required
     distance (``coverage.standoff - ik.collision.nozzle_margin``) plus ``ik.collision.part_cell``,
-    how far the collision solid may reach beyond the scanned surface."""
+    how far the collision solid may reach beyond the scanned surface.
+
+    With ``coverage.faces`` other than ``single`` the surface is segmented into faces by normal
+    direction and each gets its own raster (:func:`paintopt.coverage.faces.plan_faces`)."""
     sc = problem.scene
     floor = sc.table.height if sc.table.enabled else (sc.ground.z if sc.ground.enabled else None)
     col = problem.ik.collision
     clearance = None
     if col.enabled:
         clearance = max(problem.coverage.standoff - col.nozzle_margin, 0.0) + col.part_cell
+    if problem.coverage.faces != "single":
+        from paintopt.coverage.faces import plan_faces
+
+        return plan_faces(cloud, problem, floor_z=floor, tcp_clearance=clearance)
     return plan(cloud, problem.coverage, problem.spray, floor_z=floor, tcp_clearance=clearance)

@@ -1,0 +1,403 @@
+"""A raster per face: the flanks a top-down raster leaves out, painted from the side.
+
+One raster laid over a body from above covers the surface whose normal is within
+``coverage.max_surface_tilt`` of the raster normal; the steeper flanks (a car body's sides, a
+teapot's belly, a carton's walls) get at most the rim of its spray. With ``coverage.faces: auto``
+(:func:`plan_faces`) the points the top raster leaves out are segmented into *faces* by normal
+direction (:func:`segment_faces`): grouped into ``coverage.face_sectors`` directions around the
+top raster normal (the sectors turned to fit the normals best, so a box's walls fall one to a
+sector), and each group split into the pieces that hang together (connected over neighbours
+closer than :data:`LINK_FACTOR` x the cloud's spacing; two objects facing the same way are two
+faces). Each face gets a raster of its own, laid in the plane normal to its mean normal
+(:func:`paintopt.coverage.planner.plan` with that frame and the face as the footprint's region;
+the surface fits see the whole cloud), and the strokes of all faces are joined into one path:
+the top raster first, then the faces around it, each entered at its end nearest to where the
+previous one left off, with the usual lift, crossing and descent between them
+(:func:`paintopt.coverage.order.assemble`); the spray-off moves are checked and re-planned in
+joint space by the solve like every other.
+
+A face the arm cannot reach is reported, not pretended: with a UR5 (recognised by its kinematics)
+each face's spray waypoints are put through the closed-form IK with margin
+(:mod:`paintopt.place.reach`) and a face of which less than :data:`FACE_MIN_REACH` is reached is
+left out (``meta["faces"]``: ``status: unreachable``, its reached share); on another arm the IK
+decides waypoint by waypoint (unreachable ones are skipped, as on any stroke). A face too small
+for a raster (narrower than the spray, fewer than the planner's minimum points) is listed with
+the planner's reason.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from paintopt._arrays import true_runs
+from paintopt.coverage.footprint import RasterFrame, raster_frame, resolve_raster_plane
+from paintopt.coverage.order import Stroke3D, assemble, keep_roll
+from paintopt.coverage.planner import MIN_POINTS, UPWARD_TOLERANCE_DEG, _check_cloud, plan
+from paintopt.exceptions import CoverageError, PaintoptError
+from paintopt.types import Cloud, ToolPath
+
+if TYPE_CHECKING:  # pragma: no cover
+    from paintopt.problem import Problem
+
+log = logging.getLogger(__name__)
+
+#: neighbours closer than this many median point spacings belong to the same face
+LINK_FACTOR = 2.5
+#: a face whose spray waypoints the closed-form IK reaches (with margin) less than this share of is left out
+FACE_MIN_REACH = 0.2
+#: a reached run of a side-face stroke with fewer spray samples on the part is dropped (a fragment)
+MIN_RUN = 3
+#: [m] the arm's joint origins (from the elbow on) and the tcp keep this far above the table on a side
+#: face: a gun held sideways brings the wrist links (radius ~4.5 cm) down to the tcp's height
+TABLE_CLEARANCE = 0.07
+#: sector rotations tried when fitting the sectors to the normals [deg]
+_SECTOR_STEP_DEG = 1.0
+
+
+@dataclass(frozen=True)
+class Face:
+    """One face of the segmentation.
+
+    Attributes:
+        kind: ``"top"`` (within ``max_surface_tilt`` of the top raster normal) or ``"side"``.
+        mask: (N,) bool over the cloud's points: the face's points.
+        normal: (3,) unit mean normal of its points (its raster normal).
+        azimuth_deg: direction of ``normal`` about the top normal, from the top frame's ``e_u``
+            toward ``e_v`` [deg] (NaN for the top).
+    """
+
+    kind: str
+    mask: np.ndarray
+    normal: np.ndarray
+    azimuth_deg: float
+
+    @property
+    def n_points(self) -> int:
+        return int(self.mask.sum())
+
+
+def frame_for(points: np.ndarray, normal: np.ndarray) -> RasterFrame:
+    """The raster frame of one face: its centroid, its normal, ``e_u`` world x projected onto the
+    plane (world y where x is nearly normal to it), as :func:`~paintopt.coverage.footprint.raster_frame`."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e_u = ref - (ref @ n) * n
+    e_u /= np.linalg.norm(e_u)
+    return RasterFrame(origin=np.asarray(points, float).mean(axis=0), e_u=e_u, e_v=np.cross(n, e_u), normal=n)
+
+
+def _components(points: np.ndarray, link: float) -> np.ndarray:
+    """(n,) connected-component label of each point (neighbours closer than ``link`` [m])."""
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else \
+        coo_matrix((n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def _sector_offset(azimuth: np.ndarray, weight: np.ndarray, sectors: int) -> float:
+    """The rotation [rad] of ``sectors`` equal sectors that puts the weighted azimuths closest to their
+    sector's centre (a box's walls: each at the middle of one)."""
+    width = 2.0 * math.pi / sectors
+    offsets = np.radians(np.arange(0.0, math.degrees(width), _SECTOR_STEP_DEG))
+    best, best_cost = 0.0, math.inf
+    for off in offsets:
+        d = np.mod(azimuth - off + width / 2, width) - width / 2  # from the nearest centre
+        cost = float((weight * (1.0 - np.cos(d))).sum())
+        if cost < best_cost - 1e-12:
+            best, best_cost = float(off), cost
+    return best
+
+
+def segment_faces(
+    points: np.ndarray,
+    normals: np.ndarray,
+    top_normal: np.ndarray,
+    *,
+    max_surface_tilt_deg: float = 70.0,
+    sectors: int = 4,
+    link: float | None = None,
+    min_points: int = MIN_POINTS,
+    allow_upward: bool = False,
+) -> list[Face]:
+    """Split a cloud into the top face and side faces by normal direction (module docstring).
+
+    Args:
+        points, normals: (N, 3) the cloud [m] and its outward unit normals.
+        top_normal: (3,) the top raster's normal.
+        max_surface_tilt_deg: points within this of ``top_normal`` are the top face [deg].
+        sectors: directions around ``top_normal`` the other points are grouped into.
+        link: [m] neighbours closer than this hang together; default :data:`LINK_FACTOR` x the
+            median nearest-neighbour distance.
+        min_points: side pieces with fewer points are dropped (specks, not faces).
+        allow_upward: keep points facing down (more than 5 deg below horizontal) in side faces.
+
+    Returns:
+        the top face (if it has any point) first, then the side faces by azimuth.
+    """
+    pts = np.asarray(points, float)
+    nrm = np.asarray(normals, float)
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    frame = frame_for(pts, top_normal)
+    cos_top = nrm @ frame.normal
+    top = cos_top >= math.cos(math.radians(max_surface_tilt_deg))
+    faces: list[Face] = []
+    if top.any():
+        m = nrm[top].mean(axis=0)
+        faces.append(Face("top", top, m / max(np.linalg.norm(m), 1e-12), float("nan")))
+    side = ~top
+    if not allow_upward:
+        side &= nrm[:, 2] >= -math.sin(math.radians(UPWARD_TOLERANCE_DEG))
+    idx = np.flatnonzero(side)
+    if len(idx) < min_points:
+        return faces
+    if link is None:
+        d, _ = cKDTree(pts).query(pts, k=2)
+        link = LINK_FACTOR * float(np.median(d[:, 1]))
+    az = np.arctan2(nrm[idx] @ frame.e_v, nrm[idx] @ frame.e_u)
+    horiz = np.sqrt(np.maximum(1.0 - cos_top[idx] ** 2, 0.0))  # how much each normal says about its azimuth
+    width = 2.0 * math.pi / sectors
+    off = _sector_offset(az, horiz, sectors)
+    sector = np.floor(np.mod(az - off + width / 2, 2.0 * math.pi) / width).astype(int) % sectors
+    sides: list[Face] = []
+    for s in range(sectors):
+        members = idx[sector == s]
+        if len(members) < min_points:
+            continue
+        labels = _components(pts[members], link)
+        for c in np.unique(labels):
+            sel = members[labels == c]
+            if len(sel) < min_points:
+                continue
+            mask = np.zeros(len(pts), bool)
+            mask[sel] = True
+            m = nrm[sel].mean(axis=0)
+            m /= max(np.linalg.norm(m), 1e-12)
+            a = math.degrees(math.atan2(float(m @ frame.e_v), float(m @ frame.e_u)))
+            sides.append(Face("side", mask, m, a))
+    sides.sort(key=lambda f: (f.azimuth_deg, -f.n_points))
+    return faces + sides
+
+
+def strokes_of(tool_path: ToolPath, first_line: int = 0) -> tuple[list[Stroke3D], int]:
+    """The strokes of an assembled path, in order, and the next free line number. Strokes joined
+    without spray-off waypoints between them share a line (crossed at the standoff), the others
+    get lines of their own, so :func:`~paintopt.coverage.order.assemble` rebuilds the same moves."""
+    k = tool_path.stroke
+    lead = tool_path.lead if tool_path.lead is not None else np.zeros(len(k), bool)
+    out: list[Stroke3D] = []
+    line = first_line
+    prev_end: int | None = None
+    for s in np.unique(k[k >= 0]):
+        idx = np.flatnonzero(k == s)
+        if prev_end is not None and idx[0] - prev_end > 1:
+            line += 1
+        out.append(Stroke3D(surface_point=tool_path.surface_point[idx], surface_normal=tool_path.surface_normal[idx],
+                            rotation=tool_path.poses[idx, :3, :3], lead=lead[idx], line=line))
+        prev_end = int(idx[-1])
+    return out, line + 1
+
+
+def _reversed(strokes: list[Stroke3D], flip_roll: bool) -> list[Stroke3D]:
+    """The same strokes run backwards (last first, each from its end); with ``flip_roll`` the tool x
+    turned to stay with the travel (otherwise it runs against it, as ``keep_roll`` allows)."""
+    out = []
+    for st in reversed(strokes):
+        rot = st.rotation[::-1].copy()
+        if flip_roll:
+            rot[:, :, :2] *= -1.0
+        out.append(replace(st, surface_point=st.surface_point[::-1], surface_normal=st.surface_normal[::-1],
+                           rotation=rot, lead=st.lead[::-1]))
+    return out
+
+
+def _reach_check(problem: Problem, cloud: Cloud) -> tuple[Any, Any]:
+    """The closed-form UR5 model of the problem's arm (:func:`paintopt.place.reach.reach_model`) and,
+    with collisions checked, the collision world of the solve; ``(None, None)`` where the robot is not
+    a UR5 the closed form models."""
+    from paintopt.place.reach import reach_model
+    from paintopt.robot import load_robot
+
+    sc = problem.scene
+    robot = load_robot(problem.robot)
+    try:
+        model = reach_model(robot, table_z=sc.table.height if sc.table.enabled else -math.inf)
+    except PaintoptError as exc:
+        log.debug("faces: no closed-form reach check (%s)", exc)
+        return None, None
+    world = None
+    if problem.ik.collision.enabled:
+        from paintopt.collision import CollisionWorld
+
+        world = CollisionWorld.from_problem(robot, problem, cloud)
+    return model, world
+
+
+def reached(model: Any, poses: np.ndarray, world: Any = None) -> np.ndarray:
+    """(M,) bool: the closed-form IK reaches each tcp pose with margin (joint limits, wrist
+    singularity, elbow up, the arm's joints and the tcp :data:`TABLE_CLEARANCE` above the table;
+    :func:`paintopt.place.reach.check_solutions`) on a branch whose configuration is clear of
+    ``world`` (a :class:`~paintopt.collision.world.CollisionWorld`, with its margins), if given."""
+    from paintopt.place.reach import ReachSettings, check_solutions, solve_all
+
+    if not len(poses):
+        return np.zeros(0, bool)
+    r = check_solutions(model, solve_all(model, poses), ReachSettings(clearance=TABLE_CLEARANCE))
+    ok = np.asarray(r.ok.any(axis=1))
+    if world is not None:
+        for i in np.flatnonzero(ok):
+            ok[i] = any(world.is_clear(r.q[i, b]) for b in np.flatnonzero(r.ok[i]))
+    return ok
+
+
+def _keep_reached(strokes: list[Stroke3D], ok: list[np.ndarray]) -> list[Stroke3D]:
+    """Each stroke cut to its runs of reached samples (with at least :data:`MIN_RUN` on the part); the
+    runs after the first lift off before them."""
+    out: list[Stroke3D] = []
+    for st, m in zip(strokes, ok, strict=True):
+        first = True
+        for a, b in true_runs(m):
+            if (~st.lead[a:b]).sum() < MIN_RUN:
+                continue
+            sl = slice(a, b)
+            out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
+                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first))
+            first = False
+    return out
+
+
+def _without(tool_path: ToolPath, drop: np.ndarray) -> ToolPath:
+    """The path without the waypoints ``drop`` marks (spray-off via points), spray flags and arc re-derived."""
+    keep = ~drop
+    stroke = tool_path.stroke[keep]
+    spray = np.zeros(len(stroke), bool)
+    spray[1:] = (stroke[1:] >= 0) & (stroke[1:] == stroke[:-1])
+    pos = tool_path.poses[keep, :3, 3]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    return ToolPath(poses=tool_path.poses[keep], stroke=stroke, spray=spray, arc_length=arc,
+                    surface_point=tool_path.surface_point[keep], surface_normal=tool_path.surface_normal[keep],
+                    standoff=tool_path.standoff, lead=None if tool_path.lead is None else tool_path.lead[keep],
+                    meta=tool_path.meta)
+
+
+def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
+               tcp_clearance: float | None = None) -> ToolPath:
+    """The top raster and a raster per side face, joined into one path (module docstring).
+
+    ``floor_z`` and ``tcp_clearance`` as for :func:`~paintopt.coverage.planner.plan`. Where no side
+    face gets a stroke, the top raster's path is returned as it is. ``meta`` is the top raster's,
+    with ``faces`` (one entry per face: kind, normal, azimuth, points, status, strokes, reached
+    share or why it was not planned) and ``n_strokes`` of the joined path.
+
+    Raises:
+        CoverageError: neither the top raster nor any side face could be laid (the top's reason).
+    """
+    cov, spray = problem.coverage, problem.spray
+    pts, nrm, usable = _check_cloud(cloud)
+    top_error: CoverageError | None = None
+    top_tp: ToolPath | None = None
+    try:
+        top_tp = plan(cloud, cov, spray, floor_z=floor_z, tcp_clearance=tcp_clearance)
+        top_normal = np.asarray(top_tp.meta["raster_normal"], float)
+    except CoverageError as exc:
+        top_error = exc
+        top_normal = raster_frame(pts, nrm, resolve_raster_plane(pts, nrm, cov.raster_plane)).normal
+    faces = segment_faces(pts, nrm, top_normal, max_surface_tilt_deg=cov.max_surface_tilt, sectors=cov.face_sectors,
+                          allow_upward=cov.allow_upward)
+    entries: list[dict[str, Any]] = []
+    model: Any = False  # loaded with the first side face that plans
+    world: Any = None
+    planned: list[tuple[Face, list[Stroke3D]]] = []
+    for f in faces:
+        entry: dict[str, Any] = {"kind": f.kind, "normal": np.round(f.normal, 4).tolist(),
+                                 "azimuth_deg": None if f.kind == "top" else round(f.azimuth_deg, 1),
+                                 "points": f.n_points}
+        entries.append(entry)
+        if f.kind == "top":
+            entry.update({"status": "planned" if top_tp is not None else "not planned",
+                          "strokes": int(top_tp.stroke.max() + 1) if top_tp is not None else 0})
+            if top_error is not None:
+                entry["reason"] = str(top_error)
+            continue
+        region = np.zeros(len(usable), bool)
+        region[np.flatnonzero(usable)[f.mask]] = True
+        try:
+            tp = plan(cloud, cov, spray, floor_z=floor_z, tcp_clearance=tcp_clearance,
+                      frame=frame_for(pts[f.mask], f.normal), region=region)
+        except CoverageError as exc:
+            entry.update({"status": "not planned", "strokes": 0, "reason": str(exc)})
+            log.info("faces: side face at %.0f deg (%d points) not planned: %s", f.azimuth_deg, f.n_points, exc)
+            continue
+        if model is False:
+            model, world = _reach_check(problem, cloud)
+        if model is None:
+            entry.update({"status": "planned", "strokes": int(tp.stroke.max() + 1), "reached_share": None})
+            planned.append((f, strokes_of(tp)[0]))
+            continue
+        face_strokes, _ = strokes_of(tp)
+        ok = [reached(model, _poses(st, tp.standoff), world) for st in face_strokes]
+        spray_ok = np.concatenate([m[~st.lead] for st, m in zip(face_strokes, ok, strict=True)])
+        share = float(spray_ok.mean()) if len(spray_ok) else 0.0
+        entry["reached_share"] = round(share, 3)
+        kept = _keep_reached(face_strokes, ok) if share >= FACE_MIN_REACH else []
+        if not kept:
+            entry.update({"status": "unreachable", "strokes": 0})
+            log.info("faces: side face at %.0f deg (%d points) left out: the arm reaches %.0f %% of its spray "
+                     "waypoints", f.azimuth_deg, f.n_points, 100 * share)
+            continue
+        entry.update({"status": "planned", "strokes": len(kept)})
+        planned.append((f, kept))
+    if not planned:
+        if top_tp is None:
+            assert top_error is not None
+            raise top_error
+        return replace(top_tp, meta={**top_tp.meta, "faces": entries})
+    strokes: list[Stroke3D] = []
+    if top_tp is not None:
+        strokes, _ = strokes_of(top_tp)
+    for _, part in planned:
+        # each face's lines after the ones before: a lift between faces, none added inside one
+        base = 1 + max((st.line for st in strokes), default=-1)
+        part = [replace(st, line=st.line + base) for st in part]
+        if strokes:
+            # enter the face at the end nearest to where the path is
+            here = strokes[-1].surface_point[-1] + cov.standoff * strokes[-1].surface_normal[-1]
+            start = part[0].surface_point[0] + cov.standoff * part[0].surface_normal[0]
+            end = part[-1].surface_point[-1] + cov.standoff * part[-1].surface_normal[-1]
+            if np.linalg.norm(end - here) < np.linalg.norm(start - here):
+                part = _reversed(part, flip_roll=not cov.keep_roll)
+        strokes.extend(part)
+    if cov.keep_roll:
+        strokes = keep_roll(strokes)
+    meta: dict[str, Any] = dict(top_tp.meta) if top_tp is not None else {"raster_plane": "faces"}
+    meta.update({"faces": entries, "n_strokes": len(strokes)})
+    out = assemble(strokes, standoff=cov.standoff, approach_distance=cov.approach_distance, meta=meta)
+    if model:
+        # spray-off via points the arm cannot reach are left out here (the IK would spend seconds on
+        # each before leaving it out); the moves around them are checked and re-planned in joint space
+        free = out.stroke < 0
+        drop = np.zeros(len(out), bool)
+        drop[free] = ~reached(model, out.poses[free], world)
+        if drop.any():
+            log.info("faces: %d of %d spray-off via points out of reach left out", drop.sum(), free.sum())
+            out = _without(out, drop)
+    log.info("coverage: %d faces planned (%d side), %d strokes, %d waypoints",
+             len(planned) + (top_tp is not None), len(planned), len(strokes), len(out))
+    return out
+
+
+def _poses(st: Stroke3D, standoff: float) -> np.ndarray:
+    """(n, 4, 4) tcp poses of a stroke: ``standoff`` out along the normal, its rotations."""
+    t = np.repeat(np.eye(4)[None], len(st.surface_point), axis=0)
+    t[:, :3, :3] = st.rotation
+    t[:, :3, 3] = st.surface_point + standoff * st.surface_normal
+    return t

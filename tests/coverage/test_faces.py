@@ -1,0 +1,193 @@
+"""A raster per face (paintopt.coverage.faces): the segmentation against analytic normals, the
+joined path against the planner's own strokes, and the film a per-face plan lays on the side faces
+of a box, computed by the independent paint model, against a single top-down raster's."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from paintopt.coverage.faces import FACE_MIN_REACH, TABLE_CLEARANCE, plan_faces, segment_faces, strokes_of
+from paintopt.coverage.order import assemble
+from paintopt.coverage.planner import plan
+from paintopt.paint.deposit import simulate_toolpath
+from paintopt.problem import CoverageSettings, SpraySettings, load_problem, parse_problem
+from paintopt.types import Cloud, ScanReport
+
+ROOT = Path(__file__).resolve().parents[2]
+SHARED = ROOT.parent / "shared" / "data"
+
+
+def _cloud(points: np.ndarray, normals: np.ndarray) -> Cloud:
+    return Cloud(points=points, normals=normals, curvature=np.zeros(len(points)),
+                 sensor_origin=np.array([0.4, -0.6, 1.0]), report=ScanReport(stages=()))
+
+
+def box_cloud(center=(0.4, 0.0, 0.3), size=(0.3, 0.2, 0.15), step=0.005, yaw_deg=0.0):
+    """Top and the four walls of a box standing on z = center z (no bottom), with exact normals;
+    also each point's face label (0 top, 1 +x, 2 -x, 3 +y, 4 -y, in the box's own axes)."""
+    sx, sy, sz = size
+    pts, nrm, lab = [], [], []
+
+    def grid(a, b):
+        u = np.arange(-a / 2 + step / 2, a / 2, step)
+        v = np.arange(-b / 2 + step / 2, b / 2, step)
+        return np.meshgrid(u, v, indexing="ij")
+
+    u, v = grid(sx, sy)
+    pts.append(np.stack([u.ravel(), v.ravel(), np.full(u.size, sz)], 1))
+    nrm.append(np.tile([0.0, 0.0, 1.0], (u.size, 1)))
+    lab.append(np.full(u.size, 0))
+    for k, (axis, sign) in enumerate(((0, 1), (0, -1), (1, 1), (1, -1)), start=1):
+        other = 1 - axis
+        a, h = grid((sx, sy)[other], sz)
+        p = np.zeros((a.size, 3))
+        p[:, axis] = sign * (sx, sy)[axis] / 2
+        p[:, other] = a.ravel()
+        p[:, 2] = h.ravel() + sz / 2
+        n = np.zeros((a.size, 3))
+        n[:, axis] = sign
+        pts.append(p)
+        nrm.append(n)
+        lab.append(np.full(a.size, k))
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    p = np.concatenate(pts) @ rot.T + np.asarray(center)
+    return p, np.concatenate(nrm) @ rot.T, np.concatenate(lab), rot
+
+
+def cylinder_cloud(center=(0.4, 0.0, 0.3), radius=0.1, height=0.15, step=0.005):
+    """Top cap and wall of a cylinder standing on z = center z, exact normals."""
+    cx, cy, cz = center
+    g = np.arange(-radius, radius + 1e-9, step)
+    u, v = np.meshgrid(g, g, indexing="ij")
+    inside = u**2 + v**2 <= radius**2
+    top = np.stack([cx + u[inside], cy + v[inside], np.full(inside.sum(), cz + height)], 1)
+    phi = np.arange(0.0, 2 * math.pi, step / radius)
+    z = np.arange(step / 2, height, step)
+    pp, zz = np.meshgrid(phi, z, indexing="ij")
+    wall = np.stack([cx + radius * np.cos(pp.ravel()), cy + radius * np.sin(pp.ravel()), cz + zz.ravel()], 1)
+    wn = np.stack([np.cos(pp.ravel()), np.sin(pp.ravel()), np.zeros(pp.size)], 1)
+    return (np.concatenate([top, wall]), np.concatenate([np.tile([0.0, 0.0, 1.0], (len(top), 1)), wn]),
+            np.concatenate([np.zeros(len(top), bool), np.ones(len(wall), bool)]), pp.ravel())
+
+
+@pytest.mark.parametrize("yaw", [0.0, 15.0, 40.0])
+def test_a_box_splits_into_its_top_and_four_walls(yaw):
+    p, n, lab, rot = box_cloud(yaw_deg=yaw)
+    faces = segment_faces(p, n, np.array([0.0, 0.0, 1.0]))
+    assert [f.kind for f in faces] == ["top"] + ["side"] * 4
+    expected = {0: np.array([0.0, 0.0, 1.0])}
+    for k, v in {1: (1, 0, 0), 2: (-1, 0, 0), 3: (0, 1, 0), 4: (0, -1, 0)}.items():
+        expected[k] = rot @ np.asarray(v, float)
+    seen = set()
+    for f in faces:
+        labels = np.unique(lab[f.mask])
+        assert len(labels) == 1, f"a face mixes box faces {labels}"
+        k = int(labels[0])
+        assert f.mask.sum() == (lab == k).sum()  # the whole of it
+        assert math.degrees(math.acos(min(1.0, float(f.normal @ expected[k])))) < 0.5
+        seen.add(k)
+    assert seen == {0, 1, 2, 3, 4}
+
+
+def test_a_cylinder_wall_splits_into_sectors_around_its_axis():
+    p, n, wall, phi = cylinder_cloud()
+    faces = segment_faces(p, n, np.array([0.0, 0.0, 1.0]), sectors=4)
+    sides = [f for f in faces if f.kind == "side"]
+    assert len(sides) == 4
+    assert np.array_equal(np.logical_or.reduce([f.mask for f in sides]), wall)
+    assert np.array_equal(faces[0].mask, ~wall)
+    for f in sides:
+        assert abs(f.normal[2]) < 1e-9
+        # every point of a face within half a sector (45 deg) of the face's direction
+        az = math.atan2(f.normal[1], f.normal[0])
+        d = np.degrees(np.abs(np.angle(np.exp(1j * (phi[f.mask[wall]] - az)))))
+        assert d.max() <= 45.0 + 2.0
+    dirs = sorted(math.degrees(math.atan2(f.normal[1], f.normal[0])) % 360 for f in sides)
+    assert np.allclose(np.diff(dirs), 90.0, atol=2.0)
+
+
+def test_two_boxes_facing_the_same_way_are_separate_faces():
+    p1, n1, l1, _ = box_cloud(center=(0.3, -0.2, 0.3), size=(0.12, 0.12, 0.1))
+    p2, n2, l2, _ = box_cloud(center=(0.3, 0.2, 0.3), size=(0.12, 0.12, 0.1))
+    p, n = np.concatenate([p1, p2]), np.concatenate([n1, n2])
+    faces = segment_faces(p, n, np.array([0.0, 0.0, 1.0]))
+    minus_x = [f for f in faces if f.kind == "side" and f.normal[0] < -0.99]
+    assert len(minus_x) == 2
+    assert sorted(float(p[f.mask, 1].mean()) for f in minus_x) == pytest.approx([-0.2, 0.2], abs=1e-6)
+
+
+def test_a_joined_path_rebuilds_the_planners_path_exactly():
+    p, n, _, _ = box_cloud()
+    tp = plan(_cloud(p, n), CoverageSettings(), SpraySettings())
+    strokes, _ = strokes_of(tp)
+    again = assemble(strokes, standoff=tp.standoff, approach_distance=CoverageSettings().approach_distance,
+                     meta=tp.meta)
+    assert np.array_equal(again.stroke, tp.stroke) and np.array_equal(again.spray, tp.spray)
+    assert np.allclose(again.poses, tp.poses)
+
+
+def _problem(**coverage):
+    return parse_problem({"name": "faces_box", "scene": {"part": {"kind": "box", "size": [0.3, 0.2, 0.15],
+                                                                  "pose": {"xyz": [0.4, 0.0, 0.3]}}},
+                          "coverage": coverage})
+
+
+def test_a_raster_per_face_paints_the_walls_a_top_down_raster_misses():
+    p, n, lab, _ = box_cloud()
+    cloud = _cloud(p, n)
+    problem = _problem()
+    single = plan(cloud, problem.coverage, problem.spray)
+    faced = plan_faces(cloud, problem)
+    entries = {(e["kind"], round(e["normal"][0]), round(e["normal"][1])): e for e in faced.meta["faces"]}
+    assert len(entries) == 5
+    spray = problem.spray
+    limit = 0.5 * spray.target_thickness_um
+    film_single = simulate_toolpath(single, p, n, spray, shadows=False).thickness_um
+    film_faced = simulate_toolpath(faced, p, n, spray, shadows=False).thickness_um
+    # the arm keeps its joints TABLE_CLEARANCE above the table on a side face: the wall above that
+    high = p[:, 2] >= problem.scene.table.height + TABLE_CLEARANCE
+    planned = 0
+    for (kind, nx, ny), e in entries.items():
+        if kind == "top":
+            continue
+        k = {(1, 0): 1, (-1, 0): 2, (0, 1): 3, (0, -1): 4}[(nx, ny)]
+        wall = lab == k
+        assert (film_single[wall] >= limit).mean() < 0.2  # the top raster only grazes the walls
+        if e["status"] == "planned":
+            planned += 1
+            assert (film_faced[wall & high] >= limit).mean() > 0.9, e
+        else:  # left out only because the arm does not reach it
+            assert e["status"] == "unreachable" and e["reached_share"] < FACE_MIN_REACH, e
+    # the walls beside the arm (+-y) are within its reach; the far one (+x) is not
+    assert entries[("side", 0, 1)]["status"] == entries[("side", 0, -1)]["status"] == "planned"
+    assert entries[("side", 1, 0)]["status"] == "unreachable"
+    assert planned >= 2
+    # the top is painted as well as by the single raster
+    assert (film_faced[lab == 0] >= limit).mean() >= (film_single[lab == 0] >= limit).mean() - 1e-9
+
+
+def test_single_is_the_one_top_down_raster():
+    p, n, _, _ = box_cloud()
+    problem = _problem(faces="single")
+    from paintopt.coverage.planner import plan_for_problem
+
+    tp = plan_for_problem(_cloud(p, n), problem)
+    ref = plan(_cloud(p, n), problem.coverage, problem.spray, floor_z=0.3,
+               tcp_clearance=problem.coverage.standoff - problem.ik.collision.nozzle_margin
+               + problem.ik.collision.part_cell)
+    assert "faces" not in tp.meta
+    assert np.allclose(tp.poses, ref.poses)
+
+
+def test_faces_is_validated_naming_the_key(tmp_path):
+    from paintopt.exceptions import ProblemError
+
+    f = tmp_path / "p.yaml"
+    f.write_text("name: x\ncoverage: {faces: sideways}\n")
+    with pytest.raises(ProblemError, match="coverage.faces"):
+        load_problem(f)
