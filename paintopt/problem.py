@@ -466,10 +466,11 @@ class CoverageSettings(_Model):
     max_axis_turn_rate: Annotated[float, Field(gt=0, le=1e6)] = Field(
         default=500.0, description="[deg/m] largest spray-axis turn per metre of travel"
     )
-    faces: Literal["auto", "single"] = Field(
+    faces: Literal["auto", "all", "single"] = Field(
         default="auto",
-        description="auto: the surface the top-down raster leaves out (flanks steeper than max_surface_tilt) is split "
-        "into faces by normal direction, each with a raster of its own; single: one raster over the surface",
+        description="auto: the flanks the top raster leaves out (steeper than max_surface_tilt) are split into "
+        "faces by normal direction; those beyond the top raster's reach get a raster of their own (a wall steeper "
+        "than faceable only if the arm reaches most of it); all: every side face the arm reaches; single: one raster",
     )
     face_sectors: Annotated[int, Field(ge=2, le=12)] = Field(
         default=4, description="faces: the directions around the raster normal the flanks are grouped into"

@@ -344,16 +344,18 @@ def _real_md(bench: dict) -> list[str]:
              "the spray could face); footprint = share of the planned footprint; cov = std / mean of the film over "
              "the footprint; slowed = strokes the limits slowed "
              "below the paint speed, the flow turned down with them (slowest speed); left out = spans the timing "
-             "could not hold even so (waypoints); skipped = waypoints the IK left out; solve s = `timings_s."
-             "total_with_paint`.", "",
+             "could not hold even so (waypoints); skipped = waypoints the IK left out; tilt = waypoints placed with "
+             "the gun tilted (largest tilt); side faces = faces rastered beside the top raster (`coverage.faces`), "
+             "and those left out out of reach; solve s = `timings_s.total_with_paint`.", "",
              "| problem | status | coverage | footprint | cov | reached | skipped | left out | slowed (slowest m/s) | "
-             "flips in strokes | collisions | axis deg | duration s | solve s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "tilt (max deg) | side faces (unreachable) | flips in strokes | collisions | axis deg | duration s | "
+             "solve s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         q = c.get("quality") or {}
         if c.get("status") != "ok":
             err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")
-            lines.append(f"| {c.get('problem')} | **refused**: {err[:200]} |" + " |" * 12)
+            lines.append(f"| {c.get('problem')} | **refused**: {err[:200]} |" + " |" * 14)
             continue
         tw = (c.get("timings_s") or {}).get("total_with_paint", {}).get("median")
         slowed = q.get("slowed_strokes")
@@ -365,7 +367,9 @@ def _real_md(bench: dict) -> list[str]:
             f"{q.get('reached', '-')}/{q.get('waypoints', '-')} | "
             f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} "
             f"({q.get('waypoints_left_out_by_timing', '-')}) | "
-            f"{slow} | {q.get('flips_in_strokes', '-')} | {q.get('collisions', '-')} | "
+            f"{slow} | {q.get('tilted_waypoints', '-')} ({_fmt(q.get('max_tilt_deg'), '.0f')}) | "
+            f"{q.get('side_faces_planned', '-')} ({q.get('side_faces_unreachable', '-')}) | "
+            f"{q.get('flips_in_strokes', '-')} | {q.get('collisions', '-')} | "
             f"{_fmt(q.get('traj_max_axis_error_deg'), '.2f')} | {_fmt(q.get('duration_s'), '.1f')} | "
             f"{_fmt(tw, '.1f')} |"
         )

@@ -167,6 +167,12 @@ def quality_figures(result: SolveResult) -> dict[str, Any]:
     q["spans_left_out"] = len(result.strokes_left_out)
     q["waypoints_left_out_by_timing"] = int(sum(r.get("waypoints", 0) for r in result.strokes_left_out))
     q["skipped"] = int(result.report.get("skipped", 0))
+    tilt = result.report.get("tilt") or {}
+    q["tilted_waypoints"] = int(tilt.get("tilted", 0))
+    q["max_tilt_deg"] = _f(tilt.get("max_tilt_deg", 0.0))
+    faces = tp.meta.get("faces") or []
+    q["side_faces_planned"] = sum(1 for f in faces if f.get("kind") == "side" and f.get("status") == "planned")
+    q["side_faces_unreachable"] = sum(1 for f in faces if f.get("kind") == "side" and f.get("status") == "unreachable")
     return q
 
 

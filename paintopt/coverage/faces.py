@@ -58,6 +58,16 @@ MIN_RUN = 3
 #: [m] the arm's joint origins (from the elbow on) and the tcp keep this far above the table on a side
 #: face: a gun held sideways brings the wrist links (radius ~4.5 cm) down to the tcp's height
 TABLE_CLEARANCE = 0.07
+#: ``faces: auto`` rasters a side face only if at least this share of its points lies beyond the top
+#: raster's reach (farther than half the spray width from its strokes); a face with less than this
+#: share faceable from above (normal within :data:`FACEABLE_DEG` of the top normal) is a *wall*
+MIN_NEW_SHARE = 0.25
+#: ``faces: auto`` rasters a wall only if the arm reaches at least this share of it: a wall painted in
+#: part (its foot out of reach) leaves the rest unpainted in plain view of the spray
+WALL_MIN_REACH = 0.7
+#: [deg] a surface steeper than this from the top normal is not counted as faceable from above
+#: (paintopt.paint.metrics: within 85 deg of the reversed mean spray axis)
+FACEABLE_DEG = 85.0
 #: sector rotations tried when fitting the sectors to the normals [deg]
 _SECTOR_STEP_DEG = 1.0
 
@@ -220,26 +230,19 @@ def _reversed(strokes: list[Stroke3D], flip_roll: bool) -> list[Stroke3D]:
     return out
 
 
-def _reach_check(problem: Problem, cloud: Cloud) -> tuple[Any, Any]:
-    """The closed-form UR5 model of the problem's arm (:func:`paintopt.place.reach.reach_model`) and,
-    with collisions checked, the collision world of the solve; ``(None, None)`` where the robot is not
-    a UR5 the closed form models."""
+def _reach_model(problem: Problem) -> tuple[Any, Any]:
+    """The closed-form UR5 model of the problem's arm (:func:`paintopt.place.reach.reach_model`) and
+    the arm; ``(None, None)`` where the robot is not a UR5 the closed form models."""
     from paintopt.place.reach import reach_model
     from paintopt.robot import load_robot
 
     sc = problem.scene
     robot = load_robot(problem.robot)
     try:
-        model = reach_model(robot, table_z=sc.table.height if sc.table.enabled else -math.inf)
+        return reach_model(robot, table_z=sc.table.height if sc.table.enabled else -math.inf), robot
     except PaintoptError as exc:
         log.debug("faces: no closed-form reach check (%s)", exc)
         return None, None
-    world = None
-    if problem.ik.collision.enabled:
-        from paintopt.collision import CollisionWorld
-
-        world = CollisionWorld.from_problem(robot, problem, cloud)
-    return model, world
 
 
 def reached(model: Any, poses: np.ndarray, world: Any = None) -> np.ndarray:
@@ -313,9 +316,16 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
         top_normal = raster_frame(pts, nrm, resolve_raster_plane(pts, nrm, cov.raster_plane)).normal
     faces = segment_faces(pts, nrm, top_normal, max_surface_tilt_deg=cov.max_surface_tilt, sectors=cov.face_sectors,
                           allow_upward=cov.allow_upward)
+    top_reach = None
+    if top_tp is not None:
+        on = (top_tp.stroke >= 0) & np.isfinite(top_tp.surface_point).all(axis=1)
+        if top_tp.lead is not None:
+            on &= ~top_tp.lead
+        top_reach = cKDTree(top_tp.surface_point[on]) if on.any() else None
     entries: list[dict[str, Any]] = []
     model: Any = False  # loaded with the first side face that plans
     world: Any = None
+    robot: Any = None
     planned: list[tuple[Face, list[Stroke3D]]] = []
     for f in faces:
         entry: dict[str, Any] = {"kind": f.kind, "normal": np.round(f.normal, 4).tolist(),
@@ -328,6 +338,14 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             if top_error is not None:
                 entry["reason"] = str(top_error)
             continue
+        faceable = float((nrm[f.mask] @ top_normal > math.cos(math.radians(FACEABLE_DEG))).mean())
+        beyond = 1.0 if top_reach is None else float((top_reach.query(pts[f.mask])[0] > spray.width / 2).mean())
+        entry.update({"faceable_share": round(faceable, 3), "beyond_top_share": round(beyond, 3)})
+        wall = faceable < MIN_NEW_SHARE
+        if problem.coverage.faces == "auto" and beyond < MIN_NEW_SHARE:
+            entry.update({"status": "not needed", "strokes": 0, "reason": "mostly under the top raster"})
+            continue
+        min_reach = WALL_MIN_REACH if wall and problem.coverage.faces == "auto" else FACE_MIN_REACH
         region = np.zeros(len(usable), bool)
         region[np.flatnonzero(usable)[f.mask]] = True
         try:
@@ -338,19 +356,34 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             log.info("faces: side face at %.0f deg (%d points) not planned: %s", f.azimuth_deg, f.n_points, exc)
             continue
         if model is False:
-            model, world = _reach_check(problem, cloud)
+            model, robot = _reach_model(problem)
         if model is None:
             entry.update({"status": "planned", "strokes": int(tp.stroke.max() + 1), "reached_share": None})
             planned.append((f, strokes_of(tp)[0]))
             continue
         face_strokes, _ = strokes_of(tp)
-        ok = [reached(model, _poses(st, tp.standoff), world) for st in face_strokes]
-        spray_ok = np.concatenate([m[~st.lead] for st, m in zip(face_strokes, ok, strict=True)])
-        share = float(spray_ok.mean()) if len(spray_ok) else 0.0
+
+        def share_of(ok: list[np.ndarray], strokes: list[Stroke3D] = face_strokes) -> float:
+            on = np.concatenate([m[~st.lead] for st, m in zip(strokes, ok, strict=True)])
+            return float(on.mean()) if len(on) else 0.0
+
+        # the closed form alone first (cheap, an upper bound); the collision world only if that passes
+        ok = [reached(model, _poses(st, tp.standoff)) for st in face_strokes]
+        share = share_of(ok)
+        if share >= min_reach and problem.ik.collision.enabled:
+            if world is None:
+                from paintopt.collision import CollisionWorld
+
+                world = CollisionWorld.from_problem(robot, problem, cloud)
+            ok = [reached(model, _poses(st, tp.standoff), world) for st in face_strokes]
+            share = share_of(ok)
         entry["reached_share"] = round(share, 3)
-        kept = _keep_reached(face_strokes, ok) if share >= FACE_MIN_REACH else []
+        kept = _keep_reached(face_strokes, ok) if share >= min_reach else []
         if not kept:
             entry.update({"status": "unreachable", "strokes": 0})
+            if share >= FACE_MIN_REACH:
+                entry["reason"] = (f"a wall steeper than faceable from above, reached {100 * share:.0f} % "
+                                   f"(< {100 * WALL_MIN_REACH:.0f} %): it would be left painted in part")
             log.info("faces: side face at %.0f deg (%d points) left out: the arm reaches %.0f %% of its spray "
                      "waypoints", f.azimuth_deg, f.n_points, 100 * share)
             continue

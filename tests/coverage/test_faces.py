@@ -10,7 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from paintopt.coverage.faces import FACE_MIN_REACH, TABLE_CLEARANCE, plan_faces, segment_faces, strokes_of
+from paintopt.coverage.faces import (
+    FACE_MIN_REACH,
+    MIN_NEW_SHARE,
+    TABLE_CLEARANCE,
+    WALL_MIN_REACH,
+    plan_faces,
+    segment_faces,
+    strokes_of,
+)
 from paintopt.coverage.order import assemble
 from paintopt.coverage.planner import plan
 from paintopt.paint.deposit import simulate_toolpath
@@ -140,7 +148,7 @@ def _problem(**coverage):
 def test_a_raster_per_face_paints_the_walls_a_top_down_raster_misses():
     p, n, lab, _ = box_cloud()
     cloud = _cloud(p, n)
-    problem = _problem()
+    problem = _problem(faces="all")
     single = plan(cloud, problem.coverage, problem.spray)
     faced = plan_faces(cloud, problem)
     entries = {(e["kind"], round(e["normal"][0]), round(e["normal"][1])): e for e in faced.meta["faces"]}
@@ -169,6 +177,29 @@ def test_a_raster_per_face_paints_the_walls_a_top_down_raster_misses():
     assert planned >= 2
     # the top is painted as well as by the single raster
     assert (film_faced[lab == 0] >= limit).mean() >= (film_single[lab == 0] >= limit).mean() - 1e-9
+
+
+def test_auto_leaves_walls_the_arm_reaches_in_part_to_the_top_raster():
+    """A box's vertical walls are not faceable from above (paintopt.paint.metrics); auto paints such a
+    wall only if the arm reaches most of it (this one's foot is out of reach), while a flank at 75
+    deg, faceable, is rastered as far as it is reached."""
+    p, n, _, _ = box_cloud()
+    cloud = _cloud(p, n)
+    tp = plan_faces(cloud, _problem())
+    for e in tp.meta["faces"]:
+        if e["kind"] == "side":
+            assert e["status"] == "unreachable" and e["faceable_share"] < MIN_NEW_SHARE, e
+            assert e["reached_share"] < WALL_MIN_REACH, e
+    assert np.allclose(tp.poses, plan(cloud, CoverageSettings(), SpraySettings(), floor_z=0.3,
+                                      tcp_clearance=0.11).poses)
+    # the same box with its walls leaning back 15 deg (normals 75 deg from +z)
+    lean = math.radians(15.0)
+    side = np.abs(n[:, 2]) < 0.5
+    n2 = n.copy()
+    n2[side] = n[side] * math.cos(lean) + np.array([0.0, 0.0, math.sin(lean)])
+    tp2 = plan_faces(_cloud(p, n2), _problem())
+    planned = [e for e in tp2.meta["faces"] if e["kind"] == "side" and e["status"] == "planned"]
+    assert planned and all(FACE_MIN_REACH <= e["reached_share"] < WALL_MIN_REACH for e in planned)
 
 
 def test_single_is_the_one_top_down_raster():
