@@ -473,7 +473,7 @@ class CoverageSettings(_Model):
         "than faceable only if the arm reaches most of it); all: every side face the arm reaches; single: one raster",
     )
     face_sectors: Annotated[int, Field(ge=2, le=12)] = Field(
-        default=4, description="faces: the directions around the raster normal the flanks are grouped into"
+        default=8, description="faces: the directions around the raster normal the flanks are grouped into"
     )
 
 

@@ -134,7 +134,7 @@ def segment_faces(
     top_normal: np.ndarray,
     *,
     max_surface_tilt_deg: float = 70.0,
-    sectors: int = 4,
+    sectors: int = 8,
     link: float | None = None,
     min_points: int = MIN_POINTS,
     allow_upward: bool = False,

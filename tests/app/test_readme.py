@@ -160,8 +160,8 @@ def test_real_parts_are_judged_and_tabled():
     assert cover.status == NOT_MET and cover.value.startswith("1 of 3") and "97.00 %" in cover.value
     text = render(bench, None, None)
     section = text.split("### Real parts", 1)[1].split("###", 1)[0]
-    assert ("| real_teapot | partial | 0.600 | 0.700 | 0.250 | 90/100 | 10 | 1 (8) | 2 (0.031) | 3 (10) | 2 (1) | 0 | 0 |"
-            in section)
+    row = "| real_teapot | partial | 0.600 | 0.700 | 0.250 | 90/100 | 10 | 1 (8) | 2 (0.031) | 3 (10) | 2 (1) | 0 | 0 |"
+    assert row in section
     assert "| real_beetle | **refused**" in section
     bench_ok = {**_bench(), "real_cases": [full]}
     v = {t.target: t for t in verdicts(bench_ok, None, None) if t.area == "real parts"}

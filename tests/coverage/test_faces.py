@@ -222,3 +222,26 @@ def test_faces_is_validated_naming_the_key(tmp_path):
     f.write_text("name: x\ncoverage: {faces: sideways}\n")
     with pytest.raises(ProblemError, match="coverage.faces"):
         load_problem(f)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHARED.is_dir(), reason=f"{SHARED} is absent: the real-part problems read the public scans "
+                    "from ../shared/data, which a clone of the repository does not have")
+def test_the_milk_cartons_walls_are_painted_from_the_side():
+    """The Kinect carton (problems/real/kinect_milk.yaml): its walls the camera saw are rastered from the
+    side; the paint simulation covers far more of its faceable surface than the top raster alone, and
+    the trajectory still validates with no collision and no flip inside a stroke."""
+    from paintopt import pipeline
+    from paintopt.bench.suite import stroke_flips
+
+    problem = ROOT / "problems" / "real" / "kinect_milk.yaml"
+    single = pipeline.run(load_problem(problem, {"coverage.faces": "single"}))
+    faced = pipeline.run(load_problem(problem))
+    assert single.paint is not None and faced.paint is not None
+    sides = [e for e in faced.tool_path.meta["faces"] if e["kind"] == "side" and e["status"] == "planned"]
+    assert len(sides) >= 2
+    assert faced.paint.coverage > single.paint.coverage + 0.2
+    for r in (single, faced):
+        assert r.validation.ok, r.validation.failures
+        assert r.report["collisions"] == 0
+        assert stroke_flips(r.robot, r.joint_path, r.tool_path)[0] == 0
