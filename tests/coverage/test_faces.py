@@ -245,3 +245,30 @@ def test_the_milk_cartons_walls_are_painted_from_the_side():
         assert r.validation.ok, r.validation.failures
         assert r.report["collisions"] == 0
         assert stroke_flips(r.robot, r.joint_path, r.tool_path)[0] == 0
+
+
+def test_a_face_reported_unreachable_is_out_of_the_numeric_iks_reach_too():
+    """The closed form's verdict cross-checked with the CasADi IK and the collision world: spray poses
+    on the box's far wall (+x, reported unreachable) are all missed, those on a wall beside the arm
+    (-y, planned) reached."""
+    from paintopt.collision import CollisionWorld
+    from paintopt.ik import make_solver
+    from paintopt.place.reach import spray_poses
+    from paintopt.robot import load_robot
+
+    p, n, lab, _ = box_cloud()
+    cloud = _cloud(p, n)
+    problem = _problem(faces="all")
+    status = {(round(e["normal"][0]), round(e["normal"][1])): e["status"]
+              for e in plan_faces(cloud, problem).meta["faces"] if e["kind"] == "side"}
+    assert status[(1, 0)] == "unreachable" and status[(0, -1)] == "planned"
+    robot = load_robot(problem.robot)
+    ik = make_solver("casadi", robot, problem.ik, world=CollisionWorld.from_problem(robot, problem, cloud))
+
+    def reached_share(k: int) -> float:
+        sel = np.flatnonzero((lab == k) & (p[:, 2] > problem.scene.table.height + 0.09))[::40][:8]
+        poses = spray_poses(p[sel], n[sel], problem.coverage.standoff)[:, 0]
+        return float(np.mean([ik.check(ik.solve_pose(t, robot.q_home).q, t).status == "ok" for t in poses]))
+
+    assert reached_share(1) == 0.0
+    assert reached_share(4) >= 0.75
