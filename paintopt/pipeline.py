@@ -250,12 +250,13 @@ def run(
     clock.timings["scan"] -= normals_s
     clock.timings["normals"] = normals_s
 
+    # the collision world before the path: a raster per face checks its reach against it
+    world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
     say("path", 0, 0)
-    tool_path = clock.time("path", lambda: plan_for_problem(cloud, problem))
+    tool_path = clock.time("path", lambda: plan_for_problem(cloud, problem, robot=robot, world=world))
     check_tool_path(problem, tool_path)
 
     say("ik", 0, len(tool_path))
-    world = clock.time("collision_world", lambda: CollisionWorld.from_problem(robot, problem, cloud))
     check_start(problem, robot, world)
     # building the solver (pair-screen and fast-path functions, loading their compiled code) is timed apart
     ik = clock.time("ik_setup", lambda: make_solver(solver_name, robot, problem.ik, world=world))

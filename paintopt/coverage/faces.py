@@ -230,14 +230,14 @@ def _reversed(strokes: list[Stroke3D], flip_roll: bool) -> list[Stroke3D]:
     return out
 
 
-def _reach_model(problem: Problem) -> tuple[Any, Any]:
+def _reach_model(problem: Problem, robot: Any = None) -> tuple[Any, Any]:
     """The closed-form UR5 model of the problem's arm (:func:`paintopt.place.reach.reach_model`) and
-    the arm; ``(None, None)`` where the robot is not a UR5 the closed form models."""
+    the arm (``robot``, or loaded); ``(None, None)`` where the robot is not a UR5 the closed form models."""
     from paintopt.place.reach import reach_model
     from paintopt.robot import load_robot
 
     sc = problem.scene
-    robot = load_robot(problem.robot)
+    robot = robot if robot is not None else load_robot(problem.robot)
     try:
         return reach_model(robot, table_z=sc.table.height if sc.table.enabled else -math.inf), robot
     except PaintoptError as exc:
@@ -293,10 +293,11 @@ def _without(tool_path: ToolPath, drop: np.ndarray) -> ToolPath:
 
 
 def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
-               tcp_clearance: float | None = None) -> ToolPath:
+               tcp_clearance: float | None = None, robot: Any = None, world: Any = None) -> ToolPath:
     """The top raster and a raster per side face, joined into one path (module docstring).
 
-    ``floor_z`` and ``tcp_clearance`` as for :func:`~paintopt.coverage.planner.plan`. Where no side
+    ``floor_z`` and ``tcp_clearance`` as for :func:`~paintopt.coverage.planner.plan`; ``robot`` and
+    ``world`` the solve's arm and collision world (loaded and built here when a face needs them). Where no side
     face gets a stroke, the top raster's path is returned as it is. ``meta`` is the top raster's,
     with ``faces`` (one entry per face: kind, normal, azimuth, points, status, strokes, reached
     share or why it was not planned) and ``n_strokes`` of the joined path.
@@ -324,8 +325,7 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
         top_reach = cKDTree(top_tp.surface_point[on]) if on.any() else None
     entries: list[dict[str, Any]] = []
     model: Any = False  # loaded with the first side face that plans
-    world: Any = None
-    robot: Any = None
+
     planned: list[tuple[Face, list[Stroke3D]]] = []
     for f in faces:
         entry: dict[str, Any] = {"kind": f.kind, "normal": np.round(f.normal, 4).tolist(),
@@ -356,7 +356,7 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             log.info("faces: side face at %.0f deg (%d points) not planned: %s", f.azimuth_deg, f.n_points, exc)
             continue
         if model is False:
-            model, robot = _reach_model(problem)
+            model, robot = _reach_model(problem, robot)
         if model is None:
             entry.update({"status": "planned", "strokes": int(tp.stroke.max() + 1), "reached_share": None})
             planned.append((f, strokes_of(tp)[0]))

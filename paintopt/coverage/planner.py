@@ -13,6 +13,7 @@ import logging
 import math
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -435,14 +436,15 @@ def plan(
     return tp
 
 
-def plan_for_problem(cloud: Cloud, problem: Problem) -> ToolPath:
+def plan_for_problem(cloud: Cloud, problem: Problem, *, robot: Any = None, world: Any = None) -> ToolPath:
     """:func:`plan` with what the rest of a solve needs of the path: nozzles above the table or
     ground, and (with collisions checked) TCPs clear of the part by the nozzle's required
     distance (``coverage.standoff - ik.collision.nozzle_margin``) plus ``ik.collision.part_cell``,
     how far the collision solid may reach beyond the scanned surface.
 
     With ``coverage.faces`` other than ``single`` the surface is segmented into faces by normal
-    direction and each gets its own raster (:func:`paintopt.coverage.faces.plan_faces`)."""
+    direction and each gets its own raster (:func:`paintopt.coverage.faces.plan_faces`; ``robot`` and
+    ``world``, the solve's arm and collision world, spare it loading and building its own)."""
     sc = problem.scene
     floor = sc.table.height if sc.table.enabled else (sc.ground.z if sc.ground.enabled else None)
     col = problem.ik.collision
@@ -452,5 +454,5 @@ def plan_for_problem(cloud: Cloud, problem: Problem) -> ToolPath:
     if problem.coverage.faces != "single":
         from paintopt.coverage.faces import plan_faces
 
-        return plan_faces(cloud, problem, floor_z=floor, tcp_clearance=clearance)
+        return plan_faces(cloud, problem, floor_z=floor, tcp_clearance=clearance, robot=robot, world=world)
     return plan(cloud, problem.coverage, problem.spray, floor_z=floor, tcp_clearance=clearance)
