@@ -68,6 +68,12 @@ WALL_MIN_REACH = 0.7
 #: [deg] a surface steeper than this from the top normal is not counted as faceable from above
 #: (paintopt.paint.metrics: within 85 deg of the reversed mean spray axis)
 FACEABLE_DEG = 85.0
+#: [deg] a side-face stroke whose tcp would be lower than the arm's floor (the table + TABLE_CLEARANCE
+#: + PITCH_MARGIN) is painted with the gun pitched down by up to this: the film thins with the
+#: incidence (cos^2 ~ 0.75 at 30 deg on a vertical wall)
+MAX_PITCH_DEG = 30.0
+#: [m] pitched down, the lowest tcp of a stroke ends this far above the arm's floor
+PITCH_MARGIN = 0.01
 #: sector rotations tried when fitting the sectors to the normals [deg]
 _SECTOR_STEP_DEG = 1.0
 
@@ -226,7 +232,7 @@ def _reversed(strokes: list[Stroke3D], flip_roll: bool) -> list[Stroke3D]:
         if flip_roll:
             rot[:, :, :2] *= -1.0
         out.append(replace(st, surface_point=st.surface_point[::-1], surface_normal=st.surface_normal[::-1],
-                           rotation=rot, lead=st.lead[::-1]))
+                           rotation=rot, lead=st.lead[::-1], offset=None if st.offset is None else st.offset[::-1]))
     return out
 
 
@@ -273,8 +279,39 @@ def _keep_reached(strokes: list[Stroke3D], ok: list[np.ndarray]) -> list[Stroke3
                 continue
             sl = slice(a, b)
             out.append(replace(st, surface_point=st.surface_point[sl], surface_normal=st.surface_normal[sl],
-                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first))
+                               rotation=st.rotation[sl], lead=st.lead[sl], lift_before=st.lift_before or not first,
+                               offset=None if st.offset is None else st.offset[sl]))
             first = False
+    return out
+
+
+def _pitched_down(strokes: list[Stroke3D], standoff: float, z_min: float) -> list[Stroke3D]:
+    """Each side-face stroke whose tcp would come lower than ``z_min`` [m], its gun pitched down about
+    the horizontal axis across its spray axis by the one angle (at most :data:`MAX_PITCH_DEG`) that
+    lifts its lowest spray waypoint to ``z_min``: the spray spot on the surface and the standoff stay,
+    the tcp rises by ``standoff`` x the change of the axis' sine (a low wall painted from above)."""
+    up = np.array([0.0, 0.0, 1.0])
+    out: list[Stroke3D] = []
+    for st in strokes:
+        z = st.rotation[:, :, 2]
+        on = ~st.lead
+        lift = z_min - (st.surface_point[on, 2] - standoff * z[on, 2])  # how much higher each tcp must be
+        k = np.cross(up, z)  # pitching about it turns the axis down
+        norm = np.linalg.norm(k, axis=1)
+        if not on.any() or lift.max() <= 0.0 or norm.min() < 0.1:
+            out.append(st)
+            continue
+        elev = np.arcsin(np.clip(z[on, 2], -1.0, 1.0))
+        want = elev - np.arcsin(np.clip(np.sin(elev) - lift / standoff, -1.0, 1.0))
+        beta = min(float(want.max()), math.radians(MAX_PITCH_DEG))
+        k /= norm[:, None]
+        # Rodrigues, one angle for the whole stroke (its wrist keeps still), applied to every frame
+        kx = np.zeros((len(k), 3, 3))
+        kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+        kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+        rot = np.eye(3) + math.sin(beta) * kx + (1.0 - math.cos(beta)) * (kx @ kx)
+        frames = rot @ st.rotation
+        out.append(replace(st, rotation=frames, offset=-frames[:, :, 2]))
     return out
 
 
@@ -362,6 +399,11 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             planned.append((f, strokes_of(tp)[0]))
             continue
         face_strokes, _ = strokes_of(tp)
+        # pitched down where too low for the arm; not a wall under auto (painted whole, such a wall
+        # still tilts the mean spray axis the faceable surface is taken about: the suite's box and
+        # sine panel lose 2-7 points of coverage)
+        if floor_z is not None and not (wall and problem.coverage.faces == "auto"):
+            face_strokes = _pitched_down(face_strokes, tp.standoff, floor_z + TABLE_CLEARANCE + PITCH_MARGIN)
 
         def share_of(ok: list[np.ndarray], strokes: list[Stroke3D] = face_strokes) -> float:
             on = np.concatenate([m[~st.lead] for st, m in zip(strokes, ok, strict=True)])
@@ -403,9 +445,9 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
         part = [replace(st, line=st.line + base) for st in part]
         if strokes:
             # enter the face at the end nearest to where the path is
-            here = strokes[-1].surface_point[-1] + cov.standoff * strokes[-1].surface_normal[-1]
-            start = part[0].surface_point[0] + cov.standoff * part[0].surface_normal[0]
-            end = part[-1].surface_point[-1] + cov.standoff * part[-1].surface_normal[-1]
+            here = strokes[-1].tcp_positions(cov.standoff)[-1]
+            start = part[0].tcp_positions(cov.standoff)[0]
+            end = part[-1].tcp_positions(cov.standoff)[-1]
             if np.linalg.norm(end - here) < np.linalg.norm(start - here):
                 part = _reversed(part, flip_roll=not cov.keep_roll)
         strokes.extend(part)
@@ -429,8 +471,8 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
 
 
 def _poses(st: Stroke3D, standoff: float) -> np.ndarray:
-    """(n, 4, 4) tcp poses of a stroke: ``standoff`` out along the normal, its rotations."""
+    """(n, 4, 4) tcp poses of a stroke: ``standoff`` out from its surface points, its rotations."""
     t = np.repeat(np.eye(4)[None], len(st.surface_point), axis=0)
     t[:, :3, :3] = st.rotation
-    t[:, :3, 3] = st.surface_point + standoff * st.surface_normal
+    t[:, :3, 3] = st.tcp_positions(standoff)
     return t

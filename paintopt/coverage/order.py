@@ -42,6 +42,9 @@ class Stroke3D:
         line: raster line index.
         lift_before: lift off before this stroke even when the previous one is on the same line
             (the gap between them is not free to cross at the standoff).
+        offset: (n, 3) unit direction from each surface point to the tcp where the gun does not
+            face the surface square (a side face's gun pitched down, :mod:`.faces`); None: along
+            ``surface_normal``.
     """
 
     surface_point: np.ndarray
@@ -50,6 +53,11 @@ class Stroke3D:
     lead: np.ndarray
     line: int
     lift_before: bool = False
+    offset: np.ndarray | None = None
+
+    def tcp_positions(self, standoff: float) -> np.ndarray:
+        """(n, 3) tcp positions: ``standoff`` [m] out from the surface points (along ``offset`` or the normal)."""
+        return self.surface_point + standoff * (self.surface_normal if self.offset is None else self.offset)
 
 
 def snake_order(segments: tuple[Segment, ...]) -> list[tuple[Segment, bool]]:
@@ -97,7 +105,7 @@ class _Builder:
         self.lead.append(np.array([False]))
 
     def add_stroke(self, k: int, st: Stroke3D, standoff: float) -> None:
-        pos = st.surface_point + standoff * st.surface_normal
+        pos = st.tcp_positions(standoff)
         t = np.repeat(np.eye(4)[None], len(pos), axis=0)
         t[:, :3, :3] = st.rotation
         t[:, :3, 3] = pos
@@ -138,7 +146,7 @@ def assemble(strokes: list[Stroke3D], *, standoff: float, approach_distance: flo
     d = approach_distance
 
     def tcp(st: Stroke3D, i: int) -> tuple[np.ndarray, np.ndarray]:
-        return st.surface_point[i] + standoff * st.surface_normal[i], st.rotation[i]
+        return st.tcp_positions(standoff)[i], st.rotation[i]
 
     first_p, first_r = tcp(strokes[0], 0)
     if d > 0:

@@ -272,3 +272,31 @@ def test_a_face_reported_unreachable_is_out_of_the_numeric_iks_reach_too():
 
     assert reached_share(1) == 0.0
     assert reached_share(4) >= 0.75
+
+
+def test_a_low_wall_is_painted_with_the_gun_pitched_down():
+    """Laid square to the wall, the box's lowest side strokes put the arm's wrist under its floor over
+    the table; pitched down (faces: all), the spray spot and standoff stay, the tcps rise to the floor
+    and the whole wall is painted (independent film model), at most MAX_PITCH_DEG off square."""
+    from paintopt.coverage.faces import MAX_PITCH_DEG, PITCH_MARGIN
+
+    p, n, lab, _ = box_cloud()
+    cloud = _cloud(p, n)
+    problem = _problem(faces="all")
+    table = problem.scene.table.height
+    flat = plan_faces(cloud, problem)  # no floor given: square to the wall, cut to what is reached
+    tp = plan_faces(cloud, problem, floor_z=table)
+    beside = [e for e in tp.meta["faces"] if e["kind"] == "side" and abs(e["normal"][1]) > 0.99]
+    assert [e["status"] for e in beside] == ["planned", "planned"] and all(e["reached_share"] == 1.0 for e in beside)
+    on = tp.stroke >= 0
+    spot = tp.poses[on, :3, 3] + tp.standoff * tp.poses[on, :3, 2]
+    assert np.allclose(spot, tp.surface_point[on], atol=1e-9)
+    assert tp.poses[on, 2, 3].min() >= table + TABLE_CLEARANCE + PITCH_MARGIN - 1e-6
+    off_square = np.degrees(np.arccos(np.clip(-(tp.poses[on, :3, 2] * tp.surface_normal[on]).sum(axis=1), -1, 1)))
+    assert 5.0 < off_square.max() <= MAX_PITCH_DEG + 1e-6
+    limit = 0.5 * problem.spray.target_thickness_um
+    film = simulate_toolpath(tp, p, n, problem.spray, shadows=False).thickness_um
+    film_flat = simulate_toolpath(flat, p, n, problem.spray, shadows=False).thickness_um
+    for k in (3, 4):  # +y, -y: the walls beside the arm
+        assert (film[lab == k] >= limit).mean() > 0.9
+        assert (film[lab == k] >= limit).mean() > (film_flat[lab == k] >= limit).mean() + 0.2
