@@ -475,6 +475,15 @@ class CoverageSettings(_Model):
         "slower than this share of the spray spot's speed, has its spray axis smoothed over 2, 4 or 8 x axis_smoothing "
         "instead (the nozzle path would fold; the wrist could not follow); 0 = off"
     )
+    faces: Literal["auto", "all", "single"] = Field(
+        default="auto",
+        description="auto: the flanks the top raster leaves out (steeper than max_surface_tilt) are split into "
+        "faces by normal direction; those beyond the top raster's reach get a raster of their own (a wall steeper "
+        "than faceable only if the arm reaches most of it); all: every side face the arm reaches; single: one raster",
+    )
+    face_sectors: Annotated[int, Field(ge=2, le=12)] = Field(
+        default=8, description="faces: the directions around the raster normal the flanks are grouped into"
+    )
     modifiers: tuple[str, ...] | None = Field(
         default=None, description="the post-steps run on the lifted raster, in order: snake_order, lead_in_out, "
         "smooth_axis, keep_roll, a registered name or module.path:ClassName (paintopt.coverage.modify); default "

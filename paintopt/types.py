@@ -188,6 +188,9 @@ class PathInfo:
         clearance_cuts: strokes cut where the TCP would come too close to the surface.
         axis_smoothing_widened: strokes whose axis was smoothed over a longer length (a folding
             nozzle path, see :class:`WidenedStroke`).
+        faces: with a raster per face (``coverage.faces``), one JSON-ready entry per face of the
+            part (kind, normal, azimuth, points, status, strokes, reached share or why it was not
+            planned; :mod:`paintopt.coverage.faces`); () for one raster.
     """
 
     raster_origin: tuple[float, float, float]
@@ -209,6 +212,7 @@ class PathInfo:
     projection: str
     clearance_cuts: tuple[ClearanceCut, ...] = ()
     axis_smoothing_widened: tuple[WidenedStroke, ...] = ()
+    faces: tuple[dict[str, Any], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready, keys as in ``toolpath.json``."""
@@ -232,6 +236,7 @@ class PathInfo:
             "projection": self.projection,
             "clearance_cuts": [c.to_dict() for c in self.clearance_cuts],
             "axis_smoothing_widened": [w.to_dict() for w in self.axis_smoothing_widened],
+            **({"faces": [dict(f) for f in self.faces]} if self.faces else {}),
         }
 
     @classmethod
@@ -257,6 +262,7 @@ class PathInfo:
             projection=str(d["projection"]),
             clearance_cuts=tuple(ClearanceCut.from_dict(c) for c in d.get("clearance_cuts", ())),
             axis_smoothing_widened=tuple(WidenedStroke.from_dict(w) for w in d.get("axis_smoothing_widened", ())),
+            faces=tuple(dict(f) for f in d.get("faces", ())),
         )
 
 
@@ -282,6 +288,9 @@ class Stroke3D:
         widened: (axis smoothing length [m], TCP / spot speed ratio before, after, largest axis
             change [deg]) when ``smooth_axis`` fitted its axis over a longer length than
             ``coverage.axis_smoothing`` (a folding nozzle path); None otherwise.
+        offset: (n, 3) unit direction from each surface point to the tcp where the gun does not
+            face the surface square (a side face's gun pitched down, :mod:`paintopt.coverage.faces`);
+            None: along ``surface_normal``.
     """
 
     surface_point: np.ndarray
@@ -295,9 +304,14 @@ class Stroke3D:
     heading: np.ndarray | None = None
     lead_length: tuple[float, float] = (0.0, 0.0)
     widened: tuple[float, float, float, float] | None = None
+    offset: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.surface_point.shape[0])
+
+    def tcp_positions(self, standoff: float) -> np.ndarray:
+        """(n, 3) tcp positions: ``standoff`` [m] out from the surface points (along ``offset`` or the normal)."""
+        return self.surface_point + standoff * (self.surface_normal if self.offset is None else self.offset)
 
     @property
     def lead_counts(self) -> tuple[int, int]:
@@ -311,7 +325,8 @@ class Stroke3D:
         """The samples ``sl`` (a run of them) as a stroke of their own."""
         return replace(self, surface_point=self.surface_point[sl], surface_normal=self.surface_normal[sl],
                        rotation=self.rotation[sl], lead=self.lead[sl],
-                       inside=None if self.inside is None else self.inside[sl])
+                       inside=None if self.inside is None else self.inside[sl],
+                       offset=None if self.offset is None else self.offset[sl])
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,7 @@ class _Builder:
         self.lead.append(np.array([False]))
 
     def add_stroke(self, k: int, st: Stroke3D, standoff: float) -> None:
-        pos = st.surface_point + standoff * st.surface_normal
+        pos = st.tcp_positions(standoff)
         t = np.repeat(np.eye(4)[None], len(pos), axis=0)
         t[:, :3, :3] = st.rotation
         t[:, :3, 3] = pos
@@ -106,7 +106,7 @@ def assemble(
     d = approach_distance
 
     def tcp(st: Stroke3D, i: int) -> tuple[np.ndarray, np.ndarray]:
-        return st.surface_point[i] + standoff * st.surface_normal[i], st.rotation[i]
+        return st.tcp_positions(standoff)[i], st.rotation[i]
 
     first_p, first_r = tcp(strokes[0], 0)
     if d > 0:
