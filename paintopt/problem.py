@@ -523,6 +523,16 @@ class CoverageSettings(_Model):
 # ----------------------------------------------------------------------------- spray
 
 
+def _yaml_off(v: Any, *, on: str | None) -> Any:
+    """YAML 1.1 reads a bare ``off`` (and ``no``) as False, ``on`` as True: take them as the words
+    they were written as (``on`` = the setting's word for on, None: True stays an error)."""
+    if v is False:
+        return "off"
+    if v is True and on is not None:
+        return on
+    return v
+
+
 #: [s] longest valve delay accepted: real guns switch in 10-150 ms; a second is surely a unit slip
 MAX_TRIGGER_DELAY = 1.0
 
@@ -584,6 +594,11 @@ class SpraySettings(_Model):
         "optimize), re-simulated and re-validated; kept only if it lowers the film's RMS deviation from the target; "
         "off: the paint speed everywhere",
     )
+
+    @field_validator("optimize", mode="before")
+    @classmethod
+    def _optimize_off(cls, v: Any) -> Any:
+        return _yaml_off(v, on="speed_profile")
 
 
 # ----------------------------------------------------------------------------- ik
@@ -665,6 +680,11 @@ class IKSettings(_Model):
         "from it; nearest: the closed-form solution nearest the warm start per pose, no path plan; off: numeric IK "
         "only, warm-started waypoint by waypoint. Other arms are numeric either way"
     )
+
+    @field_validator("branches", mode="before")
+    @classmethod
+    def _branches_off(cls, v: Any) -> Any:
+        return _yaml_off(v, on=None)
 
     @field_validator("solver")
     @classmethod

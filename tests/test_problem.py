@@ -190,3 +190,21 @@ def test_every_fault_is_reported_at_once(tmp_path):
     assert "\n" not in msg
     assert "coverage.overlap: must be in [0, 1), got 1.5" in msg
     assert "coverage.standof: unknown key" in msg and "spray.width: input should be a valid number" in msg
+
+
+def test_a_bare_off_in_yaml_means_off(tmp_path):
+    """YAML 1.1 reads ``off`` as False: ``spray.optimize: off`` and ``ik.branches: off`` still mean off."""
+    import yaml as _yaml
+
+    src = Path(__file__).resolve().parents[1] / "problems" / "flat_panel.yaml"
+    data = _yaml.safe_load(src.read_text())
+    data.setdefault("spray", {})["optimize"] = "OFF_PLACEHOLDER"
+    data.setdefault("ik", {})["branches"] = "OFF_PLACEHOLDER"
+    text = _yaml.safe_dump(data).replace("OFF_PLACEHOLDER", "off")
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    assert _yaml.safe_load(text)["spray"]["optimize"] is False  # what the YAML reader hands over
+    from paintopt.problem import load_problem as _load
+
+    p = _load(f)
+    assert p.spray.optimize == "off" and p.ik.branches == "off"

@@ -139,6 +139,8 @@ def parse_set(text: str) -> tuple[str, list[Any]]:
             v = yaml.safe_load(part)
         except yaml.YAMLError:
             raise BatchError(f"{where}: {part!r} is not a value") from None
+        if isinstance(v, bool) and part.strip().lower() not in ("true", "false"):
+            v = part.strip()  # on / off / yes / no: the word (a setting's choice; a bool field takes it too)
         if isinstance(v, float) and not math.isfinite(v):
             raise BatchError(f"{where}: {part.strip()!r} is not a finite number")
         if isinstance(v, (dict, list)) or v is None:

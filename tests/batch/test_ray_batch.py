@@ -48,13 +48,15 @@ def test_ray_sweep_applies_each_value_and_marks_the_front(tmp_path):
     out = tmp_path / "sweep"
     res = subprocess.run(
         [sys.executable, "-m", "paintopt.cli", "sweep", str(PROBLEMS / "flat_panel.yaml"),
-         "--set", "spray.paint_speed=0.15,0.25", "--engine", "ray", "--workers", "2", "--no-plots", "--out", str(out)],
+         "--set", "spray.paint_speed=0.15,0.25", "--set", "spray.optimize=off",  # the profile fits both to the film
+         "--engine", "ray", "--workers", "2", "--no-plots", "--out", str(out)],
         capture_output=True, text=True, cwd=ROOT, timeout=1200)
     assert res.returncode in (0, 3), res.stderr
     data = json.loads((out / "batch.json").read_text())
-    assert data["sweep_keys"] == ["spray.paint_speed"]
+    assert data["sweep_keys"] == ["spray.paint_speed", "spray.optimize"]
     rows = data["tasks"]
-    assert [r["name"] for r in rows] == ["flat_panel__paint_speed=0.15", "flat_panel__paint_speed=0.25"]
+    assert [r["name"] for r in rows] == ["flat_panel__paint_speed=0.15__optimize=off",
+                                         "flat_panel__paint_speed=0.25__optimize=off"]
     for r, speed in zip(rows, (0.15, 0.25), strict=True):
         assert r["spray.paint_speed"] == speed and r["status"] in ("ok", "partial")
         # the task solved its own problem: the folder's problem.yaml holds the swept value

@@ -119,3 +119,12 @@ def test_digest_follows_settings_and_file_bytes(tmp_path):
     with open(tmp_path / "parts" / "bracket.stl", "ab") as f:
         f.write(b"\n")  # the same settings, other bytes in the mesh
     assert problem_digest(load_problem(copy)) != d0
+
+
+def test_parse_set_keeps_on_and_off_as_words_and_a_bool_field_takes_them():
+    from paintopt.problem import load_problem
+
+    assert parse_set("spray.optimize=off,speed_profile") == ("spray.optimize", ["off", "speed_profile"])
+    assert parse_set("outputs.plots=true,no") == ("outputs.plots", [True, "no"])
+    p = load_problem(PROBLEMS / "flat_panel.yaml", {"spray.optimize": "off", "outputs.plots": "no"})
+    assert p.spray.optimize == "off" and p.outputs.plots is False
