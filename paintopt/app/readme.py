@@ -430,18 +430,20 @@ def render_wall(wall: dict) -> str:
     imp, hlp = wall["import_wall_s"], wall["help_wall_s"]
     lines = [f"`paintopt solve {Path(wall.get('problem_file', '')).name}` in a fresh process, timed from outside: "
              f"median of {wall.get('repeats')} runs after {wall.get('warmup')} warm-up (min-max). planning = "
-             "`timings_s.total` (scan to validated trajectory), paint = the paint simulation, outputs = every file "
+             "`timings_s.total` (scan to validated trajectory), paint = the paint simulation, profile = what runs "
+             "after it (the film speed profile `timings_s.optimize`, the scan-truth metrics), outputs = every file "
              "written (report.json `timings_s.outputs`), untimed = the rest (interpreter start, imports, the "
              "summary). Reference in the same run: a process that only imports the libraries "
              f"(`preload()`): {imp['median']:.2f} s; `paintopt --help`: {hlp['median']:.2f} s.", "",
-             "| command | wall s | planning s | paint s | outputs s | untimed s | wall / import-only |",
-             "|---|---|---|---|---|---|---|"]
+             "| command | wall s | planning s | paint s | profile s | outputs s | untimed s | wall / import-only |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in wall.get("variants", []):
         w = r["wall_s"]
         cmd = " ".join(["solve", Path(wall.get("problem_file", "")).name, *r["flags"]])
         lines.append(f"| `{cmd}` | **{w['median']:.2f}** "
                      f"({w['min']:.2f}-{w['max']:.2f}) | {r['planning_s']:.2f} | {r['paint_s']:.2f} | "
-                     f"{r['outputs_s']:.2f} | {r['untimed_s']:.2f} | {_fmt(r.get('ratio_to_import'), '.1f')} |")
+                     f"{r.get('after_paint_s', 0.0):.2f} | {r['outputs_s']:.2f} | {r['untimed_s']:.2f} | "
+                     f"{_fmt(r.get('ratio_to_import'), '.1f')} |")
     by = (wall.get("variants") or [{}])[0].get("outputs_by_writer_s") or {}
     if by:
         lines += ["", "Output writers (all default outputs): "

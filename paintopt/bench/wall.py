@@ -91,6 +91,11 @@ def command_wall_times(
                     "label": label, "flags": list(flags), "wall_s": _spread(walls), "exit_codes": codes,
                     "planning_s": statistics.median(t["total"] for t in inner),
                     "paint_s": statistics.median(t.get("paint", 0.0) for t in inner),
+                    # after the planning and the paint simulation: the speed profile (timings_s.optimize),
+                    # tuning, the scan-truth metrics
+                    "after_paint_s": statistics.median(
+                        max(t.get("total_with_paint", t["total"]) - t["total"] - t.get("paint", 0.0), 0.0)
+                        for t in inner),
                     "outputs_s": statistics.median(outputs),
                     "outputs_by_writer_s": {k: statistics.median((t.get("outputs") or {}).get(k, 0.0) for t in inner)
                                             for k in (inner[0].get("outputs") or {})},
@@ -107,6 +112,7 @@ def command_wall_times(
     for r in rows:
         r["ratio_to_import"] = r["wall_s"]["median"] / ref if ref > 0 else None
         # what the process did not time itself: interpreter start, imports, loading, the summary
-        r["untimed_s"] = r["wall_s"]["median"] - r["planning_s"] - r["paint_s"] - r["outputs_s"]
+        r["untimed_s"] = (r["wall_s"]["median"] - r["planning_s"] - r["paint_s"] - r.get("after_paint_s", 0.0)
+                          - r["outputs_s"])
     out["variants"] = rows
     return out

@@ -187,7 +187,8 @@ def test_wall_times_lead_the_section_and_are_judged():
             "help_wall_s": {"median": 0.12, "min": 0.1, "max": 0.2, "n": 3},
             "variants": [
                 {"label": "all default outputs", "flags": [], "wall_s": {"median": 6.0, "min": 5.5, "max": 7.0, "n": 3},
-                 "planning_s": 0.9, "paint_s": 0.4, "outputs_s": 2.5, "untimed_s": 2.2, "ratio_to_import": 3.0,
+                 "planning_s": 0.9, "paint_s": 0.4, "after_paint_s": 0.6, "outputs_s": 2.5, "untimed_s": 1.6,
+                 "ratio_to_import": 3.0,
                  "outputs_by_writer_s": {"plots": 2.0, "playback": 0.5}},
                 {"label": "--no-paint --no-playback --no-plots", "flags": ["--no-paint", "--no-playback", "--no-plots"],
                  "wall_s": {"median": 1.4, "min": 1.3, "max": 1.6, "n": 3}, "planning_s": 0.9, "paint_s": 0.0,
@@ -196,7 +197,7 @@ def test_wall_times_lead_the_section_and_are_judged():
     assert [t.status for t in v.values()] == [NOT_MET, MET, MET]
     text = render(None, None, None, wall=wall)
     assert text.index("### Time to result") < text.index("### Targets")
-    assert "| `solve default.yaml` | **6.00** (5.50-7.00) | 0.90 | 0.40 | 2.50 | 2.20 | 3.0 |" in text
+    assert "| `solve default.yaml` | **6.00** (5.50-7.00) | 0.90 | 0.40 | 0.60 | 2.50 | 1.60 | 3.0 |" in text
     assert "plots 2000 ms, playback 500 ms" in text
     failed = {t.target: t for t in verdicts(None, None, None, wall={"status": "failed", "error": "boom"})
               if t.area == "time to result"}
