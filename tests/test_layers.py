@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "paintopt"
 #: the stage packages and the top-level core modules (everything but the layers above and the CLI)
 STAGES = ("scan", "coverage", "robot", "collision", "ik", "timing", "validate", "paint", "export", "place")
 CORE_MODULES = ("pipeline.py", "problem.py", "types.py", "exceptions.py", "resources.py", "_arrays.py", "_stdio.py",
-                "_proc.py", "_lazy.py", "_colormap.py", "__init__.py")
+                "_proc.py", "_lazy.py", "_colormap.py", "_plugins.py", "__init__.py")
 _MODULE_TEXT = re.compile(r"^paintopt(\.\w+)+(:\w+)?$")
 #: layer -> the layers it must not import
 FORBIDDEN = {"stages": ("viz", "app", "batch", "bench"), "viz": ("app", "batch", "bench"), "app": ("batch", "bench"),

@@ -36,16 +36,16 @@ docs/problem-format.md#coverage-modifiers.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 
+from paintopt._plugins import is_target, load_class
 from paintopt.coverage.order import assemble, keep_roll, tool_frames
 from paintopt.coverage.smooth import edge_weights, nozzle_speed_ratio, smooth_axis
 from paintopt.exceptions import CoverageError
@@ -403,19 +403,12 @@ def modifier_class(name: str) -> type[ToolPathModifier]:
     """
     target = _REGISTRY.get(name)
     if target is None:
-        module, sep, cls = name.partition(":")
-        if not sep or not module or not cls:
+        if not is_target(name):
             raise CoverageError(f"unknown tool-path modifier {name!r}; known: {', '.join(modifier_names())}, "
                                 "or module.path:ClassName of a ToolPathModifier subclass")
         target = name
-    module, _, cls = target.partition(":")
     what = f"tool-path modifier {name!r}" + (f" ({target})" if target != name else "")
-    try:
-        klass = getattr(importlib.import_module(module), cls)
-    except Exception as exc:  # not importable, no such class, or the module itself fails: the user's code
-        raise CoverageError(f"{what} is not available: {type(exc).__name__}: {exc}") from exc
-    if not (isinstance(klass, type) and issubclass(klass, ToolPathModifier)):
-        raise CoverageError(f"{what} is not a ToolPathModifier subclass (paintopt.coverage.modify.ToolPathModifier)")
+    klass = cast("type[ToolPathModifier]", load_class(target, ToolPathModifier, what=what, error=CoverageError))
     _REGISTRY.setdefault(name, target)
     return klass
 

@@ -8,9 +8,9 @@ imported, checked to be an :class:`~paintopt.ik.base.IKSolver`, and registered u
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
+from paintopt._plugins import is_target, load_class
 from paintopt.exceptions import IKError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -38,15 +38,8 @@ def solver_names() -> list[str]:
 def _load(name: str, target: str) -> type[IKSolver]:
     from paintopt.ik.base import IKSolver
 
-    module, _, cls = target.partition(":")
     what = f"IK solver {name!r}" + (f" ({target})" if target != name else "")
-    try:
-        klass = getattr(importlib.import_module(module), cls)
-    except Exception as exc:  # not importable, no such class, or the module itself fails: the user's code
-        raise IKError(f"{what} is not available: {type(exc).__name__}: {exc}") from exc
-    if not (isinstance(klass, type) and issubclass(klass, IKSolver)):
-        raise IKError(f"{what} is not an IKSolver subclass (paintopt.ik.base.IKSolver)")
-    return klass
+    return cast("type[IKSolver]", load_class(target, IKSolver, what=what, error=IKError, article="an"))
 
 
 def resolve_solver(name: str) -> str:
@@ -59,8 +52,7 @@ def resolve_solver(name: str) -> str:
     """
     if name in _REGISTRY:
         return name
-    module, sep, cls = name.partition(":")
-    if not sep or not module or not cls:
+    if not is_target(name):
         raise IKError(f"unknown IK solver {name!r}; known: {', '.join(solver_names())}, "
                       "or module.path:ClassName of an IKSolver subclass")
     _load(name, name)
