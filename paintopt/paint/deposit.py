@@ -277,16 +277,8 @@ def simulate(
     if len(dt):
         # the film is accumulated in blocks of kept pairs: the sums per point differ from a pair-by-pair
         # sum only by round-off (~1e-15 relative)
-        for ii, jj, local, gn in _pattern_pairs(pts, nrm, gun, rot, standoff, ea, eb, radius):
-            rate, in_fp = _local_rates(model, local, gn, standoff, ea, eb, footprint_scale, cos_incidence)
-            if shadow is not None:
-                test = np.flatnonzero((rate > 0) | in_fp)
-                if test.size:
-                    it, jt = ii[test], jj[test]
-                    vis = shadow.visible_from(gun[it], pts[jt] - gun[it])
-                    hidden = test[~vis]
-                    rate[hidden] = 0.0
-                    in_fp[hidden] = False
+        for ii, jj, rate, in_fp in _visible_rates(model, pts, nrm, gun, rot, standoff, ea, eb, radius,
+                                                  footprint_scale, cos_incidence, shadow):
             film = rate * dt[ii]
             thickness += np.bincount(jj, weights=film, minlength=n)
             if recorder is not None:
@@ -333,6 +325,25 @@ def simulate(
                                                           * settings.target_thickness_um))
     return result
 
+
+
+def _visible_rates(
+    model: SprayModel, pts: np.ndarray, nrm: np.ndarray, gun: np.ndarray, rot: np.ndarray, h: float, ea: float,
+    eb: float, radius: float, footprint_scale: float, cos_incidence: float, shadow: _Shadows | None,
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Blocks ``(ii, jj, rate, in_footprint)`` of (sub-step, point) pairs inside the pattern's box
+    (:func:`_pattern_pairs`, :func:`_local_rates`), pairs the mesh hides from the gun zeroed: what
+    :func:`simulate` sums and :func:`paintopt.paint.optimize.film_matrix` spreads over its knots."""
+    for ii, jj, local, gn in _pattern_pairs(pts, nrm, gun, rot, h, ea, eb, radius):
+        rate, in_fp = _local_rates(model, local, gn, h, ea, eb, footprint_scale, cos_incidence)
+        if shadow is not None:
+            test = np.flatnonzero((rate > 0) | in_fp)
+            if test.size:
+                it, jt = ii[test], jj[test]
+                hidden = test[~shadow.visible_from(gun[it], pts[jt] - gun[it])]
+                rate[hidden] = 0.0
+                in_fp[hidden] = False
+        yield ii, jj, rate, in_fp
 
 
 def _pattern_pairs(

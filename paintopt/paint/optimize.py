@@ -42,7 +42,7 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import lsq_linear
 
-from paintopt.paint.deposit import _local_rates, _pattern_pairs, _Shadows, _substeps
+from paintopt.paint.deposit import _Shadows, _substeps, _visible_rates
 from paintopt.paint.metrics import PaintResult, film_rms, weighted_stats
 from paintopt.paint.models import make_model
 
@@ -206,13 +206,8 @@ def film_matrix(
     if len(dt):
         # the same pairs, rates and shadows as simulate() (its generator), each pair's film put on
         # the knots of its sub-step instead of summed
-        for ii, jj, local, gn in _pattern_pairs(pts, nrm, gun, rot, standoff, ea, eb, radius):
-            rate, _ = _local_rates(model, local, gn, standoff, ea, eb, 1.0, cos_incidence)
-            if shadow is not None:
-                test = np.flatnonzero(rate > 0)
-                if test.size:
-                    it, jt = ii[test], jj[test]
-                    rate[test[~shadow.visible_from(gun[it], pts[jt] - gun[it])]] = 0.0
+        for ii, jj, rate, _ in _visible_rates(model, pts, nrm, gun, rot, standoff, ea, eb, radius, 1.0,
+                                              cos_incidence, shadow):
             film = rate * dt[ii]
             keep = film > 0
             ii, jj, film = ii[keep], jj[keep], film[keep]
