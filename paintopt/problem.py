@@ -523,16 +523,6 @@ class CoverageSettings(_Model):
 # ----------------------------------------------------------------------------- spray
 
 
-def _yaml_off(v: Any, *, on: str | None) -> Any:
-    """YAML 1.1 reads a bare ``off`` (and ``no``) as False, ``on`` as True: take them as the words
-    they were written as (``on`` = the setting's word for on, None: True stays an error)."""
-    if v is False:
-        return "off"
-    if v is True and on is not None:
-        return on
-    return v
-
-
 #: [s] longest valve delay accepted: real guns switch in 10-150 ms; a second is surely a unit slip
 MAX_TRIGGER_DELAY = 1.0
 
@@ -595,10 +585,6 @@ class SpraySettings(_Model):
         "off: the paint speed everywhere",
     )
 
-    @field_validator("optimize", mode="before")
-    @classmethod
-    def _optimize_off(cls, v: Any) -> Any:
-        return _yaml_off(v, on="speed_profile")
 
 
 # ----------------------------------------------------------------------------- ik
@@ -681,10 +667,6 @@ class IKSettings(_Model):
         "only, warm-started waypoint by waypoint. Other arms are numeric either way"
     )
 
-    @field_validator("branches", mode="before")
-    @classmethod
-    def _branches_off(cls, v: Any) -> Any:
-        return _yaml_off(v, on=None)
 
     @field_validator("solver")
     @classmethod
@@ -1097,6 +1079,26 @@ class _StrictLoader(_YAMLBase):
                     )
                 seen[key] = key_node.start_mark
         return super().construct_mapping(node, deep=deep)
+
+
+# YAML 1.2 booleans: only true / false. YAML 1.1 (PyYAML's default) also reads on / off / yes / no
+# as booleans, so `optimize: off` would reach a choice of words as False; a bool field still takes
+# them (pydantic reads "off", "no", ... as False)
+_StrictLoader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for first, resolvers in _YAMLBase.yaml_implicit_resolvers.items()
+}
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
+
+
+def parse_scalar(text: str) -> Any:
+    """One value as a problem file reads it (``paintopt sweep --set`` values)."""
+    loader = _StrictLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def _expanded_size(root: yaml.Node) -> int:

@@ -117,6 +117,8 @@ def parse_set(text: str) -> tuple[str, list[Any]]:
         BatchError: no ``=``, a key that is not dotted, an empty value, a NaN or infinite number,
             or a range that is not ``lo:hi:n`` with finite numbers and 2 <= n <= :data:`MAX_RANGE`.
     """
+    from paintopt.problem import parse_scalar
+
     key, sep, values = text.partition("=")
     key = key.strip()
     where = f"--set {text!r}"
@@ -136,11 +138,9 @@ def parse_set(text: str) -> tuple[str, list[Any]]:
         if not part.strip():
             raise BatchError(f"{where}: empty value in {values!r}")
         try:
-            v = yaml.safe_load(part)
+            v = parse_scalar(part)  # as the problem file would read it (on / off stay words)
         except yaml.YAMLError:
             raise BatchError(f"{where}: {part!r} is not a value") from None
-        if isinstance(v, bool) and part.strip().lower() not in ("true", "false"):
-            v = part.strip()  # on / off / yes / no: the word (a setting's choice; a bool field takes it too)
         if isinstance(v, float) and not math.isfinite(v):
             raise BatchError(f"{where}: {part.strip()!r} is not a finite number")
         if isinstance(v, (dict, list)) or v is None:

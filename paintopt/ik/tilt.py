@@ -52,13 +52,13 @@ class TiltReport:
         moved: dict[int, float] = {}
         for t in self.tilted:
             per[t["stroke"]] = max(per.get(t["stroke"], 0.0), t["tilt_deg"])
-            d = t.get("standoff_change_m", 0.0)
+            d = t["standoff_change_m"]
             if d:
                 moved[t["stroke"]] = max(moved.get(t["stroke"], 0.0), abs(d))
         return {"tried": self.tried, "tilted": len(self.tilted),
                 "max_tilt_deg": max((t["tilt_deg"] for t in self.tilted), default=0.0),
                 "max_tilt_deg_per_stroke": {str(k): round(v, 3) for k, v in sorted(per.items())},
-                "standoff_changed": sum(1 for t in self.tilted if t.get("standoff_change_m", 0.0)),
+                "standoff_changed": sum(1 for t in self.tilted if t["standoff_change_m"]),
                 "max_standoff_change_m_per_stroke": {str(k): round(v, 4) for k, v in sorted(moved.items())},
                 "waypoints": list(self.tilted)}
 

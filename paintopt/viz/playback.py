@@ -362,10 +362,9 @@ def read_thickness(path: Path, target: float | None) -> FilmThickness:
 def _load_run_problem(out: Path) -> Any:
     """``problem.yaml`` is the input as given, so its relative paths (a part mesh, a scan file)
     point next to the original problem file; ``report.json``'s ``problem_file`` says where that was."""
-    import yaml
 
     from paintopt.exceptions import ProblemError
-    from paintopt.problem import load_problem, parse_problem
+    from paintopt.problem import load_problem, parse_problem, read_yaml
 
     path = _need(out / "problem.yaml")
     try:
@@ -377,7 +376,7 @@ def _load_run_problem(out: Path) -> Any:
         if not isinstance(source, str):
             raise
         log.debug("play: resolving %s against %s", path, Path(source).parent)
-        return parse_problem(yaml.safe_load(path.read_text(encoding="utf-8")), path=path, base_dir=Path(source).parent)
+        return parse_problem(read_yaml(path), path=path, base_dir=Path(source).parent)
 
 
 def load_run(out_dir: Path | str) -> PlaybackData:

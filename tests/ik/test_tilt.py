@@ -45,6 +45,23 @@ def _path(robot, poses, status, q):
     return tp, jp
 
 
+def _just_beyond(ik, T0, q0, direction, span, extra):
+    """``T0`` moved along ``direction`` to where the square pose first fails (bisection over
+    ``span`` [m]), then ``extra`` [m] further."""
+    lo, hi = 0.0, span
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        T = T0.copy()
+        T[:3, 3] += mid * direction
+        if ik.check(ik.solve_pose(T, q0).q, T).status == STATUS_OK:
+            lo = mid
+        else:
+            hi = mid
+    T1 = T0.copy()
+    T1[:3, 3] += (hi + extra) * direction
+    return T1
+
+
 def test_a_waypoint_just_beyond_the_square_reach_is_placed_tilted(ur5):
     ik = make_solver("casadi", ur5, IKSettings(), world=None)
     base = ur5.fk(ur5.q_home, "base")[:3, 3]
@@ -52,18 +69,7 @@ def test_a_waypoint_just_beyond_the_square_reach_is_placed_tilted(ur5):
     r0 = ik.solve_pose(T0, ur5.q_home)
     assert ik.check(r0.q, T0).status == STATUS_OK
     # push outwards until the square pose fails, then 1 cm more
-    out = np.array([1.0, 0.0, 0.0])
-    lo, hi = 0.0, 0.6
-    for _ in range(20):
-        mid = 0.5 * (lo + hi)
-        T = T0.copy()
-        T[:3, 3] += mid * out
-        if ik.check(ik.solve_pose(T, r0.q).q, T).status == STATUS_OK:
-            lo = mid
-        else:
-            hi = mid
-    T1 = T0.copy()
-    T1[:3, 3] += (hi + 0.01) * out
+    T1 = _just_beyond(ik, T0, r0.q, np.array([1.0, 0.0, 0.0]), 0.6, 0.01)
     assert ik.check(ik.solve_pose(T1, r0.q).q, T1).status != STATUS_OK
     tp, jp = _path(ur5, [T0, T1], [STATUS_OK, STATUS_SKIPPED], [r0.q, np.full(6, np.nan)])
     tp2, jp2, rep = tilt_failed_waypoints(ik, tp, jp, max_tilt_deg=15.0)
@@ -101,17 +107,7 @@ def test_a_waypoint_just_above_the_reach_is_placed_nearer_the_surface(ur5):
     T0 = _down(base + np.array([0.45, 0.0, 0.25]))
     r0 = ik.solve_pose(T0, ur5.q_home)
     up = np.array([0.0, 0.0, 1.0])  # against the spray axis: the arm has to stretch upwards
-    lo, hi = 0.0, 0.8
-    for _ in range(20):
-        mid = 0.5 * (lo + hi)
-        T = T0.copy()
-        T[:3, 3] += mid * up
-        if ik.check(ik.solve_pose(T, r0.q).q, T).status == STATUS_OK:
-            lo = mid
-        else:
-            hi = mid
-    T1 = T0.copy()
-    T1[:3, 3] += (hi + 0.008) * up
+    T1 = _just_beyond(ik, T0, r0.q, up, 0.8, 0.008)
     assert ik.check(ik.solve_pose(T1, r0.q).q, T1).status != STATUS_OK
     tp, jp = _path(ur5, [T0, T1], [STATUS_OK, STATUS_SKIPPED], [r0.q, np.full(6, np.nan)])
     # tilt alone is off: only the standoff band can place it, 20 mm nearer (down, towards the spot)
