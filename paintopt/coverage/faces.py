@@ -68,6 +68,11 @@ MIN_NEW_SHARE = 0.25
 #: ``faces: auto`` rasters a wall only if the arm reaches at least this share of it: a wall painted in
 #: part (its foot out of reach) leaves the rest unpainted in plain view of the spray
 WALL_MIN_REACH = 0.7
+#: ``faces: auto`` pitches a wall's low strokes down (as ``all`` does) only on a part seen mostly from
+#: the side, its top face holding less than this share of the face points (a carton a camera saw from the
+#: front: its walls are the part). Seen from above, a wall is the part's rim: pitched, its thin foot and the
+#: spray axis it tilts cost the suite's box and sine panel 1-7 points of coverage and 40-70 % more cycle time
+SIDE_VIEW_TOP_SHARE = 0.5
 #: [deg] a surface steeper than this from the top normal is not counted as faceable from above
 #: (paintopt.paint.metrics: within 85 deg of the reversed mean spray axis)
 FACEABLE_DEG = 85.0
@@ -468,6 +473,10 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             trees.append(cKDTree(pts))
         return trees[0]
 
+    # a fixed `direction` is the top raster's (world-projected angle); a side face picks its own
+    side_cov = cov.model_copy(update={"direction": "auto"})
+    top_points = sum(f.n_points for f in faces if f.kind == "top")
+    pitch_walls = cov.faces == "all" or top_points < SIDE_VIEW_TOP_SHARE * max(sum(f.n_points for f in faces), 1)
     planned: list[tuple[Face, list[Stroke3D]]] = []
     first_info: PathInfo | None = None  # the layout facts of the first side face planned
     for f in faces:
@@ -492,7 +501,7 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
         region = np.zeros(len(usable), bool)
         region[np.flatnonzero(usable)[f.mask]] = True
         try:
-            tp = plan(cloud, cov, spray, floor_z=floor_z, tcp_clearance=tcp_clearance,
+            tp = plan(cloud, side_cov, spray, floor_z=floor_z, tcp_clearance=tcp_clearance,
                       frame=frame_for(pts[f.mask], f.normal), region=region)
         except CoverageError as exc:
             entry.update({"status": "not planned", "strokes": 0, "reason": str(exc)})
@@ -506,10 +515,8 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             first_info = first_info or tp.info
             continue
         face_strokes, _ = strokes_of(tp)
-        # pitched down where too low for the arm; not a wall under auto (painted whole, such a wall
-        # still tilts the mean spray axis the faceable surface is taken about: the suite's box and
-        # sine panel lose 2-7 points of coverage)
-        if floor_z is not None and not (wall and problem.coverage.faces == "auto"):
+        # pitched down where too low for the arm; a wall only as SIDE_VIEW_TOP_SHARE says
+        if floor_z is not None and (pitch_walls or not wall):
             face_strokes = _pitched_down(face_strokes, tp.standoff, floor_z + TABLE_CLEARANCE + PITCH_MARGIN)
 
         def share_of(ok: list[np.ndarray], strokes: list[Stroke3D] = face_strokes) -> float:

@@ -233,8 +233,10 @@ def test_faces_is_validated_naming_the_key(tmp_path):
                     "from ../shared/data, which a clone of the repository does not have")
 def test_the_milk_cartons_walls_are_painted_from_the_side():
     """The Kinect carton (problems/real/kinect_milk.yaml): its walls the camera saw are rastered from the
-    side; the paint simulation covers far more of its faceable surface than the top raster alone, and
-    the trajectory still validates with no collision and no flip inside a stroke."""
+    side, their low strokes pitched down (the carton is seen mostly from the side); the paint
+    simulation covers far more of its faceable surface than the top raster alone (72 % when the walls
+    were painted square, 92 % pitched), and the trajectory still validates with no collision and no
+    flip inside a stroke."""
     from paintopt import pipeline
     from paintopt.bench.suite import stroke_flips
 
@@ -245,6 +247,8 @@ def test_the_milk_cartons_walls_are_painted_from_the_side():
     sides = [e for e in faced.tool_path.info.faces if e["kind"] == "side" and e["status"] == "planned"]
     assert len(sides) >= 2
     assert faced.paint.coverage > single.paint.coverage + 0.2
+    assert faced.paint.coverage > 0.85
+    assert _off_square_deg(faced.tool_path).max() > 5.0
     for r in (single, faced):
         assert r.validation.ok, r.validation.failures
         assert r.report["collisions"] == 0
@@ -304,6 +308,56 @@ def test_a_low_wall_is_painted_with_the_gun_pitched_down():
     for k in (3, 4):  # +y, -y: the walls beside the arm
         assert (film[lab == k] >= limit).mean() > 0.9
         assert (film[lab == k] >= limit).mean() > (film_flat[lab == k] >= limit).mean() + 0.2
+
+
+def _off_square_deg(tp) -> np.ndarray:
+    """(n,) angle between the spray axis and the reversed surface normal of each stroke waypoint [deg]."""
+    on = tp.stroke >= 0
+    c = -(tp.poses[on, :3, 2] * tp.surface_normal[on]).sum(axis=1)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def test_auto_pitches_the_walls_down_only_on_a_part_seen_mostly_from_the_side():
+    """``faces: auto`` on a box whose walls hold most of its surface (top 29 % of the points) pitches the
+    low wall strokes down as ``all`` does; on a flat box seen from above (top 65 %) its low walls are the
+    rim: every stroke auto lays stays square to the surface, where ``all`` pitches some."""
+    from paintopt.coverage.faces import SIDE_VIEW_TOP_SHARE
+
+    tall = box_cloud()
+    flat = box_cloud(size=(0.5, 0.4, 0.06))
+    for (p, n, lab, _), side_view in ((tall, True), (flat, False)):
+        assert ((lab == 0).mean() < SIDE_VIEW_TOP_SHARE) == side_view
+        problem = _problem(faces="auto")
+        table = problem.scene.table.height
+        auto = plan_faces(_cloud(p, n), problem, floor_z=table)
+        every = plan_faces(_cloud(p, n), _problem(faces="all"), floor_z=table)
+        assert _off_square_deg(every).max() > 5.0
+        if side_view:
+            assert _off_square_deg(auto).max() > 5.0
+            assert sum(e["status"] == "planned" for e in auto.info.faces if e["kind"] == "side") >= 2
+        else:
+            assert _off_square_deg(auto).max() < 1.0
+
+
+@pytest.mark.parametrize("direction", [0.0, 90.0])
+def test_a_fixed_direction_turns_the_top_raster_only(direction):
+    """``coverage.direction`` fixes the top raster's strokes (world x projected, turned by the angle);
+    a side face picks its own, the fewest strokes: along the box's walls, which are wider than tall,
+    so every side stroke runs level, and the walls get as many strokes as with ``direction: auto``."""
+    p, n, _, _ = box_cloud()
+    cloud = _cloud(p, n)
+    fixed = plan_faces(cloud, _problem(faces="all", direction=direction))
+    auto = plan_faces(cloud, _problem(faces="all"))
+    assert abs(float(np.asarray(fixed.info.direction) @ [math.cos(math.radians(direction)),
+                                                          math.sin(math.radians(direction)), 0.0])) > 0.99
+    sides = [e for e in fixed.info.faces if e["kind"] == "side" and e["status"] == "planned"]
+    assert len(sides) >= 2
+    assert [e["strokes"] for e in sides] == [e["strokes"] for e in auto.info.faces
+                                             if e["kind"] == "side" and e["status"] == "planned"]
+    for st in strokes_of(fixed)[0]:
+        if abs(st.surface_normal[:, 2].mean()) < 0.5:  # a wall's stroke
+            d = np.diff(st.surface_point[~st.lead], axis=0)
+            assert np.abs(d[:, 2]).max() < 1e-6 + 0.05 * np.linalg.norm(d, axis=1).max()
 
 
 # ----------------------------------------------------------------------------- stroke ends cut to the reach
