@@ -567,6 +567,8 @@ MAX_LEAVE_OUT_ROUNDS = 8
 MAX_TIGHTEN_ROUNDS = 3
 #: rounds of passing stroke ends without a lead dry where the arm crawls
 MAX_DRY_ROUNDS = 2
+#: rounds of leaving out stroke spans whose timed motion dips into the clearance
+MAX_DIP_ROUNDS = 2
 
 
 def time_leaving_out_slow_strokes(
@@ -594,14 +596,44 @@ def time_leaving_out_slow_strokes(
             motion around them), or no stroke left to paint.
     """
     from paintopt.exceptions import TimingError
-    from paintopt.ik.transitions import plan_transitions, spray_off_around_skipped, tighten_spray_off_moves
+    from paintopt.ik.transitions import (
+        plan_transitions,
+        spray_off_around_skipped,
+        stroke_dips,
+        tighten_spray_off_moves,
+    )
     from paintopt.timing import time_parameterize
 
     rounds = 0  # of leaving spans out; the spans themselves are read off the final path
     tightened = 0
+    dip_rounds = 0
+
+    def leave_out(waypoints: list[int], reason: str) -> tuple[ToolPath, JointPath]:
+        """The spans of strokes around ``waypoints`` left out (spray off, skipped, the moves around
+        them re-planned); TimingError if no sprayed waypoint is left."""
+        status = np.asarray(joint_path.status).astype("U16")  # wide enough for every status
+        cut = _slow_spans(tool_path, status, waypoints)
+        spray = np.asarray(tool_path.spray, dtype=bool).copy()
+        reasons = list(joint_path.reasons or [""] * len(joint_path))
+        spray[cut] = False
+        status[cut] = STATUS_SKIPPED
+        for w in np.flatnonzero(cut).tolist():
+            reasons[w] = f"{_LEFT_OUT}{int(tool_path.stroke[w])}: {reason}"
+        if not spray.any():
+            raise TimingError(f"every stroke left out: {reason}")
+        log.warning("timing: %d waypoints of strokes %s left out (spray off, not followed): %s", int(cut.sum()),
+                    sorted({int(tool_path.stroke[w]) for w in np.flatnonzero(cut)}), reason)
+        tp, jp, rep = plan_transitions(replace(tool_path, spray=spray),
+                                       replace(joint_path, status=status, reasons=tuple(reasons)), robot, world)
+        if motion_log is not None:
+            motion_log.append({"after": "leaving out spans", "checked": rep.checked,
+                               "replanned": len(rep.replanned), "vias": sum(r["vias"] for r in rep.replanned)})
+        tp, _ = spray_off_around_skipped(tp, jp)
+        return tp, jp
+
     dried: list[dict[str, Any]] = []  # stroke ends without a lead passed dry
     dry_rounds = 0
-    for _ in range(MAX_LEAVE_OUT_ROUNDS + MAX_TIGHTEN_ROUNDS + MAX_DRY_ROUNDS):
+    for _ in range(MAX_LEAVE_OUT_ROUNDS + MAX_TIGHTEN_ROUNDS + MAX_DRY_ROUNDS + MAX_DIP_ROUNDS):
         try:
             trajectory = time_parameterize(joint_path, tool_path, robot, problem.limits, problem.spray)
             if tightened < MAX_TIGHTEN_ROUNDS:
@@ -610,6 +642,12 @@ def time_leaving_out_slow_strokes(
                     tightened += 1
                     if motion_log is not None:
                         motion_log.append({"after": "timing", "tightened_moves": n})
+                    continue
+            if dip_rounds < MAX_DIP_ROUNDS:
+                dips, why = stroke_dips(tool_path, joint_path, trajectory, robot, world)  # the IK's blind spot
+                if dips:
+                    dip_rounds += 1
+                    tool_path, joint_path = leave_out(dips, why)
                     continue
             crawl = crawling_ends(problem, robot, tool_path, trajectory, dried)
             if crawl and dry_rounds < MAX_DRY_ROUNDS:
@@ -627,30 +665,15 @@ def time_leaving_out_slow_strokes(
         except TimingError as exc:
             if problem.limits.slow_strokes != "leave_out" or not exc.slow_waypoints:
                 raise
-            status = np.asarray(joint_path.status).astype("U16")  # wide enough for every status
-            cut = _slow_spans(tool_path, status, exc.slow_waypoints)
-            if not cut.any():
-                raise
-            spray = np.asarray(tool_path.spray, dtype=bool).copy()
-            reasons = list(joint_path.reasons or [""] * len(joint_path))
             reason = f"cannot be held at {problem.spray.paint_speed:g} m/s: {str(exc).split(': ', 1)[-1]}"
+            if not _slow_spans(tool_path, np.asarray(joint_path.status), exc.slow_waypoints).any():
+                raise
             rounds += 1
-            spray[cut] = False
-            status[cut] = STATUS_SKIPPED
-            for w in np.flatnonzero(cut).tolist():
-                reasons[w] = f"{_LEFT_OUT}{int(tool_path.stroke[w])}: {reason}"
-            if not spray.any():
+            try:
+                tool_path, joint_path = leave_out(exc.slow_waypoints, reason)
+            except TimingError as none_left:
                 raise TimingError(f"no stroke can be painted at spray.paint_speed {problem.spray.paint_speed:g} m/s "
-                                  f"(all left out in {rounds} rounds): {exc}", result=exc.result) from None
-            log.warning("timing: %d waypoints of strokes %s left out (spray off, not followed): %s", int(cut.sum()),
-                        sorted({int(tool_path.stroke[w]) for w in np.flatnonzero(cut)}), reason)
-            tool_path = replace(tool_path, spray=spray)
-            joint_path = replace(joint_path, status=status, reasons=tuple(reasons))
-            tool_path, joint_path, rep = plan_transitions(tool_path, joint_path, robot, world)
-            if motion_log is not None:
-                motion_log.append({"after": "leaving out slow spans", "checked": rep.checked,
-                                   "replanned": len(rep.replanned), "vias": sum(r["vias"] for r in rep.replanned)})
-            tool_path, _ = spray_off_around_skipped(tool_path, joint_path)
+                                  f"(all left out in {rounds} rounds): {exc}", result=exc.result) from none_left
     raise TimingError(f"timing: still infeasible after {rounds} rounds of leaving out spans of strokes")
 
 

@@ -2,7 +2,8 @@
 ../shared/data/, solved with default planner settings. Whatever each ends with, it must be
 honest: ``ok`` only with the faceable surface painted to ``coverage.min_coverage`` and no more
 paint landed than sprayed; ``partial`` with the unpainted regions named; a refusal as one line
-naming the file and the cause; never a traceback; within a bounded time."""
+naming the file and the cause; a trajectory that validates (no collision); never a traceback;
+within a bounded time."""
 
 from __future__ import annotations
 
@@ -45,7 +46,7 @@ def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
         assert len(lines) == 1 and problem.name in lines[0], res.stderr
         assert not out.exists()
         return
-    assert res.returncode in (0, 1, 3), res.stderr
+    assert res.returncode in (0, 3), res.stderr  # 1 = failed validation: every real part's output validates
     report = json.loads((out / "report.json").read_text())
     paint = report["paint"]
     assert paint["deposited_volume_um_m2"] <= paint["emitted_volume_um_m2"]
@@ -54,11 +55,10 @@ def test_a_real_part_ends_with_an_honest_result(problem, tmp_path):
 
         assert report["status"] == "ok"
         assert paint["coverage"] >= load_problem(problem).coverage.min_coverage
-    elif res.returncode == 3:
+    else:
         assert report["status"] == "partial" and report["partial"]["regions"]
         assert len(lines) == 1 and lines[0].startswith("paintopt solve: partial: ")
-    else:
-        assert report["status"] == "failed_validation"
+    assert report["validation"]["ok"] and report["collisions"] == 0
 
 
 def test_spans_the_wrist_cannot_follow_are_left_out_and_named():
@@ -124,7 +124,8 @@ def test_waypoints_the_ik_left_out_make_the_result_partial_without_a_paint_simul
 def test_no_sprayed_sample_of_the_kinect_scene_crawls_below_the_lowest_flow():
     """kinect_scene.yaml: side-face strokes cut on the part (out of reach, or the nozzle under the
     table beyond). Their cut ends get a lead again where the arm reaches one; where not, the timing
-    passes an end dry where the arm would crawl there; so no spray-on sample of the timed trajectory
+    passes an end dry where the arm would crawl there, and the path's last lead, where the arm comes
+    to rest (no retreat is in reach), is not sprayed; so no spray-on sample of the timed trajectory
     moves slower than spray.min_flow x the paint speed (the TCP speed from the forward kinematics of
     the sampled joints, not the timing's own figures), and what was passed dry is reported as left
     out, its waypoints not sprayed."""
@@ -142,7 +143,7 @@ def test_no_sprayed_sample_of_the_kinect_scene_crawls_below_the_lowest_flow():
     floor = problem.spray.min_flow * problem.spray.paint_speed
     assert on.any() and v[on].min() >= 0.98 * floor, (v[on].min(), floor)
     dry = [s for s in result.strokes_left_out if s["kind"] == "dry_end"]
-    assert dry and len(dry) <= len(tp.info.ends_without_lead)
+    assert len(dry) <= len(tp.info.ends_without_lead)  # none now: its one end without a lead does not crawl
     for s in dry:
         span = np.arange(s["first"], s["last"] + 1)
         assert (tp.stroke[span] == s["stroke"]).all() and not tp.spray[span].any()

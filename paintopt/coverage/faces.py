@@ -465,7 +465,7 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             on &= ~top_tp.lead
         top_reach = cKDTree(top_tp.surface_point[on]) if on.any() else None
     entries: list[dict[str, Any]] = []
-    model: Any = False  # loaded with the first side face that plans
+    model: Any = False  # loaded with the first side face to be planned
     trees: list[cKDTree] = []
 
     def cloud_tree() -> cKDTree:
@@ -500,15 +500,18 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
         min_reach = WALL_MIN_REACH if wall and problem.coverage.faces == "auto" else FACE_MIN_REACH
         region = np.zeros(len(usable), bool)
         region[np.flatnonzero(usable)[f.mask]] = True
+        if model is False:
+            model, robot = _reach_model(problem, robot)
         try:
-            tp = plan(cloud, side_cov, spray, floor_z=floor_z, tcp_clearance=tcp_clearance,
+            # a face whose low strokes may be pitched is laid down to where the pitch lifts its tcp to the floor
+            pitched = floor_z if model is not None and floor_z is not None and (pitch_walls or not wall) else None
+            face_floor = floor_z if pitched is None else pitched - cov.standoff * math.sin(math.radians(MAX_PITCH_DEG))
+            tp = plan(cloud, side_cov, spray, floor_z=face_floor, tcp_clearance=tcp_clearance,
                       frame=frame_for(pts[f.mask], f.normal), region=region)
         except CoverageError as exc:
             entry.update({"status": "not planned", "strokes": 0, "reason": str(exc)})
             log.info("faces: side face at %.0f deg (%d points) not planned: %s", f.azimuth_deg, f.n_points, exc)
             continue
-        if model is False:
-            model, robot = _reach_model(problem, robot)
         if model is None:
             entry.update({"status": "planned", "strokes": int(tp.stroke.max() + 1), "reached_share": None})
             planned.append((f, strokes_of(tp)[0]))
@@ -516,8 +519,8 @@ def plan_faces(cloud: Cloud, problem: Problem, *, floor_z: float | None = None,
             continue
         face_strokes, _ = strokes_of(tp)
         # pitched down where too low for the arm; a wall only as SIDE_VIEW_TOP_SHARE says
-        if floor_z is not None and (pitch_walls or not wall):
-            face_strokes = _pitched_down(face_strokes, tp.standoff, floor_z + TABLE_CLEARANCE + PITCH_MARGIN)
+        if pitched is not None:
+            face_strokes = _pitched_down(face_strokes, tp.standoff, pitched + TABLE_CLEARANCE + PITCH_MARGIN)
 
         def share_of(ok: list[np.ndarray], strokes: list[Stroke3D] = face_strokes) -> float:
             on = np.concatenate([m[~st.lead] for st, m in zip(strokes, ok, strict=True)])

@@ -39,6 +39,10 @@ RRT_MAX_NODES = 1500
 VIA_STEP = 0.15
 #: [rad] a checked straight move longer than this gets vias along it too
 LONG_MOVE = 3 * VIA_STEP
+#: [m] a sprayed motion between two waypoints of which one keeps less than this beyond its required
+#: clearance is swept for a dip below it (the validator sweeps every sample; a stroke step of ~1 cm
+#: does not bring the arm 5 mm nearer an obstacle than both its ends)
+DIP_WINDOW = 0.005
 
 
 @dataclass(frozen=True)
@@ -92,9 +96,11 @@ def spray_off_around_skipped(tool_path: ToolPath, joint_path: JointPath) -> tupl
         spray[b[cut | flip]] = False
     if len(used):
         spray[used[0]] = False
-        if used[-1] < len(spray) - 1:
-            # the path's tail (its retreat) is skipped: it now ends at rest on a stroke; not while
-            # spraying, where the timing cannot hold any speed and the film would pile up
+        lead = np.zeros(len(spray), bool) if tool_path.lead is None else np.asarray(tool_path.lead, bool)
+        if used[-1] < len(spray) - 1 or lead[used[-1]]:
+            # the path's tail (its retreat) is skipped, or it ends on a lead (no retreat laid: out of
+            # reach): it ends at rest on a stroke; not while spraying, where the timing cannot hold any
+            # speed and the film would pile up (a stroke end on the part is the crawl check's)
             spray[used[-1]] = False
     return replace(tool_path, spray=spray), before - int(spray.sum())
 
@@ -362,3 +368,42 @@ def tighten_spray_off_moves(
     )
     tp, jp = _insert(tool_path, joint_path, inserts, robot, world)
     return tp, jp, len(bad)
+
+
+def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot,
+                world: CollisionWorld | None) -> tuple[list[int], str]:
+    """The stroke waypoints between which the *timed*, sprayed motion comes closer than required
+    to the collision world, though the IK accepted both ends (its constraints hold at the waypoints
+    only): the ends of each such motion, and why (the pair and how far short). Only motions with an
+    end within :data:`DIP_WINDOW` of its required clearance are swept (the validator's own sweep).
+    """
+    if world is None or trajectory.spline is None:
+        return [], ""
+    from paintopt.validate.checks import collision_sweep, densify  # the validator's own sampling and sweep
+
+    wt = np.asarray(trajectory.waypoint_time, dtype=float)
+    used = np.flatnonzero(np.isfinite(wt))
+    if len(used) < 2:
+        return [], ""
+    slack = np.asarray(joint_path.min_clearance, dtype=float)
+    stroke = np.asarray(tool_path.stroke)
+    wet = np.asarray(tool_path.spray, dtype=bool)
+    a, b = used[:-1], used[1:]
+    low = np.fmin(slack[a], slack[b])
+    near = (stroke[b] >= 0) & wet[b] & ~(low >= DIP_WINDOW)  # NaN (unchecked) is swept too
+    if not near.any():
+        return [], ""
+    dense = densify(trajectory, robot)  # as the validator samples it
+    seg = np.clip(np.searchsorted(wt[used], dense.t, side="right") - 1, 0, len(used) - 2)
+    pick = np.flatnonzero(near[seg] & np.asarray(trajectory.spray, dtype=bool)[dense.sample])
+    if not len(pick):
+        return [], ""
+    hit, _, worst, _ = collision_sweep(world, dense.q[pick], robot)
+    if not hit.any():
+        return [], ""
+    bad = np.unique(seg[pick[hit]])
+    pair, gap = min(worst.items(), key=lambda kv: kv[1])
+    first = int(a[bad[0]])
+    why = (f"the timed motion between waypoints {first} and {int(b[bad[0]])} brings {pair} "
+           f"{1e3 * -gap:.2f} mm inside its clearance (the IK holds it at the waypoints only)")
+    return sorted({int(w) for g in bad.tolist() for w in (a[g], b[g]) if stroke[w] >= 0}), why

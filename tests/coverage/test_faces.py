@@ -285,7 +285,8 @@ def test_a_face_reported_unreachable_is_out_of_the_numeric_iks_reach_too():
 def test_a_low_wall_is_painted_with_the_gun_pitched_down():
     """Laid square to the wall, the box's lowest side strokes put the arm's wrist under its floor over
     the table; pitched down (faces: all), the spray spot and standoff stay, the tcps rise to the floor
-    and the whole wall is painted (independent film model), at most MAX_PITCH_DEG off square."""
+    and the whole wall is painted (independent film model), its foot too (the face is laid down to
+    where the pitch lifts the tcp clear), at most MAX_PITCH_DEG off square."""
     from paintopt.coverage.faces import MAX_PITCH_DEG, PITCH_MARGIN
 
     p, n, lab, _ = box_cloud()
@@ -308,6 +309,9 @@ def test_a_low_wall_is_painted_with_the_gun_pitched_down():
     for k in (3, 4):  # +y, -y: the walls beside the arm
         assert (film[lab == k] >= limit).mean() > 0.9
         assert (film[lab == k] >= limit).mean() > (film_flat[lab == k] >= limit).mean() + 0.2
+        # down to the foot: laid where the pitch lifts the tcp clear, not only where square would be
+        foot = (lab == k) & (p[:, 2] < table + 0.02)
+        assert (film[foot] >= limit).mean() > 0.9
 
 
 def _off_square_deg(tp) -> np.ndarray:

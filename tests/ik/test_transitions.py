@@ -13,7 +13,14 @@ from paintopt.collision.geometry import box_obstacle
 from paintopt.collision.world import CollisionWorld
 from paintopt.exceptions import NoSolutionFound
 from paintopt.ik.base import FLIP_STEP
-from paintopt.ik.transitions import CHECK_STEP, plan_transitions, spray_off_around_skipped, tighten_spray_off_moves
+from paintopt.ik.transitions import (
+    CHECK_STEP,
+    DIP_WINDOW,
+    plan_transitions,
+    spray_off_around_skipped,
+    stroke_dips,
+    tighten_spray_off_moves,
+)
 from paintopt.problem import CollisionSettings
 from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath, Trajectory
 
@@ -159,6 +166,51 @@ def test_a_timed_move_that_bows_off_its_checked_line_is_tightened(ur5):
                          waypoint_time=tr.waypoint_time,
                          spline=lambda t: (qa + np.atleast_1d(t)[:, None] * (qc - qa),) * 3)
     assert tighten_spray_off_moves(tp, jp, tr_line, ur5, world)[2] == 0
+
+
+def _straight(qa, qb, spray):
+    """A one-second straight joint motion qa -> qb sampled at 8 ms, sprayed or not."""
+    t = np.arange(0.0, 1.0 + 1e-9, 0.008)
+
+    def spline(t):
+        t = np.atleast_1d(t)
+        return qa + t[:, None] * (qb - qa), np.tile(qb - qa, (len(t), 1)), np.zeros((len(t), len(qa)))
+
+    q = spline(t)[0]
+    return Trajectory(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), spray=np.full(len(t), spray), dt=0.008,
+                      waypoint_time=np.array([0.0, 1.0]), spline=spline)
+
+
+def test_a_sprayed_motion_that_dips_into_the_clearance_between_its_waypoints_is_found(ur5):
+    """Two stroke waypoints on either side of the post, each clear of it by 1-4 mm (what the IK checks);
+    the straight sprayed motion between them passes through it. Found, with both waypoints and the pair
+    named; not when the spray is off (the spray-off tightening's job) or the post is clear."""
+    qa, qb, world = _sweep(ur5)
+    mid = 0.5 * (qa + qb)
+    assert world.min_clearance(mid) < 0
+
+    def clear_at(f):  # clearance at mid + f (qb - mid), f in [0, 1]
+        return world.min_clearance(mid + f * (qb - mid))
+
+    lo, hi = 0.0, 1.0  # bisect for the angle where the arm is 2 mm clear of the post
+    for _ in range(40):
+        f = 0.5 * (lo + hi)
+        lo, hi = (f, hi) if clear_at(f) < 0.002 else (lo, f)
+    q1, q2 = mid - hi * (qb - mid), mid + hi * (qb - mid)
+    ends = np.array([world.min_clearance(q1), world.min_clearance(q2)])
+    assert (ends > 0).all() and (ends < DIP_WINDOW).all()
+    tp, jp = _paths(ur5, [q1, q2], stroke=[0, 0], spray=[False, True])
+    jp = dataclasses.replace(jp, min_clearance=ends)
+    dips, why = stroke_dips(tp, jp, _straight(q1, q2, True), ur5, world)
+    assert dips == [0, 1]
+    assert "between waypoints 0 and 1" in why and any(name in why for name in world.pair_names)
+    assert stroke_dips(tp, jp, _straight(q1, q2, False), ur5, world)[0] == []
+    far = dataclasses.replace(jp, min_clearance=np.full(2, 2 * DIP_WINDOW))
+    assert stroke_dips(tp, far, _straight(q1, q2, True), ur5, world)[0] == []  # outside the window: not swept
+    q3 = q1 + 0.2 * (q1 - mid)  # a motion that stays on one side of the post
+    tp, jp = _paths(ur5, [q3, q1], stroke=[0, 0], spray=[False, True])
+    jp = dataclasses.replace(jp, min_clearance=np.array([world.min_clearance(q3), world.min_clearance(q1)]))
+    assert stroke_dips(tp, jp, _straight(q3, q1, True), ur5, world)[0] == []
 
 
 def test_the_spray_breaks_where_the_tilt_changes(ur5):
