@@ -104,8 +104,10 @@ def _choose_layout(fp, uv, nrm, frame, coverage: CoverageSettings, **kw) -> tupl
         angles += [narrow, wrap_half_turn(narrow + math.pi / 2)]
     cands = [layout(fp, a, uv, nrm, frame, **kw) for a in angles]
     # fewest strokes, then fewest lines; ties go to the earlier candidate (the principal axis:
-    # the hull's narrow side only wins when it saves a stroke, e.g. on a skewed or L shape)
-    best = min(range(len(cands)), key=lambda i: (len(cands[i].segments), len(cands[i].offsets), i))
+    # the hull's narrow side only wins when it saves a stroke, e.g. on a skewed or L shape); none is
+    # not fewest (a part smaller than the spacing: lines along its diagonal can miss it)
+    best = min(range(len(cands)),
+               key=lambda i: (not cands[i].segments, len(cands[i].segments), len(cands[i].offsets), i))
     info = DirectionChoice(
         mode="auto",
         candidates_deg=tuple(math.degrees(c.angle) for c in cands),
@@ -355,10 +357,14 @@ def plan(
     major = principal_angle(fp)
     (s_lo, s_hi), (t_lo, t_hi) = extents(fp, major)
     if max(s_hi - s_lo, t_hi - t_lo) < spray.width:
-        raise CoverageError(
-            f"spray width larger than the part: spray.width {spray.width:g} m, part footprint "
-            f"{s_hi - s_lo:.3f} x {t_hi - t_lo:.3f} m; one shot covers it, no raster to lay"
-        )
+        if region is not None:  # a face of a larger part: the strokes beside it spray over it
+            raise CoverageError(
+                f"spray width larger than the face: spray.width {spray.width:g} m, face footprint "
+                f"{s_hi - s_lo:.3f} x {t_hi - t_lo:.3f} m; left to the strokes beside it"
+            )
+        # a whole part that small: one line over it (with its leads) paints it
+        log.info("coverage: the part's footprint (%.3f x %.3f m) is narrower than the spray (%g m)",
+                 s_hi - s_lo, t_hi - t_lo, spray.width)
     modifiers = build_modifiers(coverage)
     # gaps the leads of the pieces either side would overlap over are sprayed over; no leads, no such gap
     merge_gap = 0.0

@@ -163,10 +163,30 @@ def test_errors_small_cloud(cloud_of, make, msg):
         plan(small, CoverageSettings(), SpraySettings())
 
 
-def test_error_spray_wider_than_part(cloud_of):
+def test_a_part_narrower_than_the_spray_gets_one_stroke_over_it(cloud_of):
+    """A 4 x 4 cm patch under an 8 cm spray (lines 4.9 cm apart): one stroke along its middle, not a
+    refusal, and the film (the independent paint model, leads and all) covers the patch."""
+    from dataclasses import replace
+
+    from paintopt.paint.deposit import simulate_toolpath
+
     cloud, _ = cloud_of("flat")
-    with pytest.raises(CoverageError, match="spray width larger than the part"):
-        plan(cloud, CoverageSettings(), SpraySettings(width=0.5))
+    c = np.median(cloud.points, axis=0)
+    keep = (np.abs(cloud.points[:, 0] - c[0]) < 0.02) & (np.abs(cloud.points[:, 1] - c[1]) < 0.02)
+    patch = replace(cloud, points=cloud.points[keep], normals=cloud.normals[keep], curvature=cloud.curvature[keep])
+    spray = SpraySettings()
+    assert spray.width > 0.04
+    tp = plan(patch, CoverageSettings(), spray)
+    assert tp.stroke.max() == 0
+    on = (tp.stroke == 0) & ~tp.lead
+    across = np.cross(tp.info.raster_normal, tp.info.direction)
+    offset = (tp.surface_point[on] - patch.points.mean(axis=0)) @ across
+    assert np.abs(offset).max() < 0.005
+    film = simulate_toolpath(tp, patch.points, patch.normals, spray, shadows=False).thickness_um
+    assert (film >= 0.5 * spray.target_thickness_um).mean() > 0.95
+    # as a face of a larger part (coverage.faces) it is left to the strokes beside it
+    with pytest.raises(CoverageError, match="left to the strokes beside it"):
+        plan(patch, CoverageSettings(), spray, region=np.ones(len(patch.points), bool))
 
 
 def test_error_no_stroke_long_enough(cloud_of):
