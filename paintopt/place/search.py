@@ -216,8 +216,9 @@ class Candidate:
         x, y: part position (footprint centre) [m];  yaw: [deg]; for ``--base`` the base's (x, y).
         reached_share: reached area / raster-surface area (best single branch).
         predicted_coverage: reached area / faceable area.
-        branch: the branch scored: the one of ``robot.q_home``, where the planner starts (index
-            as :mod:`paintopt.place.reach`).
+        branch: the branch scored (index as :mod:`paintopt.place.reach`): the one reaching the most
+            area (``ik.branches: auto``, the solve plans over every branch), else ``robot.q_home``'s,
+            where the planner starts and stays.
         margin_m: how far the part (or base) can move in any of 8 directions before the share
             drops by more than 2 points (0.02-0.08 m probed; NaN where not probed) [m].
         slack_deg: median over the reached points of the smallest joint distance from its limits [deg].
@@ -252,8 +253,9 @@ class Evaluator:
     moves, the part stays at its own pose)."""
 
     def __init__(self, surface: PlaceSurface, model: ReachModel, settings: ReachSettings, *,
-                 base: bool = False, branch: int = 1) -> None:
+                 base: bool = False, branch: int = 1, best_branch: bool = False) -> None:
         self.branch = branch
+        self.best_branch = best_branch  # each candidate on the branch reaching the most, ties to ``branch``
         self.surface = surface
         self.model = model
         self.settings = settings
@@ -288,6 +290,8 @@ class Evaluator:
         area = s.area[sel]
         reached_area = (area[:, None] * ok).sum(axis=0)
         b = self.branch
+        if self.best_branch and reached_area.max() > reached_area[b] * (1 + 1e-9):
+            b = int(np.argmax(reached_area))
         raster_area = float(area[s.raster[sel]].sum())
         face_area = float(area[s.faceable[sel]].sum())
         sl = slack[ok[:, b], b]
@@ -445,7 +449,9 @@ def place(
         surface = part_surface(problem, settings.points, seed=settings.seed)
     if not surface.raster.any():
         raise PaintoptError("place: no surface of the part faces up within coverage.max_surface_tilt")
-    ev = Evaluator(surface, model, rs, base=base, branch=home_branch(model, robot))
+    # with ik.branches: auto the solve plans over every branch; otherwise it stays on q_home's
+    ev = Evaluator(surface, model, rs, base=base, branch=home_branch(model, robot),
+                   best_branch=problem.ik.branches == "auto")
     rng = np.random.default_rng(settings.seed)
     n = len(surface.points)
     sub = np.sort(rng.choice(n, size=min(settings.coarse_points, n), replace=False))
@@ -536,6 +542,6 @@ def place(
     from paintopt.place.reach import tool_down_reach
 
     circle = tool_down_reach(model, rs, surface.z + 0.01 if surface.source == "part" else model.table_z + 0.01,
-                             ev.branch)
+                             finalists[0].branch)
     return PlaceResult(tuple(finalists[:top]), current, "base" if base else "part", len(cache) + 1, ev.calls, dt,
                        surface, model, rs, circle)

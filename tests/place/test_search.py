@@ -95,3 +95,22 @@ def test_the_shares_divide_by_the_raster_and_the_faceable_surface(ur5):
     c = Evaluator(surface, model, ReachSettings()).score(0.45, 0.0, 0.0)
     assert c.reached_share == pytest.approx(1.0)
     assert c.predicted_coverage == pytest.approx(140.0 / 170.0, abs=0.03)
+
+
+def test_with_every_branch_planned_a_pose_is_scored_on_its_best_branch(ur5):
+    """``ik.branches: auto`` (the solve plans over every branch): each candidate takes the branch
+    that reaches the most of it, ties going to ``q_home``'s; the share is that branch's own score."""
+    from paintopt.place.reach import N_BRANCHES
+    from paintopt.place.search import home_branch
+
+    model = reach_model(ur5, table_z=0.3)
+    home = home_branch(model, ur5)
+    for part, xy in (({"kind": "flat_panel", "size": [0.3, 0.2]}, (0.45, 0.0)),
+                     ({"kind": "cylinder", "radius": 0.1, "length": 0.3, "axis": "x"}, (-0.5, 0.2))):
+        surface = part_surface(_problem({**part, "pose": {"xyz": [0.45, 0.0, 0.3]}}), 800)
+        each = [Evaluator(surface, model, ReachSettings(), branch=b).score(*xy, 0.0).reached_share
+                for b in range(N_BRANCHES)]
+        best = Evaluator(surface, model, ReachSettings(), branch=home, best_branch=True).score(*xy, 0.0)
+        assert best.reached_share == max(each)
+        assert best.branch == (home if each[home] == max(each) else int(np.argmax(each)))
+    assert best.branch != home  # the drum beside the base: another branch reaches more of it
