@@ -913,17 +913,29 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
     if paint is not None:
         if paint.coverage >= minimum:
             return None
+        seen = scanned_points(result)
         regions = [r.to_dict() for r in paint.uncovered[:5]]
+        for r, reg in zip(regions, paint.uncovered[:5], strict=False):
+            a = paint.area[reg.members]
+            r["not_in_scan_share"] = round(float(a[~seen[reg.members]].sum() / max(a.sum(), 1e-30)), 4)
         where = "; ".join(
-            f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}" for r in regions[:3]
+            f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}"
+            + (" (not in the scan)" if r["not_in_scan_share"] > 0.5 else "") for r in regions[:3]
         )
+        low = np.asarray(paint.faceable, bool) & (paint.thickness_um < paint.coverage_threshold
+                                                  * paint.target_thickness_um)
+        unseen = float(paint.area[low & ~seen].sum())
         why = (f"{100 * paint.coverage:.1f} % of the faceable surface painted (below coverage.min_coverage "
-               f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted; largest: {where}")
+               f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted")
+        if unseen >= 0.5e-4:
+            why += f", {1e4 * unseen:.0f} cm² of it not in the scan (no path is laid where the scan saw nothing)"
+        why += f"; largest: {where}"
         if left_out:
             why += f"; {left_out} spray waypoints were left out by the IK"
         why += slow
         return {"reason": why, "coverage": paint.coverage, "min_coverage": minimum,
-                "unpainted_area_m2": paint.uncovered_area, "regions": regions, "spray_waypoints_left_out": left_out,
+                "unpainted_area_m2": paint.uncovered_area, "not_in_scan_area_m2": unseen, "regions": regions,
+                "spray_waypoints_left_out": left_out,
                 "strokes_left_out": strokes}
     if left_out or strokes:
         why = (f"{left_out} of {int(tp.spray.sum())} spray waypoints were left out by the IK" if left_out
@@ -931,6 +943,19 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
         return {"reason": why + " (no paint simulation to say how much surface that costs)" + slow,
                 "spray_waypoints_left_out": left_out, "strokes_left_out": strokes}
     return None
+
+
+def scanned_points(result: SolveResult) -> np.ndarray:
+    """(N,) which of the paint simulation's surface points the scan saw (a final cloud point near,
+    as the scan report's ``visible_coverage`` counts it); all of them for a surface rebuilt from the
+    cloud itself."""
+    from paintopt.scan.report import in_scan
+
+    paint, problem = result.paint, result.problem
+    assert paint is not None
+    scan = problem.scan
+    return in_scan(paint.points, result.cloud.points, sensor_origin=result.cloud.sensor_origin,
+                   resolution_deg=max(problem.scene.sensor.resolution_deg), voxel_size=scan.voxel_size)
 
 
 @dataclass(frozen=True)

@@ -148,3 +148,33 @@ def test_no_sprayed_sample_of_the_kinect_scene_crawls_below_the_lowest_flow():
         span = np.arange(s["first"], s["last"] + 1)
         assert (tp.stroke[span] == s["stroke"]).all() and not tp.spray[span].any()
     assert " left out: " in result.report["partial"]["reason"]
+
+
+def test_what_the_single_view_scan_did_not_see_is_named_as_such():
+    """beetle.yaml: its rear and flanks along x are not in the one-view scan. The partial reason says
+    how much of the unpainted surface the scan did not see (no path can be laid there); checked
+    against an independent ray cast of the true scene from the sensor: the points called not in the
+    scan are mostly hidden from it (facing away or occluded), the unpainted ones called seen mostly
+    in its view."""
+    import numpy as np
+
+    from paintopt import pipeline
+    from paintopt.problem import load_problem
+    from paintopt.scan.lidar import RaycastScene
+    from paintopt.scan.parts import scene_meshes
+
+    problem = load_problem(ROOT / "problems" / "real" / "beetle.yaml")
+    result = pipeline.run(problem, paint=True)
+    paint, partial = result.paint, result.report["partial"]
+    assert "not in the scan" in partial["reason"]
+    assert 0.1 * partial["unpainted_area_m2"] < partial["not_in_scan_area_m2"] <= partial["unpainted_area_m2"]
+    seen = pipeline.scanned_points(result)
+    low = paint.faceable & (paint.thickness_um < paint.coverage_threshold * paint.target_thickness_um)
+    o = np.asarray(problem.scene.sensor.position, float)
+    v = paint.points - o
+    dist = np.linalg.norm(v, axis=1)
+    d = v / dist[:, None]
+    hit, _ = RaycastScene(scene_meshes(problem)).cast(o, d)
+    visible = ((paint.normals * -d).sum(axis=1) > 0) & (hit >= dist - 2e-3)
+    assert (~visible[low & ~seen]).mean() > 0.75  # 0.81 at 2ebe60b
+    assert visible[low & seen].mean() > 0.8

@@ -365,21 +365,22 @@ def _real_md(bench: dict) -> list[str]:
         return ["Not run (`problems/real/` reads `../shared/data/`)." + (" " + " ".join(notes) if notes else "")]
     lines = ["`problems/real/`: public scans and meshes, default planner settings, one run each in a fresh "
              f"process ({cases[0].get('solver')}). coverage = share of the faceable surface painted (every point "
-             "the spray could face); footprint = share of the planned footprint; cov = std / mean of the film over "
-             "the footprint; slowed = strokes the limits slowed "
+             "the spray could face); not in scan = share of it left unpainted where the scan saw nothing (no path "
+             "can be laid there: the most coverage can reach is 1 minus it); footprint = share of the planned "
+             "footprint; cov = std / mean of the film over the footprint; slowed = strokes the limits slowed "
              "below the paint speed, the flow turned down with them (slowest speed); left out = spans the timing "
              "could not hold even so (waypoints); skipped = waypoints the IK left out; tilt = waypoints placed with "
              "the gun tilted (largest tilt); side faces = faces rastered beside the top raster (`coverage.faces`), "
              "and those left out out of reach; solve s = `timings_s.total_with_paint`.", "",
-             "| problem | status | coverage | footprint | cov | reached | skipped | left out | slowed (slowest m/s) | "
-             "tilt (max deg) | side faces (unreachable) | flips in strokes | collisions | axis deg | duration s | "
-             "solve s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| problem | status | coverage | not in scan | footprint | cov | reached | skipped | left out | "
+             "slowed (slowest m/s) | tilt (max deg) | side faces (unreachable) | flips in strokes | collisions | "
+             "axis deg | duration s | solve s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         q = c.get("quality") or {}
         if c.get("status") != "ok":
             err = str(c.get("error", "")).replace("|", "/").replace("\n", " ")
-            lines.append(f"| {c.get('problem')} | **refused**: {err[:200]} |" + " |" * 14)
+            lines.append(f"| {c.get('problem')} | **refused**: {err[:200]} |" + " |" * 15)
             continue
         tw = (c.get("timings_s") or {}).get("total_with_paint", {}).get("median")
         slowed = q.get("slowed_strokes")
@@ -387,6 +388,7 @@ def _real_md(bench: dict) -> list[str]:
                                            if slowed else "0")
         lines.append(
             f"| {c['problem']} | {_result_status(q)} | {_fmt(q.get('paint_coverage'), '.3f')} | "
+            f"{_fmt(q.get('paint_unpainted_not_in_scan'), '.3f')} | "
             f"{_fmt(q.get('paint_footprint_coverage'), '.3f')} | {_fmt(q.get('paint_cov'), '.3f')} | "
             f"{q.get('reached', '-')}/{q.get('waypoints', '-')} | "
             f"{q.get('skipped', '-')} | {q.get('spans_left_out', '-')} "

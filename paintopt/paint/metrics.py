@@ -58,12 +58,14 @@ class UncoveredRegion:
         area: [m^2].
         count: number of surface points.
         mean_thickness_um: mean film there [um].
+        members: (count,) indices of its points in the simulation's surface points.
     """
 
     centroid: np.ndarray
     area: float
     count: int
     mean_thickness_um: float
+    members: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -250,7 +252,8 @@ def uncovered_regions(
         cen = (pts[sel] * w[:, None]).sum(axis=0) / tot if tot > 0 else pts[sel].mean(axis=0)
         out.append(
             UncoveredRegion(
-                centroid=cen, area=tot, count=int(sel.sum()), mean_thickness_um=float(thickness[idx][sel].mean())
+                centroid=cen, area=tot, count=int(sel.sum()), mean_thickness_um=float(thickness[idx][sel].mean()),
+                members=idx[sel],
             )
         )
     out.sort(key=lambda r: (-r.area, -r.count))

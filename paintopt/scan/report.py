@@ -60,6 +60,24 @@ def visible_samples(
     return s, n, dist, facing & in_fov & in_range & unoccluded
 
 
+def cover_radius(dist: np.ndarray, resolution_deg: float, voxel_size: float | None) -> np.ndarray:
+    """(N,) how near [m] a cloud point must lie to a surface point ``dist`` [m] from the sensor for
+    the scan to have seen it: 1.5 x the larger of the voxel size and the lidar's point spacing there."""
+    return 1.5 * np.maximum(voxel_size or 0.0, np.asarray(dist, float) * math.radians(resolution_deg))
+
+
+def in_scan(points: np.ndarray, cloud_points: np.ndarray, *, sensor_origin: np.ndarray, resolution_deg: float,
+            voxel_size: float | None) -> np.ndarray:
+    """(N,) bool: a cloud point lies within :func:`cover_radius` of each surface point (what the
+    scan report's ``visible_coverage`` counts as covered)."""
+    points = np.asarray(points, float)
+    if not len(points) or not len(cloud_points):
+        return np.zeros(len(points), bool)
+    dist = np.linalg.norm(points - np.asarray(sensor_origin, float), axis=1)
+    nn, _ = cKDTree(np.asarray(cloud_points, float)).query(points)
+    return nn <= cover_radius(dist, resolution_deg, voxel_size)
+
+
 def truth_metrics(
     part: Part,
     points: np.ndarray,
@@ -88,10 +106,8 @@ def truth_metrics(
             "(outside the field of view, out of range, facing away or occluded)",
             stage="report",
         )
-    res = math.radians(max(sensor.resolution_deg))
-    radius = 1.5 * np.maximum(voxel_size or 0.0, dist[vis] * res)
     nn, _ = cKDTree(points).query(s[vis])
-    covered = nn <= radius
+    covered = nn <= cover_radius(dist[vis], max(sensor.resolution_deg), voxel_size)
     return {
         "normal_error_deg": _stats(err),
         "surface_error_m": _stats(dist_surf),

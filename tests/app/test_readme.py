@@ -146,7 +146,8 @@ def test_real_parts_are_judged_and_tabled():
     """The real-part rows: a partial case counts as honest, a refused one does not; the coverage
     target counts the cases at >= 95 % of their faceable surface."""
     part = _case("real_teapot", result_status="partial", validation_ok=True, paint_coverage=0.6,
-                 paint_footprint_coverage=0.7, paint_cov=0.25, reached=90, waypoints=100, skipped=10, spans_left_out=1,
+                 paint_unpainted_not_in_scan=0.15, paint_footprint_coverage=0.7, paint_cov=0.25, reached=90,
+                 waypoints=100, skipped=10, spans_left_out=1,
                  waypoints_left_out_by_timing=8, slowed_strokes=2, slowest_stroke_speed_m_s=0.031, flips_in_strokes=0,
                  collisions=0, traj_max_axis_error_deg=0.1, duration_s=20.0, tilted_waypoints=3, max_tilt_deg=10.0,
                  side_faces_planned=2, side_faces_unreachable=1)
@@ -160,7 +161,8 @@ def test_real_parts_are_judged_and_tabled():
     assert cover.status == NOT_MET and cover.value.startswith("1 of 3") and "97.00 %" in cover.value
     text = render(bench, None, None)
     section = text.split("### Real parts", 1)[1].split("###", 1)[0]
-    row = "| real_teapot | partial | 0.600 | 0.700 | 0.250 | 90/100 | 10 | 1 (8) | 2 (0.031) | 3 (10) | 2 (1) | 0 | 0 |"
+    row = ("| real_teapot | partial | 0.600 | 0.150 | 0.700 | 0.250 | 90/100 | 10 | 1 (8) | 2 (0.031) | 3 (10) | "
+           "2 (1) | 0 | 0 |")
     assert row in section
     assert "| real_beetle | **refused**" in section
     bench_ok = {**_bench(), "real_cases": [full]}
