@@ -947,8 +947,8 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
 
 def scanned_points(result: SolveResult) -> np.ndarray:
     """(N,) which of the paint simulation's surface points the scan saw (a final cloud point near,
-    as the scan report's ``visible_coverage`` counts it); all of them for a surface rebuilt from the
-    cloud itself."""
+    as the scan report's ``visible_coverage`` counts it); on a surface rebuilt from the cloud itself,
+    all but what the rebuild bridged."""
     from paintopt.scan.report import in_scan
 
     paint, problem = result.paint, result.problem
