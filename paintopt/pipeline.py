@@ -567,8 +567,8 @@ MAX_LEAVE_OUT_ROUNDS = 8
 MAX_TIGHTEN_ROUNDS = 3
 #: rounds of passing stroke ends without a lead dry where the arm crawls
 MAX_DRY_ROUNDS = 2
-#: rounds of leaving out stroke spans whose timed motion dips into the clearance
-MAX_DIP_ROUNDS = 2
+#: rounds of leaving out stroke spans whose timed motion dips into the clearance or strays off the stroke
+MAX_DIP_ROUNDS = 3
 
 
 def time_leaving_out_slow_strokes(
@@ -597,12 +597,14 @@ def time_leaving_out_slow_strokes(
     """
     from paintopt.exceptions import TimingError
     from paintopt.ik.transitions import (
+        off_path_strokes,
         plan_transitions,
         spray_off_around_skipped,
         stroke_dips,
         tighten_spray_off_moves,
     )
     from paintopt.timing import time_parameterize
+    from paintopt.validate.checks import densify
 
     rounds = 0  # of leaving spans out; the spans themselves are read off the final path
     tightened = 0
@@ -644,7 +646,13 @@ def time_leaving_out_slow_strokes(
                         motion_log.append({"after": "timing", "tightened_moves": n})
                     continue
             if dip_rounds < MAX_DIP_ROUNDS:
-                dips, why = stroke_dips(tool_path, joint_path, trajectory, robot, world)  # the IK's blind spot
+                # the IK's blind spot: between the waypoints it accepted, the arm too near or off the stroke
+                dense = densify(trajectory, robot)
+                dips, why = stroke_dips(tool_path, joint_path, trajectory, robot, world, dense=dense)
+                if not dips:
+                    dips, why = off_path_strokes(tool_path, joint_path, trajectory, robot, dense=dense,
+                                                 max_position_error=problem.limits.max_position_error,
+                                                 max_axis_error_deg=problem.limits.max_axis_error_deg)
                 if dips:
                     dip_rounds += 1
                     tool_path, joint_path = leave_out(dips, why)

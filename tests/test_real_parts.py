@@ -178,3 +178,23 @@ def test_what_the_single_view_scan_did_not_see_is_named_as_such():
     visible = ((paint.normals * -d).sum(axis=1) > 0) & (hit >= dist - 2e-3)
     assert (~visible[low & ~seen]).mean() > 0.75  # 0.81 at 2ebe60b
     assert visible[low & seen].mean() > 0.8
+
+
+def test_a_part_turned_nobody_tuned_for_still_validates(tmp_path):
+    """The teapot turned 90 deg (spout toward the arm), under the default lidar, every setting default:
+    its first lead-in swung the arm 0.37 rad over 1.2 cm and left the stroke by 2.3 mm between two
+    waypoints the IK matched, which failed validation. The timing now leaves such a span out and
+    names it; the output validates (the validator, not the timing's figures)."""
+    import numpy as np
+
+    from paintopt import pipeline
+    from paintopt.problem import load_problem
+
+    f = tmp_path / "teapot_turned.yaml"
+    f.write_text("name: teapot_turned\nscene:\n  part: {kind: mesh, file: " + str(SHARED / "teapot.obj")
+                 + ", scale: 0.05, pose: {xyz: [0.42, 0.05, 0.3], rpy: [90.0, 0.0, 90.0]}}\n")
+    result = pipeline.run(load_problem(f), paint=True)
+    assert result.validation.ok, result.validation.failures
+    strays = [s for s in result.strokes_left_out if "strays" in s["reason"]]
+    assert strays and all(not result.tool_path.spray[s["first"]: s["last"] + 1].any() for s in strays)
+    assert np.isfinite(result.paint.coverage) and "strays" in result.report["partial"]["reason"]

@@ -371,11 +371,12 @@ def tighten_spray_off_moves(
 
 
 def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot,
-                world: CollisionWorld | None) -> tuple[list[int], str]:
+                world: CollisionWorld | None, *, dense: Any = None) -> tuple[list[int], str]:
     """The stroke waypoints between which the *timed*, sprayed motion comes closer than required
     to the collision world, though the IK accepted both ends (its constraints hold at the waypoints
     only): the ends of each such motion, and why (the pair and how far short). Only motions with an
     end within :data:`DIP_WINDOW` of its required clearance are swept (the validator's own sweep).
+    ``dense``: the trajectory as :func:`paintopt.validate.checks.densify` samples it, if at hand.
     """
     if world is None or trajectory.spline is None:
         return [], ""
@@ -393,7 +394,7 @@ def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajecto
     near = (stroke[b] >= 0) & wet[b] & ~(low >= DIP_WINDOW)  # NaN (unchecked) is swept too
     if not near.any():
         return [], ""
-    dense = densify(trajectory, robot)  # as the validator samples it
+    dense = densify(trajectory, robot) if dense is None else dense  # as the validator samples it
     seg = np.clip(np.searchsorted(wt[used], dense.t, side="right") - 1, 0, len(used) - 2)
     pick = np.flatnonzero(near[seg] & np.asarray(trajectory.spray, dtype=bool)[dense.sample])
     if not len(pick):
@@ -407,3 +408,34 @@ def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajecto
     why = (f"the timed motion between waypoints {first} and {int(b[bad[0]])} brings {pair} "
            f"{1e3 * -gap:.2f} mm inside its clearance (the IK holds it at the waypoints only)")
     return sorted({int(w) for g in bad.tolist() for w in (a[g], b[g]) if stroke[w] >= 0}), why
+
+
+def off_path_strokes(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot, *,
+                     max_position_error: float, max_axis_error_deg: float, dense: Any = None) -> tuple[list[int], str]:
+    """The stroke waypoints between which the *timed*, sprayed motion strays from the stroke by more
+    than the validator allows (``limits.max_position_error`` [m], ``limits.max_axis_error_deg``
+    [deg]), measured as the validator measures it: a joint swing between two accepted waypoints
+    (the IK matches the poses at the waypoints only). The ends of each such motion, and why."""
+    if trajectory.spline is None:
+        return [], ""
+    from paintopt.validate.checks import densify, sprayed_deviation
+
+    wt = np.asarray(trajectory.waypoint_time, dtype=float)
+    ok = np.asarray(joint_path.reached, dtype=bool) & np.isfinite(wt)
+    dense = densify(trajectory, robot) if dense is None else dense
+    dev = sprayed_deviation(trajectory, dense, tool_path, ok)
+    if dev is None:
+        return [], ""
+    _, seg_a, seg_b, seg, dist, ang = dev
+    bad_sample = (dist > max_position_error) | (ang > max_axis_error_deg)
+    if not bad_sample.any():
+        return [], ""
+    bad = np.unique(seg[bad_sample])
+    worst = int(np.argmax(np.where(bad_sample, dist, -np.inf)))
+    a, b = int(seg_a[seg[worst]]), int(seg_b[seg[worst]])
+    q = np.asarray(joint_path.q, dtype=float)
+    why = (f"the timed motion between waypoints {a} and {b} strays {1e3 * dist[worst]:.2f} mm / "
+           f"{ang[worst]:.2f} deg from the stroke (joint step {np.max(np.abs(q[b] - q[a])):.2f} rad; "
+           f"the IK matches the poses at the waypoints only)")
+    stroke = np.asarray(tool_path.stroke)
+    return sorted({int(w) for g in bad.tolist() for w in (seg_a[g], seg_b[g]) if stroke[w] >= 0}), why

@@ -599,6 +599,45 @@ def _collisions(
     return int(hit.sum()), min_dist, detail
 
 
+def sprayed_deviation(tr: Trajectory, d: Dense, tp: ToolPath, ok: np.ndarray) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """How far the dense samples of sprayed motions between two held (``ok``) waypoints stray from
+    the target polyline: ``(inside (D,) the samples judged, seg_a, seg_b (S,) each sprayed motion's
+    waypoints, seg (n,) the motion of each judged sample, distance (n,) [m], axis angle (n,) [deg])``
+    (a sample is judged against its motion and the two beside it: corners of the polyline); None
+    where no sample lies in a sprayed motion."""
+    wt = np.asarray(tr.waypoint_time, dtype=float)
+    idx = np.flatnonzero(np.isfinite(wt))
+    if len(idx) < 2:
+        return None
+    sp = np.asarray(tp.spray, dtype=bool)
+    ia, ib = idx[:-1], idx[1:]
+    keep = (span_count(sp, idx) == ib - ia) & ok[ia] & ok[ib] & (wt[ib] > wt[ia])
+    seg_a, seg_b = ia[keep], ib[keep]
+    if not len(seg_a):
+        return None
+    target_p, target_z = tp.positions, tp.axes
+    t0, t1 = wt[seg_a], wt[seg_b]
+    k_seg = np.searchsorted(t0, d.t, side="right") - 1
+    kk = np.clip(k_seg, 0, len(seg_a) - 1)
+    inside = (k_seg >= 0) & (d.t <= t1[kk])
+    if not inside.any():
+        return None
+    ki = kk[inside]
+    p = d.tcp[inside, :3, 3]
+    z = d.tcp[inside, :3, 2]
+    best = np.full(len(ki), np.inf)
+    best_axis = np.zeros((len(ki), 3))
+    for off in (-1, 0, 1):  # the neighbour segments too: corners of the polyline
+        kj = np.clip(ki + off, 0, len(seg_a) - 1)
+        dist, f = _seg_dist(p, target_p[seg_a[kj]], target_p[seg_b[kj]])
+        ax = (1 - f)[:, None] * target_z[seg_a[kj]] + f[:, None] * target_z[seg_b[kj]]
+        better = dist < best
+        best = np.where(better, dist, best)
+        best_axis = np.where(better[:, None], ax, best_axis)
+    return inside, seg_a, seg_b, ki, best, _angle_deg(z, best_axis)
+
+
 def _path_errors(robot: Robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, *, kin: BatchKinematics | None = None
                  ) -> tuple[float, float, str, str]:
     wt = np.asarray(tr.waypoint_time, dtype=float)
@@ -620,39 +659,15 @@ def _path_errors(robot: Robot, tr: Trajectory, d: Dense, tp: ToolPath, reached, 
     # during spray: dense samples inside a sprayed interval between two held waypoints
     pos_sp = axis_sp = 0.0
     detail_sp = detail_ax = ""
-    idx = np.flatnonzero(np.isfinite(wt))
     sp = np.asarray(tp.spray, dtype=bool)
-    if len(idx) >= 2:
-        ia, ib = idx[:-1], idx[1:]
-        keep = (span_count(sp, idx) == ib - ia) & ok[ia] & ok[ib] & (wt[ib] > wt[ia])
-        seg_a, seg_b = ia[keep], ib[keep]
-    else:
-        seg_a = seg_b = np.zeros(0, dtype=np.int64)
-    segs = seg_a
-    if len(segs):
-        t0, t1 = wt[seg_a], wt[seg_b]
-        k_seg = np.searchsorted(t0, d.t, side="right") - 1
-        kk = np.clip(k_seg, 0, len(segs) - 1)
-        inside = (k_seg >= 0) & (d.t <= t1[kk])
-        if inside.any():
-            ki = kk[inside]
-            p = d.tcp[inside, :3, 3]
-            z = d.tcp[inside, :3, 2]
-            best = np.full(len(ki), np.inf)
-            best_axis = np.zeros((len(ki), 3))
-            for off in (-1, 0, 1):  # the neighbour segments too: corners of the polyline
-                kj = np.clip(ki + off, 0, len(segs) - 1)
-                dist, f = _seg_dist(p, target_p[seg_a[kj]], target_p[seg_b[kj]])
-                ax = (1 - f)[:, None] * target_z[seg_a[kj]] + f[:, None] * target_z[seg_b[kj]]
-                better = dist < best
-                best = np.where(better, dist, best)
-                best_axis = np.where(better[:, None], ax, best_axis)
-            pos_sp = float(best.max())
-            ang = _angle_deg(z, best_axis)
-            axis_sp = float(ang.max())
-            ts = d.t[inside]
-            detail_sp = f"during spray: {1000 * pos_sp:.3f} mm at t={ts[int(np.argmax(best))]:.3f} s"
-            detail_ax = f"during spray: {axis_sp:.3f} deg at t={ts[int(np.argmax(ang))]:.3f} s"
+    dev = sprayed_deviation(tr, d, tp, ok)
+    if dev is not None:
+        inside, _, _, _, best, ang = dev
+        pos_sp = float(best.max())
+        axis_sp = float(ang.max())
+        ts = d.t[inside]
+        detail_sp = f"during spray: {1000 * pos_sp:.3f} mm at t={ts[int(np.argmax(best))]:.3f} s"
+        detail_ax = f"during spray: {axis_sp:.3f} deg at t={ts[int(np.argmax(ang))]:.3f} s"
     # axis at sprayed waypoints too
     spray_wp = ok & (sp | np.concatenate([sp[1:], [False]]))
     if spray_wp.any():

@@ -16,6 +16,7 @@ from paintopt.ik.base import FLIP_STEP
 from paintopt.ik.transitions import (
     CHECK_STEP,
     DIP_WINDOW,
+    off_path_strokes,
     plan_transitions,
     spray_off_around_skipped,
     stroke_dips,
@@ -211,6 +212,28 @@ def test_a_sprayed_motion_that_dips_into_the_clearance_between_its_waypoints_is_
     tp, jp = _paths(ur5, [q3, q1], stroke=[0, 0], spray=[False, True])
     jp = dataclasses.replace(jp, min_clearance=np.array([world.min_clearance(q3), world.min_clearance(q1)]))
     assert stroke_dips(tp, jp, _straight(q3, q1, True), ur5, world)[0] == []
+
+
+def test_a_sprayed_motion_that_strays_off_its_stroke_between_waypoints_is_found(ur5):
+    """Two stroke waypoints whose configurations differ by a swing of the base joint: the TCP moves on
+    an arc, the target is the straight chord between their poses. Its bow (from Pinocchio FK at the
+    middle of the motion) is past 1 mm for 0.3 rad and far under it for 0.02 rad: found only then,
+    with both waypoints, and only while spraying."""
+    q1 = ur5.q_home.copy()
+    limits = {"max_position_error": 0.001, "max_axis_error_deg": 2.0}
+    for swing, found in ((0.3, True), (0.02, False)):
+        q2 = q1.copy()
+        q2[0] += swing
+        p1, p2, pm = (ur5.fk(q)[:3, 3] for q in (q1, q2, 0.5 * (q1 + q2)))
+        bow = np.linalg.norm(pm - 0.5 * (p1 + p2))
+        assert (bow > 0.002) if found else (bow < 0.0002)
+        tp, jp = _paths(ur5, [q1, q2], stroke=[0, 0], spray=[False, True])
+        w, why = off_path_strokes(tp, jp, _straight(q1, q2, True), ur5, **limits)
+        assert w == ([0, 1] if found else [])
+        if found:
+            assert "between waypoints 0 and 1" in why and f"joint step {swing:.2f} rad" in why
+        dry, _ = _paths(ur5, [q1, q2], stroke=[0, 0], spray=[False, False])
+        assert off_path_strokes(dry, jp, _straight(q1, q2, False), ur5, **limits)[0] == []
 
 
 def test_the_spray_breaks_where_the_tilt_changes(ur5):
