@@ -180,21 +180,30 @@ def test_what_the_single_view_scan_did_not_see_is_named_as_such():
     assert visible[low & seen].mean() > 0.8
 
 
-def test_a_part_turned_nobody_tuned_for_still_validates(tmp_path):
-    """The teapot turned 90 deg (spout toward the arm), under the default lidar, every setting default:
-    its first lead-in swung the arm 0.37 rad over 1.2 cm and left the stroke by 2.3 mm between two
-    waypoints the IK matched, which failed validation. The timing now leaves such a span out and
-    names it; the output validates (the validator, not the timing's figures)."""
+@pytest.mark.parametrize("name, part, named", [
+    ("teapot_turned", "{kind: mesh, file: FILE/teapot.obj, scale: 0.05, pose: {xyz: [0.42, 0.05, 0.3], "
+     "rpy: [90.0, 0.0, 90.0]}}", "strays"),
+    ("rocker_upright", "{kind: mesh, file: FILE/rocker_arm.obj, scale: 0.3, pose: {xyz: [0.45, 0.0, 0.3]}}",
+     "inside its clearance"),
+])
+def test_a_part_placed_as_nobody_tuned_for_still_validates(tmp_path, name, part, named):
+    """Parts placed as no problem file here has them, under the default lidar, every setting default.
+    The teapot turned 90 deg (spout toward the arm): its first lead-in swung the arm 0.37 rad over
+    1.2 cm and left the stroke by 2.3 mm between two waypoints the IK matched. The rocker arm standing
+    up: a spray-off move too short for a via, off a stroke end 0.7 mm beyond its clearance, swung the
+    upper arm 0.8 mm inside it (and the vias the tightening crowded there made the spline miss one by
+    1.5 mm; a sample then exceeded an acceleration limit by 0.04 %). Each failed validation. The
+    timing now leaves such spans out and names them; the output validates (the validator's verdict,
+    not the timing's figures) and the partial reason says why."""
     import numpy as np
 
     from paintopt import pipeline
     from paintopt.problem import load_problem
 
-    f = tmp_path / "teapot_turned.yaml"
-    f.write_text("name: teapot_turned\nscene:\n  part: {kind: mesh, file: " + str(SHARED / "teapot.obj")
-                 + ", scale: 0.05, pose: {xyz: [0.42, 0.05, 0.3], rpy: [90.0, 0.0, 90.0]}}\n")
+    f = tmp_path / f"{name}.yaml"
+    f.write_text(f"name: {name}\nscene:\n  part: {part.replace('FILE', str(SHARED))}\n")
     result = pipeline.run(load_problem(f), paint=True)
     assert result.validation.ok, result.validation.failures
-    strays = [s for s in result.strokes_left_out if "strays" in s["reason"]]
-    assert strays and all(not result.tool_path.spray[s["first"]: s["last"] + 1].any() for s in strays)
-    assert np.isfinite(result.paint.coverage) and "strays" in result.report["partial"]["reason"]
+    spans = [s for s in result.strokes_left_out if named in s["reason"]]
+    assert spans and all(not result.tool_path.spray[s["first"]: s["last"] + 1].any() for s in spans)
+    assert np.isfinite(result.paint.coverage) and named in result.report["partial"]["reason"]

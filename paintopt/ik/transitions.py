@@ -39,6 +39,8 @@ RRT_MAX_NODES = 1500
 VIA_STEP = 0.15
 #: [rad] a checked straight move longer than this gets vias along it too
 LONG_MOVE = 3 * VIA_STEP
+#: [rad] a timed spray-off move shorter than this is not tightened with vias
+MIN_VIA_MOVE = 0.25 * VIA_STEP
 #: [m] a sprayed motion between two waypoints of which one keeps less than this beyond its required
 #: clearance is swept for a dip below it (the validator sweeps every sample; a stroke step of ~1 cm
 #: does not bring the arm 5 mm nearer an obstacle than both its ends)
@@ -349,8 +351,9 @@ def tighten_spray_off_moves(
     bad: set[int] = set()
     for g in np.unique(seg[hit]).tolist():
         a, b = used[g], used[g + 1]
-        # a move whose own ends are short of the clearance (the IK accepted them) is not the spline's doing
-        if world.is_clear(q_wp[a]) and world.is_clear(q_wp[b]):
+        # a move whose own ends are short of the clearance (the IK accepted them) is not the spline's doing;
+        # nor is one too short for a via (they would crowd the spline's knots, and it swings between them)
+        if world.is_clear(q_wp[a]) and world.is_clear(q_wp[b]) and np.max(np.abs(q_wp[b] - q_wp[a])) > MIN_VIA_MOVE:
             bad.add(g)
     if not bad:
         return tool_path, joint_path, 0
@@ -374,8 +377,9 @@ def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajecto
                 world: CollisionWorld | None, *, dense: Any = None) -> tuple[list[int], str]:
     """The stroke waypoints between which the *timed*, sprayed motion comes closer than required
     to the collision world, though the IK accepted both ends (its constraints hold at the waypoints
-    only): the ends of each such motion, and why (the pair and how far short). Only motions with an
-    end within :data:`DIP_WINDOW` of its required clearance are swept (the validator's own sweep).
+    only), or next to which a spray-off move too short for a via does: the stroke ends of each such
+    motion, and why (the pair and how far short). Only motions with an end within
+    :data:`DIP_WINDOW` of its required clearance are swept (the validator's own sweep).
     ``dense``: the trajectory as :func:`paintopt.validate.checks.densify` samples it, if at hand.
     """
     if world is None or trajectory.spline is None:
@@ -387,16 +391,20 @@ def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajecto
     if len(used) < 2:
         return [], ""
     slack = np.asarray(joint_path.min_clearance, dtype=float)
+    q = np.asarray(joint_path.q, dtype=float)
     stroke = np.asarray(tool_path.stroke)
     wet = np.asarray(tool_path.spray, dtype=bool)
     a, b = used[:-1], used[1:]
     low = np.fmin(slack[a], slack[b])
-    near = (stroke[b] >= 0) & wet[b] & ~(low >= DIP_WINDOW)  # NaN (unchecked) is swept too
-    if not near.any():
+    # a sprayed motion, or one leaving or joining a stroke too short for a via to straighten
+    # (tighten_spray_off_moves' job otherwise): the spline carries the stroke's motion into it
+    short = np.max(np.abs(q[b] - q[a]), axis=1) <= MIN_VIA_MOVE
+    near = (((stroke[b] >= 0) & wet[b]) | (((stroke[a] >= 0) | (stroke[b] >= 0)) & short)) & ~(low >= DIP_WINDOW)
+    if not near.any():  # NaN (unchecked) is swept too
         return [], ""
     dense = densify(trajectory, robot) if dense is None else dense  # as the validator samples it
     seg = np.clip(np.searchsorted(wt[used], dense.t, side="right") - 1, 0, len(used) - 2)
-    pick = np.flatnonzero(near[seg] & np.asarray(trajectory.spray, dtype=bool)[dense.sample])
+    pick = np.flatnonzero(near[seg])
     if not len(pick):
         return [], ""
     hit, _, worst, _ = collision_sweep(world, dense.q[pick], robot)

@@ -56,6 +56,8 @@ _MAX_SPLIT = 4  # of which grid refinements
 # velocity by ~0.01 %: starting that much below saves the re-solve that would shrink them anyway
 _FIRST_VEL_FACTOR = 0.999
 _FIRST_ACC_FACTOR = 0.99
+#: re-solves when a sample of the timed trajectory still exceeds a limit
+_SAMPLE_RETRIES = 2
 _SPLIT_ABOVE = 1.02  # refine the grid only for larger excesses; below, shrinking the limit costs less than a re-solve
 _CHECK_FRACTIONS = np.array([0.0, 0.25, 0.5, 0.75, 0.999])
 # toppra.constants SMALL, TINY, MAX_TRIES (its forward pass's round-off safeguards)
@@ -425,12 +427,14 @@ def _limit_name(joint: int, kind: int) -> str:
     return f"joint {int(joint) + 1} {'velocity' if kind == 0 else 'acceleration'}"
 
 
-def _solve_refined(prob: _Problem, speed: float) -> tuple[SProfile, float, float] | None:
-    """TOPP-RA, re-solved with shrunk limits until they hold between gridpoints too.
+def _solve_refined(prob: _Problem, speed: float, start: tuple[float, float] = (_FIRST_VEL_FACTOR, _FIRST_ACC_FACTOR)
+                   ) -> tuple[SProfile, float, float] | None:
+    """TOPP-RA, re-solved with shrunk limits until they hold between gridpoints too, from the limit
+    factors ``start`` (velocity, acceleration).
 
     Returns (profile, velocity factor, acceleration factor), or None if infeasible.
     """
-    vf, af = _FIRST_VEL_FACTOR, _FIRST_ACC_FACTOR
+    vf, af = start
     for it in range(_MAX_REFINE + 1):
         sd = prob.solve(speed, vf, af)
         if sd is None:
@@ -586,12 +590,22 @@ def time_parameterize(
         if v_stroke < speed * scale:
             log.warning("limits.speed_mode cap: the strokes drop to %.4g m/s of %.4g m/s (%s binds)%s",
                         v_stroke, speed * scale, where, note)
+    for attempt in range(_SAMPLE_RETRIES + 1):
+        timed = TimedPath(path, profile)
+        k = int(math.ceil(profile.duration / dt - 1e-9)) + 1
+        t = np.arange(k) * dt
+        qs, qd, qdd = timed(t)
+        # the limits hold at the check points of each grid interval; a sample between them can
+        # still be over by a hair (seen: 1.0004 x): shrink that limit and solve again
+        rv = float((np.abs(qd) / prob.limits.velocity).max())
+        ra = float((np.abs(qdd) / prob.limits.acceleration).max())
+        if (rv <= 1.0 and ra <= 1.0) or attempt == _SAMPLE_RETRIES:
+            break
+        again = _solve_refined(prob, speed, start=(vf * min(1.0, 0.999 / rv), af * min(1.0, 0.999 / ra)))
+        if again is None:
+            break
+        profile, vf, af = again
     slowed = _slowed_strokes(prob, profile, speed, idx, tool_path)
-
-    timed = TimedPath(path, profile)
-    k = int(math.ceil(profile.duration / dt - 1e-9)) + 1
-    t = np.arange(k) * dt
-    qs, qd, qdd = timed(t)
     spray_s = timed.spray(t)
     # the flow follows the speed wanted there (the profile's, with one)
     want = speed if prob.profile is None else speed * prob.scale_at(timed.profile.at(t)[0])

@@ -16,6 +16,7 @@ from paintopt.ik.base import FLIP_STEP
 from paintopt.ik.transitions import (
     CHECK_STEP,
     DIP_WINDOW,
+    MIN_VIA_MOVE,
     off_path_strokes,
     plan_transitions,
     spray_off_around_skipped,
@@ -185,7 +186,7 @@ def _straight(qa, qb, spray):
 def test_a_sprayed_motion_that_dips_into_the_clearance_between_its_waypoints_is_found(ur5):
     """Two stroke waypoints on either side of the post, each clear of it by 1-4 mm (what the IK checks);
     the straight sprayed motion between them passes through it. Found, with both waypoints and the pair
-    named; not when the spray is off (the spray-off tightening's job) or the post is clear."""
+    named; not when the move is a long dry one (the spray-off tightening's job) or the post is clear."""
     qa, qb, world = _sweep(ur5)
     mid = 0.5 * (qa + qb)
     assert world.min_clearance(mid) < 0
@@ -205,13 +206,48 @@ def test_a_sprayed_motion_that_dips_into_the_clearance_between_its_waypoints_is_
     dips, why = stroke_dips(tp, jp, _straight(q1, q2, True), ur5, world)
     assert dips == [0, 1]
     assert "between waypoints 0 and 1" in why and any(name in why for name in world.pair_names)
-    assert stroke_dips(tp, jp, _straight(q1, q2, False), ur5, world)[0] == []
+    dry, _ = _paths(ur5, [q1, q2], stroke=[0, 0], spray=[False, False])  # a long dry move: tightened instead
+    assert stroke_dips(dry, jp, _straight(q1, q2, False), ur5, world)[0] == []
     far = dataclasses.replace(jp, min_clearance=np.full(2, 2 * DIP_WINDOW))
     assert stroke_dips(tp, far, _straight(q1, q2, True), ur5, world)[0] == []  # outside the window: not swept
     q3 = q1 + 0.2 * (q1 - mid)  # a motion that stays on one side of the post
     tp, jp = _paths(ur5, [q3, q1], stroke=[0, 0], spray=[False, True])
     jp = dataclasses.replace(jp, min_clearance=np.array([world.min_clearance(q3), world.min_clearance(q1)]))
     assert stroke_dips(tp, jp, _straight(q3, q1, True), ur5, world)[0] == []
+
+
+def test_a_short_spray_off_move_off_a_stroke_that_dips_is_the_strokes_to_leave(ur5):
+    """A stroke's last waypoint 2 mm clear of the post and a spray-off move off it too short for a via
+    (tighten_spray_off_moves skips it), the timed spline swinging into the post on the way: the
+    stroke's waypoint is named (not the via). A longer move is the tightening's, not named here."""
+    qa, qb, world = _sweep(ur5)
+    mid = 0.5 * (qa + qb)
+    lo, hi = 0.0, 1.0
+    for _ in range(40):  # the angle where the arm is 2 mm clear of the post
+        f = 0.5 * (lo + hi)
+        lo, hi = (f, hi) if world.min_clearance(mid + f * (qb - mid)) < 0.002 else (lo, f)
+    q1 = mid + hi * (qb - mid)
+    swing = (mid - q1) * 1.5  # the bow carries the arm past the post's middle
+
+    def bowed(q2):
+        t = np.arange(0.0, 1.0 + 1e-9, 0.008)
+
+        def spline(t):
+            t = np.atleast_1d(t)
+            q = q1 + t[:, None] * (q2 - q1) + np.sin(np.pi * t)[:, None] * swing
+            return q, np.zeros_like(q), np.zeros_like(q)
+
+        q = spline(t)[0]
+        return Trajectory(t=t, q=q, qd=np.zeros_like(q), qdd=np.zeros_like(q), spray=np.zeros(len(t), bool),
+                          dt=0.008, waypoint_time=np.array([0.0, 1.0]), spline=spline)
+
+    for step, named in ((0.5 * MIN_VIA_MOVE, [0]), (4 * MIN_VIA_MOVE, [])):
+        q2 = q1.copy()
+        q2[0] += step * np.sign(q1[0] - mid[0])  # away from the post
+        tp, jp = _paths(ur5, [q1, q2], stroke=[0, -1], spray=[True, False])
+        jp = dataclasses.replace(jp, min_clearance=np.array([world.min_clearance(q1), world.min_clearance(q2)]))
+        assert min(world.min_clearance(x) for x in bowed(q2).q) < 0  # the timed move does dip
+        assert stroke_dips(tp, jp, bowed(q2), ur5, world)[0] == named
 
 
 def test_a_sprayed_motion_that_strays_off_its_stroke_between_waypoints_is_found(ur5):
