@@ -930,9 +930,7 @@ def partial_reason(result: SolveResult) -> dict[str, Any] | None:
             f"{1e4 * r['area_m2']:.0f} cm² at {[round(v, 3) for v in r['centroid']]}"
             + (" (not in the scan)" if r["not_in_scan_share"] > 0.5 else "") for r in regions[:3]
         )
-        low = np.asarray(paint.faceable, bool) & (paint.thickness_um < paint.coverage_threshold
-                                                  * paint.target_thickness_um)
-        unseen = float(paint.area[low & ~seen].sum())
+        unseen = float(paint.area[paint.unpainted & ~seen].sum())
         why = (f"{100 * paint.coverage:.1f} % of the faceable surface painted (below coverage.min_coverage "
                f"{100 * minimum:.0f} %): {1e4 * paint.uncovered_area:.0f} cm² unpainted")
         if unseen >= 0.5e-4:

@@ -164,8 +164,8 @@ def quality_figures(result: SolveResult) -> dict[str, Any]:
         from paintopt.pipeline import scanned_points
 
         # the faceable surface left unpainted where the scan saw nothing: no path could be laid there
-        low = np.asarray(p.faceable, bool) & (p.thickness_um < p.coverage_threshold * p.target_thickness_um)
-        q["paint_unpainted_not_in_scan"] = _f(p.area[low & ~scanned_points(result)].sum() / max(p.faceable_area, 1e-30))
+        q["paint_unpainted_not_in_scan"] = _f(p.area[p.unpainted & ~scanned_points(result)].sum()
+                                              / max(p.faceable_area, 1e-30))
     slowed = list(result.trajectory.slowed)
     q["slowed_strokes"] = len(slowed)
     q["slowest_stroke_speed_m_s"] = min((r["min_speed_m_s"] for r in slowed), default=None)

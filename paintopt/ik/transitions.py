@@ -26,6 +26,7 @@ from paintopt.types import STATUS_OK, STATUS_SKIPPED, JointPath, ToolPath, Traje
 if TYPE_CHECKING:  # pragma: no cover
     from paintopt.collision.world import CollisionWorld
     from paintopt.robot.model import Robot
+    from paintopt.validate.checks import Dense
 
 log = logging.getLogger(__name__)
 
@@ -374,7 +375,7 @@ def tighten_spray_off_moves(
 
 
 def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot,
-                world: CollisionWorld | None, *, dense: Any = None) -> tuple[list[int], str]:
+                world: CollisionWorld | None, *, dense: Dense | None = None) -> tuple[list[int], str]:
     """The stroke waypoints between which the *timed*, sprayed motion comes closer than required
     to the collision world, though the IK accepted both ends (its constraints hold at the waypoints
     only), or next to which a spray-off move too short for a via does: the stroke ends of each such
@@ -419,7 +420,8 @@ def stroke_dips(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajecto
 
 
 def off_path_strokes(tool_path: ToolPath, joint_path: JointPath, trajectory: Trajectory, robot: Robot, *,
-                     max_position_error: float, max_axis_error_deg: float, dense: Any = None) -> tuple[list[int], str]:
+                     max_position_error: float, max_axis_error_deg: float, dense: Dense | None = None
+                     ) -> tuple[list[int], str]:
     """The stroke waypoints between which the *timed*, sprayed motion strays from the stroke by more
     than the validator allows (``limits.max_position_error`` [m], ``limits.max_axis_error_deg``
     [deg]), measured as the validator measures it: a joint swing between two accepted waypoints

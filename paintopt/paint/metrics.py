@@ -137,6 +137,12 @@ class PaintResult:
         return float(self.area[self.faceable].sum())
 
     @property
+    def unpainted(self) -> np.ndarray:
+        """(N,) faceable points below ``coverage_threshold`` x the target: what :attr:`uncovered` clusters."""
+        limit = self.coverage_threshold * self.target_thickness_um
+        return np.asarray(self.faceable, bool) & (self.thickness_um < limit)
+
+    @property
     def f_rms(self) -> float:
         """RMS deviation from the target over the faceable area, area-weighted, as a share of the target."""
         return film_rms(self.thickness_um, self.area, self.faceable, self.target_thickness_um)

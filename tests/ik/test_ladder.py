@@ -56,18 +56,24 @@ def _brute(nodes, stroke, node_cost, weights, start):
     return best, arg
 
 
+def _random_layers(rng: np.random.Generator, m: int, *, drift: float, missing: float) -> list[np.ndarray]:
+    """m layers of N branch configurations that drift slowly (most steps below STEP, some not),
+    wrapped to (-pi, pi], each node missing (NaN) with probability ``missing``."""
+    base = rng.uniform(-np.pi, np.pi, size=(N, NQ))
+    nodes = []
+    for _ in range(m):
+        base = base + rng.normal(0.0, drift, size=base.shape)
+        layer = (base + np.pi) % (2 * np.pi) - np.pi
+        layer[rng.random(N) < missing] = np.nan
+        nodes.append(layer.copy())
+    return nodes
+
+
 @pytest.mark.parametrize("seed", range(12))
 def test_dynamic_programming_equals_brute_force_on_random_ladders(seed):
     rng = np.random.default_rng(seed)
     m = 5
-    # branches drift slowly (most steps below STEP, some not); some nodes and waypoints missing
-    base = rng.uniform(-np.pi, np.pi, size=(N, NQ))
-    nodes = []
-    for _ in range(m):
-        base = base + rng.normal(0.0, 0.25, size=base.shape)
-        layer = (base + np.pi) % (2 * np.pi) - np.pi
-        layer[rng.random(N) < 0.25] = np.nan
-        nodes.append(layer.copy())
+    nodes = _random_layers(rng, m, drift=0.25, missing=0.25)
     if seed % 3 == 0:
         nodes[2][:] = np.nan  # an unreachable waypoint
     stroke = np.array([[0, 0, 0, -1, 1], [0, 0, 0, 0, 0], [-1, 2, 2, 2, -1]][seed % 3])
@@ -91,13 +97,7 @@ def test_memo_resumes_the_pass_with_the_numbers_of_a_fresh_one(seed):
     gives exactly the choice and total of a pass from the start, and brute force agrees."""
     rng = np.random.default_rng(100 + seed)
     m = 6
-    base = rng.uniform(-np.pi, np.pi, size=(N, NQ))
-    nodes = []
-    for _ in range(m):
-        base = base + rng.normal(0.0, 0.3, size=base.shape)
-        layer = (base + np.pi) % (2 * np.pi) - np.pi
-        layer[rng.random(N) < 0.3] = np.nan
-        nodes.append(layer.copy())
+    nodes = _random_layers(rng, m, drift=0.3, missing=0.3)
     stroke = np.array([0, 0, 0, -1, 1, 1])
     solutions = [(layer[np.isfinite(layer).all(axis=1)], np.flatnonzero(np.isfinite(layer).all(axis=1)))
                  for layer in nodes]
